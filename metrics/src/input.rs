@@ -1,0 +1,183 @@
+//! Loading hypotheses and references from plain text or instruction JSONL.
+//!
+//! Plain text: one segment per line (an empty line is an empty segment), every
+//! file the same number of lines, `-` reads standard input. JSONL (by the
+//! `.jsonl` extension): records joined on (episode, step); a reference file may
+//! hold several records per step, and several reference files add up.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use crate::error::{MetricsError, Result};
+use crate::metric::Corpus;
+use crate::records::{read_records, split_lines};
+
+fn is_jsonl(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("jsonl"))
+}
+
+/// Reads a plain-text file (or stdin for `-`) as lines, rejecting invalid UTF-8 by line.
+pub fn read_lines(path: &Path) -> Result<Vec<String>> {
+    let io_err = |source| MetricsError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let bytes = if path == Path::new("-") {
+        let mut buf = Vec::new();
+        std::io::stdin().read_to_end(&mut buf).map_err(io_err)?;
+        buf
+    } else {
+        std::fs::read(path).map_err(io_err)?
+    };
+    split_lines(&bytes)
+        .into_iter()
+        .enumerate()
+        .map(|(i, l)| {
+            String::from_utf8(l.to_vec()).map_err(|_| MetricsError::InvalidUtf8 {
+                path: path.to_path_buf(),
+                line: i + 1,
+            })
+        })
+        .collect()
+}
+
+/// Segment keys of a JSONL corpus, in hypothesis order.
+pub type SegmentKeys = Vec<(String, u32)>;
+
+/// Hypotheses and references, and the (episode, step) keys when read from JSONL.
+#[derive(Clone, Debug, Default)]
+pub struct LoadedCorpus {
+    pub corpus: Corpus,
+    pub keys: Option<SegmentKeys>,
+}
+
+/// Loads a hypothesis file against one or more reference files.
+pub fn load_corpus(hyp: &Path, refs: &[PathBuf]) -> Result<LoadedCorpus> {
+    if refs.is_empty() {
+        return Err(MetricsError::Input {
+            message: "at least one --ref is required".to_string(),
+        });
+    }
+    let jsonl_refs = refs.iter().filter(|r| is_jsonl(r)).count();
+    match (is_jsonl(hyp), jsonl_refs) {
+        (false, 0) => load_plain(hyp, refs),
+        (true, n) if n == refs.len() => load_jsonl(hyp, refs),
+        _ => Err(MetricsError::Input {
+            message: format!(
+                "{}: hypotheses and references must all be plain text or all be .jsonl",
+                hyp.display()
+            ),
+        }),
+    }
+}
+
+fn load_plain(hyp: &Path, refs: &[PathBuf]) -> Result<LoadedCorpus> {
+    let hypotheses = read_lines(hyp)?;
+    if hypotheses.is_empty() {
+        return Err(MetricsError::Input {
+            message: format!("{}: no segments", hyp.display()),
+        });
+    }
+    let mut streams = Vec::with_capacity(refs.len());
+    for r in refs {
+        let lines = read_lines(r)?;
+        if lines.len() != hypotheses.len() {
+            return Err(MetricsError::LineCountMismatch {
+                path: r.clone(),
+                found: lines.len(),
+                reference: hyp.to_path_buf(),
+                expected: hypotheses.len(),
+            });
+        }
+        streams.push(lines);
+    }
+    Ok(LoadedCorpus {
+        corpus: Corpus::from_streams(hypotheses, streams),
+        keys: None,
+    })
+}
+
+fn load_jsonl(hyp: &Path, refs: &[PathBuf]) -> Result<LoadedCorpus> {
+    let hyp_records = read_records(hyp)?;
+    if hyp_records.is_empty() {
+        return Err(MetricsError::Input {
+            message: format!("{}: no records", hyp.display()),
+        });
+    }
+    let mut index: HashMap<(String, u32), usize> = HashMap::new();
+    let mut keys = Vec::with_capacity(hyp_records.len());
+    let mut hypotheses = Vec::with_capacity(hyp_records.len());
+    let mut hyp_lines = Vec::with_capacity(hyp_records.len());
+    for (line, rec) in hyp_records {
+        let key = (rec.episode.clone(), rec.step);
+        if index.insert(key.clone(), keys.len()).is_some() {
+            return Err(MetricsError::DuplicateRecord {
+                path: hyp.to_path_buf(),
+                line,
+                episode: rec.episode,
+                step: rec.step,
+            });
+        }
+        keys.push(key);
+        hypotheses.push(rec.text);
+        hyp_lines.push(line);
+    }
+    let mut references: Vec<Vec<String>> = vec![Vec::new(); keys.len()];
+    for r in refs {
+        for (line, rec) in read_records(r)? {
+            match index.get(&(rec.episode.clone(), rec.step)) {
+                Some(&i) => references[i].push(rec.text),
+                None => {
+                    return Err(MetricsError::UnmatchedReference {
+                        path: r.clone(),
+                        line,
+                        episode: rec.episode,
+                        step: rec.step,
+                    })
+                }
+            }
+        }
+    }
+    if let Some(i) = references.iter().position(Vec::is_empty) {
+        return Err(MetricsError::MissingReference {
+            path: hyp.to_path_buf(),
+            line: hyp_lines[i],
+            episode: keys[i].0.clone(),
+            step: keys[i].1,
+        });
+    }
+    Ok(LoadedCorpus {
+        corpus: Corpus {
+            hypotheses,
+            references,
+        },
+        keys: Some(keys),
+    })
+}
+
+/// Loads a second system against the same references, aligned to `base`'s segments.
+pub fn load_system(base: &LoadedCorpus, hyp: &Path, refs: &[PathBuf]) -> Result<Corpus> {
+    let other = load_corpus(hyp, refs)?;
+    match (&base.keys, &other.keys) {
+        (Some(base_keys), Some(other_keys)) => {
+            let map: HashMap<&(String, u32), &String> =
+                other_keys.iter().zip(&other.corpus.hypotheses).collect();
+            let mut hyps = Vec::with_capacity(base_keys.len());
+            for k in base_keys {
+                let text = map.get(k).ok_or_else(|| MetricsError::Input {
+                    message: format!(
+                        "{}: no record for episode '{}' step {}",
+                        hyp.display(),
+                        k.0,
+                        k.1
+                    ),
+                })?;
+                hyps.push((*text).clone());
+            }
+            Ok(base.corpus.with_hypotheses(hyps))
+        }
+        _ => Ok(other.corpus),
+    }
+}

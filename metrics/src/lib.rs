@@ -1,0 +1,42 @@
+//! nrvlm-metrics: BLEU, ROUGE, chrF, TER and significance tests that reproduce
+//! sacrebleu 2.6.0, nltk 3.10 and rouge-score 0.1.2 exactly, with signatures that
+//! say which one produced a number.
+//!
+//! ```
+//! use nrvlm_metrics::{corpus_score, Bleu, Corpus};
+//! let corpus = Corpus::from_streams(
+//!     vec!["open the top drawer".into()],
+//!     vec![vec!["open the top drawer".into()]],
+//! );
+//! assert!((corpus_score(&Bleu::default(), &corpus) - 100.0).abs() < 1e-9);
+//! ```
+
+pub mod bleu;
+pub mod chrf;
+pub mod error;
+pub mod input;
+pub mod metric;
+pub mod ngrams;
+pub mod nltk_bleu;
+pub mod numpy_rng;
+pub mod pystr;
+pub mod records;
+pub mod rouge;
+pub mod signature;
+pub mod significance;
+pub mod ter;
+pub mod tokenize;
+
+pub use bleu::{Bleu, BleuScore, Smoothing};
+pub use chrf::Chrf;
+pub use error::{MetricsError, Result};
+pub use metric::{corpus_score, corpus_statistics, segment_scores, sum_statistics, Corpus, Metric};
+pub use nltk_bleu::NltkBleu;
+pub use records::InstructionRecord;
+pub use rouge::{Prf, Rouge, RougeF};
+pub use signature::{RefCount, Signature};
+pub use ter::Ter;
+pub use tokenize::BleuTokenizer;
+
+/// The sacrebleu release whose behaviour BLEU, chrF and TER reproduce.
+pub const SACREBLEU_VERSION: &str = "2.6.0";

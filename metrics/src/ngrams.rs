@@ -1,0 +1,72 @@
+//! N-gram counting shared by the BLEU flavours and chrF.
+
+use std::hash::Hash;
+
+use rustc_hash::FxHashMap;
+
+/// Counts of n-grams, keyed by the token slice.
+pub type NgramCounts<'a, T> = FxHashMap<&'a [T], u32>;
+
+/// All n-grams of orders `min_order..=max_order` (sacrebleu's `extract_all_word_ngrams`).
+pub fn count_ngrams<T: Eq + Hash>(
+    tokens: &[T],
+    min_order: usize,
+    max_order: usize,
+) -> NgramCounts<'_, T> {
+    let mut counts = NgramCounts::default();
+    for n in min_order..=max_order {
+        if tokens.len() < n {
+            break;
+        }
+        for gram in tokens.windows(n) {
+            *counts.entry(gram).or_insert(0) += 1;
+        }
+    }
+    counts
+}
+
+/// Merges `other` into `into` keeping the larger count (clipping against several references).
+pub fn max_merge<'a, T: Eq + Hash>(into: &mut NgramCounts<'a, T>, other: NgramCounts<'a, T>) {
+    for (gram, count) in other {
+        let slot = into.entry(gram).or_insert(0);
+        if *slot < count {
+            *slot = count;
+        }
+    }
+}
+
+/// The reference length closest to `hyp_len`, ties going to the shorter one.
+pub fn closest_ref_len(hyp_len: usize, ref_lens: &[usize]) -> usize {
+    let mut best: Option<(usize, usize)> = None;
+    for &len in ref_lens {
+        let diff = hyp_len.abs_diff(len);
+        best = match best {
+            None => Some((diff, len)),
+            Some((d, l)) if diff < d || (diff == d && len < l) => Some((diff, len)),
+            keep => keep,
+        };
+    }
+    best.map_or(0, |(_, len)| len)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_all_orders() {
+        let toks = ["a", "b", "a", "b"];
+        let c = count_ngrams(&toks, 1, 4);
+        assert_eq!(c[&["a"][..]], 2);
+        assert_eq!(c[&["a", "b"][..]], 2);
+        assert_eq!(c[&["a", "b", "a", "b"][..]], 1);
+        assert_eq!(c.len(), 2 + 2 + 2 + 1);
+    }
+
+    #[test]
+    fn closest_length_ties_to_shorter() {
+        assert_eq!(closest_ref_len(5, &[7, 3]), 3);
+        assert_eq!(closest_ref_len(5, &[6, 4, 9]), 4);
+        assert_eq!(closest_ref_len(0, &[]), 0);
+    }
+}

@@ -1,0 +1,59 @@
+//! Python `str` semantics that the reference libraries rely on.
+//!
+//! sacrebleu and nltk split on Python whitespace (`str.split()`), which is
+//! Unicode `White_Space` plus the ASCII separators U+001C..U+001F.
+
+/// Python's `str.isspace()` for one character.
+pub fn is_py_space(c: char) -> bool {
+    c.is_whitespace() || ('\u{1c}'..='\u{1f}').contains(&c)
+}
+
+/// Python's `str.split()` with no arguments.
+pub fn py_split(s: &str) -> impl Iterator<Item = &str> {
+    s.split(is_py_space).filter(|t| !t.is_empty())
+}
+
+/// Python's `str.rstrip()` with no arguments.
+pub fn py_rstrip(s: &str) -> &str {
+    s.trim_end_matches(is_py_space)
+}
+
+/// `' '.join(s.split())`: collapse Python whitespace runs to one space, trim both ends.
+pub fn collapse_whitespace(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for tok in py_split(s) {
+        if !out.is_empty() {
+            out.push(' ');
+        }
+        out.push_str(tok);
+    }
+    out
+}
+
+/// Python's `str.lower()` (full Unicode mapping, final sigma included).
+pub fn py_lower(s: &str) -> String {
+    if s.is_ascii() {
+        s.to_ascii_lowercase()
+    } else {
+        s.to_lowercase()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splits_like_python() {
+        let s = "a\u{1c}b\u{a0}c  d\u{3000}";
+        assert_eq!(py_split(s).collect::<Vec<_>>(), vec!["a", "b", "c", "d"]);
+        assert_eq!(py_rstrip("x \u{1f}\n"), "x");
+        assert_eq!(collapse_whitespace("  a   b "), "a b");
+    }
+
+    #[test]
+    fn lowers_final_sigma() {
+        // Python: 'ΟΔΟΣ'.lower() == 'οδος' with a final sigma (U+03C2).
+        assert_eq!(py_lower("ΟΔΟΣ"), "οδο\u{3c2}");
+    }
+}

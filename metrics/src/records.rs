@@ -1,0 +1,139 @@
+//! Instruction records: the JSONL schema every nrvlm crate shares.
+//!
+//! One JSON object per line:
+//! `{"episode": "<task>/<variation>/<split>/<episode-id>", "step": <u32>,
+//!   "text": "<instruction>", "source": "<reference | model id>", "annotator": "<optional id>"}`.
+//! Several records with the same (episode, step) in a references file are
+//! multiple references for that step.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{MetricsError, Result};
+
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct InstructionRecord {
+    pub episode: String,
+    pub step: u32,
+    pub text: String,
+    pub source: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub annotator: Option<String>,
+}
+
+impl InstructionRecord {
+    /// The join key of hypotheses and references.
+    pub fn key(&self) -> (&str, u32) {
+        (&self.episode, self.step)
+    }
+}
+
+/// Reads a JSONL file of instruction records, with each record's 1-based line number.
+/// Blank lines, malformed JSON and missing fields are errors that name the line.
+pub fn read_records(path: &Path) -> Result<Vec<(usize, InstructionRecord)>> {
+    let bytes = fs::read(path).map_err(|source| MetricsError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut out = Vec::new();
+    for (i, raw) in split_lines(&bytes).into_iter().enumerate() {
+        let line = i + 1;
+        let text = std::str::from_utf8(raw).map_err(|_| MetricsError::InvalidUtf8 {
+            path: path.to_path_buf(),
+            line,
+        })?;
+        if text.trim().is_empty() {
+            return Err(MetricsError::Jsonl {
+                path: path.to_path_buf(),
+                line,
+                message: "empty line (every line must be one JSON record)".to_string(),
+            });
+        }
+        let record: InstructionRecord =
+            serde_json::from_str(text).map_err(|e| MetricsError::Jsonl {
+                path: path.to_path_buf(),
+                line,
+                message: e.to_string(),
+            })?;
+        out.push((line, record));
+    }
+    Ok(out)
+}
+
+/// Writes records as JSONL atomically (temp file in the same folder, then rename).
+pub fn write_records(path: &Path, records: &[InstructionRecord]) -> Result<()> {
+    let mut buf = Vec::new();
+    for r in records {
+        serde_json::to_writer(&mut buf, r).expect("records serialise");
+        buf.push(b'\n');
+    }
+    write_atomic(path, &buf)
+}
+
+/// Writes `contents` to `path` through a temporary sibling and a rename, so a
+/// reader never sees half a file.
+pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
+    let io_err = |source| MetricsError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file_name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp: PathBuf = path.with_file_name(format!(".{file_name}.{}.tmp", std::process::id()));
+    let result = (|| {
+        let mut f = fs::File::create(&tmp)?;
+        f.write_all(contents)?;
+        f.sync_all()?;
+        fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result.map_err(io_err)
+}
+
+/// Splits file contents into lines: `\n` or `\r\n` ends a line; a final newline adds no line.
+pub(crate) fn split_lines(bytes: &[u8]) -> Vec<&[u8]> {
+    if bytes.is_empty() {
+        return Vec::new();
+    }
+    let body = bytes.strip_suffix(b"\n").unwrap_or(bytes);
+    body.split(|&b| b == b'\n')
+        .map(|l| l.strip_suffix(b"\r").unwrap_or(l))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn splits_lines_like_a_text_reader() {
+        assert_eq!(split_lines(b"a\nb\n"), vec![&b"a"[..], b"b"]);
+        assert_eq!(split_lines(b"a\r\n\nb"), vec![&b"a"[..], b"", b"b"]);
+        assert!(split_lines(b"").is_empty());
+        assert_eq!(split_lines(b"\n"), vec![&b""[..]]);
+    }
+
+    #[test]
+    fn record_round_trip() {
+        let r = InstructionRecord {
+            episode: "open_drawer/0/train/0001".into(),
+            step: 2,
+            text: "grasp the handle".into(),
+            source: "reference".into(),
+            annotator: None,
+        };
+        let s = serde_json::to_string(&r).unwrap();
+        assert_eq!(
+            s,
+            r#"{"episode":"open_drawer/0/train/0001","step":2,"text":"grasp the handle","source":"reference"}"#
+        );
+        assert_eq!(serde_json::from_str::<InstructionRecord>(&s).unwrap(), r);
+    }
+}

@@ -1,1 +1,40 @@
-fn main() {}
+//! `nrvlm`: the umbrella command. `nrvlm demo` runs the pipeline on embedded
+//! defaults; `nrvlm metrics ...` is `nrvlm-metrics ...`.
+
+mod demo;
+
+use clap::{Parser, Subcommand};
+use nrvlm_metrics::cli::{exit_for_clap_error, finish, MetricsCli, MetricsCommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "nrvlm",
+    version,
+    about = "Fine-grained robot instructions: generate, score, and measure how they change task success"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the whole pipeline on small embedded defaults and print the table.
+    Demo(demo::DemoArgs),
+    /// Score instructions: BLEU, ROUGE, chrF, TER, significance (same as `nrvlm-metrics`).
+    Metrics {
+        #[command(subcommand)]
+        command: MetricsCommand,
+    },
+}
+
+fn main() {
+    let code = match Cli::try_parse() {
+        Ok(cli) => match cli.command {
+            Command::Demo(a) => finish(demo::demo(&a)),
+            Command::Metrics { command } => finish(nrvlm_metrics::cli::run(&MetricsCli { command })),
+        },
+        Err(e) => exit_for_clap_error(e),
+    };
+    std::process::exit(code);
+}

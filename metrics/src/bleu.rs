@@ -190,10 +190,7 @@ impl Bleu {
                 precisions[n] = 100.0 * correct[n] / total[n];
             }
         }
-        let log_sum: f64 = precisions[..eff_order]
-            .iter()
-            .map(|&p| floored_log(p))
-            .sum();
+        let log_sum: f64 = precisions[..eff_order].iter().map(|&p| floored_log(p)).sum();
         BleuScore {
             score: bp * (log_sum / eff_order as f64).exp(),
             counts: correct,

@@ -82,11 +82,7 @@ fn match_statistics<T: Eq + std::hash::Hash>(
     }
     let ref_count: u32 = reference.values().sum();
     let hyp_count = if reference.is_empty() { 0 } else { hyp_count };
-    [
-        f64::from(hyp_count),
-        f64::from(ref_count),
-        f64::from(matches),
-    ]
+    [f64::from(hyp_count), f64::from(ref_count), f64::from(matches)]
 }
 
 impl Chrf {

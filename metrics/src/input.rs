@@ -11,11 +11,10 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{MetricsError, Result};
 use crate::metric::Corpus;
-use crate::records::{read_records, split_lines};
+use crate::records::{read_records, split_lines, InstructionRecord};
 
 fn is_jsonl(path: &Path) -> bool {
-    path.extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("jsonl"))
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("jsonl"))
 }
 
 /// Reads a plain-text file (or stdin for `-`) as lines, rejecting invalid UTF-8 by line.
@@ -101,9 +100,23 @@ fn load_plain(hyp: &Path, refs: &[PathBuf]) -> Result<LoadedCorpus> {
 
 fn load_jsonl(hyp: &Path, refs: &[PathBuf]) -> Result<LoadedCorpus> {
     let hyp_records = read_records(hyp)?;
+    let ref_records = refs
+        .iter()
+        .map(|r| Ok((r.clone(), read_records(r)?)))
+        .collect::<Result<Vec<_>>>()?;
+    join_records(hyp, hyp_records, ref_records)
+}
+
+/// Joins hypothesis records with reference records on (episode, step).
+/// `hyp_path` and each reference path name the sources in errors.
+pub fn join_records(
+    hyp_path: &Path,
+    hyp_records: Vec<(usize, InstructionRecord)>,
+    ref_records: Vec<(PathBuf, Vec<(usize, InstructionRecord)>)>,
+) -> Result<LoadedCorpus> {
     if hyp_records.is_empty() {
         return Err(MetricsError::Input {
-            message: format!("{}: no records", hyp.display()),
+            message: format!("{}: no records", hyp_path.display()),
         });
     }
     let mut index: HashMap<(String, u32), usize> = HashMap::new();
@@ -114,7 +127,7 @@ fn load_jsonl(hyp: &Path, refs: &[PathBuf]) -> Result<LoadedCorpus> {
         let key = (rec.episode.clone(), rec.step);
         if index.insert(key.clone(), keys.len()).is_some() {
             return Err(MetricsError::DuplicateRecord {
-                path: hyp.to_path_buf(),
+                path: hyp_path.to_path_buf(),
                 line,
                 episode: rec.episode,
                 step: rec.step,
@@ -125,13 +138,13 @@ fn load_jsonl(hyp: &Path, refs: &[PathBuf]) -> Result<LoadedCorpus> {
         hyp_lines.push(line);
     }
     let mut references: Vec<Vec<String>> = vec![Vec::new(); keys.len()];
-    for r in refs {
-        for (line, rec) in read_records(r)? {
+    for (path, records) in ref_records {
+        for (line, rec) in records {
             match index.get(&(rec.episode.clone(), rec.step)) {
                 Some(&i) => references[i].push(rec.text),
                 None => {
                     return Err(MetricsError::UnmatchedReference {
-                        path: r.clone(),
+                        path,
                         line,
                         episode: rec.episode,
                         step: rec.step,
@@ -142,7 +155,7 @@ fn load_jsonl(hyp: &Path, refs: &[PathBuf]) -> Result<LoadedCorpus> {
     }
     if let Some(i) = references.iter().position(Vec::is_empty) {
         return Err(MetricsError::MissingReference {
-            path: hyp.to_path_buf(),
+            path: hyp_path.to_path_buf(),
             line: hyp_lines[i],
             episode: keys[i].0.clone(),
             step: keys[i].1,
@@ -167,12 +180,7 @@ pub fn load_system(base: &LoadedCorpus, hyp: &Path, refs: &[PathBuf]) -> Result<
             let mut hyps = Vec::with_capacity(base_keys.len());
             for k in base_keys {
                 let text = map.get(k).ok_or_else(|| MetricsError::Input {
-                    message: format!(
-                        "{}: no record for episode '{}' step {}",
-                        hyp.display(),
-                        k.0,
-                        k.1
-                    ),
+                    message: format!("{}: no record for episode '{}' step {}", hyp.display(), k.0, k.1),
                 })?;
                 hyps.push((*text).clone());
             }

@@ -13,6 +13,7 @@
 
 pub mod bleu;
 pub mod chrf;
+pub mod cli;
 pub mod error;
 pub mod input;
 pub mod metric;

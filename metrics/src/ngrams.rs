@@ -8,11 +8,7 @@ use rustc_hash::FxHashMap;
 pub type NgramCounts<'a, T> = FxHashMap<&'a [T], u32>;
 
 /// All n-grams of orders `min_order..=max_order` (sacrebleu's `extract_all_word_ngrams`).
-pub fn count_ngrams<T: Eq + Hash>(
-    tokens: &[T],
-    min_order: usize,
-    max_order: usize,
-) -> NgramCounts<'_, T> {
+pub fn count_ngrams<T: Eq + Hash>(tokens: &[T], min_order: usize, max_order: usize) -> NgramCounts<'_, T> {
     let mut counts = NgramCounts::default();
     for n in min_order..=max_order {
         if tokens.len() < n {

@@ -4,6 +4,8 @@
 //! unigram matches, `sys.float_info.min` for zero orders under method 0, and
 //! corpus smoothing that sees the *last* segment's hypothesis and references.
 
+use serde::Serialize;
+
 use crate::error::{MetricsError, Result};
 use crate::ngrams::{closest_ref_len, count_ngrams, NgramCounts};
 use crate::pystr::py_split;
@@ -22,6 +24,17 @@ const K: f64 = 5.0;
 pub struct NltkBleu {
     /// 0..=7.
     pub smoothing: u8,
+}
+
+/// nltk's corpus BLEU (0-1, as nltk returns it) with its unsmoothed modified
+/// precisions (0-100), brevity penalty and lengths.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct NltkScore {
+    pub bleu: f64,
+    pub precisions: Vec<f64>,
+    pub bp: f64,
+    pub sys_len: usize,
+    pub ref_len: usize,
 }
 
 /// A precision as nltk carries it: an unnormalised fraction until smoothing turns it into a float.
@@ -62,8 +75,7 @@ impl Precision {
 /// Clipped numerator and denominator of `modified_precision` for order `n`.
 fn modified_precision(refs: &[Vec<&str>], hyp: &[&str], n: usize) -> (u64, u64) {
     let counts = count_ngrams(hyp, n, n);
-    let ref_counts: Vec<NgramCounts<'_, &str>> =
-        refs.iter().map(|r| count_ngrams(r, n, n)).collect();
+    let ref_counts: Vec<NgramCounts<'_, &str>> = refs.iter().map(|r| count_ngrams(r, n, n)).collect();
     let mut numerator = 0u64;
     let mut total = 0u64;
     for (gram, &count) in &counts {
@@ -157,16 +169,22 @@ impl NltkBleu {
         hypotheses: &[H],
         references: &[Vec<R>],
     ) -> Result<f64> {
+        Ok(self.corpus_score(hypotheses, references)?.bleu)
+    }
+
+    /// `corpus_bleu` with the statistics behind it.
+    pub fn corpus_score<H: AsRef<str>, R: AsRef<str>>(
+        &self,
+        hypotheses: &[H],
+        references: &[Vec<R>],
+    ) -> Result<NltkScore> {
         let mut numerators = [0u64; ORDER];
         let mut denominators = [0u64; ORDER];
         let (mut hyp_lengths, mut ref_lengths) = (0usize, 0usize);
         let mut last: Option<(Vec<&str>, Vec<Vec<&str>>)> = None;
         for (hyp, refs) in hypotheses.iter().zip(references) {
             let hyp: Vec<&str> = py_split(hyp.as_ref()).collect();
-            let refs: Vec<Vec<&str>> = refs
-                .iter()
-                .map(|r| py_split(r.as_ref()).collect())
-                .collect();
+            let refs: Vec<Vec<&str>> = refs.iter().map(|r| py_split(r.as_ref()).collect()).collect();
             for n in 1..=ORDER {
                 let (num, den) = modified_precision(&refs, &hyp, n);
                 numerators[n - 1] += num;
@@ -184,8 +202,17 @@ impl NltkBleu {
         } else {
             (1.0 - ref_lengths as f64 / hyp_lengths as f64).exp()
         };
+        let mut score = NltkScore {
+            bleu: 0.0,
+            precisions: (0..ORDER)
+                .map(|i| 100.0 * numerators[i] as f64 / denominators[i] as f64)
+                .collect(),
+            bp,
+            sys_len: hyp_lengths,
+            ref_len: ref_lengths,
+        };
         if numerators[0] == 0 {
-            return Ok(0.0);
+            return Ok(score);
         }
         let (last_hyp, last_refs) = last.unwrap_or_default();
         let mut p_n: Vec<Precision> = (0..ORDER)
@@ -200,16 +227,11 @@ impl NltkBleu {
             .map(|p| p.value())
             .filter(|&v| v > 0.0)
             .map(|v| WEIGHT * v.ln());
-        Ok(bp * fsum(logs).exp())
+        score.bleu = bp * fsum(logs).exp();
+        Ok(score)
     }
 
-    fn smooth(
-        &self,
-        p_n: &mut [Precision],
-        refs: &[Vec<&str>],
-        hyp: &[&str],
-        hyp_len: usize,
-    ) -> Result<()> {
+    fn smooth(&self, p_n: &mut [Precision], refs: &[Vec<&str>], hyp: &[&str], hyp_len: usize) -> Result<()> {
         let hyp_len = if hyp_len > 0 { hyp_len } else { hyp.len() };
         match self.smoothing {
             0 => {
@@ -288,8 +310,9 @@ fn method5(p_n: &mut [Precision], refs: &[Vec<&str>], hyp: &[&str]) {
 fn method6(p_n: &mut [Precision], hyp: &[&str]) -> Result<()> {
     if p_n[2].value() == 0.0 {
         return Err(MetricsError::Input {
-            message: "nltk smoothing method 6 needs a non-zero trigram precision (nltk raises AssertionError)"
-                .to_string(),
+            message:
+                "nltk smoothing method 6 needs a non-zero trigram precision (nltk raises AssertionError)"
+                    .to_string(),
         });
     }
     for i in 2..p_n.len() {

@@ -46,9 +46,9 @@ fn seed_sequence_pool(seed: u64) -> [u32; POOL_SIZE] {
         }
     }
     for &e in entropy.iter().skip(POOL_SIZE) {
-        for dst in 0..POOL_SIZE {
+        for slot in pool.iter_mut() {
             let h = hashmix(e);
-            pool[dst] = mix(pool[dst], h);
+            *slot = mix(*slot, h);
         }
     }
     pool
@@ -98,10 +98,7 @@ impl NumpyRng {
     }
 
     fn step(&mut self) {
-        self.state = self
-            .state
-            .wrapping_mul(PCG_MULTIPLIER)
-            .wrapping_add(self.inc);
+        self.state = self.state.wrapping_mul(PCG_MULTIPLIER).wrapping_add(self.inc);
     }
 
     pub fn next_u64(&mut self) -> u64 {

@@ -38,8 +38,13 @@ pub fn read_records(path: &Path) -> Result<Vec<(usize, InstructionRecord)>> {
         path: path.to_path_buf(),
         source,
     })?;
+    parse_records(&bytes, path)
+}
+
+/// Parses JSONL bytes; `path` names the source in errors.
+pub fn parse_records(bytes: &[u8], path: &Path) -> Result<Vec<(usize, InstructionRecord)>> {
     let mut out = Vec::new();
-    for (i, raw) in split_lines(&bytes).into_iter().enumerate() {
+    for (i, raw) in split_lines(bytes).into_iter().enumerate() {
         let line = i + 1;
         let text = std::str::from_utf8(raw).map_err(|_| MetricsError::InvalidUtf8 {
             path: path.to_path_buf(),
@@ -52,12 +57,11 @@ pub fn read_records(path: &Path) -> Result<Vec<(usize, InstructionRecord)>> {
                 message: "empty line (every line must be one JSON record)".to_string(),
             });
         }
-        let record: InstructionRecord =
-            serde_json::from_str(text).map_err(|e| MetricsError::Jsonl {
-                path: path.to_path_buf(),
-                line,
-                message: e.to_string(),
-            })?;
+        let record: InstructionRecord = serde_json::from_str(text).map_err(|e| MetricsError::Jsonl {
+            path: path.to_path_buf(),
+            line,
+            message: e.to_string(),
+        })?;
         out.push((line, record));
     }
     Ok(out)

@@ -70,12 +70,7 @@ impl Signature {
     }
 
     /// Adds a metric-specific field, after the ones already added.
-    pub fn with(
-        mut self,
-        long: &'static str,
-        short: &'static str,
-        value: impl fmt::Display,
-    ) -> Self {
+    pub fn with(mut self, long: &'static str, short: &'static str, value: impl fmt::Display) -> Self {
         self.fields.push(Field {
             long,
             short,

@@ -42,9 +42,7 @@ pub fn estimate_ci(scores: &[f64]) -> ConfidenceInterval {
 /// Resampled segment indices: `rng.choice(n, size=(samples, n), replace=True)`.
 fn bootstrap_indices(n_segments: usize, samples: usize, seed: u64) -> Vec<Vec<usize>> {
     let mut rng = NumpyRng::new(seed);
-    (0..samples)
-        .map(|_| rng.choice(n_segments, n_segments))
-        .collect()
+    (0..samples).map(|_| rng.choice(n_segments, n_segments)).collect()
 }
 
 fn resampled_scores(metric: &dyn Metric, stats: &[Vec<f64>], indices: &[Vec<usize>]) -> Vec<f64> {

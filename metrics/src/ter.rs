@@ -37,11 +37,7 @@ fn beam_edit_distance(hyp: &[u32], reference: &[u32]) -> (i64, Vec<Op>) {
     for (j, cell) in dist[0].iter_mut().enumerate() {
         *cell = (j as i64, Op::Ins);
     }
-    let length_ratio = if n_h > 0 {
-        n_r as f64 / n_h as f64
-    } else {
-        1.0
-    };
+    let length_ratio = if n_h > 0 { n_r as f64 / n_h as f64 } else { 1.0 };
     let beam_width = if (BEAM_WIDTH as f64) < length_ratio / 2.0 {
         (length_ratio / 2.0 + BEAM_WIDTH as f64).ceil() as i64
     } else {

@@ -10,8 +10,7 @@ use nrvlm_metrics::significance::{bootstrap_ci, paired_test, PairedTestKind};
 use nrvlm_metrics::tokenize::tercom::TercomOptions;
 use nrvlm_metrics::tokenize::{tokenize_13a, tokenize_intl};
 use nrvlm_metrics::{
-    corpus_statistics, sum_statistics, Bleu, BleuTokenizer, Corpus, Metric, NltkBleu, Rouge,
-    Smoothing, Ter,
+    corpus_statistics, sum_statistics, Bleu, BleuTokenizer, Corpus, Metric, NltkBleu, Rouge, Smoothing, Ter,
 };
 use serde_json::Value;
 
@@ -94,16 +93,8 @@ fn bleu_matches_sacrebleu() {
         let score = bleu.compute(&sum_statistics(&corpus_statistics(&bleu, &corpus)));
         close(score.score, f(&case["score"]), TOL, &what);
         close(score.bp, f(&case["bp"]), TOL, &what);
-        assert_eq!(
-            score.sys_len as u64,
-            case["sys_len"].as_u64().unwrap(),
-            "{what}"
-        );
-        assert_eq!(
-            score.ref_len as u64,
-            case["ref_len"].as_u64().unwrap(),
-            "{what}"
-        );
+        assert_eq!(score.sys_len as u64, case["sys_len"].as_u64().unwrap(), "{what}");
+        assert_eq!(score.ref_len as u64, case["ref_len"].as_u64().unwrap(), "{what}");
         for (p, e) in score
             .precisions
             .iter()
@@ -283,10 +274,7 @@ fn numpy_generator_matches_numpy() {
             .map(|x| x.as_u64().unwrap() as usize)
             .collect()
     };
-    assert_eq!(
-        NumpyRng::new(12345).choice(7, 50),
-        as_usize(&np["choice_7x50"])
-    );
+    assert_eq!(NumpyRng::new(12345).choice(7, 50), as_usize(&np["choice_7x50"]));
     assert_eq!(
         NumpyRng::new(99).choice(300_000, 20),
         as_usize(&np["choice_300000x20"])

@@ -1,0 +1,362 @@
+//! `bench`: our metrics against the Python reference libraries, timed in the same
+//! run on the same generated corpus (single thread and all cores), plus a check
+//! that time grows linearly with corpus size.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::ProgressBar;
+use serde_json::{json, Value};
+
+use super::table::Table;
+use super::{to_json, Format, FormatArgs};
+use crate::chrf::Chrf;
+use crate::metric::{corpus_score, Corpus};
+use crate::rouge::Rouge;
+use crate::{Bleu, NltkBleu, Ter};
+
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// Segments in the generated corpus.
+    #[arg(long, default_value_t = 20_000)]
+    pub segments: usize,
+    /// Seed of the generated corpus.
+    #[arg(long, default_value_t = 12345)]
+    pub seed: u64,
+    /// Python interpreter with sacrebleu, rouge-score and nltk installed.
+    #[arg(long, default_value = "python3")]
+    pub python: String,
+    /// Skip the Python side (Rust timings only).
+    #[arg(long)]
+    pub no_python: bool,
+    /// Repetitions of each Rust timing (the fastest is kept).
+    #[arg(long, default_value_t = 3)]
+    pub repeat: usize,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+/// SplitMix64: a tiny deterministic generator for the benchmark corpus.
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n as u64) as usize
+    }
+
+    fn pick<'a>(&mut self, words: &[&'a str]) -> &'a str {
+        words[self.below(words.len())]
+    }
+}
+
+const VERBS: &[&str] = &[
+    "Open", "Close", "Push", "Pull", "Grasp", "Lift", "Rotate", "Turn", "Place", "Move", "Slide",
+];
+const OBJECTS: &[&str] = &[
+    "drawer", "handle", "button", "tap", "lid", "box", "cup", "block", "plate", "door",
+];
+const ADJECTIVES: &[&str] = &[
+    "top", "middle", "bottom", "red", "green", "blue", "left", "right", "small",
+];
+const FILLERS: &[&str] = &[
+    "the", "a", "of", "to", "on", "then", "and", "slowly", "until", "it", "is", "fully",
+];
+
+/// A generated instruction corpus: references and perturbed hypotheses.
+pub fn generate_corpus(segments: usize, seed: u64) -> Corpus {
+    let mut rng = SplitMix(seed);
+    let mut hyps = Vec::with_capacity(segments);
+    let mut refs = Vec::with_capacity(segments);
+    for _ in 0..segments {
+        let mut words: Vec<&str> = vec![rng.pick(VERBS), "the", rng.pick(ADJECTIVES), rng.pick(OBJECTS)];
+        for _ in 0..4 + rng.below(12) {
+            let pool = [FILLERS, OBJECTS, ADJECTIVES][rng.below(3)];
+            words.push(rng.pick(pool));
+        }
+        let reference = format!("{}.", words.join(" "));
+        for _ in 0..rng.below(5) {
+            let i = rng.below(words.len());
+            match rng.below(3) {
+                0 if words.len() > 2 => {
+                    words.remove(i);
+                }
+                1 => words.insert(i, rng.pick(FILLERS)),
+                _ => words[i] = rng.pick(OBJECTS),
+            }
+        }
+        hyps.push(format!(
+            "{}{}",
+            words.join(" "),
+            if rng.below(2) == 0 { "." } else { "" }
+        ));
+        refs.push(vec![reference]);
+    }
+    Corpus {
+        hypotheses: hyps,
+        references: refs,
+    }
+}
+
+const PYTHON_BENCH: &str = r#"
+import json, sys, time
+hyps = open(sys.argv[1], encoding="utf-8").read().split("\n")[:-1]
+refs = open(sys.argv[2], encoding="utf-8").read().split("\n")[:-1]
+out = {}
+def timed(name, fn):
+    t = time.perf_counter(); fn(); out[name] = time.perf_counter() - t
+from sacrebleu.metrics import BLEU, CHRF, TER
+timed("bleu", lambda: BLEU().corpus_score(hyps, [refs]))
+timed("sentence_bleu", lambda: [BLEU(effective_order=True).sentence_score(h, [r]) for h, r in zip(hyps, refs)])
+timed("chrf", lambda: CHRF().corpus_score(hyps, [refs]))
+timed("ter", lambda: TER().corpus_score(hyps, [refs]))
+from rouge_score import rouge_scorer
+sc = rouge_scorer.RougeScorer(["rouge1", "rouge2", "rougeL", "rougeLsum"], use_stemmer=True)
+timed("rouge", lambda: [sc.score(r, h) for h, r in zip(hyps, refs)])
+from nltk.translate.bleu_score import corpus_bleu
+timed("nltk_bleu", lambda: corpus_bleu([[r.split()] for r in refs], [h.split() for h in hyps]))
+import sacrebleu, nltk
+out["versions"] = {"sacrebleu": sacrebleu.__version__, "nltk": nltk.__version__, "python": sys.version.split()[0]}
+print(json.dumps(out))
+"#;
+
+fn run_python(python: &str, hyp: &Path, reference: &Path) -> Result<Value> {
+    let output = Command::new(python)
+        .arg("-c")
+        .arg(PYTHON_BENCH)
+        .arg(hyp)
+        .arg(reference)
+        .output()
+        .with_context(|| format!("could not run {python}"))?;
+    if !output.status.success() {
+        let err = String::from_utf8_lossy(&output.stderr);
+        let last = err.lines().last().unwrap_or("failed").to_string();
+        anyhow::bail!("{python}: {last}");
+    }
+    serde_json::from_slice(&output.stdout).context("python bench printed no JSON")
+}
+
+/// The benchmarked operations: name, description, and how Rust runs it.
+type Task = (&'static str, &'static str, Box<dyn Fn(&Corpus) + Sync>);
+
+fn tasks() -> Vec<Task> {
+    vec![
+        (
+            "bleu",
+            "corpus BLEU (sacrebleu)",
+            Box::new(|c| {
+                std::hint::black_box(corpus_score(&Bleu::default(), c));
+            }),
+        ),
+        (
+            "sentence_bleu",
+            "sentence BLEU x N (sacrebleu)",
+            Box::new(|c| {
+                std::hint::black_box(crate::segment_scores(&Bleu::default().sentence(), c));
+            }),
+        ),
+        (
+            "chrf",
+            "chrF2 (sacrebleu)",
+            Box::new(|c| {
+                std::hint::black_box(corpus_score(&Chrf::default(), c));
+            }),
+        ),
+        (
+            "ter",
+            "TER (sacrebleu)",
+            Box::new(|c| {
+                std::hint::black_box(corpus_score(&Ter::default(), c));
+            }),
+        ),
+        (
+            "rouge",
+            "ROUGE 1/2/L/Lsum + stemmer (rouge-score)",
+            Box::new(|c| {
+                let r = Rouge::new(true);
+                let scores: Vec<_> = {
+                    use rayon::prelude::*;
+                    (0..c.len())
+                        .into_par_iter()
+                        .map(|i| {
+                            let (h, refs) = c.segment(i);
+                            r.score_segment(h, &refs)
+                        })
+                        .collect()
+                };
+                std::hint::black_box(scores);
+            }),
+        ),
+        (
+            "nltk_bleu",
+            "corpus BLEU (nltk)",
+            Box::new(|c| {
+                std::hint::black_box(NltkBleu::default().corpus_bleu(&c.hypotheses, &c.references).ok());
+            }),
+        ),
+    ]
+}
+
+fn time_with_threads(
+    threads: usize,
+    repeat: usize,
+    f: &(dyn Fn(&Corpus) + Sync),
+    corpus: &Corpus,
+) -> Result<f64> {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    let mut best = f64::INFINITY;
+    for _ in 0..repeat.max(1) {
+        let t = Instant::now();
+        pool.install(|| f(corpus));
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    Ok(best)
+}
+
+fn write_lines(path: &Path, lines: impl Iterator<Item = String>) -> Result<()> {
+    let mut s = String::new();
+    for l in lines {
+        s.push_str(&l);
+        s.push('\n');
+    }
+    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+pub fn bench(a: &BenchArgs) -> Result<String> {
+    anyhow::ensure!(a.segments >= 4, "--segments must be at least 4");
+    let corpus = generate_corpus(a.segments, a.seed);
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    let tasks = tasks();
+    let progress = ProgressBar::new((tasks.len() * 2 + 6) as u64);
+
+    let mut rust = Vec::new();
+    for (name, _, f) in &tasks {
+        let one = time_with_threads(1, a.repeat, f.as_ref(), &corpus)?;
+        progress.inc(1);
+        let all = time_with_threads(cores, a.repeat, f.as_ref(), &corpus)?;
+        progress.inc(1);
+        rust.push((*name, one, all));
+    }
+
+    // Linear growth: single-thread time per segment at a quarter, half and all of the corpus.
+    let mut growth = Vec::new();
+    for (name, _, f) in tasks.iter().filter(|t| t.0 == "bleu" || t.0 == "rouge") {
+        for frac in [4, 2, 1] {
+            let n = a.segments / frac;
+            let sub = Corpus {
+                hypotheses: corpus.hypotheses[..n].to_vec(),
+                references: corpus.references[..n].to_vec(),
+            };
+            let secs = time_with_threads(1, a.repeat, f.as_ref(), &sub)?;
+            growth.push((*name, n, secs));
+            progress.inc(1);
+        }
+    }
+
+    let python = if a.no_python {
+        Err(anyhow::anyhow!("skipped (--no-python)"))
+    } else {
+        let dir: PathBuf = std::env::temp_dir().join(format!("nrvlm-bench-{}", std::process::id()));
+        std::fs::create_dir_all(&dir)?;
+        let hyp = dir.join("hyp.txt");
+        let reference = dir.join("ref.txt");
+        write_lines(&hyp, corpus.hypotheses.iter().cloned())?;
+        write_lines(&reference, corpus.references.iter().map(|r| r[0].clone()))?;
+        let r = run_python(&a.python, &hyp, &reference);
+        let _ = std::fs::remove_dir_all(&dir);
+        r
+    };
+    progress.finish_and_clear();
+
+    let targets = |name: &str| match name {
+        "bleu" => Some(50.0),
+        "rouge" => Some(30.0),
+        _ => None,
+    };
+    let py_secs = |name: &str| python.as_ref().ok().and_then(|v| v[name].as_f64());
+    Ok(match a.format.format {
+        Format::Json => {
+            let rows: Vec<Value> = rust
+                .iter()
+                .map(|(name, one, all)| {
+                    let py = py_secs(name);
+                    json!({
+                        "metric": name, "rust_1_thread_s": one, "rust_all_threads_s": all, "threads": cores,
+                        "python_s": py, "speedup_1_thread": py.map(|p| p / one), "target_speedup": targets(name),
+                    })
+                })
+                .collect();
+            let growth: Vec<Value> = growth
+                .iter()
+                .map(|(m, n, s)| json!({"metric": m, "segments": n, "seconds": s, "us_per_segment": s * 1e6 / *n as f64}))
+                .collect();
+            to_json(&json!({
+                "segments": a.segments, "seed": a.seed, "rows": rows, "growth": growth,
+                "python": python.as_ref().map_or_else(|e| json!({"error": e.to_string()}), |v| v["versions"].clone()),
+            }))
+        }
+        Format::Text => {
+            let mut t = Table::new([
+                "metric".to_string(),
+                "rust 1 thread ms".to_string(),
+                format!("rust {cores} threads ms"),
+                "python ms".to_string(),
+                "speed-up (1 thread)".to_string(),
+                "target".to_string(),
+            ]);
+            for ((name, desc, _), (_, one, all)) in tasks.iter().zip(&rust) {
+                let py = py_secs(name);
+                t.row([
+                    desc.to_string(),
+                    format!("{:.1}", one * 1e3),
+                    format!("{:.1}", all * 1e3),
+                    py.map_or("-".to_string(), |p| format!("{:.0}", p * 1e3)),
+                    py.map_or("-".to_string(), |p| format!("{:.0}x", p / one)),
+                    targets(name).map_or("-".to_string(), |x| format!(">= {x:.0}x")),
+                ]);
+            }
+            let mut out = format!(
+                "{} generated segments (seed {}), best of {}\n\n",
+                a.segments, a.seed, a.repeat
+            );
+            out.push_str(&t.render());
+            let mut g = Table::new(["metric", "segments", "ms (1 thread)", "µs / segment"]);
+            for (m, n, s) in &growth {
+                g.row([
+                    m.to_string(),
+                    n.to_string(),
+                    format!("{:.1}", s * 1e3),
+                    format!("{:.2}", s * 1e6 / *n as f64),
+                ]);
+            }
+            out.push('\n');
+            out.push_str(&g.render());
+            match &python {
+                Ok(v) => out.push_str(&format!("\npython side: {}\n", v["versions"])),
+                Err(e) => out.push_str(&format!("\npython side: {e}\n")),
+            }
+            out
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::generate_corpus;
+
+    #[test]
+    fn corpus_is_deterministic() {
+        assert_eq!(generate_corpus(50, 3), generate_corpus(50, 3));
+        assert_ne!(generate_corpus(50, 3), generate_corpus(50, 4));
+    }
+}

@@ -1,0 +1,535 @@
+//! `bleu`, `rouge`, `chrf`, `ter` and `score`.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use rayon::prelude::*;
+use serde_json::{json, Value};
+
+use super::table::Table;
+use super::{segment_label, to_json, ConfidenceArgs, Format, FormatArgs, InputArgs};
+use crate::chrf::Chrf;
+use crate::input::{load_corpus, LoadedCorpus};
+use crate::metric::{corpus_statistics, segment_scores, sum_statistics, Corpus, Metric};
+use crate::rouge::{Prf, Rouge, RougeF, ROUGE_TYPES};
+use crate::significance::{bootstrap_ci, ConfidenceInterval};
+use crate::tokenize::tercom::TercomOptions;
+use crate::{Bleu, BleuTokenizer, NltkBleu, Signature, Smoothing, Ter};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Flavor {
+    /// sacrebleu 2.6.0 (`BLEU()`, `sentence_bleu` per segment).
+    Sacrebleu,
+    /// nltk 3.10 `corpus_bleu` / `sentence_bleu` on whitespace tokens.
+    Nltk,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct BleuArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// sacrebleu tokenizer: 13a (default), intl, char, none.
+    #[arg(long, value_name = "TOK")]
+    pub tokenize: Option<String>,
+    /// Lower-case before tokenising (sacrebleu `-lc`).
+    #[arg(long)]
+    pub lowercase: bool,
+    /// sacrebleu smoothing: exp (default), floor (0.1), add-k (1), none.
+    #[arg(long, value_name = "METHOD")]
+    pub smooth: Option<String>,
+    /// Which library's BLEU to reproduce.
+    #[arg(long, value_enum, default_value_t = Flavor::Sacrebleu)]
+    pub flavor: Flavor,
+    /// nltk SmoothingFunction method, 0-7 (with --flavor nltk).
+    #[arg(long, value_name = "K")]
+    pub nltk_smoothing: Option<u8>,
+    /// Also report one sentence score per segment.
+    #[arg(long)]
+    pub per_segment: bool,
+    #[command(flatten)]
+    pub confidence: ConfidenceArgs,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct RougeArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Porter-stem tokens longer than 3 characters (rouge-score `use_stemmer=True`).
+    #[arg(long)]
+    pub stemmer: bool,
+    /// Also report precision/recall/F per segment.
+    #[arg(long)]
+    pub per_segment: bool,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ChrfArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Word n-gram order: 0 for chrF, 2 for chrF++.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=6))]
+    pub word_order: u8,
+    /// Lower-case first.
+    #[arg(long)]
+    pub lowercase: bool,
+    /// Also report one sentence score per segment.
+    #[arg(long)]
+    pub per_segment: bool,
+    #[command(flatten)]
+    pub confidence: ConfidenceArgs,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct TerArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Keep case (sacrebleu lower-cases for TER by default).
+    #[arg(long)]
+    pub case_sensitive: bool,
+    /// Apply tercom's western normalisation (punctuation split, 's split).
+    #[arg(long)]
+    pub normalized: bool,
+    /// Remove punctuation.
+    #[arg(long)]
+    pub no_punct: bool,
+    /// Also report one sentence score per segment.
+    #[arg(long)]
+    pub per_segment: bool,
+    #[command(flatten)]
+    pub confidence: ConfidenceArgs,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ScoreArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Porter stemmer for ROUGE.
+    #[arg(long)]
+    pub stemmer: bool,
+    #[command(flatten)]
+    pub confidence: ConfidenceArgs,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+fn load(input: &InputArgs) -> Result<LoadedCorpus> {
+    Ok(load_corpus(&input.hyp, &input.refs)?)
+}
+
+fn ci_json(ci: Option<(ConfidenceInterval, &ConfidenceArgs)>) -> Value {
+    match ci {
+        Some((ci, a)) => json!({
+            "mean": ci.mean, "half_width": ci.half_width, "samples": a.confidence_n, "seed": a.seed
+        }),
+        None => Value::Null,
+    }
+}
+
+/// sacrebleu's `Score.format`: `NAME|sig = 12.34 (μ = 12.30 ± 1.10) verbose`.
+fn score_line(
+    name: &str,
+    sig: &Signature,
+    score: f64,
+    ci: Option<ConfidenceInterval>,
+    verbose: &str,
+) -> String {
+    let mut s = format!("{name}|{sig} = {score:.2}");
+    if let Some(ci) = ci {
+        s.push_str(&format!(" (μ = {:.2} ± {:.2})", ci.mean, ci.half_width));
+    }
+    if !verbose.is_empty() {
+        s.push(' ');
+        s.push_str(verbose);
+    }
+    s.push('\n');
+    s
+}
+
+fn segments_table(loaded: &LoadedCorpus, scores: &[f64]) -> String {
+    let mut t = Table::new(["segment", "score"]);
+    for (i, s) in scores.iter().enumerate() {
+        t.row([segment_label(loaded, i), format!("{s:.2}")]);
+    }
+    t.render()
+}
+
+/// Score, optional interval and signature of any `Metric`.
+struct Evaluated {
+    score: f64,
+    statistics: Vec<f64>,
+    ci: Option<ConfidenceInterval>,
+    signature: Signature,
+}
+
+fn evaluate(metric: &dyn Metric, corpus: &Corpus, conf: &ConfidenceArgs) -> Result<Evaluated> {
+    let stats = corpus_statistics(metric, corpus);
+    let total = sum_statistics(&stats);
+    let mut signature = metric.signature(corpus.ref_count());
+    let ci = if conf.confidence {
+        if conf.confidence_n < 1 {
+            bail!("--confidence-n must be at least 1");
+        }
+        signature = signature.with_bootstrap(conf.confidence_n, Some(conf.seed));
+        Some(bootstrap_ci(metric, &stats, conf.confidence_n, conf.seed))
+    } else {
+        None
+    };
+    Ok(Evaluated {
+        score: metric.score_from_statistics(&total),
+        statistics: total,
+        ci,
+        signature,
+    })
+}
+
+pub fn bleu(a: &BleuArgs) -> Result<String> {
+    match a.flavor {
+        Flavor::Sacrebleu => sacrebleu_bleu(a),
+        Flavor::Nltk => nltk_bleu(a),
+    }
+}
+
+fn sacrebleu_bleu(a: &BleuArgs) -> Result<String> {
+    if a.nltk_smoothing.is_some() {
+        bail!("--nltk-smoothing applies to --flavor nltk only");
+    }
+    let bleu = Bleu {
+        tokenizer: a.tokenize.as_deref().unwrap_or("13a").parse::<BleuTokenizer>()?,
+        lowercase: a.lowercase,
+        smoothing: a.smooth.as_deref().unwrap_or("exp").parse::<Smoothing>()?,
+        effective_order: false,
+    };
+    let loaded = load(&a.input)?;
+    let corpus = &loaded.corpus;
+    let ev = evaluate(&bleu, corpus, &a.confidence)?;
+    let score = bleu.compute(&ev.statistics);
+    let segments = a.per_segment.then(|| segment_scores(&bleu.sentence(), corpus));
+    Ok(match a.format.format {
+        Format::Json => {
+            let mut v = json!({
+                "name": "BLEU",
+                "score": score.score,
+                "precisions": score.precisions,
+                "bp": score.bp,
+                "sys_len": score.sys_len,
+                "ref_len": score.ref_len,
+                "signature": ev.signature.format(false),
+                "short_signature": ev.signature.format(true),
+            });
+            if let Some(ci) = ev.ci {
+                v["confidence"] = ci_json(Some((ci, &a.confidence)));
+            }
+            if let Some(s) = segments {
+                v["segments"] = json!(s);
+            }
+            to_json(&v)
+        }
+        Format::Text => {
+            let mut out = String::new();
+            if let Some(s) = &segments {
+                out.push_str(&segments_table(&loaded, s));
+            }
+            out.push_str(&score_line(
+                "BLEU",
+                &ev.signature,
+                score.score,
+                ev.ci,
+                &score.verbose(),
+            ));
+            out
+        }
+    })
+}
+
+fn nltk_bleu(a: &BleuArgs) -> Result<String> {
+    if a.tokenize.is_some() || a.smooth.is_some() || a.lowercase {
+        bail!("--tokenize, --smooth and --lowercase apply to --flavor sacrebleu only (nltk uses whitespace tokens)");
+    }
+    if a.confidence.confidence {
+        bail!("--confidence is not available for --flavor nltk (its corpus smoothing is not a sum over segments)");
+    }
+    let nltk = NltkBleu::new(a.nltk_smoothing.unwrap_or(0))?;
+    let loaded = load(&a.input)?;
+    let corpus = &loaded.corpus;
+    let score = nltk.corpus_score(&corpus.hypotheses, &corpus.references)?;
+    let segments = if a.per_segment {
+        let scores: Result<Vec<f64>> = (0..corpus.len())
+            .into_par_iter()
+            .map(|i| {
+                let (h, r) = corpus.segment(i);
+                nltk.sentence_bleu(h, &r)
+                    .map(|s| 100.0 * s)
+                    .with_context(|| segment_label(&loaded, i))
+            })
+            .collect();
+        Some(scores?)
+    } else {
+        None
+    };
+    let signature = nltk.signature(corpus.ref_count());
+    Ok(match a.format.format {
+        Format::Json => {
+            let mut v = json!({
+                "name": "BLEU",
+                "score": 100.0 * score.bleu,
+                "precisions": score.precisions,
+                "bp": score.bp,
+                "sys_len": score.sys_len,
+                "ref_len": score.ref_len,
+                "signature": signature.format(false),
+                "short_signature": signature.format(true),
+            });
+            if let Some(s) = segments {
+                v["segments"] = json!(s);
+            }
+            to_json(&v)
+        }
+        Format::Text => {
+            let mut out = String::new();
+            if let Some(s) = &segments {
+                out.push_str(&segments_table(&loaded, s));
+            }
+            let prec: Vec<String> = score.precisions.iter().map(|p| format!("{p:.1}")).collect();
+            let verbose = format!(
+                "{} (BP = {:.3} hyp_len = {} ref_len = {})",
+                prec.join("/"),
+                score.bp,
+                score.sys_len,
+                score.ref_len
+            );
+            out.push_str(&score_line(
+                "BLEU",
+                &signature,
+                100.0 * score.bleu,
+                None,
+                &verbose,
+            ));
+            out
+        }
+    })
+}
+
+/// Per-segment ROUGE scores (all four variants) and their means.
+fn rouge_scores(rouge: &Rouge, corpus: &Corpus) -> (Vec<Vec<Prf>>, Vec<Prf>) {
+    let per: Vec<Vec<Prf>> = (0..corpus.len())
+        .into_par_iter()
+        .map(|i| {
+            let (h, r) = corpus.segment(i);
+            rouge.score_segment(h, &r)
+        })
+        .collect();
+    let n = per.len().max(1) as f64;
+    let means = (0..ROUGE_TYPES.len())
+        .map(|k| {
+            let mut m = Prf::default();
+            for seg in &per {
+                m.precision += seg[k].precision;
+                m.recall += seg[k].recall;
+                m.fmeasure += seg[k].fmeasure;
+            }
+            Prf {
+                precision: m.precision / n,
+                recall: m.recall / n,
+                fmeasure: m.fmeasure / n,
+            }
+        })
+        .collect();
+    (per, means)
+}
+
+pub fn rouge(a: &RougeArgs) -> Result<String> {
+    let loaded = load(&a.input)?;
+    let corpus = &loaded.corpus;
+    let rouge = Rouge::new(a.stemmer);
+    let (per, means) = rouge_scores(&rouge, corpus);
+    let signature = rouge.signature(corpus.ref_count());
+    Ok(match a.format.format {
+        Format::Json => {
+            let mut v = json!({});
+            for (k, t) in ROUGE_TYPES.iter().enumerate() {
+                v[*t] = json!(means[k]);
+            }
+            v["signature"] = json!(signature.format(false));
+            if a.per_segment {
+                let mut segs = json!({});
+                for (k, t) in ROUGE_TYPES.iter().enumerate() {
+                    let rows: Vec<[f64; 3]> = per
+                        .iter()
+                        .map(|s| [s[k].precision, s[k].recall, s[k].fmeasure])
+                        .collect();
+                    segs[*t] = json!(rows);
+                }
+                v["segments"] = segs;
+            }
+            to_json(&v)
+        }
+        Format::Text => {
+            let mut out = String::new();
+            if a.per_segment {
+                let mut t = Table::new(["segment", "rouge1 F", "rouge2 F", "rougeL F", "rougeLsum F"]);
+                for (i, s) in per.iter().enumerate() {
+                    let mut row = vec![segment_label(&loaded, i)];
+                    row.extend(s.iter().map(|p| format!("{:.2}", p.fmeasure)));
+                    t.row(row);
+                }
+                out.push_str(&t.render());
+                out.push('\n');
+            }
+            let mut t = Table::new(["metric", "precision", "recall", "F"]);
+            for (k, name) in ROUGE_TYPES.iter().enumerate() {
+                let m = means[k];
+                t.row([
+                    name.to_string(),
+                    format!("{:.2}", m.precision),
+                    format!("{:.2}", m.recall),
+                    format!("{:.2}", m.fmeasure),
+                ]);
+            }
+            out.push_str(&t.render());
+            out.push_str(&format!("signature: {signature}\n"));
+            out
+        }
+    })
+}
+
+fn simple_metric(
+    metric: &dyn Metric,
+    input: &InputArgs,
+    per_segment: bool,
+    conf: &ConfidenceArgs,
+    format: Format,
+) -> Result<String> {
+    let loaded = load(input)?;
+    let corpus = &loaded.corpus;
+    let ev = evaluate(metric, corpus, conf)?;
+    let segments = per_segment.then(|| segment_scores(metric, corpus));
+    let name = metric.name();
+    Ok(match format {
+        Format::Json => {
+            let mut v = json!({
+                "name": name,
+                "score": ev.score,
+                "signature": ev.signature.format(false),
+                "short_signature": ev.signature.format(true),
+            });
+            if let Some(ci) = ev.ci {
+                v["confidence"] = ci_json(Some((ci, conf)));
+            }
+            if let Some(s) = segments {
+                v["segments"] = json!(s);
+            }
+            to_json(&v)
+        }
+        Format::Text => {
+            let mut out = String::new();
+            if let Some(s) = &segments {
+                out.push_str(&segments_table(&loaded, s));
+            }
+            out.push_str(&score_line(&name, &ev.signature, ev.score, ev.ci, ""));
+            out
+        }
+    })
+}
+
+pub fn chrf(a: &ChrfArgs) -> Result<String> {
+    let chrf = Chrf {
+        word_order: usize::from(a.word_order),
+        lowercase: a.lowercase,
+        ..Default::default()
+    };
+    simple_metric(&chrf, &a.input, a.per_segment, &a.confidence, a.format.format)
+}
+
+pub fn ter(a: &TerArgs) -> Result<String> {
+    let ter = Ter {
+        tokenizer: TercomOptions {
+            normalized: a.normalized,
+            no_punct: a.no_punct,
+            case_sensitive: a.case_sensitive,
+        },
+    };
+    simple_metric(&ter, &a.input, a.per_segment, &a.confidence, a.format.format)
+}
+
+/// One row of the `score` table.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct MetricRow {
+    pub metric: String,
+    pub score: f64,
+    pub confidence: Option<ConfidenceInterval>,
+    pub signature: String,
+}
+
+/// Every metric on one corpus: sacrebleu BLEU, nltk BLEU, chrF2, chrF2++, TER and ROUGE F.
+pub fn score_all(corpus: &Corpus, stemmer: bool, conf: &ConfidenceArgs) -> Result<Vec<MetricRow>> {
+    let mut rows = Vec::new();
+    let mut push = |label: &str, metric: &dyn Metric| -> Result<()> {
+        let ev = evaluate(metric, corpus, conf)?;
+        rows.push(MetricRow {
+            metric: label.to_string(),
+            score: ev.score,
+            confidence: ev.ci,
+            signature: ev.signature.format(false),
+        });
+        Ok(())
+    };
+    push("BLEU", &Bleu::default())?;
+    push("chrF2", &Chrf::default())?;
+    push("chrF2++", &Chrf::plus_plus())?;
+    push("TER", &Ter::default())?;
+    for t in ROUGE_TYPES {
+        let m = RougeF::new(t, stemmer).expect("known rouge type");
+        push(&format!("{} F", m.name()), &m)?;
+    }
+    let nltk = NltkBleu::default();
+    let nltk_score = nltk.corpus_bleu(&corpus.hypotheses, &corpus.references)?;
+    rows.insert(
+        1,
+        MetricRow {
+            metric: "BLEU (nltk)".to_string(),
+            score: 100.0 * nltk_score,
+            confidence: None,
+            signature: nltk.signature(corpus.ref_count()).format(false),
+        },
+    );
+    Ok(rows)
+}
+
+/// The `score` table as text.
+pub fn render_rows(rows: &[MetricRow]) -> String {
+    let with_ci = rows.iter().any(|r| r.confidence.is_some());
+    let mut header = vec!["metric", "score"];
+    if with_ci {
+        header.push("95% CI");
+    }
+    header.push("signature");
+    let mut t = Table::new(header);
+    for r in rows {
+        let mut row = vec![r.metric.clone(), format!("{:.2}", r.score)];
+        if with_ci {
+            row.push(
+                r.confidence
+                    .map_or_else(|| "-".to_string(), |c| format!("± {:.2}", c.half_width)),
+            );
+        }
+        row.push(r.signature.clone());
+        t.row(row);
+    }
+    t.render()
+}
+
+pub fn score(a: &ScoreArgs) -> Result<String> {
+    let loaded = load(&a.input)?;
+    let rows = score_all(&loaded.corpus, a.stemmer, &a.confidence)?;
+    Ok(match a.format.format {
+        Format::Json => to_json(&json!({ "segments": loaded.corpus.len(), "metrics": rows })),
+        Format::Text => render_rows(&rows),
+    })
+}

@@ -1,0 +1,180 @@
+//! The `nrvlm-metrics` command line, in the library so the umbrella `nrvlm`
+//! binary can mount the same subcommands (`nrvlm metrics bleu ...`).
+//!
+//! Every command computes its whole output before printing it, so a failure
+//! leaves nothing on stdout; errors are one line on stderr with exit code 2.
+
+mod bench;
+mod commands;
+pub use commands::{render_rows, score_all, MetricRow};
+mod compare;
+pub mod table;
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+use crate::input::LoadedCorpus;
+use crate::significance::{DEFAULT_BOOTSTRAP_SAMPLES, DEFAULT_SEED};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "nrvlm-metrics",
+    version,
+    about = "BLEU, ROUGE, chrF and TER exactly as sacrebleu 2.6.0, nltk 3.10 and rouge-score 0.1.2 compute them",
+    long_about = "BLEU, ROUGE, chrF and TER exactly as sacrebleu 2.6.0, nltk 3.10 and rouge-score 0.1.2 compute \
+                  them, each with a signature that says how it was computed.\n\n\
+                  HYP and REF are plain text (one segment per line, all files the same number of lines, `-` \
+                  reads stdin) or instruction JSONL (by the .jsonl extension; records joined on (episode, \
+                  step), several reference records per step allowed). Scores are on the 0-100 scale."
+)]
+pub struct MetricsCli {
+    #[command(subcommand)]
+    pub command: MetricsCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum MetricsCommand {
+    /// Corpus BLEU (sacrebleu by default, or nltk), optionally per segment.
+    Bleu(commands::BleuArgs),
+    /// ROUGE-1, ROUGE-2, ROUGE-L and ROUGE-Lsum as rouge-score (means over segments).
+    Rouge(commands::RougeArgs),
+    /// chrF (or chrF++ with --word-order 2) as sacrebleu.
+    Chrf(commands::ChrfArgs),
+    /// TER as sacrebleu.
+    Ter(commands::TerArgs),
+    /// Every metric in one table.
+    Score(commands::ScoreArgs),
+    /// Paired significance test of one or more systems against a baseline.
+    Compare(compare::CompareArgs),
+    /// Time our metrics against the Python libraries on a generated corpus.
+    Bench(bench::BenchArgs),
+}
+
+/// Hypothesis and reference files.
+#[derive(Debug, Clone, Args)]
+pub struct InputArgs {
+    /// Hypotheses: plain text (one per line, `-` for stdin) or instruction JSONL.
+    #[arg(long, value_name = "HYP")]
+    pub hyp: PathBuf,
+    /// References (repeat for several reference streams / files).
+    #[arg(long = "ref", value_name = "REF", required = true)]
+    pub refs: Vec<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// Human-readable (sacrebleu-style score lines and aligned tables).
+    Text,
+    /// One JSON object (schemas in ARCHITECTURE.md).
+    Json,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct FormatArgs {
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+/// Bootstrap confidence intervals, as sacrebleu's `--confidence`.
+#[derive(Debug, Clone, Args)]
+pub struct ConfidenceArgs {
+    /// Report a 95% bootstrap confidence interval.
+    #[arg(long)]
+    pub confidence: bool,
+    /// Bootstrap resamples.
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_BOOTSTRAP_SAMPLES)]
+    pub confidence_n: usize,
+    /// Seed of the resampling (numpy `default_rng`, as sacrebleu's SACREBLEU_SEED).
+    #[arg(long, default_value_t = DEFAULT_SEED)]
+    pub seed: u64,
+}
+
+/// Runs a parsed command and returns what it prints on stdout.
+pub fn run(cli: &MetricsCli) -> anyhow::Result<String> {
+    match &cli.command {
+        MetricsCommand::Bleu(a) => commands::bleu(a),
+        MetricsCommand::Rouge(a) => commands::rouge(a),
+        MetricsCommand::Chrf(a) => commands::chrf(a),
+        MetricsCommand::Ter(a) => commands::ter(a),
+        MetricsCommand::Score(a) => commands::score(a),
+        MetricsCommand::Compare(a) => compare::compare(a),
+        MetricsCommand::Bench(a) => bench::bench(a),
+    }
+}
+
+/// Parses `args` (clap errors become one line), runs, prints; returns the exit code.
+pub fn main_with_args<I, T>(args: I) -> i32
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    match MetricsCli::try_parse_from(args) {
+        Ok(cli) => finish(run(&cli)),
+        Err(e) => exit_for_clap_error(e),
+    }
+}
+
+/// Prints help/version as clap does, or any other clap error as one line; returns the exit code.
+pub fn exit_for_clap_error(e: clap::Error) -> i32 {
+    use clap::error::ErrorKind;
+    match e.kind() {
+        ErrorKind::DisplayHelp
+        | ErrorKind::DisplayVersion
+        | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            let _ = e.print();
+            if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                2
+            } else {
+                0
+            }
+        }
+        _ => {
+            // clap spreads one message over several lines (the message, the missing
+            // arguments, a tip, the usage); keep the part before the usage, on one line.
+            let rendered = e.render().to_string();
+            let message: Vec<&str> = rendered
+                .lines()
+                .take_while(|l| !l.starts_with("Usage:"))
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect();
+            let message = message.join(" ");
+            let message = message.strip_prefix("error: ").unwrap_or(&message);
+            eprintln!("error: {message} (see --help)");
+            2
+        }
+    }
+}
+
+/// Prints a command's output, or its error as one line; returns the exit code.
+pub fn finish(result: anyhow::Result<String>) -> i32 {
+    match result {
+        Ok(out) => {
+            use std::io::Write;
+            let mut stdout = std::io::stdout().lock();
+            // A closed pipe (e.g. `| head`) is not an error worth a message.
+            let _ = stdout.write_all(out.as_bytes()).and_then(|()| stdout.flush());
+            0
+        }
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            2
+        }
+    }
+}
+
+/// How to name segment `i` in messages: its (episode, step) or its line.
+pub(crate) fn segment_label(loaded: &LoadedCorpus, i: usize) -> String {
+    match &loaded.keys {
+        Some(keys) => format!("episode '{}' step {}", keys[i].0, keys[i].1),
+        None => format!("line {}", i + 1),
+    }
+}
+
+pub(crate) fn to_json(v: &serde_json::Value) -> String {
+    let mut s = serde_json::to_string_pretty(v).expect("JSON values serialise");
+    s.push('\n');
+    s
+}

@@ -1,0 +1,132 @@
+//! `nrvlm demo`: the whole pipeline on small embedded defaults.
+//!
+//! Stages present so far: scoring. A bundled corpus of fine-grained step
+//! instructions (two human annotators per step, two illustrative captioner
+//! styles) is scored with every metric; later stages (simulate, generate, run
+//! the policy) extend this command as they land.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use nrvlm_metrics::cli::table::Table;
+use nrvlm_metrics::input::join_records;
+use nrvlm_metrics::records::{parse_records, write_atomic, InstructionRecord};
+use nrvlm_metrics::significance::DEFAULT_SEED;
+use serde_json::json;
+
+const REFERENCES: &[u8] = include_bytes!("../data/demo/references.jsonl");
+const CAPTIONER_TERSE: &[u8] = include_bytes!("../data/demo/captioner-terse.jsonl");
+const CAPTIONER_VERBOSE: &[u8] = include_bytes!("../data/demo/captioner-verbose.jsonl");
+
+#[derive(Debug, Clone, Args)]
+pub struct DemoArgs {
+    /// Also write the results as JSON to DIR/demo-scores.json.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Add 95% bootstrap intervals (1000 resamples).
+    #[arg(long)]
+    pub confidence: bool,
+    /// Seed of the bootstrap.
+    #[arg(long, default_value_t = DEFAULT_SEED)]
+    pub seed: u64,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn records(bytes: &[u8], name: &str) -> Result<Vec<(usize, InstructionRecord)>> {
+    Ok(parse_records(bytes, Path::new(name))?)
+}
+
+/// One instruction source scored against annotator a1.
+struct SourceScores {
+    source: String,
+    segments: usize,
+    rows: Vec<nrvlm_metrics::cli::MetricRow>,
+}
+
+pub fn demo(a: &DemoArgs) -> Result<String> {
+    let refs = records(REFERENCES, "data/demo/references.jsonl")?;
+    let (a1, a2): (Vec<_>, Vec<_>) = refs
+        .into_iter()
+        .partition(|(_, r)| r.annotator.as_deref() == Some("a1"));
+    let reference_set = vec![(PathBuf::from("data/demo/references.jsonl (a1)"), a1)];
+    let sources = [
+        ("human annotator a2", a2),
+        (
+            "captioner-terse",
+            records(CAPTIONER_TERSE, "data/demo/captioner-terse.jsonl")?,
+        ),
+        (
+            "captioner-verbose",
+            records(CAPTIONER_VERBOSE, "data/demo/captioner-verbose.jsonl")?,
+        ),
+    ];
+    let conf = nrvlm_metrics::cli::ConfidenceArgs {
+        confidence: a.confidence,
+        confidence_n: 1000,
+        seed: a.seed,
+    };
+    let mut scored = Vec::new();
+    let mut episodes = std::collections::BTreeSet::new();
+    for (name, hyps) in sources {
+        let loaded = join_records(Path::new(name), hyps, reference_set.clone())?;
+        episodes.extend(loaded.keys.iter().flatten().map(|k| k.0.clone()));
+        let rows = nrvlm_metrics::cli::score_all(&loaded.corpus, false, &conf)?;
+        scored.push(SourceScores {
+            source: name.to_string(),
+            segments: loaded.corpus.len(),
+            rows,
+        });
+    }
+
+    let value = json!({
+        "stages": ["score"],
+        "reference": "annotator a1",
+        "sources": scored.iter().map(|s| json!({
+            "source": s.source, "segments": s.segments, "metrics": s.rows,
+        })).collect::<Vec<_>>(),
+    });
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let mut text = serde_json::to_string_pretty(&value)?;
+        text.push('\n');
+        write_atomic(&dir.join("demo-scores.json"), text.as_bytes())?;
+    }
+    if a.json {
+        let mut s = serde_json::to_string_pretty(&value)?;
+        s.push('\n');
+        return Ok(s);
+    }
+
+    let mut header = vec!["metric".to_string()];
+    header.extend(scored.iter().map(|s| s.source.clone()));
+    let mut table = Table::new(header);
+    for (i, row) in scored[0].rows.iter().enumerate() {
+        let mut cells = vec![row.metric.clone()];
+        for s in &scored {
+            let r = &s.rows[i];
+            cells.push(match r.confidence {
+                Some(c) => format!("{:.2} ± {:.2}", r.score, c.half_width),
+                None => format!("{:.2}", r.score),
+            });
+        }
+        table.row(cells);
+    }
+    let mut out = format!(
+        "nrvlm demo: {} step instructions from {} episodes, scored against annotator a1\n\
+         (stages so far: score; simulate, generate and policy arrive with their issues)\n\n",
+        scored[0].segments,
+        episodes.len()
+    );
+    out.push_str(&table.render());
+    out.push_str("\nsignatures:\n");
+    for row in &scored[0].rows {
+        out.push_str(&format!("  {:<12} {}\n", row.metric, row.signature));
+    }
+    if let Some(dir) = &a.out {
+        out.push_str(&format!("\nwrote {}\n", dir.join("demo-scores.json").display()));
+    }
+    Ok(out)
+}

@@ -7,7 +7,9 @@ use serde::Serialize;
 
 use crate::error::MetricsError;
 use crate::metric::Metric;
-use crate::ngrams::{closest_ref_len, count_ngrams, max_merge};
+use rustc_hash::FxHashMap;
+
+use crate::ngrams::{closest_ref_len, count_ngrams, for_each_packed_ngram, max_merge, PACKED_ID_BITS};
 use crate::pystr::{py_lower, py_rstrip, py_split};
 use crate::signature::{yes_no, RefCount, Signature};
 use crate::tokenize::BleuTokenizer;
@@ -203,6 +205,77 @@ impl Bleu {
     }
 }
 
+/// Adds matches and totals per order into `stats[2..]` using packed integer n-grams.
+/// Returns false (doing nothing) when the segment has too many distinct tokens to pack.
+fn packed_ngram_stats<'a>(hyp: &[&'a str], refs: &[Vec<&'a str>], stats: &mut [f64]) -> bool {
+    let mut vocab: FxHashMap<&'a str, u32> = FxHashMap::default();
+    let mut ids = |tokens: &[&'a str]| -> Vec<u32> {
+        tokens
+            .iter()
+            .map(|&t| {
+                let next = vocab.len() as u32;
+                *vocab.entry(t).or_insert(next)
+            })
+            .collect()
+    };
+    let hyp_ids = ids(hyp);
+    let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| ids(r)).collect();
+    if vocab.len() >= 1 << PACKED_ID_BITS {
+        return false;
+    }
+    // Clipped matches as a budget: each reference n-gram may be matched as often as
+    // its largest count over the references, so summing over hypothesis occurrences
+    // gives sum(min(hyp_count, max_ref_count)) without counting the hypothesis.
+    let mut budget: FxHashMap<u64, u32> = FxHashMap::default();
+    budget.reserve(
+        ref_ids
+            .iter()
+            .map(|r| r.len() * MAX_NGRAM_ORDER)
+            .max()
+            .unwrap_or(0),
+    );
+    let mut this_ref: FxHashMap<u64, u32> = FxHashMap::default();
+    for (k, r) in ref_ids.iter().enumerate() {
+        if k == 0 {
+            for_each_packed_ngram(r, MAX_NGRAM_ORDER, |key, _| *budget.entry(key).or_insert(0) += 1);
+        } else {
+            this_ref.clear();
+            for_each_packed_ngram(r, MAX_NGRAM_ORDER, |key, _| {
+                *this_ref.entry(key).or_insert(0) += 1
+            });
+            for (&key, &c) in &this_ref {
+                let slot = budget.entry(key).or_insert(0);
+                *slot = (*slot).max(c);
+            }
+        }
+    }
+    for_each_packed_ngram(&hyp_ids, MAX_NGRAM_ORDER, |key, n| {
+        stats[2 + MAX_NGRAM_ORDER + n - 1] += 1.0;
+        if let Some(left) = budget.get_mut(&key) {
+            if *left > 0 {
+                *left -= 1;
+                stats[2 + n - 1] += 1.0;
+            }
+        }
+    });
+    true
+}
+
+/// The same statistics with token-slice keys, for any number of distinct tokens.
+fn sliced_ngram_stats(hyp: &[&str], refs: &[Vec<&str>], stats: &mut [f64]) {
+    let mut ref_counts = Default::default();
+    for toks in refs {
+        max_merge(&mut ref_counts, count_ngrams(toks, 1, MAX_NGRAM_ORDER));
+    }
+    for (gram, count) in count_ngrams(hyp, 1, MAX_NGRAM_ORDER) {
+        let n = gram.len() - 1;
+        stats[2 + MAX_NGRAM_ORDER + n] += f64::from(count);
+        if let Some(&r) = ref_counts.get(gram) {
+            stats[2 + n] += f64::from(count.min(r));
+        }
+    }
+}
+
 impl Metric for Bleu {
     fn name(&self) -> String {
         "BLEU".to_string()
@@ -213,20 +286,12 @@ impl Metric for Bleu {
         let refs: Vec<String> = references.iter().map(|r| self.preprocess(r)).collect();
         let hyp_tokens: Vec<&str> = py_split(&hyp).collect();
         let ref_tokens: Vec<Vec<&str>> = refs.iter().map(|r| py_split(r).collect()).collect();
-        let mut ref_counts = Default::default();
-        for toks in &ref_tokens {
-            max_merge(&mut ref_counts, count_ngrams(toks, 1, MAX_NGRAM_ORDER));
-        }
         let ref_lens: Vec<usize> = ref_tokens.iter().map(Vec::len).collect();
         let mut stats = vec![0.0; 2 + 2 * MAX_NGRAM_ORDER];
         stats[0] = hyp_tokens.len() as f64;
         stats[1] = closest_ref_len(hyp_tokens.len(), &ref_lens) as f64;
-        for (gram, count) in count_ngrams(&hyp_tokens, 1, MAX_NGRAM_ORDER) {
-            let n = gram.len() - 1;
-            stats[2 + MAX_NGRAM_ORDER + n] += count as f64;
-            if let Some(&r) = ref_counts.get(gram) {
-                stats[2 + n] += count.min(r) as f64;
-            }
+        if !packed_ngram_stats(&hyp_tokens, &ref_tokens, &mut stats) {
+            sliced_ngram_stats(&hyp_tokens, &ref_tokens, &mut stats);
         }
         stats
     }
@@ -257,6 +322,19 @@ mod tests {
             ..Default::default()
         };
         assert!((bleu.compute(&stats).score - 83.75922397).abs() < 1e-7);
+    }
+
+    #[test]
+    fn packed_and_sliced_statistics_agree() {
+        let hyp: Vec<&str> = "a b a b c a b a".split(' ').collect();
+        let refs: Vec<Vec<&str>> = vec!["a b a c".split(' ').collect(), "b a b a b".split(' ').collect()];
+        let mut packed = vec![0.0; 10];
+        let mut sliced = vec![0.0; 10];
+        assert!(packed_ngram_stats(&hyp, &refs, &mut packed));
+        sliced_ngram_stats(&hyp, &refs, &mut sliced);
+        assert_eq!(packed, sliced);
+        // Unigram matches a2 + b3 + c1, bigram matches ab2 + ba2 (clipped by the best reference).
+        assert_eq!(&packed[2..4], &[6.0, 4.0][..]);
     }
 
     #[test]

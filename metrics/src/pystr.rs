@@ -9,8 +9,43 @@ pub fn is_py_space(c: char) -> bool {
 }
 
 /// Python's `str.split()` with no arguments.
-pub fn py_split(s: &str) -> impl Iterator<Item = &str> {
-    s.split(is_py_space).filter(|t| !t.is_empty())
+pub fn py_split(s: &str) -> PySplit<'_> {
+    PySplit {
+        rest: s,
+        ascii: s.is_ascii(),
+    }
+}
+
+/// Iterator of [`py_split`]: a byte scan for ASCII text, a char scan otherwise.
+#[derive(Clone, Debug)]
+pub struct PySplit<'a> {
+    rest: &'a str,
+    ascii: bool,
+}
+
+fn is_ascii_py_space(b: u8) -> bool {
+    matches!(b, b' ' | b'\t'..=b'\r' | 0x1c..=0x1f)
+}
+
+impl<'a> Iterator for PySplit<'a> {
+    type Item = &'a str;
+
+    #[inline]
+    fn next(&mut self) -> Option<&'a str> {
+        let s = self.rest;
+        let (start, end) = if self.ascii {
+            let bytes = s.as_bytes();
+            let start = bytes.iter().position(|&b| !is_ascii_py_space(b))?;
+            let len = bytes[start..].iter().position(|&b| is_ascii_py_space(b));
+            (start, len.map_or(bytes.len(), |l| start + l))
+        } else {
+            let start = s.find(|c| !is_py_space(c))?;
+            let len = s[start..].find(is_py_space);
+            (start, len.map_or(s.len(), |l| start + l))
+        };
+        self.rest = &s[end..];
+        Some(&s[start..end])
+    }
 }
 
 /// Python's `str.rstrip()` with no arguments.

@@ -6,6 +6,7 @@
 
 mod bench;
 mod commands;
+pub use bench::generate_corpus as bench_corpus;
 pub use commands::{render_rows, score_all, MetricRow};
 mod compare;
 pub mod table;

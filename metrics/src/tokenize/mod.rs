@@ -86,27 +86,45 @@ pub fn tokenize_char(line: &str) -> String {
     out
 }
 
-/// Applies a two-character regex substitution with Python `re.sub` semantics:
-/// scan left to right, and after a match continue after both characters.
+/// Where a two-character substitution puts its spaces.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum PairSpacing {
+    /// `\1 \2 `: a space after each of the two characters.
+    After,
+    /// ` \1 \2`: a space before each of the two characters.
+    Before,
+}
+
+/// Applies a two-character regex substitution such as `([^0-9])([\.,])` -> `\1 \2 `
+/// with Python `re.sub` semantics: scan left to right, and after a match continue
+/// after both characters.
+///
+/// Works on UTF-8 bytes. That is exact as long as one of the two predicates only
+/// accepts ASCII bytes (true of every 13a and tercom rule): a space is then never
+/// put inside a multi-byte character, and a non-ASCII character, whose bytes are
+/// all >= 0x80, behaves like one "other" character.
 pub(crate) fn substitute_pairs(
     line: &str,
-    first: impl Fn(char) -> bool,
-    second: impl Fn(char) -> bool,
-    replace: impl Fn(&mut String, char, char),
+    first: impl Fn(u8) -> bool,
+    second: impl Fn(u8) -> bool,
+    spacing: PairSpacing,
 ) -> String {
-    let chars: Vec<char> = line.chars().collect();
-    let mut out = String::with_capacity(line.len() + 8);
+    let bytes = line.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len() + 16);
     let mut i = 0;
-    while i < chars.len() {
-        if i + 1 < chars.len() && first(chars[i]) && second(chars[i + 1]) {
-            replace(&mut out, chars[i], chars[i + 1]);
+    while i < bytes.len() {
+        if i + 1 < bytes.len() && first(bytes[i]) && second(bytes[i + 1]) {
+            match spacing {
+                PairSpacing::After => out.extend_from_slice(&[bytes[i], b' ', bytes[i + 1], b' ']),
+                PairSpacing::Before => out.extend_from_slice(&[b' ', bytes[i], b' ', bytes[i + 1]]),
+            }
             i += 2;
         } else {
-            out.push(chars[i]);
+            out.push(bytes[i]);
             i += 1;
         }
     }
-    out
+    String::from_utf8(out).expect("spaces are only inserted between whole characters")
 }
 
 #[cfg(test)]

@@ -1,6 +1,6 @@
 //! sacrebleu's tercom tokenizer for TER (western normalisation; no Asian support).
 
-use super::substitute_pairs;
+use super::tok13a::{pad_symbols, split_periods_commas_dashes};
 use crate::pystr::{collapse_whitespace, py_lower};
 
 /// Options of `sacrebleu.tokenizers.tokenizer_ter.TercomTokenizer`.
@@ -38,56 +38,13 @@ fn normalize_western(sent: &str) -> String {
         .replace("&amp;", "&")
         .replace("&lt;", "<")
         .replace("&gt;", ">");
-    let mut padded = String::with_capacity(s.len() * 2 + 2);
-    padded.push(' ');
-    for c in s.chars() {
-        if matches!(c, '{'..='~' | '['..='`' | ' '..='&' | '('..='+' | ':'..='@' | '/') {
-            padded.push(' ');
-            padded.push(c);
-            padded.push(' ');
-        } else {
-            padded.push(c);
-        }
-    }
-    padded.push(' ');
-    let mut s = padded.replace("'s ", " 's ");
+    let mut s = pad_symbols(&s).replace("'s ", " 's ");
+    // `'s$` can never match after the padding; kept for fidelity with the regex list.
     if s.ends_with("'s") {
         s.truncate(s.len() - 2);
         s.push_str(" 's");
     }
-    let s = substitute_pairs(
-        &s,
-        |a| !a.is_ascii_digit(),
-        |b| b == '.' || b == ',',
-        |out, a, b| {
-            out.push(a);
-            out.push(' ');
-            out.push(b);
-            out.push(' ');
-        },
-    );
-    let s = substitute_pairs(
-        &s,
-        |a| a == '.' || a == ',',
-        |b| !b.is_ascii_digit(),
-        |out, a, b| {
-            out.push(' ');
-            out.push(a);
-            out.push(' ');
-            out.push(b);
-        },
-    );
-    substitute_pairs(
-        &s,
-        |a| a.is_ascii_digit(),
-        |b| b == '-',
-        |out, a, b| {
-            out.push(a);
-            out.push(' ');
-            out.push(b);
-            out.push(' ');
-        },
-    )
+    split_periods_commas_dashes(&s)
 }
 
 #[cfg(test)]

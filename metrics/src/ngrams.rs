@@ -45,6 +45,23 @@ pub fn closest_ref_len(hyp_len: usize, ref_lens: &[usize]) -> usize {
     best.map_or(0, |(_, len)| len)
 }
 
+/// Bits per token id in a packed n-gram key (4 ids x 15 bits + the order in the top bits).
+pub const PACKED_ID_BITS: u32 = 15;
+
+/// Calls `f(key, n)` for every n-gram of orders 1..=`max_order` (<= 4) of `ids`
+/// (each id < 2^15), packed into one `u64` whose top bits hold the order n.
+pub fn for_each_packed_ngram(ids: &[u32], max_order: usize, mut f: impl FnMut(u64, usize)) {
+    debug_assert!(max_order <= 4);
+    for n in 1..=max_order.min(ids.len()) {
+        for gram in ids.windows(n) {
+            let packed = gram
+                .iter()
+                .fold(0u64, |acc, &id| acc << PACKED_ID_BITS | u64::from(id));
+            f((n as u64) << 60 | packed, n);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -64,22 +81,5 @@ mod tests {
         assert_eq!(closest_ref_len(5, &[7, 3]), 3);
         assert_eq!(closest_ref_len(5, &[6, 4, 9]), 4);
         assert_eq!(closest_ref_len(0, &[]), 0);
-    }
-}
-
-/// Bits per token id in a packed n-gram key (4 ids x 15 bits + the order in the top bits).
-pub const PACKED_ID_BITS: u32 = 15;
-
-/// Calls `f(key, n)` for every n-gram of orders 1..=`max_order` (<= 4) of `ids`
-/// (each id < 2^15), packed into one `u64` whose top bits hold the order n.
-pub fn for_each_packed_ngram(ids: &[u32], max_order: usize, mut f: impl FnMut(u64, usize)) {
-    debug_assert!(max_order <= 4);
-    for n in 1..=max_order.min(ids.len()) {
-        for gram in ids.windows(n) {
-            let packed = gram
-                .iter()
-                .fold(0u64, |acc, &id| acc << PACKED_ID_BITS | u64::from(id));
-            f((n as u64) << 60 | packed, n);
-        }
     }
 }

@@ -9,7 +9,9 @@ use crate::error::MetricsError;
 use crate::metric::Metric;
 use rustc_hash::FxHashMap;
 
-use crate::ngrams::{closest_ref_len, count_ngrams, for_each_packed_ngram, max_merge, PACKED_ID_BITS};
+use crate::ngrams::{
+    closest_ref_len, count_ngrams, for_each_packed_ngram, max_merge, PackedCounts, PACKED_ID_BITS,
+};
 use crate::pystr::{py_lower, py_rstrip, py_split};
 use crate::signature::{yes_no, RefCount, Signature};
 use crate::tokenize::BleuTokenizer;
@@ -129,11 +131,15 @@ impl Bleu {
         }
     }
 
-    fn preprocess(&self, segment: &str) -> String {
+    /// Lower-case (optionally), `rstrip`, tokenise; split the result on whitespace.
+    fn preprocess<'a>(&self, segment: &'a str) -> std::borrow::Cow<'a, str> {
         if self.lowercase {
-            self.tokenizer.tokenize(py_rstrip(&py_lower(segment)))
+            self.tokenizer
+                .tokenize_for_split(py_rstrip(&py_lower(segment)))
+                .into_owned()
+                .into()
         } else {
-            self.tokenizer.tokenize(py_rstrip(segment))
+            self.tokenizer.tokenize_for_split(py_rstrip(segment))
         }
     }
 
@@ -205,60 +211,45 @@ impl Bleu {
     }
 }
 
-/// Adds matches and totals per order into `stats[2..]` using packed integer n-grams.
-/// Returns false (doing nothing) when the segment has too many distinct tokens to pack.
-fn packed_ngram_stats<'a>(hyp: &[&'a str], refs: &[Vec<&'a str>], stats: &mut [f64]) -> bool {
-    let mut vocab: FxHashMap<&'a str, u32> = FxHashMap::default();
-    let mut ids = |tokens: &[&'a str]| -> Vec<u32> {
-        tokens
-            .iter()
-            .map(|&t| {
-                let next = vocab.len() as u32;
-                *vocab.entry(t).or_insert(next)
-            })
-            .collect()
-    };
-    let hyp_ids = ids(hyp);
-    let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| ids(r)).collect();
-    if vocab.len() >= 1 << PACKED_ID_BITS {
-        return false;
+/// The whitespace tokens of `text` as ids in `vocab` (new tokens get the next id).
+fn token_ids<'a>(text: &'a str, vocab: &mut FxHashMap<&'a str, u32>) -> Vec<u32> {
+    let mut out = Vec::with_capacity(text.len() / 2 + 1);
+    for t in py_split(text) {
+        let next = vocab.len() as u32;
+        out.push(*vocab.entry(t).or_insert(next));
     }
+    out
+}
+
+/// Adds matches and totals per order into `stats[2..]` from token ids (< 2^15) as
+/// packed integer n-grams.
+fn packed_ngram_stats(hyp_ids: &[u32], ref_ids: &[Vec<u32>], stats: &mut [f64]) {
     // Clipped matches as a budget: each reference n-gram may be matched as often as
     // its largest count over the references, so summing over hypothesis occurrences
     // gives sum(min(hyp_count, max_ref_count)) without counting the hypothesis.
-    let mut budget: FxHashMap<u64, u32> = FxHashMap::default();
-    budget.reserve(
-        ref_ids
-            .iter()
-            .map(|r| r.len() * MAX_NGRAM_ORDER)
-            .max()
-            .unwrap_or(0),
-    );
-    let mut this_ref: FxHashMap<u64, u32> = FxHashMap::default();
+    let max_ref = ref_ids.iter().map(Vec::len).max().unwrap_or(0);
+    let mut budget = PackedCounts::with_capacity(ref_ids.iter().map(|r| r.len() * MAX_NGRAM_ORDER).sum());
     for (k, r) in ref_ids.iter().enumerate() {
         if k == 0 {
-            for_each_packed_ngram(r, MAX_NGRAM_ORDER, |key, _| *budget.entry(key).or_insert(0) += 1);
+            for_each_packed_ngram(r, MAX_NGRAM_ORDER, |key, _| *budget.entry(key) += 1);
         } else {
-            this_ref.clear();
-            for_each_packed_ngram(r, MAX_NGRAM_ORDER, |key, _| {
-                *this_ref.entry(key).or_insert(0) += 1
-            });
-            for (&key, &c) in &this_ref {
-                let slot = budget.entry(key).or_insert(0);
+            let mut this_ref = PackedCounts::with_capacity(max_ref * MAX_NGRAM_ORDER);
+            for_each_packed_ngram(r, MAX_NGRAM_ORDER, |key, _| *this_ref.entry(key) += 1);
+            for (key, c) in this_ref.iter() {
+                let slot = budget.entry(key);
                 *slot = (*slot).max(c);
             }
         }
     }
-    for_each_packed_ngram(&hyp_ids, MAX_NGRAM_ORDER, |key, n| {
+    for_each_packed_ngram(hyp_ids, MAX_NGRAM_ORDER, |key, n| {
         stats[2 + MAX_NGRAM_ORDER + n - 1] += 1.0;
-        if let Some(left) = budget.get_mut(&key) {
+        if let Some(left) = budget.get_mut(key) {
             if *left > 0 {
                 *left -= 1;
                 stats[2 + n - 1] += 1.0;
             }
         }
     });
-    true
 }
 
 /// The same statistics with token-slice keys, for any number of distinct tokens.
@@ -283,14 +274,21 @@ impl Metric for Bleu {
 
     fn segment_statistics(&self, hypothesis: &str, references: &[&str]) -> Vec<f64> {
         let hyp = self.preprocess(hypothesis);
-        let refs: Vec<String> = references.iter().map(|r| self.preprocess(r)).collect();
-        let hyp_tokens: Vec<&str> = py_split(&hyp).collect();
-        let ref_tokens: Vec<Vec<&str>> = refs.iter().map(|r| py_split(r).collect()).collect();
-        let ref_lens: Vec<usize> = ref_tokens.iter().map(Vec::len).collect();
+        let refs: Vec<_> = references.iter().map(|r| self.preprocess(r)).collect();
         let mut stats = vec![0.0; 2 + 2 * MAX_NGRAM_ORDER];
-        stats[0] = hyp_tokens.len() as f64;
-        stats[1] = closest_ref_len(hyp_tokens.len(), &ref_lens) as f64;
-        if !packed_ngram_stats(&hyp_tokens, &ref_tokens, &mut stats) {
+        // Tokens become per-segment integer ids on the way out of the splitter.
+        let mut vocab: FxHashMap<&str, u32> = FxHashMap::default();
+        vocab.reserve((hyp.len() + refs.iter().map(|r| r.len()).sum::<usize>()) / 4);
+        let hyp_ids = token_ids(&hyp, &mut vocab);
+        let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| token_ids(r, &mut vocab)).collect();
+        let ref_lens: Vec<usize> = ref_ids.iter().map(Vec::len).collect();
+        stats[0] = hyp_ids.len() as f64;
+        stats[1] = closest_ref_len(hyp_ids.len(), &ref_lens) as f64;
+        if vocab.len() < 1 << PACKED_ID_BITS {
+            packed_ngram_stats(&hyp_ids, &ref_ids, &mut stats);
+        } else {
+            let hyp_tokens: Vec<&str> = py_split(&hyp).collect();
+            let ref_tokens: Vec<Vec<&str>> = refs.iter().map(|r| py_split(r).collect()).collect();
             sliced_ngram_stats(&hyp_tokens, &ref_tokens, &mut stats);
         }
         stats
@@ -328,9 +326,12 @@ mod tests {
     fn packed_and_sliced_statistics_agree() {
         let hyp: Vec<&str> = "a b a b c a b a".split(' ').collect();
         let refs: Vec<Vec<&str>> = vec!["a b a c".split(' ').collect(), "b a b a b".split(' ').collect()];
+        let id = |w: &&str| u32::from(w.as_bytes()[0] - b'a');
+        let hyp_ids: Vec<u32> = hyp.iter().map(id).collect();
+        let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| r.iter().map(id).collect()).collect();
         let mut packed = vec![0.0; 10];
         let mut sliced = vec![0.0; 10];
-        assert!(packed_ngram_stats(&hyp, &refs, &mut packed));
+        packed_ngram_stats(&hyp_ids, &ref_ids, &mut packed);
         sliced_ngram_stats(&hyp, &refs, &mut sliced);
         assert_eq!(packed, sliced);
         // Unigram matches a2 + b3 + c1, bigram matches ab2 + ba2 (clipped by the best reference).

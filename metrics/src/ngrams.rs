@@ -62,6 +62,53 @@ pub fn for_each_packed_ngram(ids: &[u32], max_order: usize, mut f: impl FnMut(u6
     }
 }
 
+/// A small open-addressing map from packed n-gram keys (never 0) to counts, sized
+/// once per segment: cheaper than a general hash map for a few hundred entries.
+#[derive(Clone, Debug)]
+pub struct PackedCounts {
+    slots: Vec<(u64, u32)>,
+    shift: u32,
+}
+
+impl PackedCounts {
+    /// A table for up to `entries` distinct keys (load factor <= 1/2).
+    pub fn with_capacity(entries: usize) -> Self {
+        let size = (entries * 2).next_power_of_two().max(16);
+        PackedCounts {
+            slots: vec![(0, 0); size],
+            shift: 64 - size.trailing_zeros(),
+        }
+    }
+
+    fn index(&self, key: u64) -> usize {
+        debug_assert_ne!(key, 0);
+        let mask = self.slots.len() - 1;
+        let mut i = (key.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> self.shift) as usize;
+        while self.slots[i].0 != key && self.slots[i].0 != 0 {
+            i = (i + 1) & mask;
+        }
+        i
+    }
+
+    /// The count of `key`, inserted as 0 if absent.
+    pub fn entry(&mut self, key: u64) -> &mut u32 {
+        let i = self.index(key);
+        self.slots[i].0 = key;
+        &mut self.slots[i].1
+    }
+
+    /// The count of `key` if present.
+    pub fn get_mut(&mut self, key: u64) -> Option<&mut u32> {
+        let i = self.index(key);
+        (self.slots[i].0 == key).then(|| &mut self.slots[i].1)
+    }
+
+    /// Every (key, count) present.
+    pub fn iter(&self) -> impl Iterator<Item = (u64, u32)> + '_ {
+        self.slots.iter().copied().filter(|&(k, _)| k != 0)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -15,10 +15,14 @@ static SYMBOL: LazyLock<Regex> = LazyLock::new(|| Regex::new(r"(\p{S})").expect(
 /// Tokenizes one line exactly as `TokenizerV14International` (no padding, so a
 /// number followed by a period at the end of a line stays joined).
 pub fn tokenize_intl(line: &str) -> String {
+    collapse_whitespace(&tokenize_intl_spaced(line))
+}
+
+/// intl without the final whitespace collapse (same tokens when split).
+pub(crate) fn tokenize_intl_spaced(line: &str) -> String {
     let s = PUNCT_AFTER_NON_NUMBER.replace_all(line, "$1 $2 ");
     let s = PUNCT_BEFORE_NON_NUMBER.replace_all(&s, " $1 $2");
-    let s = SYMBOL.replace_all(&s, " $1 ");
-    collapse_whitespace(&s)
+    SYMBOL.replace_all(&s, " $1 ").into_owned()
 }
 
 #[cfg(test)]

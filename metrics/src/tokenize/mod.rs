@@ -40,6 +40,17 @@ impl BleuTokenizer {
         }
     }
 
+    /// A string whose whitespace split gives the tokens of [`Self::tokenize`],
+    /// skipping the final collapse (and any copy for `none`).
+    pub fn tokenize_for_split(self, line: &str) -> std::borrow::Cow<'_, str> {
+        match self {
+            BleuTokenizer::T13a => tok13a::tokenize_13a_spaced(line).into(),
+            BleuTokenizer::Intl => intl::tokenize_intl_spaced(line).into(),
+            BleuTokenizer::Char => tokenize_char(line).into(),
+            BleuTokenizer::None => line.into(),
+        }
+    }
+
     pub fn tokenize(self, line: &str) -> String {
         match self {
             BleuTokenizer::T13a => tokenize_13a(line),

@@ -51,6 +51,52 @@ pub(crate) fn split_periods_commas_dashes(s: &str) -> String {
 
 /// Tokenizes one line exactly as `sacrebleu.tokenizers.tokenizer_13a.Tokenizer13a`.
 pub fn tokenize_13a(line: &str) -> String {
+    collapse_whitespace(&tokenize_13a_spaced(line))
+}
+
+/// 13a without the final whitespace collapse: splitting it on whitespace gives the
+/// same tokens as splitting [`tokenize_13a`], one pass cheaper.
+///
+/// Works chunk by chunk between ASCII spaces. That is exact: rule 1 turns every space
+/// into three, and no rule can carry state across two consecutive spaces (a space is
+/// never the second character of rule 2, never the first of rules 3 and 4, and is
+/// consumed as the second of rule 3 only right after a period or comma). A chunk with
+/// no digit, period, comma, dash or 13a symbol is left as it is by every rule.
+pub(crate) fn tokenize_13a_spaced(line: &str) -> String {
+    let line = unescape_13a(line);
+    let mut out = Vec::with_capacity(line.len() * 2 + 8);
+    for chunk in line.as_bytes().split(|&b| b == b' ') {
+        if chunk.iter().all(|&b| !is_special(b)) {
+            out.extend_from_slice(chunk);
+            out.push(b' ');
+            continue;
+        }
+        let mut rules = StreamingRules { rule2: None, rule3: None, rule4: None, out };
+        rules.feed(b' ');
+        for &c in chunk {
+            if is_13a_symbol(c) {
+                rules.feed(b' ');
+                rules.feed(c);
+                rules.feed(b' ');
+            } else {
+                rules.feed(c);
+            }
+        }
+        rules.feed(b' ');
+        out = rules.finish();
+    }
+    // Only ASCII spaces were inserted, and never inside a multi-byte character
+    // (see `substitute_pairs`).
+    String::from_utf8(out).expect("spaces are only inserted between whole characters")
+}
+
+/// Bytes some 13a rule reacts to: symbols, digits, period, comma, dash.
+fn is_special(b: u8) -> bool {
+    is_13a_symbol(b) || is_digit(b) || matches!(b, b'.' | b',' | b'-')
+}
+
+/// The language-independent part of 13a: `<skipped>`, `-\n`, `\n` and the four entities.
+fn unescape_13a(line: &str) -> std::borrow::Cow<'_, str> {
     let mut line = std::borrow::Cow::Borrowed(line);
     if line.contains("<skipped>") {
         line = line.replace("<skipped>", "").into();
@@ -66,12 +112,103 @@ pub fn tokenize_13a(line: &str) -> String {
             .replace("&gt;", ">")
             .into();
     }
-    collapse_whitespace(&split_periods_commas_dashes(&pad_symbols(&line)))
+    line
+}
+
+/// The three two-character rules of 13a (period/comma after a non-digit, period/comma
+/// before a non-digit, dash after a digit) as a pipeline of streaming substitutions.
+///
+/// A streaming `re.sub` for a two-character pattern holds one pending character: the
+/// next character either completes a match with it (both are replaced and consumed)
+/// or releases it. That is exactly Python's left-to-right, non-overlapping scan, so the
+/// pipeline equals running the three `re.sub` passes one after another
+/// ([`split_periods_commas_dashes`]), without the intermediate strings.
+struct StreamingRules {
+    rule2: Option<u8>,
+    rule3: Option<u8>,
+    rule4: Option<u8>,
+    out: Vec<u8>,
+}
+
+impl StreamingRules {
+    /// `([^0-9])([\.,])` -> `\1 \2 `
+    fn feed(&mut self, b: u8) {
+        match self.rule2.take() {
+            Some(a) if !is_digit(a) && is_period_or_comma(b) => {
+                self.feed3(a);
+                self.feed3(b' ');
+                self.feed3(b);
+                self.feed3(b' ');
+            }
+            Some(a) => {
+                self.feed3(a);
+                self.rule2 = Some(b);
+            }
+            None => self.rule2 = Some(b),
+        }
+    }
+
+    /// `([\.,])([^0-9])` -> ` \1 \2`
+    fn feed3(&mut self, b: u8) {
+        match self.rule3.take() {
+            Some(a) if is_period_or_comma(a) && !is_digit(b) => {
+                self.feed4(b' ');
+                self.feed4(a);
+                self.feed4(b' ');
+                self.feed4(b);
+            }
+            Some(a) => {
+                self.feed4(a);
+                self.rule3 = Some(b);
+            }
+            None => self.rule3 = Some(b),
+        }
+    }
+
+    /// `([0-9])(-)` -> `\1 \2 `
+    fn feed4(&mut self, b: u8) {
+        match self.rule4.take() {
+            Some(a) if is_digit(a) && b == b'-' => self.out.extend_from_slice(&[a, b' ', b, b' ']),
+            Some(a) => {
+                self.out.push(a);
+                self.rule4 = Some(b);
+            }
+            None => self.rule4 = Some(b),
+        }
+    }
+
+    /// Flushes the pending characters and returns the output buffer.
+    fn finish(mut self) -> Vec<u8> {
+        if let Some(a) = self.rule2.take() {
+            self.feed3(a);
+        }
+        if let Some(a) = self.rule3.take() {
+            self.feed4(a);
+        }
+        if let Some(a) = self.rule4.take() {
+            self.out.push(a);
+        }
+        self.out
+    }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::tokenize_13a;
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The three rules as three full `re.sub` passes (the reference for the pipeline).
+    fn multi_pass(line: &str) -> String {
+        collapse_whitespace(&split_periods_commas_dashes(&pad_symbols(&unescape_13a(line))))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(3000))]
+        #[test]
+        fn streaming_equals_sequential_passes(line in "[a1.,\\- é(\t&<;/']{0,30}") {
+            prop_assert_eq!(tokenize_13a(&line), multi_pass(&line));
+        }
+    }
 
     #[test]
     fn splits_as_mteval_13a() {

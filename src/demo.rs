@@ -122,8 +122,14 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
     );
     out.push_str(&table.render());
     out.push_str("\nsignatures:\n");
+    let width = scored[0]
+        .rows
+        .iter()
+        .map(|r| r.metric.chars().count())
+        .max()
+        .unwrap_or(0);
     for row in &scored[0].rows {
-        out.push_str(&format!("  {:<12} {}\n", row.metric, row.signature));
+        out.push_str(&format!("  {:<width$}  {}\n", row.metric, row.signature));
     }
     if let Some(dir) = &a.out {
         out.push_str(&format!("\nwrote {}\n", dir.join("demo-scores.json").display()));

@@ -14,6 +14,7 @@
 pub mod bleu;
 pub mod chrf;
 pub mod cli;
+pub mod coco;
 pub mod error;
 pub mod input;
 pub mod metric;

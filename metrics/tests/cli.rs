@@ -391,3 +391,29 @@ fn bad_input_fails_cleanly() {
         "no segments",
     );
 }
+
+#[test]
+fn coco_schema() {
+    let d = TempDir::new().unwrap();
+    let (h, r1, r2) = readme_files(d.path());
+    let v = json_of(&run(&[
+        "coco",
+        "--hyp",
+        s(&h),
+        "--ref",
+        s(&r1),
+        "--ref",
+        s(&r2),
+        "--per-segment",
+        "--format",
+        "json",
+    ]));
+    assert_eq!(v["bleu"].as_array().unwrap().len(), 4);
+    assert!(v["cider_d"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["segments"]["bleu"].as_array().unwrap().len(), 3);
+    assert_eq!(v["segments"]["cider_d"].as_array().unwrap().len(), 3);
+    assert!(v["signature"]
+        .as_str()
+        .unwrap()
+        .ends_with("version:pycocoevalcap-1.2"));
+}

@@ -356,3 +356,44 @@ fn paired_tests_match_sacrebleu() {
         }
     }
 }
+
+#[test]
+fn coco_bleu_and_cider_d_match_pycocoevalcap() {
+    for case in cases("coco") {
+        let name = case["corpus"].as_str().unwrap();
+        let corpus = corpus(name);
+        let got = nrvlm_metrics::coco::coco_scores(&corpus.hypotheses, &corpus.references);
+        let Some(cider) = case["cider"].as_f64() else {
+            assert!(got.is_err(), "{name}: pycocoevalcap failed, we returned {got:?}");
+            continue;
+        };
+        let got = got.unwrap();
+        for k in 0..4 {
+            close(
+                got.bleu[k],
+                100.0 * f(&case["bleu"][k]),
+                TOL,
+                &format!("{name} Bleu_{}", k + 1),
+            );
+        }
+        for (i, seg) in case["bleu_segments"].as_array().unwrap().iter().enumerate() {
+            for k in 0..4 {
+                close(
+                    got.bleu_segments[i][k],
+                    100.0 * f(&seg[k]),
+                    TOL,
+                    &format!("{name} segment {i} Bleu_{}", k + 1),
+                );
+            }
+        }
+        close(got.cider_d, 100.0 * cider, TOL, &format!("{name} CIDEr-D"));
+        for (i, e) in case["cider_segments"].as_array().unwrap().iter().enumerate() {
+            close(
+                got.cider_d_segments[i],
+                100.0 * f(e),
+                TOL,
+                &format!("{name} segment {i} CIDEr-D"),
+            );
+        }
+    }
+}

@@ -44,6 +44,8 @@ pub enum MetricsCommand {
     Chrf(commands::ChrfArgs),
     /// TER as sacrebleu.
     Ter(commands::TerArgs),
+    /// BLEU-1..4 and CIDEr-D as pycocoevalcap, on whitespace tokens as given.
+    Coco(commands::CocoArgs),
     /// Every metric in one table.
     Score(commands::ScoreArgs),
     /// Paired significance test of one or more systems against a baseline.
@@ -99,6 +101,7 @@ pub fn run(cli: &MetricsCli) -> anyhow::Result<String> {
         MetricsCommand::Rouge(a) => commands::rouge(a),
         MetricsCommand::Chrf(a) => commands::chrf(a),
         MetricsCommand::Ter(a) => commands::ter(a),
+        MetricsCommand::Coco(a) => commands::coco(a),
         MetricsCommand::Score(a) => commands::score(a),
         MetricsCommand::Compare(a) => compare::compare(a),
         MetricsCommand::Bench(a) => bench::bench(a),

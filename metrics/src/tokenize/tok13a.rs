@@ -71,7 +71,12 @@ pub(crate) fn tokenize_13a_spaced(line: &str) -> String {
             out.push(b' ');
             continue;
         }
-        let mut rules = StreamingRules { rule2: None, rule3: None, rule4: None, out };
+        let mut rules = StreamingRules {
+            rule2: None,
+            rule3: None,
+            rule4: None,
+            out,
+        };
         rules.feed(b' ');
         for &c in chunk {
             if is_13a_symbol(c) {

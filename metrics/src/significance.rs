@@ -4,7 +4,7 @@
 //! 95% interval, and `p = (#{stat > observed} + 1) / (trials + 1)`.
 //!
 //! One deliberate difference: sacrebleu sums resampled statistics in float32
-//! before scoring them; we use f64, so interval bounds agree to about 1e-5.
+//! before scoring them; we use f64, so interval bounds agree to a few 1e-6.
 
 use rayon::prelude::*;
 use serde::Serialize;

@@ -417,3 +417,61 @@ fn coco_schema() {
         .unwrap()
         .ends_with("version:pycocoevalcap-1.2"));
 }
+
+#[test]
+fn jsonl_newlines_split_sentences_for_rouge_lsum() {
+    let d = TempDir::new().unwrap();
+    let h = write(
+        d.path(),
+        "h.jsonl",
+        br#"{"episode":"e/0/train/0","step":0,"text":"First sentence.\nSecond Sentence.","source":"m"}
+"#,
+    );
+    let r = write(
+        d.path(),
+        "r.jsonl",
+        br#"{"episode":"e/0/train/0","step":0,"text":"Second sentence.\nFirst Sentence.","source":"reference"}
+"#,
+    );
+    let v = json_of(&run(&[
+        "rouge",
+        "--hyp",
+        s(&h),
+        "--ref",
+        s(&r),
+        "--format",
+        "json",
+    ]));
+    assert!((v["rougeLsum"]["fmeasure"].as_f64().unwrap() - 100.0).abs() < 1e-9);
+    assert!(v["rougeL"]["fmeasure"].as_f64().unwrap() < 100.0);
+}
+
+#[test]
+fn hypotheses_from_stdin() {
+    use std::io::Write;
+    let d = TempDir::new().unwrap();
+    let (h, r1, _) = readme_files(d.path());
+    let mut child = bin()
+        .args(["bleu", "--hyp", "-", "--ref", s(&r1), "--format", "json"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(&std::fs::read(&h).unwrap())
+        .unwrap();
+    let from_stdin = json_of(&child.wait_with_output().unwrap());
+    let from_file = json_of(&run(&[
+        "bleu",
+        "--hyp",
+        s(&h),
+        "--ref",
+        s(&r1),
+        "--format",
+        "json",
+    ]));
+    assert_eq!(from_stdin, from_file);
+}

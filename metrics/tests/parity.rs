@@ -296,8 +296,9 @@ fn metric_by_name(name: &str) -> Box<dyn Metric> {
     }
 }
 
-/// Same resampled segments as sacrebleu; it sums them in float32, we in f64.
-const CI_TOL: f64 = 1e-4;
+/// Same resampled segments as sacrebleu; it sums them in float32, we in f64
+/// (observed differences are below 4e-6).
+const CI_TOL: f64 = 1e-5;
 
 #[test]
 fn bootstrap_ci_matches_sacrebleu() {

@@ -159,48 +159,43 @@ impl Bleu {
             1.0
         };
         let mut precisions = vec![0.0; MAX_NGRAM_ORDER];
-        if correct.iter().all(|&c| c == 0.0) {
-            return BleuScore {
-                score: 0.0,
-                counts: correct,
-                totals: total,
-                precisions,
-                bp,
-                sys_len,
-                ref_len,
-            };
-        }
-        let mut smooth_mteval = 1.0;
-        let mut eff_order = MAX_NGRAM_ORDER;
-        for n in 0..MAX_NGRAM_ORDER {
-            if let Smoothing::AddK(k) = self.smoothing {
-                if n > 0 {
-                    correct[n] += k;
-                    total[n] += k;
-                }
-            }
-            if total[n] == 0.0 {
-                break;
-            }
-            if self.effective_order {
-                eff_order = n + 1;
-            }
-            if correct[n] == 0.0 {
-                match self.smoothing {
-                    Smoothing::Exp => {
-                        smooth_mteval *= 2.0;
-                        precisions[n] = 100.0 / (smooth_mteval * total[n]);
+        // No match at any order: 0, before any smoothing (sacrebleu's `if not any(correct)`).
+        let score = if correct.iter().all(|&c| c == 0.0) {
+            0.0
+        } else {
+            let mut smooth_mteval = 1.0;
+            let mut eff_order = MAX_NGRAM_ORDER;
+            for n in 0..MAX_NGRAM_ORDER {
+                if let Smoothing::AddK(k) = self.smoothing {
+                    if n > 0 {
+                        correct[n] += k;
+                        total[n] += k;
                     }
-                    Smoothing::Floor(v) => precisions[n] = 100.0 * v / total[n],
-                    _ => {}
                 }
-            } else {
-                precisions[n] = 100.0 * correct[n] / total[n];
+                if total[n] == 0.0 {
+                    break;
+                }
+                if self.effective_order {
+                    eff_order = n + 1;
+                }
+                if correct[n] == 0.0 {
+                    match self.smoothing {
+                        Smoothing::Exp => {
+                            smooth_mteval *= 2.0;
+                            precisions[n] = 100.0 / (smooth_mteval * total[n]);
+                        }
+                        Smoothing::Floor(v) => precisions[n] = 100.0 * v / total[n],
+                        _ => {}
+                    }
+                } else {
+                    precisions[n] = 100.0 * correct[n] / total[n];
+                }
             }
-        }
-        let log_sum: f64 = precisions[..eff_order].iter().map(|&p| floored_log(p)).sum();
+            let log_sum: f64 = precisions[..eff_order].iter().map(|&p| floored_log(p)).sum();
+            bp * (log_sum / eff_order as f64).exp()
+        };
         BleuScore {
-            score: bp * (log_sum / eff_order as f64).exp(),
+            score,
             counts: correct,
             totals: total,
             precisions,

@@ -1,6 +1,6 @@
-//! nrvlm-metrics: BLEU, ROUGE, chrF, TER and significance tests that reproduce
-//! sacrebleu 2.6.0, nltk 3.10 and rouge-score 0.1.2 exactly, with signatures that
-//! say which one produced a number.
+//! nrvlm-metrics: BLEU, ROUGE, chrF, TER, CIDEr-D and significance tests that
+//! reproduce sacrebleu 2.6.0, nltk 3.10, rouge-score 0.1.2 and pycocoevalcap 1.2
+//! exactly, with signatures that say which one produced a number.
 //!
 //! ```
 //! use nrvlm_metrics::{corpus_score, Bleu, Corpus};

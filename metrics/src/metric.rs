@@ -37,6 +37,10 @@ pub struct Corpus {
 
 impl Corpus {
     /// A corpus from one hypothesis stream and parallel reference streams.
+    ///
+    /// # Panics
+    /// If a reference stream is shorter than the hypotheses (`input::load_corpus`
+    /// checks this for files and reports it as an error).
     pub fn from_streams(hypotheses: Vec<String>, reference_streams: Vec<Vec<String>>) -> Self {
         let references = (0..hypotheses.len())
             .map(|i| reference_streams.iter().map(|s| s[i].clone()).collect())

@@ -5,7 +5,7 @@
 //! parity fixtures check that claim (`tests/parity.rs`). This module adapts it to
 //! the 0-100 scale, corpus means, multiple references and the `Metric` trait.
 
-use rougers::{RougeScorer, RougeType};
+use rougers::RougeScorer;
 use serde::Serialize;
 
 use crate::metric::Metric;
@@ -92,7 +92,6 @@ impl RougeF {
     /// `kind` is one of [`ROUGE_TYPES`].
     pub fn new(kind: &str, stemmer: bool) -> Option<Self> {
         let name = *ROUGE_TYPES.iter().find(|&&t| t == kind)?;
-        kind.parse::<RougeType>().ok()?;
         Some(RougeF {
             name,
             rouge: Rouge::with_types(&[name], stemmer),

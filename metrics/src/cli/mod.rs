@@ -22,9 +22,10 @@ use crate::significance::{DEFAULT_BOOTSTRAP_SAMPLES, DEFAULT_SEED};
 #[command(
     name = "nrvlm-metrics",
     version,
-    about = "BLEU, ROUGE, chrF and TER exactly as sacrebleu 2.6.0, nltk 3.10 and rouge-score 0.1.2 compute them",
-    long_about = "BLEU, ROUGE, chrF and TER exactly as sacrebleu 2.6.0, nltk 3.10 and rouge-score 0.1.2 compute \
-                  them, each with a signature that says how it was computed.\n\n\
+    about = "BLEU, ROUGE, chrF, TER and CIDEr-D exactly as sacrebleu 2.6.0, nltk 3.10, rouge-score 0.1.2 and \
+             pycocoevalcap 1.2 compute them",
+    long_about = "BLEU, ROUGE, chrF, TER and CIDEr-D exactly as sacrebleu 2.6.0, nltk 3.10, rouge-score 0.1.2 and \
+                  pycocoevalcap 1.2 compute them, each with a signature that says how it was computed.\n\n\
                   HYP and REF are plain text (one segment per line, all files the same number of lines, `-` \
                   reads stdin) or instruction JSONL (by the .jsonl extension; records joined on (episode, \
                   step), several reference records per step allowed). Scores are on the 0-100 scale."

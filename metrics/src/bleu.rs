@@ -333,6 +333,17 @@ mod tests {
         assert_eq!(&packed[2..4], &[6.0, 4.0][..]);
     }
 
+    /// More distinct tokens than packed ids can hold: the token-slice path takes over.
+    #[test]
+    fn large_vocabulary_segments_fall_back_to_slices() {
+        let words: Vec<String> = (0..40_000).map(|i| format!("w{i}")).collect();
+        let text = words.join(" ");
+        let bleu = Bleu::default();
+        let stats = bleu.segment_statistics(&text, &[&text]);
+        assert_eq!(&stats[2..6], &[40_000.0, 39_999.0, 39_998.0, 39_997.0][..]);
+        assert!((bleu.score_from_statistics(&stats) - 100.0).abs() < 1e-9);
+    }
+
     #[test]
     fn signature_matches_sacrebleu() {
         let b = Bleu::default();

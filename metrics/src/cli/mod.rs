@@ -7,8 +7,9 @@
 mod bench;
 mod commands;
 pub use bench::generate_corpus as bench_corpus;
-pub use commands::{render_rows, score_all, MetricRow};
+pub use score::{render_rows, score_all, MetricRow};
 mod compare;
+mod score;
 pub mod table;
 
 use std::path::PathBuf;
@@ -46,9 +47,9 @@ pub enum MetricsCommand {
     /// TER as sacrebleu.
     Ter(commands::TerArgs),
     /// BLEU-1..4 and CIDEr-D as pycocoevalcap, on whitespace tokens as given.
-    Coco(commands::CocoArgs),
+    Coco(score::CocoArgs),
     /// Every metric in one table.
-    Score(commands::ScoreArgs),
+    Score(score::ScoreArgs),
     /// Paired significance test of one or more systems against a baseline.
     Compare(compare::CompareArgs),
     /// Time our metrics against the Python libraries on a generated corpus.
@@ -102,8 +103,8 @@ pub fn run(cli: &MetricsCli) -> anyhow::Result<String> {
         MetricsCommand::Rouge(a) => commands::rouge(a),
         MetricsCommand::Chrf(a) => commands::chrf(a),
         MetricsCommand::Ter(a) => commands::ter(a),
-        MetricsCommand::Coco(a) => commands::coco(a),
-        MetricsCommand::Score(a) => commands::score(a),
+        MetricsCommand::Coco(a) => score::coco(a),
+        MetricsCommand::Score(a) => score::score(a),
         MetricsCommand::Compare(a) => compare::compare(a),
         MetricsCommand::Bench(a) => bench::bench(a),
     }

@@ -97,47 +97,6 @@ pub fn tokenize_char(line: &str) -> String {
     out
 }
 
-/// Where a two-character substitution puts its spaces.
-#[derive(Clone, Copy, Debug)]
-pub(crate) enum PairSpacing {
-    /// `\1 \2 `: a space after each of the two characters.
-    After,
-    /// ` \1 \2`: a space before each of the two characters.
-    Before,
-}
-
-/// Applies a two-character regex substitution such as `([^0-9])([\.,])` -> `\1 \2 `
-/// with Python `re.sub` semantics: scan left to right, and after a match continue
-/// after both characters.
-///
-/// Works on UTF-8 bytes. That is exact as long as one of the two predicates only
-/// accepts ASCII bytes (true of every 13a and tercom rule): a space is then never
-/// put inside a multi-byte character, and a non-ASCII character, whose bytes are
-/// all >= 0x80, behaves like one "other" character.
-pub(crate) fn substitute_pairs(
-    line: &str,
-    first: impl Fn(u8) -> bool,
-    second: impl Fn(u8) -> bool,
-    spacing: PairSpacing,
-) -> String {
-    let bytes = line.as_bytes();
-    let mut out = Vec::with_capacity(bytes.len() + 16);
-    let mut i = 0;
-    while i < bytes.len() {
-        if i + 1 < bytes.len() && first(bytes[i]) && second(bytes[i + 1]) {
-            match spacing {
-                PairSpacing::After => out.extend_from_slice(&[bytes[i], b' ', bytes[i + 1], b' ']),
-                PairSpacing::Before => out.extend_from_slice(&[b' ', bytes[i], b' ', bytes[i + 1]]),
-            }
-            i += 2;
-        } else {
-            out.push(bytes[i]);
-            i += 1;
-        }
-    }
-    String::from_utf8(out).expect("spaces are only inserted between whole characters")
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

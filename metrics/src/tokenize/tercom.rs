@@ -1,6 +1,6 @@
 //! sacrebleu's tercom tokenizer for TER (western normalisation; no Asian support).
 
-use super::tok13a::{pad_symbols, split_periods_commas_dashes};
+use super::tok13a::{pad_symbols, period_comma_dash_rules};
 use crate::pystr::{collapse_whitespace, py_lower};
 
 /// Options of `sacrebleu.tokenizers.tokenizer_ter.TercomTokenizer`.
@@ -44,7 +44,7 @@ fn normalize_western(sent: &str) -> String {
         s.truncate(s.len() - 2);
         s.push_str(" 's");
     }
-    split_periods_commas_dashes(&s)
+    period_comma_dash_rules(&s)
 }
 
 #[cfg(test)]

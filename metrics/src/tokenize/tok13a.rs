@@ -1,6 +1,5 @@
 //! sacrebleu's `13a` tokenizer (mteval-v13a, the WMT standard).
 
-use super::{substitute_pairs, PairSpacing};
 use crate::pystr::collapse_whitespace;
 
 /// ASCII characters split off on their own by the first 13a rule:
@@ -32,21 +31,19 @@ pub(crate) fn pad_symbols(line: &str) -> String {
     String::from_utf8(padded).expect("only ASCII spaces were added")
 }
 
-/// The three period/comma/dash rules shared by 13a and tercom normalisation.
-/// Each rule is skipped when the character it needs is absent (it would change nothing).
-pub(crate) fn split_periods_commas_dashes(s: &str) -> String {
-    let mut s = std::borrow::Cow::Borrowed(s);
-    if s.bytes().any(is_period_or_comma) {
-        // Period and comma unless preceded by a digit.
-        s = substitute_pairs(&s, |a| !is_digit(a), is_period_or_comma, PairSpacing::After).into();
-        // Period and comma unless followed by a digit.
-        s = substitute_pairs(&s, is_period_or_comma, |b| !is_digit(b), PairSpacing::Before).into();
+/// The three period/comma/dash rules shared by 13a and tercom normalisation,
+/// applied to a whole (already padded) string.
+pub(crate) fn period_comma_dash_rules(s: &str) -> String {
+    let mut rules = StreamingRules {
+        rule2: None,
+        rule3: None,
+        rule4: None,
+        out: Vec::with_capacity(s.len() + 16),
+    };
+    for &b in s.as_bytes() {
+        rules.feed(b);
     }
-    if s.contains('-') {
-        // Dash preceded by a digit.
-        s = substitute_pairs(&s, is_digit, |b| b == b'-', PairSpacing::After).into();
-    }
-    s.into_owned()
+    String::from_utf8(rules.finish()).expect("spaces are only inserted between whole characters")
 }
 
 /// Tokenizes one line exactly as `sacrebleu.tokenizers.tokenizer_13a.Tokenizer13a`.
@@ -90,8 +87,6 @@ pub(crate) fn tokenize_13a_spaced(line: &str) -> String {
         rules.feed(b' ');
         out = rules.finish();
     }
-    // Only ASCII spaces were inserted, and never inside a multi-byte character
-    // (see `substitute_pairs`).
     String::from_utf8(out).expect("spaces are only inserted between whole characters")
 }
 
@@ -126,8 +121,12 @@ fn unescape_13a(line: &str) -> std::borrow::Cow<'_, str> {
 /// A streaming `re.sub` for a two-character pattern holds one pending character: the
 /// next character either completes a match with it (both are replaced and consumed)
 /// or releases it. That is exactly Python's left-to-right, non-overlapping scan, so the
-/// pipeline equals running the three `re.sub` passes one after another
-/// ([`split_periods_commas_dashes`]), without the intermediate strings.
+/// pipeline equals running the three `re.sub` passes one after another (the test
+/// module keeps that reference), without the intermediate strings.
+///
+/// It works on UTF-8 bytes, which is exact because in every rule one of the two
+/// characters is ASCII: a space is never put inside a multi-byte character, and a
+/// non-ASCII character, all of whose bytes are >= 0x80, acts as one "other" character.
 struct StreamingRules {
     rule2: Option<u8>,
     rule3: Option<u8>,
@@ -202,9 +201,39 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// `re.sub` of a two-character pattern, `after` giving `\1 \2 ` and otherwise ` \1 \2`.
+    fn substitute_pairs(
+        line: &str,
+        first: impl Fn(u8) -> bool,
+        second: impl Fn(u8) -> bool,
+        after: bool,
+    ) -> String {
+        let bytes = line.as_bytes();
+        let mut out = Vec::new();
+        let mut i = 0;
+        while i < bytes.len() {
+            if i + 1 < bytes.len() && first(bytes[i]) && second(bytes[i + 1]) {
+                if after {
+                    out.extend_from_slice(&[bytes[i], b' ', bytes[i + 1], b' ']);
+                } else {
+                    out.extend_from_slice(&[b' ', bytes[i], b' ', bytes[i + 1]]);
+                }
+                i += 2;
+            } else {
+                out.push(bytes[i]);
+                i += 1;
+            }
+        }
+        String::from_utf8(out).unwrap()
+    }
+
     /// The three rules as three full `re.sub` passes (the reference for the pipeline).
     fn multi_pass(line: &str) -> String {
-        collapse_whitespace(&split_periods_commas_dashes(&pad_symbols(&unescape_13a(line))))
+        let s = pad_symbols(&unescape_13a(line));
+        let s = substitute_pairs(&s, |a| !is_digit(a), is_period_or_comma, true);
+        let s = substitute_pairs(&s, is_period_or_comma, |b| !is_digit(b), false);
+        let s = substitute_pairs(&s, is_digit, |b| b == b'-', true);
+        collapse_whitespace(&s)
     }
 
     proptest! {

@@ -32,8 +32,10 @@ impl Table {
                 c > 0
                     && self.rows.iter().all(|r| {
                         r.get(c).is_none_or(|cell| {
-                            let t = cell.trim_start_matches(['±', ' ', '<']);
-                            t == "-" || t.parse::<f64>().is_ok()
+                            // Numbers, "12.3 ± 0.4", "0.0100 *", "52x", "-".
+                            cell.split_whitespace().all(|p| {
+                                matches!(p, "±" | "-" | "*") || p.trim_end_matches('x').parse::<f64>().is_ok()
+                            })
                         })
                     })
             })

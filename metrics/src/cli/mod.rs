@@ -6,7 +6,6 @@
 
 mod bench;
 mod commands;
-pub use bench::generate_corpus as bench_corpus;
 pub use score::{render_rows, score_all, MetricRow};
 mod compare;
 mod score;

@@ -1,7 +1,9 @@
 //! chrF and chrF++ exactly as sacrebleu 2.6.0 computes them (`sacrebleu.metrics.chrf.CHRF`).
 
 use crate::metric::Metric;
-use crate::ngrams::{count_ngrams, NgramCounts};
+use rustc_hash::FxHashMap;
+
+use crate::ngrams::{count_ngrams, NgramCounts, PackedCounts};
 use crate::pystr::{py_lower, py_split};
 use crate::signature::{yes_no, RefCount, Signature};
 use crate::SACREBLEU_VERSION;
@@ -85,7 +87,106 @@ fn match_statistics<T: Eq + std::hash::Hash>(
     [f64::from(hyp_count), f64::from(ref_count), f64::from(matches)]
 }
 
+/// Orders up to 7 fit a packed key (7 x 16 bits plus the order code).
+const MAX_PACKED_ORDER: usize = 7;
+
+/// One side's characters (whitespace removed unless kept) and punctuation-split words.
+struct Side<'a> {
+    chars: Vec<char>,
+    words: Vec<&'a str>,
+}
+
+/// The same side as 16-bit codes: characters by code point, words by a per-segment id.
+struct Coded {
+    chars: Vec<u16>,
+    words: Vec<u16>,
+}
+
+impl<'a> Side<'a> {
+    fn new(text: &'a str, whitespace: bool) -> Self {
+        Side {
+            chars: chars_of(text, whitespace),
+            words: split_punctuation(text),
+        }
+    }
+
+    /// `None` when a character is outside the Basic Multilingual Plane or a segment has
+    /// more than 65536 distinct words: the slice-keyed path handles those.
+    fn encode(&self, vocab: &mut FxHashMap<&'a str, u16>) -> Option<Coded> {
+        let chars = self.chars.iter().map(|&c| u16::try_from(u32::from(c)).ok()).collect::<Option<_>>()?;
+        let mut words = Vec::with_capacity(self.words.len());
+        for &w in &self.words {
+            let next = u16::try_from(vocab.len()).ok();
+            let id = match vocab.get(w) {
+                Some(&id) => id,
+                None => {
+                    let id = next?;
+                    vocab.insert(w, id);
+                    id
+                }
+            };
+            words.push(id);
+        }
+        Some(Coded { chars, words })
+    }
+}
+
+/// An n-gram of 16-bit codes with its order code (1..=6 characters, then words) on top.
+fn packed_key(order_code: usize, gram: &[u16]) -> u128 {
+    (order_code as u128) << 120 | gram.iter().fold(0u128, |acc, &c| acc << 16 | u128::from(c))
+}
+
 impl Chrf {
+    /// Per-order `[hyp count if the reference has n-grams of that order, ref count,
+    /// matches]` against one reference, with packed integer n-grams. Matches are
+    /// counted as a budget: each reference n-gram can be matched as often as it occurs.
+    fn packed_statistics(&self, hyp: &Coded, reference: &Coded) -> Vec<f64> {
+        let ref_orders = self.orders(reference);
+        let hyp_orders = self.orders(hyp);
+        let total: usize = ref_orders.iter().map(|(n, s)| (s.len() + 1).saturating_sub(*n)).sum();
+        let mut budget = PackedCounts::<u128>::with_capacity(total);
+        for (code, (n, seq)) in ref_orders.iter().enumerate() {
+            for gram in seq.windows(*n) {
+                *budget.entry(packed_key(code + 1, gram)) += 1;
+            }
+        }
+        let mut stats = Vec::with_capacity(3 * self.order());
+        for (code, ((n, hyp_seq), (_, ref_seq))) in hyp_orders.iter().zip(&ref_orders).enumerate() {
+            let hyp_count = (hyp_seq.len() + 1).saturating_sub(*n);
+            let ref_count = (ref_seq.len() + 1).saturating_sub(*n);
+            let mut matches = 0u32;
+            for gram in hyp_seq.windows(*n) {
+                if let Some(left) = budget.get_mut(packed_key(code + 1, gram)) {
+                    if *left > 0 {
+                        *left -= 1;
+                        matches += 1;
+                    }
+                }
+            }
+            let hyp_count = if ref_count > 0 { hyp_count } else { 0 };
+            stats.extend([hyp_count as f64, ref_count as f64, f64::from(matches)]);
+        }
+        stats
+    }
+
+    /// Every order as (n, the sequence its n-grams come from): characters, then words.
+    fn orders<'c>(&self, c: &'c Coded) -> Vec<(usize, &'c [u16])> {
+        let chars = (1..=self.char_order).map(|n| (n, c.chars.as_slice()));
+        chars.chain((1..=self.word_order).map(|n| (n, c.words.as_slice()))).collect()
+    }
+
+    /// The same statistics with token-slice keys, for any characters.
+    fn sliced_statistics(&self, hyp: &Side, reference: &Side) -> Vec<f64> {
+        let mut stats = Vec::with_capacity(3 * self.order());
+        for n in 1..=self.char_order {
+            stats.extend(match_statistics(&count_ngrams(&hyp.chars, n, n), &count_ngrams(&reference.chars, n, n)));
+        }
+        for n in 1..=self.word_order {
+            stats.extend(match_statistics(&count_ngrams(&hyp.words, n, n), &count_ngrams(&reference.words, n, n)));
+        }
+        stats
+    }
+
     /// chrF++ (word order 2).
     pub fn plus_plus() -> Self {
         Chrf {
@@ -154,27 +255,26 @@ impl Metric for Chrf {
             }
         };
         let hyp = prep(hypothesis);
-        let hyp_chars = chars_of(&hyp, self.whitespace);
-        let hyp_words = split_punctuation(&hyp);
-        let hyp_char_ngrams: Vec<_> = (1..=self.char_order)
-            .map(|n| count_ngrams(&hyp_chars, n, n))
-            .collect();
-        let hyp_word_ngrams: Vec<_> = (1..=self.word_order)
-            .map(|n| count_ngrams(&hyp_words, n, n))
-            .collect();
+        let refs: Vec<String> = references.iter().map(|r| prep(r)).collect();
+        let hyp_side = Side::new(&hyp, self.whitespace);
+        let ref_sides: Vec<Side> = refs.iter().map(|r| Side::new(r, self.whitespace)).collect();
+        let packed = self.char_order <= MAX_PACKED_ORDER && self.word_order <= MAX_PACKED_ORDER;
+        let mut vocab = FxHashMap::default();
+        let coded = packed
+            .then(|| {
+                let h = hyp_side.encode(&mut vocab)?;
+                let r: Option<Vec<Coded>> = ref_sides.iter().map(|r| r.encode(&mut vocab)).collect();
+                Some((h, r?))
+            })
+            .flatten();
+        let per_reference: Vec<Vec<f64>> = match &coded {
+            Some((h, rs)) => rs.iter().map(|r| self.packed_statistics(h, r)).collect(),
+            None => ref_sides.iter().map(|r| self.sliced_statistics(&hyp_side, r)).collect(),
+        };
+        // The reference with the best F (the first on ties), as sacrebleu.
         let mut best_stats = Vec::new();
         let mut best_f = -1.0;
-        for reference in references {
-            let reference = prep(reference);
-            let ref_chars = chars_of(&reference, self.whitespace);
-            let ref_words = split_punctuation(&reference);
-            let mut stats = Vec::with_capacity(3 * self.order());
-            for (n, h) in (1..=self.char_order).zip(&hyp_char_ngrams) {
-                stats.extend(match_statistics(h, &count_ngrams(&ref_chars, n, n)));
-            }
-            for (n, h) in (1..=self.word_order).zip(&hyp_word_ngrams) {
-                stats.extend(match_statistics(h, &count_ngrams(&ref_words, n, n)));
-            }
+        for stats in per_reference {
             let f = self.f_score(&stats);
             if f > best_f {
                 best_f = f;
@@ -211,6 +311,18 @@ mod tests {
             split_punctuation("drawer. (top) a !"),
             vec!["drawer", ".", "(top", ")", "a", "!"]
         );
+    }
+
+    #[test]
+    fn packed_and_sliced_statistics_agree() {
+        let c = Chrf::plus_plus();
+        let (h, r) = ("open the top drawer, then the top one.", "Open the drawer on top; then stop.");
+        let (hs, rs) = (Side::new(h, false), Side::new(r, false));
+        let mut vocab = FxHashMap::default();
+        let (hc, rc) = (hs.encode(&mut vocab).unwrap(), rs.encode(&mut vocab).unwrap());
+        assert_eq!(c.packed_statistics(&hc, &rc), c.sliced_statistics(&hs, &rs));
+        // Outside the BMP the sliced path takes over.
+        assert!(Side::new("a 🔴 b", false).encode(&mut FxHashMap::default()).is_none());
     }
 
     #[test]

@@ -62,50 +62,68 @@ pub fn for_each_packed_ngram(ids: &[u32], max_order: usize, mut f: impl FnMut(u6
     }
 }
 
+/// An integer n-gram key for [`PackedCounts`]; the zero key marks an empty slot.
+pub trait PackedKey: Copy + Eq + Default {
+    /// A well-mixed 64-bit hash.
+    fn mix(self) -> u64;
+}
+
+impl PackedKey for u64 {
+    fn mix(self) -> u64 {
+        self.wrapping_mul(0x9e37_79b9_7f4a_7c15)
+    }
+}
+
+impl PackedKey for u128 {
+    fn mix(self) -> u64 {
+        ((self as u64) ^ ((self >> 64) as u64).rotate_left(29)).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+    }
+}
+
 /// A small open-addressing map from packed n-gram keys (never 0) to counts, sized
 /// once per segment: cheaper than a general hash map for a few hundred entries.
 #[derive(Clone, Debug)]
-pub struct PackedCounts {
-    slots: Vec<(u64, u32)>,
+pub struct PackedCounts<K = u64> {
+    slots: Vec<(K, u32)>,
     shift: u32,
 }
 
-impl PackedCounts {
+impl<K: PackedKey> PackedCounts<K> {
     /// A table for up to `entries` distinct keys (load factor <= 1/2).
     pub fn with_capacity(entries: usize) -> Self {
         let size = (entries * 2).next_power_of_two().max(16);
         PackedCounts {
-            slots: vec![(0, 0); size],
+            slots: vec![(K::default(), 0); size],
             shift: 64 - size.trailing_zeros(),
         }
     }
 
-    fn index(&self, key: u64) -> usize {
-        debug_assert_ne!(key, 0);
+    fn index(&self, key: K) -> usize {
+        debug_assert!(key != K::default());
         let mask = self.slots.len() - 1;
-        let mut i = (key.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> self.shift) as usize;
-        while self.slots[i].0 != key && self.slots[i].0 != 0 {
+        let mut i = (key.mix() >> self.shift) as usize;
+        while self.slots[i].0 != key && self.slots[i].0 != K::default() {
             i = (i + 1) & mask;
         }
         i
     }
 
     /// The count of `key`, inserted as 0 if absent.
-    pub fn entry(&mut self, key: u64) -> &mut u32 {
+    pub fn entry(&mut self, key: K) -> &mut u32 {
         let i = self.index(key);
         self.slots[i].0 = key;
         &mut self.slots[i].1
     }
 
     /// The count of `key` if present.
-    pub fn get_mut(&mut self, key: u64) -> Option<&mut u32> {
+    pub fn get_mut(&mut self, key: K) -> Option<&mut u32> {
         let i = self.index(key);
         (self.slots[i].0 == key).then(|| &mut self.slots[i].1)
     }
 
     /// Every (key, count) present.
-    pub fn iter(&self) -> impl Iterator<Item = (u64, u32)> + '_ {
-        self.slots.iter().copied().filter(|&(k, _)| k != 0)
+    pub fn iter(&self) -> impl Iterator<Item = (K, u32)> + '_ {
+        self.slots.iter().copied().filter(|&(k, _)| k != K::default())
     }
 }
 

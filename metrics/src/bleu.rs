@@ -7,12 +7,8 @@ use serde::Serialize;
 
 use crate::error::MetricsError;
 use crate::metric::Metric;
-use rustc_hash::FxHashMap;
-
-use crate::ngrams::{
-    closest_ref_len, count_ngrams, for_each_packed_ngram, max_merge, PackedCounts, PACKED_ID_BITS,
-};
-use crate::pystr::{py_lower, py_rstrip, py_split};
+use crate::ngrams::word_ngram_statistics;
+use crate::pystr::{py_lower, py_rstrip};
 use crate::signature::{yes_no, RefCount, Signature};
 use crate::tokenize::BleuTokenizer;
 use crate::SACREBLEU_VERSION;
@@ -206,62 +202,6 @@ impl Bleu {
     }
 }
 
-/// The whitespace tokens of `text` as ids in `vocab` (new tokens get the next id).
-fn token_ids<'a>(text: &'a str, vocab: &mut FxHashMap<&'a str, u32>) -> Vec<u32> {
-    let mut out = Vec::with_capacity(text.len() / 2 + 1);
-    for t in py_split(text) {
-        let next = vocab.len() as u32;
-        out.push(*vocab.entry(t).or_insert(next));
-    }
-    out
-}
-
-/// Adds matches and totals per order into `stats[2..]` from token ids (< 2^15) as
-/// packed integer n-grams.
-fn packed_ngram_stats(hyp_ids: &[u32], ref_ids: &[Vec<u32>], stats: &mut [f64]) {
-    // Clipped matches as a budget: each reference n-gram may be matched as often as
-    // its largest count over the references, so summing over hypothesis occurrences
-    // gives sum(min(hyp_count, max_ref_count)) without counting the hypothesis.
-    let max_ref = ref_ids.iter().map(Vec::len).max().unwrap_or(0);
-    let mut budget = PackedCounts::with_capacity(ref_ids.iter().map(|r| r.len() * MAX_NGRAM_ORDER).sum());
-    for (k, r) in ref_ids.iter().enumerate() {
-        if k == 0 {
-            for_each_packed_ngram(r, MAX_NGRAM_ORDER, |key, _| *budget.entry(key) += 1);
-        } else {
-            let mut this_ref = PackedCounts::with_capacity(max_ref * MAX_NGRAM_ORDER);
-            for_each_packed_ngram(r, MAX_NGRAM_ORDER, |key, _| *this_ref.entry(key) += 1);
-            for (key, c) in this_ref.iter() {
-                let slot = budget.entry(key);
-                *slot = (*slot).max(c);
-            }
-        }
-    }
-    for_each_packed_ngram(hyp_ids, MAX_NGRAM_ORDER, |key, n| {
-        stats[2 + MAX_NGRAM_ORDER + n - 1] += 1.0;
-        if let Some(left) = budget.get_mut(key) {
-            if *left > 0 {
-                *left -= 1;
-                stats[2 + n - 1] += 1.0;
-            }
-        }
-    });
-}
-
-/// The same statistics with token-slice keys, for any number of distinct tokens.
-fn sliced_ngram_stats(hyp: &[&str], refs: &[Vec<&str>], stats: &mut [f64]) {
-    let mut ref_counts = Default::default();
-    for toks in refs {
-        max_merge(&mut ref_counts, count_ngrams(toks, 1, MAX_NGRAM_ORDER));
-    }
-    for (gram, count) in count_ngrams(hyp, 1, MAX_NGRAM_ORDER) {
-        let n = gram.len() - 1;
-        stats[2 + MAX_NGRAM_ORDER + n] += f64::from(count);
-        if let Some(&r) = ref_counts.get(gram) {
-            stats[2 + n] += f64::from(count.min(r));
-        }
-    }
-}
-
 impl Metric for Bleu {
     fn name(&self) -> String {
         "BLEU".to_string()
@@ -270,23 +210,8 @@ impl Metric for Bleu {
     fn segment_statistics(&self, hypothesis: &str, references: &[&str]) -> Vec<f64> {
         let hyp = self.preprocess(hypothesis);
         let refs: Vec<_> = references.iter().map(|r| self.preprocess(r)).collect();
-        let mut stats = vec![0.0; 2 + 2 * MAX_NGRAM_ORDER];
-        // Tokens become per-segment integer ids on the way out of the splitter.
-        let mut vocab: FxHashMap<&str, u32> = FxHashMap::default();
-        vocab.reserve((hyp.len() + refs.iter().map(|r| r.len()).sum::<usize>()) / 4);
-        let hyp_ids = token_ids(&hyp, &mut vocab);
-        let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| token_ids(r, &mut vocab)).collect();
-        let ref_lens: Vec<usize> = ref_ids.iter().map(Vec::len).collect();
-        stats[0] = hyp_ids.len() as f64;
-        stats[1] = closest_ref_len(hyp_ids.len(), &ref_lens) as f64;
-        if vocab.len() < 1 << PACKED_ID_BITS {
-            packed_ngram_stats(&hyp_ids, &ref_ids, &mut stats);
-        } else {
-            let hyp_tokens: Vec<&str> = py_split(&hyp).collect();
-            let ref_tokens: Vec<Vec<&str>> = refs.iter().map(|r| py_split(r).collect()).collect();
-            sliced_ngram_stats(&hyp_tokens, &ref_tokens, &mut stats);
-        }
-        stats
+        let refs: Vec<&str> = refs.iter().map(|r| r.as_ref()).collect();
+        word_ngram_statistics(&hyp, &refs)
     }
 
     fn score_from_statistics(&self, statistics: &[f64]) -> f64 {
@@ -315,22 +240,6 @@ mod tests {
             ..Default::default()
         };
         assert!((bleu.compute(&stats).score - 83.75922397).abs() < 1e-7);
-    }
-
-    #[test]
-    fn packed_and_sliced_statistics_agree() {
-        let hyp: Vec<&str> = "a b a b c a b a".split(' ').collect();
-        let refs: Vec<Vec<&str>> = vec!["a b a c".split(' ').collect(), "b a b a b".split(' ').collect()];
-        let id = |w: &&str| u32::from(w.as_bytes()[0] - b'a');
-        let hyp_ids: Vec<u32> = hyp.iter().map(id).collect();
-        let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| r.iter().map(id).collect()).collect();
-        let mut packed = vec![0.0; 10];
-        let mut sliced = vec![0.0; 10];
-        packed_ngram_stats(&hyp_ids, &ref_ids, &mut packed);
-        sliced_ngram_stats(&hyp, &refs, &mut sliced);
-        assert_eq!(packed, sliced);
-        // Unigram matches a2 + b3 + c1, bigram matches ab2 + ba2 (clipped by the best reference).
-        assert_eq!(&packed[2..4], &[6.0, 4.0][..]);
     }
 
     /// More distinct tokens than packed ids can hold: the token-slice path takes over.

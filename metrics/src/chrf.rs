@@ -113,7 +113,11 @@ impl<'a> Side<'a> {
     /// `None` when a character is outside the Basic Multilingual Plane or a segment has
     /// more than 65536 distinct words: the slice-keyed path handles those.
     fn encode(&self, vocab: &mut FxHashMap<&'a str, u16>) -> Option<Coded> {
-        let chars = self.chars.iter().map(|&c| u16::try_from(u32::from(c)).ok()).collect::<Option<_>>()?;
+        let chars = self
+            .chars
+            .iter()
+            .map(|&c| u16::try_from(u32::from(c)).ok())
+            .collect::<Option<_>>()?;
         let mut words = Vec::with_capacity(self.words.len());
         for &w in &self.words {
             let next = u16::try_from(vocab.len()).ok();
@@ -143,7 +147,10 @@ impl Chrf {
     fn packed_statistics(&self, hyp: &Coded, reference: &Coded) -> Vec<f64> {
         let ref_orders = self.orders(reference);
         let hyp_orders = self.orders(hyp);
-        let total: usize = ref_orders.iter().map(|(n, s)| (s.len() + 1).saturating_sub(*n)).sum();
+        let total: usize = ref_orders
+            .iter()
+            .map(|(n, s)| (s.len() + 1).saturating_sub(*n))
+            .sum();
         let mut budget = PackedCounts::<u128>::with_capacity(total);
         for (code, (n, seq)) in ref_orders.iter().enumerate() {
             for gram in seq.windows(*n) {
@@ -172,17 +179,25 @@ impl Chrf {
     /// Every order as (n, the sequence its n-grams come from): characters, then words.
     fn orders<'c>(&self, c: &'c Coded) -> Vec<(usize, &'c [u16])> {
         let chars = (1..=self.char_order).map(|n| (n, c.chars.as_slice()));
-        chars.chain((1..=self.word_order).map(|n| (n, c.words.as_slice()))).collect()
+        chars
+            .chain((1..=self.word_order).map(|n| (n, c.words.as_slice())))
+            .collect()
     }
 
     /// The same statistics with token-slice keys, for any characters.
     fn sliced_statistics(&self, hyp: &Side, reference: &Side) -> Vec<f64> {
         let mut stats = Vec::with_capacity(3 * self.order());
         for n in 1..=self.char_order {
-            stats.extend(match_statistics(&count_ngrams(&hyp.chars, n, n), &count_ngrams(&reference.chars, n, n)));
+            stats.extend(match_statistics(
+                &count_ngrams(&hyp.chars, n, n),
+                &count_ngrams(&reference.chars, n, n),
+            ));
         }
         for n in 1..=self.word_order {
-            stats.extend(match_statistics(&count_ngrams(&hyp.words, n, n), &count_ngrams(&reference.words, n, n)));
+            stats.extend(match_statistics(
+                &count_ngrams(&hyp.words, n, n),
+                &count_ngrams(&reference.words, n, n),
+            ));
         }
         stats
     }
@@ -269,7 +284,10 @@ impl Metric for Chrf {
             .flatten();
         let per_reference: Vec<Vec<f64>> = match &coded {
             Some((h, rs)) => rs.iter().map(|r| self.packed_statistics(h, r)).collect(),
-            None => ref_sides.iter().map(|r| self.sliced_statistics(&hyp_side, r)).collect(),
+            None => ref_sides
+                .iter()
+                .map(|r| self.sliced_statistics(&hyp_side, r))
+                .collect(),
         };
         // The reference with the best F (the first on ties), as sacrebleu.
         let mut best_stats = Vec::new();
@@ -316,13 +334,18 @@ mod tests {
     #[test]
     fn packed_and_sliced_statistics_agree() {
         let c = Chrf::plus_plus();
-        let (h, r) = ("open the top drawer, then the top one.", "Open the drawer on top; then stop.");
+        let (h, r) = (
+            "open the top drawer, then the top one.",
+            "Open the drawer on top; then stop.",
+        );
         let (hs, rs) = (Side::new(h, false), Side::new(r, false));
         let mut vocab = FxHashMap::default();
         let (hc, rc) = (hs.encode(&mut vocab).unwrap(), rs.encode(&mut vocab).unwrap());
         assert_eq!(c.packed_statistics(&hc, &rc), c.sliced_statistics(&hs, &rs));
         // Outside the BMP the sliced path takes over.
-        assert!(Side::new("a 🔴 b", false).encode(&mut FxHashMap::default()).is_none());
+        assert!(Side::new("a 🔴 b", false)
+            .encode(&mut FxHashMap::default())
+            .is_none());
     }
 
     #[test]

@@ -4,6 +4,8 @@ use std::hash::Hash;
 
 use rustc_hash::FxHashMap;
 
+use crate::pystr::py_split;
+
 /// Counts of n-grams, keyed by the token slice.
 pub type NgramCounts<'a, T> = FxHashMap<&'a [T], u32>;
 
@@ -127,9 +129,108 @@ impl<K: PackedKey> PackedCounts<K> {
     }
 }
 
+/// Highest n-gram order of the BLEU flavours.
+const MAX_ORDER: usize = 4;
+
+/// BLEU's sufficient statistics of whitespace tokens, in sacrebleu's layout:
+/// `[hyp_len, closest_ref_len, matches_1..4, totals_1..4]`, where matches are clipped
+/// by each n-gram's largest count over the references. nltk's `modified_precision`
+/// clips the same way, so both flavours share this.
+pub fn word_ngram_statistics(hyp: &str, refs: &[&str]) -> Vec<f64> {
+    let mut stats = vec![0.0; 2 + 2 * MAX_ORDER];
+    // Tokens become per-segment integer ids on the way out of the splitter.
+    let mut vocab: FxHashMap<&str, u32> = FxHashMap::default();
+    vocab.reserve((hyp.len() + refs.iter().map(|r| r.len()).sum::<usize>()) / 4);
+    let hyp_ids = token_ids(hyp, &mut vocab);
+    let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| token_ids(r, &mut vocab)).collect();
+    let ref_lens: Vec<usize> = ref_ids.iter().map(Vec::len).collect();
+    stats[0] = hyp_ids.len() as f64;
+    stats[1] = closest_ref_len(hyp_ids.len(), &ref_lens) as f64;
+    if vocab.len() < 1 << PACKED_ID_BITS {
+        packed_ngram_stats(&hyp_ids, &ref_ids, &mut stats);
+    } else {
+        let hyp_tokens: Vec<&str> = py_split(hyp).collect();
+        let ref_tokens: Vec<Vec<&str>> = refs.iter().map(|r| py_split(r).collect()).collect();
+        sliced_ngram_stats(&hyp_tokens, &ref_tokens, &mut stats);
+    }
+    stats
+}
+
+/// The whitespace tokens of `text` as ids in `vocab` (new tokens get the next id).
+fn token_ids<'a>(text: &'a str, vocab: &mut FxHashMap<&'a str, u32>) -> Vec<u32> {
+    let mut out = Vec::with_capacity(text.len() / 2 + 1);
+    for t in py_split(text) {
+        let next = vocab.len() as u32;
+        out.push(*vocab.entry(t).or_insert(next));
+    }
+    out
+}
+
+/// Adds matches and totals per order into `stats[2..]` from token ids (< 2^15) as
+/// packed integer n-grams.
+fn packed_ngram_stats(hyp_ids: &[u32], ref_ids: &[Vec<u32>], stats: &mut [f64]) {
+    // Clipped matches as a budget: each reference n-gram may be matched as often as
+    // its largest count over the references, so summing over hypothesis occurrences
+    // gives sum(min(hyp_count, max_ref_count)) without counting the hypothesis.
+    let max_ref = ref_ids.iter().map(Vec::len).max().unwrap_or(0);
+    let mut budget = PackedCounts::with_capacity(ref_ids.iter().map(|r| r.len() * MAX_ORDER).sum());
+    for (k, r) in ref_ids.iter().enumerate() {
+        if k == 0 {
+            for_each_packed_ngram(r, MAX_ORDER, |key, _| *budget.entry(key) += 1);
+        } else {
+            let mut this_ref = PackedCounts::with_capacity(max_ref * MAX_ORDER);
+            for_each_packed_ngram(r, MAX_ORDER, |key, _| *this_ref.entry(key) += 1);
+            for (key, c) in this_ref.iter() {
+                let slot = budget.entry(key);
+                *slot = (*slot).max(c);
+            }
+        }
+    }
+    for_each_packed_ngram(hyp_ids, MAX_ORDER, |key, n| {
+        stats[2 + MAX_ORDER + n - 1] += 1.0;
+        if let Some(left) = budget.get_mut(key) {
+            if *left > 0 {
+                *left -= 1;
+                stats[2 + n - 1] += 1.0;
+            }
+        }
+    });
+}
+
+/// The same statistics with token-slice keys, for any number of distinct tokens.
+fn sliced_ngram_stats(hyp: &[&str], refs: &[Vec<&str>], stats: &mut [f64]) {
+    let mut ref_counts = Default::default();
+    for toks in refs {
+        max_merge(&mut ref_counts, count_ngrams(toks, 1, MAX_ORDER));
+    }
+    for (gram, count) in count_ngrams(hyp, 1, MAX_ORDER) {
+        let n = gram.len() - 1;
+        stats[2 + MAX_ORDER + n] += f64::from(count);
+        if let Some(&r) = ref_counts.get(gram) {
+            stats[2 + n] += f64::from(count.min(r));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn packed_and_sliced_statistics_agree() {
+        let hyp: Vec<&str> = "a b a b c a b a".split(' ').collect();
+        let refs: Vec<Vec<&str>> = vec!["a b a c".split(' ').collect(), "b a b a b".split(' ').collect()];
+        let id = |w: &&str| u32::from(w.as_bytes()[0] - b'a');
+        let hyp_ids: Vec<u32> = hyp.iter().map(id).collect();
+        let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| r.iter().map(id).collect()).collect();
+        let mut packed = vec![0.0; 10];
+        let mut sliced = vec![0.0; 10];
+        packed_ngram_stats(&hyp_ids, &ref_ids, &mut packed);
+        sliced_ngram_stats(&hyp, &refs, &mut sliced);
+        assert_eq!(packed, sliced);
+        // Unigram matches a2 + b3 + c1, bigram matches ab2 + ba2 (clipped by the best reference).
+        assert_eq!(&packed[2..4], &[6.0, 4.0][..]);
+    }
 
     #[test]
     fn counts_all_orders() {

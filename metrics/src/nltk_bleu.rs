@@ -4,10 +4,11 @@
 //! unigram matches, `sys.float_info.min` for zero orders under method 0, and
 //! corpus smoothing that sees the *last* segment's hypothesis and references.
 
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::{MetricsError, Result};
-use crate::ngrams::{closest_ref_len, count_ngrams, NgramCounts};
+use crate::ngrams::{count_ngrams, word_ngram_statistics, NgramCounts};
 use crate::pystr::py_split;
 use crate::signature::{RefCount, Signature};
 
@@ -164,7 +165,7 @@ impl NltkBleu {
     }
 
     /// `corpus_bleu(list_of_references, hypotheses)` on whitespace tokens, 0-1 scale.
-    pub fn corpus_bleu<H: AsRef<str>, R: AsRef<str>>(
+    pub fn corpus_bleu<H: AsRef<str> + Sync, R: AsRef<str> + Sync>(
         &self,
         hypotheses: &[H],
         references: &[Vec<R>],
@@ -173,7 +174,7 @@ impl NltkBleu {
     }
 
     /// `corpus_bleu` with the statistics behind it.
-    pub fn corpus_score<H: AsRef<str>, R: AsRef<str>>(
+    pub fn corpus_score<H: AsRef<str> + Sync, R: AsRef<str> + Sync>(
         &self,
         hypotheses: &[H],
         references: &[Vec<R>],
@@ -181,20 +182,32 @@ impl NltkBleu {
         let mut numerators = [0u64; ORDER];
         let mut denominators = [0u64; ORDER];
         let (mut hyp_lengths, mut ref_lengths) = (0usize, 0usize);
-        let mut last: Option<(Vec<&str>, Vec<Vec<&str>>)> = None;
-        for (hyp, refs) in hypotheses.iter().zip(references) {
-            let hyp: Vec<&str> = py_split(hyp.as_ref()).collect();
-            let refs: Vec<Vec<&str>> = refs.iter().map(|r| py_split(r.as_ref()).collect()).collect();
-            for n in 1..=ORDER {
-                let (num, den) = modified_precision(&refs, &hyp, n);
-                numerators[n - 1] += num;
-                denominators[n - 1] += den;
+        // `modified_precision` clips like sacrebleu; its denominator is max(1, total).
+        let per_segment: Vec<Vec<f64>> = hypotheses
+            .par_iter()
+            .zip(references)
+            .map(|(hyp, refs)| {
+                let refs: Vec<&str> = refs.iter().map(AsRef::as_ref).collect();
+                word_ngram_statistics(hyp.as_ref(), &refs)
+            })
+            .collect();
+        for stats in per_segment {
+            for n in 0..ORDER {
+                numerators[n] += stats[2 + n] as u64;
+                denominators[n] += (stats[2 + ORDER + n] as u64).max(1);
             }
-            hyp_lengths += hyp.len();
-            let ref_lens: Vec<usize> = refs.iter().map(Vec::len).collect();
-            ref_lengths += closest_ref_len(hyp.len(), &ref_lens);
-            last = Some((hyp, refs));
+            hyp_lengths += stats[0] as usize;
+            ref_lengths += stats[1] as usize;
         }
+        // Smoothing methods 5-7 look at the last segment's tokens (an nltk quirk).
+        let last_hyp: Vec<&str> = hypotheses
+            .last()
+            .map(|h| py_split(h.as_ref()).collect())
+            .unwrap_or_default();
+        let last_refs: Vec<Vec<&str>> = references
+            .last()
+            .map(|rs| rs.iter().map(|r| py_split(r.as_ref()).collect()).collect())
+            .unwrap_or_default();
         let bp = if hyp_lengths > ref_lengths {
             1.0
         } else if hyp_lengths == 0 {
@@ -214,7 +227,6 @@ impl NltkBleu {
         if numerators[0] == 0 {
             return Ok(score);
         }
-        let (last_hyp, last_refs) = last.unwrap_or_default();
         let mut p_n: Vec<Precision> = (0..ORDER)
             .map(|i| Precision::Fraction {
                 numerator: numerators[i],

@@ -86,25 +86,27 @@ impl PackedKey for u128 {
 /// once per segment: cheaper than a general hash map for a few hundred entries.
 #[derive(Clone, Debug)]
 pub struct PackedCounts<K = u64> {
-    slots: Vec<(K, u32)>,
+    keys: Vec<K>,
+    counts: Vec<u32>,
     shift: u32,
 }
 
 impl<K: PackedKey> PackedCounts<K> {
-    /// A table for up to `entries` distinct keys (load factor <= 1/2).
+    /// A table for up to `entries` distinct keys (load factor <= 2/3).
     pub fn with_capacity(entries: usize) -> Self {
-        let size = (entries * 2).next_power_of_two().max(16);
+        let size = (entries + entries / 2 + 1).next_power_of_two().max(16);
         PackedCounts {
-            slots: vec![(K::default(), 0); size],
+            keys: vec![K::default(); size],
+            counts: vec![0; size],
             shift: 64 - size.trailing_zeros(),
         }
     }
 
     fn index(&self, key: K) -> usize {
         debug_assert!(key != K::default());
-        let mask = self.slots.len() - 1;
+        let mask = self.keys.len() - 1;
         let mut i = (key.mix() >> self.shift) as usize;
-        while self.slots[i].0 != key && self.slots[i].0 != K::default() {
+        while self.keys[i] != key && self.keys[i] != K::default() {
             i = (i + 1) & mask;
         }
         i
@@ -113,19 +115,23 @@ impl<K: PackedKey> PackedCounts<K> {
     /// The count of `key`, inserted as 0 if absent.
     pub fn entry(&mut self, key: K) -> &mut u32 {
         let i = self.index(key);
-        self.slots[i].0 = key;
-        &mut self.slots[i].1
+        self.keys[i] = key;
+        &mut self.counts[i]
     }
 
     /// The count of `key` if present.
     pub fn get_mut(&mut self, key: K) -> Option<&mut u32> {
         let i = self.index(key);
-        (self.slots[i].0 == key).then(|| &mut self.slots[i].1)
+        (self.keys[i] == key).then(|| &mut self.counts[i])
     }
 
     /// Every (key, count) present.
     pub fn iter(&self) -> impl Iterator<Item = (K, u32)> + '_ {
-        self.slots.iter().copied().filter(|&(k, _)| k != K::default())
+        self.keys
+            .iter()
+            .zip(&self.counts)
+            .filter(|(k, _)| **k != K::default())
+            .map(|(&k, &c)| (k, c))
     }
 }
 

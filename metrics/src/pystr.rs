@@ -23,8 +23,19 @@ pub struct PySplit<'a> {
     ascii: bool,
 }
 
+/// Python whitespace among ASCII bytes: `\t\n\v\f\r`, `\x1c`-`\x1f` and space.
+const ASCII_PY_SPACE: [bool; 256] = {
+    let mut t = [false; 256];
+    let mut b = 0;
+    while b < 256 {
+        t[b] = matches!(b as u8, b' ' | b'\t'..=b'\r' | 0x1c..=0x1f);
+        b += 1;
+    }
+    t
+};
+
 fn is_ascii_py_space(b: u8) -> bool {
-    matches!(b, b' ' | b'\t'..=b'\r' | 0x1c..=0x1f)
+    ASCII_PY_SPACE[usize::from(b)]
 }
 
 impl<'a> Iterator for PySplit<'a> {

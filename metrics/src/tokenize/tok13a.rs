@@ -4,7 +4,7 @@ use crate::pystr::collapse_whitespace;
 
 /// ASCII characters split off on their own by the first 13a rule:
 /// `{|}~`, `[\]^_` and backtick, space to `&`, `(` to `+`, `:` to `@`, and `/`.
-pub(crate) fn is_13a_symbol(c: u8) -> bool {
+pub(crate) const fn is_13a_symbol(c: u8) -> bool {
     matches!(c, b'{'..=b'~' | b'['..=b'`' | b' '..=b'&' | b'('..=b'+' | b':'..=b'@' | b'/')
 }
 
@@ -91,8 +91,19 @@ pub(crate) fn tokenize_13a_spaced(line: &str) -> String {
 }
 
 /// Bytes some 13a rule reacts to: symbols, digits, period, comma, dash.
+const SPECIAL: [bool; 256] = {
+    let mut t = [false; 256];
+    let mut b = 0;
+    while b < 256 {
+        let c = b as u8;
+        t[b] = is_13a_symbol(c) || c.is_ascii_digit() || matches!(c, b'.' | b',' | b'-');
+        b += 1;
+    }
+    t
+};
+
 fn is_special(b: u8) -> bool {
-    is_13a_symbol(b) || is_digit(b) || matches!(b, b'.' | b',' | b'-')
+    SPECIAL[usize::from(b)]
 }
 
 /// The language-independent part of 13a: `<skipped>`, `-\n`, `\n` and the four entities.

@@ -32,8 +32,8 @@ pub struct BenchArgs {
     /// Skip the Python side (Rust timings only).
     #[arg(long)]
     pub no_python: bool,
-    /// Repetitions of each Rust timing (the fastest is kept).
-    #[arg(long, default_value_t = 3)]
+    /// Repetitions of each Rust timing (the fastest is kept, as `timeit` does).
+    #[arg(long, default_value_t = 10)]
     pub repeat: usize,
     #[command(flatten)]
     pub format: FormatArgs,

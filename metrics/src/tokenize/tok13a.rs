@@ -1,5 +1,7 @@
 //! sacrebleu's `13a` tokenizer (mteval-v13a, the WMT standard).
 
+use std::borrow::Cow;
+
 use crate::pystr::collapse_whitespace;
 
 /// ASCII characters split off on their own by the first 13a rule:
@@ -68,26 +70,31 @@ pub(crate) fn tokenize_13a_spaced(line: &str) -> String {
             out.push(b' ');
             continue;
         }
-        let mut rules = StreamingRules {
-            rule2: None,
-            rule3: None,
-            rule4: None,
-            out,
-        };
-        rules.feed(b' ');
-        for &c in chunk {
-            if is_13a_symbol(c) {
-                rules.feed(b' ');
-                rules.feed(c);
-                rules.feed(b' ');
-            } else {
-                rules.feed(c);
-            }
-        }
-        rules.feed(b' ');
-        out = rules.finish();
+        out = rewrite_chunk(chunk, out);
     }
     String::from_utf8(out).expect("spaces are only inserted between whole characters")
+}
+
+/// Rules 1-4 on one space-free chunk, padded with a space on each side, appended to `out`.
+fn rewrite_chunk(chunk: &[u8], out: Vec<u8>) -> Vec<u8> {
+    let mut rules = StreamingRules {
+        rule2: None,
+        rule3: None,
+        rule4: None,
+        out,
+    };
+    rules.feed(b' ');
+    for &c in chunk {
+        if is_13a_symbol(c) {
+            rules.feed(b' ');
+            rules.feed(c);
+            rules.feed(b' ');
+        } else {
+            rules.feed(c);
+        }
+    }
+    rules.feed(b' ');
+    rules.finish()
 }
 
 /// Bytes some 13a rule reacts to: symbols, digits, period, comma, dash.
@@ -107,8 +114,8 @@ fn is_special(b: u8) -> bool {
 }
 
 /// The language-independent part of 13a: `<skipped>`, `-\n`, `\n` and the four entities.
-fn unescape_13a(line: &str) -> std::borrow::Cow<'_, str> {
-    let mut line = std::borrow::Cow::Borrowed(line);
+fn unescape_13a(line: &str) -> Cow<'_, str> {
+    let mut line = Cow::Borrowed(line);
     if line.contains("<skipped>") {
         line = line.replace("<skipped>", "").into();
     }
@@ -253,6 +260,7 @@ mod tests {
         fn streaming_equals_sequential_passes(line in "[a1.,\\- é(\t&<;/']{0,30}") {
             prop_assert_eq!(tokenize_13a(&line), multi_pass(&line));
         }
+
     }
 
     #[test]

@@ -3,6 +3,10 @@
 
 mod demo;
 
+// Scoring allocates many small per-segment buffers; mimalloc serves them faster.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use clap::{Parser, Subcommand};
 use nrvlm_metrics::cli::{exit_for_clap_error, finish, MetricsCli, MetricsCommand};
 

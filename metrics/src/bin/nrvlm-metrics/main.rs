@@ -1,5 +1,9 @@
 //! `nrvlm-metrics`: see `nrvlm-metrics --help` and the README.
 
+// Scoring allocates many small per-segment buffers; mimalloc serves them faster.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() {
     std::process::exit(nrvlm_metrics::cli::main_with_args(std::env::args_os()));
 }

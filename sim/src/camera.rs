@@ -281,7 +281,7 @@ mod tests {
             min: [-5.0; 3],
             max: [5.0; 3],
         };
-        let cloud = fuse_point_cloud(&[view.clone()], &all);
+        let cloud = fuse_point_cloud(std::slice::from_ref(&view), &all);
         assert_eq!(cloud.len(), 32 * 32 - 2);
         assert!(cloud.points.iter().all(|p| (p[2] - 0.75).abs() < 1e-6));
         assert!(cloud.labels.iter().all(|&l| l == 7));

@@ -170,26 +170,39 @@ impl NumpyRng {
 
     /// `Generator.integers(2, size=count, dtype=bool)`: one bit per draw from a 32-bit buffer.
     pub fn bools(&mut self, count: usize) -> Vec<bool> {
-        let mut buf = 0u32;
-        let mut bits_left = 0;
-        (0..count)
-            .map(|_| {
-                if bits_left == 0 {
-                    buf = self.next_u32();
-                    bits_left = 31;
-                } else {
-                    buf >>= 1;
-                    bits_left -= 1;
-                }
-                buf & 1 != 0
-            })
-            .collect()
+        let mut out = vec![false; count];
+        BoolFill::default().fill(self, &mut out);
+        out
+    }
+}
+
+/// The state of one numpy bool fill (`random_bounded_bool_fill`), so a long fill can be
+/// produced piece by piece with the same draws as in one call.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct BoolFill {
+    buf: u32,
+    bits_left: u32,
+}
+
+impl BoolFill {
+    /// The next `out.len()` bools of the fill.
+    pub fn fill(&mut self, rng: &mut NumpyRng, out: &mut [bool]) {
+        for b in out {
+            if self.bits_left == 0 {
+                self.buf = rng.next_u32();
+                self.bits_left = 31;
+            } else {
+                self.buf >>= 1;
+                self.bits_left -= 1;
+            }
+            *b = self.buf & 1 != 0;
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::NumpyRng;
+    use super::{BoolFill, NumpyRng};
 
     /// `np.random.default_rng(12345).integers(0, 2**64, dtype=np.uint64, endpoint=False)`
     /// draws come straight from `next_u64`; the parity fixtures check more.
@@ -199,5 +212,17 @@ mod tests {
         let mut b = NumpyRng::new(12345);
         assert_eq!(a.choice(10, 100), b.choice(10, 100));
         assert!(a.choice(7, 1000).iter().all(|&i| i < 7));
+    }
+
+    #[test]
+    fn a_fill_in_pieces_equals_one_fill() {
+        let whole = NumpyRng::new(7).bools(1000);
+        let mut rng = NumpyRng::new(7);
+        let mut fill = BoolFill::default();
+        let mut pieces = vec![false; 1000];
+        for chunk in pieces.chunks_mut(37) {
+            fill.fill(&mut rng, chunk);
+        }
+        assert_eq!(whole, pieces);
     }
 }

@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::metric::Metric;
-use crate::numpy_rng::NumpyRng;
+use crate::numpy_rng::{BoolFill, NumpyRng};
 
 /// sacrebleu's default seed (`SACREBLEU_SEED`).
 pub const DEFAULT_SEED: u64 = 12345;
@@ -39,26 +39,41 @@ pub fn estimate_ci(scores: &[f64]) -> ConfidenceInterval {
     }
 }
 
-/// Resampled segment indices: `rng.choice(n, size=(samples, n), replace=True)`.
-fn bootstrap_indices(n_segments: usize, samples: usize, seed: u64) -> Vec<Vec<usize>> {
-    let mut rng = NumpyRng::new(seed);
-    (0..samples).map(|_| rng.choice(n_segments, n_segments)).collect()
+/// Resamples drawn and scored at a time: bounded memory for long corpora (sacrebleu
+/// holds all `samples x n` indices at once).
+const CHUNK: usize = 64;
+
+fn resample_score(metric: &dyn Metric, stats: &[Vec<f64>], sample: &[usize]) -> f64 {
+    let width = stats.first().map_or(0, Vec::len);
+    let mut total = vec![0.0; width];
+    for &i in sample {
+        for (t, v) in total.iter_mut().zip(&stats[i]) {
+            *t += v;
+        }
+    }
+    metric.score_from_statistics(&total)
 }
 
-fn resampled_scores(metric: &dyn Metric, stats: &[Vec<f64>], indices: &[Vec<usize>]) -> Vec<f64> {
-    let width = stats.first().map_or(0, Vec::len);
-    indices
-        .par_iter()
-        .map(|sample| {
-            let mut total = vec![0.0; width];
-            for &i in sample {
-                for (t, v) in total.iter_mut().zip(&stats[i]) {
-                    *t += v;
-                }
-            }
-            metric.score_from_statistics(&total)
-        })
-        .collect()
+/// Scores of `samples` bootstrap resamples of each statistics set, all sets using the
+/// same resampled segments: `rng.choice(n, size=(samples, n), replace=True)`.
+fn resampled_scores(metric: &dyn Metric, sets: &[&[Vec<f64>]], samples: usize, seed: u64) -> Vec<Vec<f64>> {
+    let n = sets.first().map_or(0, |s| s.len());
+    let mut rng = NumpyRng::new(seed);
+    let mut scores = vec![Vec::with_capacity(samples); sets.len()];
+    let mut done = 0;
+    while done < samples {
+        let take = CHUNK.min(samples - done);
+        let indices: Vec<Vec<usize>> = (0..take).map(|_| rng.choice(n, n)).collect();
+        for (set, out) in sets.iter().zip(&mut scores) {
+            let chunk: Vec<f64> = indices
+                .par_iter()
+                .map(|s| resample_score(metric, set, s))
+                .collect();
+            out.extend(chunk);
+        }
+        done += take;
+    }
+    scores
 }
 
 /// Bootstrap 95% interval of a corpus metric from its segment statistics.
@@ -68,8 +83,27 @@ pub fn bootstrap_ci(
     samples: usize,
     seed: u64,
 ) -> ConfidenceInterval {
-    let indices = bootstrap_indices(stats.len(), samples, seed);
-    estimate_ci(&resampled_scores(metric, stats, &indices))
+    estimate_ci(&resampled_scores(metric, &[stats], samples, seed)[0])
+}
+
+/// `|score(A) - score(B)|` where A takes the baseline's statistics where `keep` is set
+/// and the system's elsewhere, and B the other way round.
+fn swapped_difference(metric: &dyn Metric, baseline: &[Vec<f64>], system: &[Vec<f64>], keep: &[bool]) -> f64 {
+    let width = baseline.first().map_or(0, Vec::len);
+    let mut a = vec![0.0; width];
+    let mut b = vec![0.0; width];
+    for (i, &k) in keep.iter().enumerate() {
+        let (to_a, to_b) = if k {
+            (&baseline[i], &system[i])
+        } else {
+            (&system[i], &baseline[i])
+        };
+        for j in 0..width {
+            a[j] += to_a[j];
+            b[j] += to_b[j];
+        }
+    }
+    (metric.score_from_statistics(&a) - metric.score_from_statistics(&b)).abs()
 }
 
 /// Which paired test to run.
@@ -113,45 +147,36 @@ pub fn paired_test(
     let observed = (baseline_score - system_score).abs();
     match kind {
         PairedTestKind::Bs => {
-            let indices = bootstrap_indices(baseline.len(), trials, seed);
-            let bl = resampled_scores(metric, baseline, &indices);
-            let sys = resampled_scores(metric, system, &indices);
-            let diffs: Vec<f64> = sys.iter().zip(&bl).map(|(s, b)| (s - b).abs()).collect();
+            let scores = resampled_scores(metric, &[baseline, system], trials, seed);
+            let (bl, sys) = (&scores[0], &scores[1]);
+            let diffs: Vec<f64> = sys.iter().zip(bl).map(|(s, b)| (s - b).abs()).collect();
             let mean_diff = diffs.iter().sum::<f64>() / diffs.len() as f64;
             PairedResult {
                 baseline_score,
                 system_score,
                 p_value: p_value(diffs.iter().map(|d| d - mean_diff), observed, trials),
-                baseline_ci: Some(estimate_ci(&bl)),
-                system_ci: Some(estimate_ci(&sys)),
+                baseline_ci: Some(estimate_ci(bl)),
+                system_ci: Some(estimate_ci(sys)),
             }
         }
         PairedTestKind::Ar => {
-            let mut rng = NumpyRng::new(seed);
+            // One numpy fill of trials x n swaps, produced a chunk of trials at a time.
             let n = baseline.len();
-            // One fill of trials * n draws, as numpy fills the (trials, n) array.
-            let all = rng.bools(trials * n);
-            let swaps: Vec<&[bool]> = all.chunks(n.max(1)).collect();
-            let width = baseline.first().map_or(0, Vec::len);
-            let stats: Vec<f64> = swaps
-                .par_iter()
-                .map(|pos| {
-                    let mut a = vec![0.0; width];
-                    let mut b = vec![0.0; width];
-                    for (i, &keep) in pos.iter().enumerate() {
-                        let (to_a, to_b) = if keep {
-                            (&baseline[i], &system[i])
-                        } else {
-                            (&system[i], &baseline[i])
-                        };
-                        for k in 0..width {
-                            a[k] += to_a[k];
-                            b[k] += to_b[k];
-                        }
-                    }
-                    (metric.score_from_statistics(&a) - metric.score_from_statistics(&b)).abs()
-                })
-                .collect();
+            let mut rng = NumpyRng::new(seed);
+            let mut fill = BoolFill::default();
+            let mut stats = Vec::with_capacity(trials);
+            let mut done = 0;
+            while done < trials {
+                let take = CHUNK.min(trials - done);
+                let mut swaps = vec![false; take * n];
+                fill.fill(&mut rng, &mut swaps);
+                let chunk: Vec<f64> = swaps
+                    .par_chunks(n.max(1))
+                    .map(|keep| swapped_difference(metric, baseline, system, keep))
+                    .collect();
+                stats.extend(chunk);
+                done += take;
+            }
             PairedResult {
                 baseline_score,
                 system_score,

@@ -103,7 +103,16 @@ fn text_output_is_sacrebleu_line() {
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.starts_with("BLEU|nrefs:2|case:mixed|eff:no|tok:13a|smooth:exp|version:2.6.0 = 48.53 "));
     // `sacrebleu r1.txt r2.txt -i hyp.txt -f text --confidence -w 2` prints exactly this line.
-    let out = run(&["bleu", "--hyp", s(&h), "--ref", s(&r1), "--ref", s(&r2), "--confidence"]);
+    let out = run(&[
+        "bleu",
+        "--hyp",
+        s(&h),
+        "--ref",
+        s(&r1),
+        "--ref",
+        s(&r2),
+        "--confidence",
+    ]);
     assert_eq!(
         String::from_utf8(out.stdout).unwrap(),
         "BLEU|nrefs:2|bs:1000|seed:12345|case:mixed|eff:no|tok:13a|smooth:exp|version:2.6.0 = 48.53 \

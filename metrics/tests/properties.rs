@@ -50,7 +50,12 @@ fn text() -> impl Strategy<Value = String> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(200))]
+    // A fixed seed keeps CI deterministic; change it locally to explore further.
+    #![proptest_config(ProptestConfig {
+        cases: 300,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(12345),
+        ..ProptestConfig::default()
+    })]
 
     #[test]
     fn bounded_scores_never_panic(hyp in text(), r1 in text(), r2 in text()) {

@@ -255,7 +255,12 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(3000))]
+        // A fixed seed keeps CI deterministic; change it locally to explore further.
+        #![proptest_config(ProptestConfig {
+            cases: 3000,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(13),
+            ..ProptestConfig::default()
+        })]
         #[test]
         fn streaming_equals_sequential_passes(line in "[a1.,\\- é(\t&<;/']{0,30}") {
             prop_assert_eq!(tokenize_13a(&line), multi_pass(&line));

@@ -23,10 +23,24 @@ pub enum Flavor {
     Nltk,
 }
 
+/// Inputs and outputs shared by `bleu`, `chrf` and `ter`.
+#[derive(Debug, Clone, Args)]
+pub struct ScoringArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Also report one sentence score per segment.
+    #[arg(long)]
+    pub per_segment: bool,
+    #[command(flatten)]
+    pub confidence: ConfidenceArgs,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
 #[derive(Debug, Clone, Args)]
 pub struct BleuArgs {
     #[command(flatten)]
-    pub input: InputArgs,
+    pub common: ScoringArgs,
     /// sacrebleu tokenizer: 13a (default), intl, char, none.
     #[arg(long, value_name = "TOK")]
     pub tokenize: Option<String>,
@@ -42,13 +56,6 @@ pub struct BleuArgs {
     /// nltk SmoothingFunction method, 0-7 (with --flavor nltk).
     #[arg(long, value_name = "K")]
     pub nltk_smoothing: Option<u8>,
-    /// Also report one sentence score per segment.
-    #[arg(long)]
-    pub per_segment: bool,
-    #[command(flatten)]
-    pub confidence: ConfidenceArgs,
-    #[command(flatten)]
-    pub format: FormatArgs,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -68,26 +75,19 @@ pub struct RougeArgs {
 #[derive(Debug, Clone, Args)]
 pub struct ChrfArgs {
     #[command(flatten)]
-    pub input: InputArgs,
+    pub common: ScoringArgs,
     /// Word n-gram order: 0 for chrF, 2 for chrF++.
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u8).range(0..=6))]
     pub word_order: u8,
     /// Lower-case first.
     #[arg(long)]
     pub lowercase: bool,
-    /// Also report one sentence score per segment.
-    #[arg(long)]
-    pub per_segment: bool,
-    #[command(flatten)]
-    pub confidence: ConfidenceArgs,
-    #[command(flatten)]
-    pub format: FormatArgs,
 }
 
 #[derive(Debug, Clone, Args)]
 pub struct TerArgs {
     #[command(flatten)]
-    pub input: InputArgs,
+    pub common: ScoringArgs,
     /// Keep case (sacrebleu lower-cases for TER by default).
     #[arg(long)]
     pub case_sensitive: bool,
@@ -97,13 +97,6 @@ pub struct TerArgs {
     /// Remove punctuation.
     #[arg(long)]
     pub no_punct: bool,
-    /// Also report one sentence score per segment.
-    #[arg(long)]
-    pub per_segment: bool,
-    #[command(flatten)]
-    pub confidence: ConfidenceArgs,
-    #[command(flatten)]
-    pub format: FormatArgs,
 }
 
 pub(super) fn load(input: &InputArgs) -> Result<LoadedCorpus> {
@@ -193,12 +186,15 @@ fn sacrebleu_bleu(a: &BleuArgs) -> Result<String> {
         smoothing: a.smooth.as_deref().unwrap_or("exp").parse::<Smoothing>()?,
         effective_order: false,
     };
-    let loaded = load(&a.input)?;
+    let loaded = load(&a.common.input)?;
     let corpus = &loaded.corpus;
-    let ev = evaluate(&bleu, corpus, &a.confidence)?;
+    let ev = evaluate(&bleu, corpus, &a.common.confidence)?;
     let score = bleu.compute(&ev.statistics);
-    let segments = a.per_segment.then(|| segment_scores(&bleu.sentence(), corpus));
-    Ok(match a.format.format {
+    let segments = a
+        .common
+        .per_segment
+        .then(|| segment_scores(&bleu.sentence(), corpus));
+    Ok(match a.common.format.format {
         Format::Json => {
             let mut v = json!({
                 "name": "BLEU",
@@ -211,7 +207,7 @@ fn sacrebleu_bleu(a: &BleuArgs) -> Result<String> {
                 "short_signature": ev.signature.format(true),
             });
             if let Some(ci) = ev.ci {
-                v["confidence"] = ci_json(Some((ci, &a.confidence)));
+                v["confidence"] = ci_json(Some((ci, &a.common.confidence)));
             }
             if let Some(s) = segments {
                 v["segments"] = json!(s);
@@ -239,14 +235,14 @@ fn nltk_bleu(a: &BleuArgs) -> Result<String> {
     if a.tokenize.is_some() || a.smooth.is_some() || a.lowercase {
         bail!("--tokenize, --smooth and --lowercase apply to --flavor sacrebleu only (nltk uses whitespace tokens)");
     }
-    if a.confidence.confidence {
+    if a.common.confidence.confidence {
         bail!("--confidence is not available for --flavor nltk (its corpus smoothing is not a sum over segments)");
     }
     let nltk = NltkBleu::new(a.nltk_smoothing.unwrap_or(0))?;
-    let loaded = load(&a.input)?;
+    let loaded = load(&a.common.input)?;
     let corpus = &loaded.corpus;
     let score = nltk.corpus_score(&corpus.hypotheses, &corpus.references)?;
-    let segments = if a.per_segment {
+    let segments = if a.common.per_segment {
         let scores: Result<Vec<f64>> = (0..corpus.len())
             .into_par_iter()
             .map(|i| {
@@ -261,7 +257,7 @@ fn nltk_bleu(a: &BleuArgs) -> Result<String> {
         None
     };
     let signature = nltk.signature(corpus.ref_count());
-    Ok(match a.format.format {
+    Ok(match a.common.format.format {
         Format::Json => {
             let mut v = json!({
                 "name": "BLEU",
@@ -386,13 +382,13 @@ pub fn rouge(a: &RougeArgs) -> Result<String> {
     })
 }
 
-fn simple_metric(
-    metric: &dyn Metric,
-    input: &InputArgs,
-    per_segment: bool,
-    conf: &ConfidenceArgs,
-    format: Format,
-) -> Result<String> {
+fn simple_metric(metric: &dyn Metric, common: &ScoringArgs) -> Result<String> {
+    let (input, per_segment, conf, format) = (
+        &common.input,
+        common.per_segment,
+        &common.confidence,
+        common.format.format,
+    );
     let loaded = load(input)?;
     let corpus = &loaded.corpus;
     let ev = evaluate(metric, corpus, conf)?;
@@ -431,7 +427,7 @@ pub fn chrf(a: &ChrfArgs) -> Result<String> {
         lowercase: a.lowercase,
         ..Default::default()
     };
-    simple_metric(&chrf, &a.input, a.per_segment, &a.confidence, a.format.format)
+    simple_metric(&chrf, &a.common)
 }
 
 pub fn ter(a: &TerArgs) -> Result<String> {
@@ -442,5 +438,5 @@ pub fn ter(a: &TerArgs) -> Result<String> {
             case_sensitive: a.case_sensitive,
         },
     };
-    simple_metric(&ter, &a.input, a.per_segment, &a.confidence, a.format.format)
+    simple_metric(&ter, &a.common)
 }

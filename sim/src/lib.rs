@@ -2,13 +2,15 @@
 //!
 //! In place so far: the Franka Panda's kinematics ([`panda`]), PerAct's keyframe
 //! discovery ([`keyframes`]), camera geometry with point-cloud fusion
-//! ([`camera`]), and the first articulated objects in rapier3d 0.36 ([`objects`];
-//! nalgebra <-> glam conversions live in [`convert`] only). The robot in the
-//! world, the planner, the renderer, the tasks, the episode writer and the
-//! `nrvlm-sim` binary come with the rest of the simulator issue.
+//! ([`camera`]), the first articulated objects in rapier3d 0.36 ([`objects`]) and the
+//! Panda as force-limited multibody links ([`robot`]); nalgebra <-> glam conversions
+//! live in [`convert`] only. The motion planner, the grasp attachment, the renderer,
+//! the tasks, the episode writer and the `nrvlm-sim` binary come with the rest of
+//! the simulator issue.
 
 pub mod camera;
 pub mod convert;
 pub mod keyframes;
 pub mod objects;
 pub mod panda;
+pub mod robot;

@@ -4,7 +4,7 @@
 //! displacement past RLBench's 0.15 m), not from the script.
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
-use nrvlm_sim::objects::{build_cabinet, Drawer};
+use nrvlm_sim::objects::{build_cabinet, Cabinet, Drawer};
 use nrvlm_sim::panda::{self, IkParams, Joints, FINGER_TRAVEL};
 use nrvlm_sim::robot::Robot;
 use rapier3d::prelude::*;
@@ -60,6 +60,40 @@ fn move_linear(
     }
 }
 
+/// The arm at home and a cabinet 0.885 m in front of it, facing it (drawers open along -x).
+fn scene() -> (PhysicsWorld, Robot, Cabinet) {
+    let mut w = world();
+    let robot = Robot::build(&mut w, &Isometry3::identity());
+    robot.teleport(&mut w, &panda::home(), FINGER_TRAVEL);
+    let pose = Isometry3::from_parts(
+        Translation3::new(0.885, 0.0, 0.0),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
+    );
+    let cabinet = build_cabinet(&mut w, &pose, [0.0; 3]);
+    hold(&mut w, &robot, &panda::home(), FINGER_TRAVEL, 10);
+    (w, robot, cabinet)
+}
+
+/// Joint-space move from home to the pre-grasp pose 12 cm back along the approach from
+/// `target`, then a straight approach to `target` with the fingers open. Returns the joints.
+fn reach(w: &mut PhysicsWorld, robot: &Robot, target: Vector3<f64>) -> Joints {
+    let pre = target - approach() * 0.12;
+    let mut q = panda::inverse_kinematics(&facing_the_cabinet(pre), &panda::home(), &IkParams::default())
+        .expect("pre-grasp reachable");
+    let home = panda::home();
+    for k in 1..=60 {
+        hold(
+            w,
+            robot,
+            &(home + (q - home) * (k as f64 / 60.0)),
+            FINGER_TRAVEL,
+            4,
+        );
+    }
+    move_linear(w, robot, &mut q, pre, target, FINGER_TRAVEL);
+    q
+}
+
 fn handle_position(w: &PhysicsWorld, drawer: &Drawer) -> Vector3<f64> {
     let c = w.colliders[drawer.handle].position().translation;
     Vector3::new(f64::from(c.x), f64::from(c.y), f64::from(c.z))
@@ -67,34 +101,10 @@ fn handle_position(w: &PhysicsWorld, drawer: &Drawer) -> Vector3<f64> {
 
 #[test]
 fn the_arm_opens_the_top_drawer_by_its_handle() {
-    let mut w = world();
-    let robot = Robot::build(&mut w, &Isometry3::identity());
-    robot.teleport(&mut w, &panda::home(), FINGER_TRAVEL);
-    // The cabinet faces the robot: its drawers open along world -x.
-    let pose = Isometry3::from_parts(
-        Translation3::new(0.885, 0.0, 0.0),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
-    );
-    let cabinet = build_cabinet(&mut w, &pose, [0.0; 3]);
+    let (mut w, robot, cabinet) = scene();
     let drawer = cabinet.drawers[2].clone();
-    hold(&mut w, &robot, &panda::home(), FINGER_TRAVEL, 10);
     let handle = handle_position(&w, &drawer);
-
-    // Joint-space move to the pre-grasp pose 12 cm back along the approach.
-    let pre = handle - approach() * 0.12;
-    let mut q = panda::inverse_kinematics(&facing_the_cabinet(pre), &panda::home(), &IkParams::default())
-        .expect("pre-grasp reachable");
-    let home = panda::home();
-    for k in 1..=60 {
-        hold(
-            &mut w,
-            &robot,
-            &(home + (q - home) * (k as f64 / 60.0)),
-            FINGER_TRAVEL,
-            4,
-        );
-    }
-    move_linear(&mut w, &robot, &mut q, pre, handle, FINGER_TRAVEL);
+    let mut q = reach(&mut w, &robot, handle);
     let reached = robot.tcp(&w).translation.vector;
     assert!(
         (reached - handle).norm() < 0.01,
@@ -121,32 +131,11 @@ fn the_arm_opens_the_top_drawer_by_its_handle() {
 
 #[test]
 fn closing_on_air_grasps_nothing_and_moves_nothing() {
-    let mut w = world();
-    let robot = Robot::build(&mut w, &Isometry3::identity());
-    robot.teleport(&mut w, &panda::home(), FINGER_TRAVEL);
-    let pose = Isometry3::from_parts(
-        Translation3::new(0.885, 0.0, 0.0),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
-    );
-    let cabinet = build_cabinet(&mut w, &pose, [0.0; 3]);
+    let (mut w, robot, cabinet) = scene();
     let drawer = cabinet.drawers[2].clone();
-    hold(&mut w, &robot, &panda::home(), FINGER_TRAVEL, 10);
-    // The same motion, 8 cm beside the handle: the fingers close fully, the drawer stays.
+    // The same motion, 8 cm above the handle: the fingers close fully, the drawer stays.
     let beside = handle_position(&w, &drawer) + Vector3::new(0.0, 0.0, 0.08);
-    let pre = beside - approach() * 0.12;
-    let mut q = panda::inverse_kinematics(&facing_the_cabinet(pre), &panda::home(), &IkParams::default())
-        .expect("pre-grasp reachable");
-    let home = panda::home();
-    for k in 1..=60 {
-        hold(
-            &mut w,
-            &robot,
-            &(home + (q - home) * (k as f64 / 60.0)),
-            FINGER_TRAVEL,
-            4,
-        );
-    }
-    move_linear(&mut w, &robot, &mut q, pre, beside, FINGER_TRAVEL);
+    let mut q = reach(&mut w, &robot, beside);
     hold(&mut w, &robot, &q, 0.0, 60);
     let grip = robot.finger_openings(&w);
     assert!(

@@ -194,41 +194,72 @@ fn sacrebleu_bleu(a: &BleuArgs) -> Result<String> {
         .common
         .per_segment
         .then(|| segment_scores(&bleu.sentence(), corpus));
-    Ok(match a.common.format.format {
-        Format::Json => {
-            let mut v = json!({
-                "name": "BLEU",
-                "score": score.score,
-                "precisions": score.precisions,
-                "bp": score.bp,
-                "sys_len": score.sys_len,
-                "ref_len": score.ref_len,
-                "signature": ev.signature.format(false),
-                "short_signature": ev.signature.format(true),
-            });
-            if let Some(ci) = ev.ci {
-                v["confidence"] = ci_json(Some((ci, &a.common.confidence)));
+    let report = BleuReport {
+        score: score.score,
+        precisions: score.precisions.clone(),
+        bp: score.bp,
+        sys_len: score.sys_len,
+        ref_len: score.ref_len,
+        verbose: score.verbose(),
+        signature: ev.signature,
+        ci: ev.ci,
+        segments,
+    };
+    Ok(report.render(&loaded, a))
+}
+
+/// What `bleu` prints, whichever flavour computed it.
+struct BleuReport {
+    score: f64,
+    precisions: Vec<f64>,
+    bp: f64,
+    sys_len: usize,
+    ref_len: usize,
+    /// sacrebleu's text after the score (`68.2/45.6/... (BP = ...)`).
+    verbose: String,
+    signature: Signature,
+    ci: Option<ConfidenceInterval>,
+    segments: Option<Vec<f64>>,
+}
+
+impl BleuReport {
+    fn render(&self, loaded: &LoadedCorpus, a: &BleuArgs) -> String {
+        match a.common.format.format {
+            Format::Json => {
+                let mut v = json!({
+                    "name": "BLEU",
+                    "score": self.score,
+                    "precisions": self.precisions,
+                    "bp": self.bp,
+                    "sys_len": self.sys_len,
+                    "ref_len": self.ref_len,
+                    "signature": self.signature.format(false),
+                    "short_signature": self.signature.format(true),
+                });
+                if let Some(ci) = self.ci {
+                    v["confidence"] = ci_json(Some((ci, &a.common.confidence)));
+                }
+                if let Some(s) = &self.segments {
+                    v["segments"] = json!(s);
+                }
+                to_json(&v)
             }
-            if let Some(s) = segments {
-                v["segments"] = json!(s);
+            Format::Text => {
+                let mut out = String::new();
+                if let Some(s) = &self.segments {
+                    out.push_str(&segments_table(loaded, s));
+                }
+                out.push_str(&score_line(
+                    "BLEU",
+                    &self.signature,
+                    self.score,
+                    self.ci,
+                    &self.verbose,
+                ));
+                out
             }
-            to_json(&v)
         }
-        Format::Text => {
-            let mut out = String::new();
-            if let Some(s) = &segments {
-                out.push_str(&segments_table(&loaded, s));
-            }
-            out.push_str(&score_line(
-                "BLEU",
-                &ev.signature,
-                score.score,
-                ev.ci,
-                &score.verbose(),
-            ));
-            out
-        }
-    })
+    }
 }
 
 fn nltk_bleu(a: &BleuArgs) -> Result<String> {
@@ -256,47 +287,25 @@ fn nltk_bleu(a: &BleuArgs) -> Result<String> {
     } else {
         None
     };
-    let signature = nltk.signature(corpus.ref_count());
-    Ok(match a.common.format.format {
-        Format::Json => {
-            let mut v = json!({
-                "name": "BLEU",
-                "score": 100.0 * score.bleu,
-                "precisions": score.precisions,
-                "bp": score.bp,
-                "sys_len": score.sys_len,
-                "ref_len": score.ref_len,
-                "signature": signature.format(false),
-                "short_signature": signature.format(true),
-            });
-            if let Some(s) = segments {
-                v["segments"] = json!(s);
-            }
-            to_json(&v)
-        }
-        Format::Text => {
-            let mut out = String::new();
-            if let Some(s) = &segments {
-                out.push_str(&segments_table(&loaded, s));
-            }
-            let prec: Vec<String> = score.precisions.iter().map(|p| format!("{p:.1}")).collect();
-            let verbose = format!(
-                "{} (BP = {:.3} hyp_len = {} ref_len = {})",
-                prec.join("/"),
-                score.bp,
-                score.sys_len,
-                score.ref_len
-            );
-            out.push_str(&score_line(
-                "BLEU",
-                &signature,
-                100.0 * score.bleu,
-                None,
-                &verbose,
-            ));
-            out
-        }
-    })
+    let prec: Vec<String> = score.precisions.iter().map(|p| format!("{p:.1}")).collect();
+    let report = BleuReport {
+        score: 100.0 * score.bleu,
+        verbose: format!(
+            "{} (BP = {:.3} hyp_len = {} ref_len = {})",
+            prec.join("/"),
+            score.bp,
+            score.sys_len,
+            score.ref_len
+        ),
+        precisions: score.precisions,
+        bp: score.bp,
+        sys_len: score.sys_len,
+        ref_len: score.ref_len,
+        signature: nltk.signature(corpus.ref_count()),
+        ci: None,
+        segments,
+    };
+    Ok(report.render(&loaded, a))
 }
 
 /// Per-segment ROUGE scores (all four variants) and their means.

@@ -156,3 +156,79 @@ fn closing_on_air_grasps_nothing_and_moves_nothing() {
         drawer.opening(&w)
     );
 }
+
+#[test]
+fn expert_actions_through_the_executor_open_the_drawer_with_keyframes_at_the_grasp() {
+    use nrvlm_sim::keyframes::keypoint_discovery;
+    use nrvlm_sim::motion::{keyframe_inputs, Action, Executor, Run};
+
+    let (mut w, robot, cabinet) = scene();
+    let drawer = cabinet.drawers[2].clone();
+    let handle = handle_position(&w, &drawer);
+    let action = |p: Vector3<f64>, open: bool| Action {
+        pose: facing_the_cabinet(p),
+        gripper_open: open,
+        ignore_collisions: true,
+    };
+    let actions = [
+        action(handle - approach() * 0.12, true),
+        action(handle, true),
+        action(handle, false),
+        action(handle - Vector3::new(0.22, 0.0, 0.0), false),
+    ];
+    let executor = Executor::default();
+    let mut run = Run::start(&w, &robot, FINGER_TRAVEL);
+    for a in &actions {
+        executor
+            .execute(&mut w, &robot, &mut run, a)
+            .expect("expert action executes");
+    }
+    assert!(
+        drawer.opening(&w) > 0.15,
+        "drawer opened only {:.3} m",
+        drawer.opening(&w)
+    );
+    let keyframes = keypoint_discovery(&keyframe_inputs(&run.frames));
+    // The gripper closing is a keyframe, and so is the last frame.
+    let closed_at = run
+        .frames
+        .iter()
+        .position(|f| !f.gripper_open)
+        .expect("the gripper closed");
+    assert!(
+        keyframes.contains(&closed_at),
+        "keyframes {keyframes:?}, gripper closed at {closed_at}"
+    );
+    assert_eq!(keyframes.last(), Some(&(run.frames.len() - 1)));
+    assert!(run
+        .frames
+        .iter()
+        .all(|f| f.joint_positions.iter().all(|v| v.is_finite())));
+}
+
+#[test]
+fn unreachable_and_out_of_workspace_targets_are_errors() {
+    use nrvlm_sim::motion::{Action, ActionError, Executor, Run};
+
+    let (mut w, robot, _) = scene();
+    let executor = Executor::default();
+    let mut run = Run::start(&w, &robot, FINGER_TRAVEL);
+    let far = Action {
+        pose: facing_the_cabinet(Vector3::new(3.0, 0.0, 0.4)),
+        gripper_open: true,
+        ignore_collisions: true,
+    };
+    assert!(matches!(
+        executor.execute(&mut w, &robot, &mut run, &far),
+        Err(ActionError::OutsideWorkspace { .. })
+    ));
+    let behind = Action {
+        pose: facing_the_cabinet(Vector3::new(-0.15, 0.0, 0.1)),
+        gripper_open: true,
+        ignore_collisions: true,
+    };
+    assert!(matches!(
+        executor.execute(&mut w, &robot, &mut run, &behind),
+        Err(ActionError::Unreachable(_))
+    ));
+}

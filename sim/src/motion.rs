@@ -68,6 +68,10 @@ pub struct Executor {
     pub joint_step: f64,
     /// Control ticks the gripper may take to open or close.
     pub gripper_ticks: usize,
+    /// Control ticks the arm may take to settle on the path's end...
+    pub settle_ticks: usize,
+    /// ...until every joint is this close to its target (rad).
+    pub settle_tolerance: f64,
     /// Axis-aligned box the TCP target must lie in (robot base frame, m).
     pub workspace: ([f64; 3], [f64; 3]),
     pub ik: IkParams,
@@ -80,8 +84,16 @@ impl Default for Executor {
             path_step: 0.01,
             joint_step: 0.05,
             gripper_ticks: 20,
+            settle_ticks: 30,
+            settle_tolerance: 0.005,
             workspace: ([-0.2, -0.8, -0.1], [1.2, 0.8, 1.2]),
-            ik: IkParams::default(),
+            // Millimetre waypoints are plenty for a position-controlled arm.
+            ik: IkParams {
+                max_iterations: 500,
+                position_tolerance: 1e-3,
+                orientation_tolerance: 5e-3,
+                ..IkParams::default()
+            },
         }
     }
 }
@@ -175,6 +187,13 @@ impl Executor {
                 run.q = from + (goal - from) * (k as f64 / ticks as f64);
                 self.tick(world, robot, run);
             }
+        }
+        // Let the arm catch up with the path before the gripper acts.
+        for _ in 0..self.settle_ticks {
+            if (robot.joint_positions(world) - run.q).amax() < self.settle_tolerance {
+                break;
+            }
+            self.tick(world, robot, run);
         }
         let finger_target = if action.gripper_open { FINGER_TRAVEL } else { 0.0 };
         if finger_target != run.finger_target {

@@ -4,9 +4,10 @@
 //! discovery ([`keyframes`]), camera geometry with point-cloud fusion
 //! ([`camera`]), the first articulated objects in rapier3d 0.36 ([`objects`]) and the
 //! Panda as force-limited multibody links ([`robot`]) executing RLBench-style actions
-//! ([`motion`]); nalgebra <-> glam conversions live in [`convert`] only. The
-//! collision-aware planner, the grasp attachment, the renderer, the tasks, the
-//! episode writer and the `nrvlm-sim` binary come with the rest of the simulator issue.
+//! ([`motion`]), and a ray-cast renderer ([`render`]); nalgebra <-> glam conversions
+//! live in [`convert`] only. The collision-aware planner, the grasp attachment, the
+//! tasks, the episode writer and the `nrvlm-sim` binary come with the rest of the
+//! simulator issue.
 
 pub mod camera;
 pub mod convert;
@@ -14,4 +15,5 @@ pub mod keyframes;
 pub mod motion;
 pub mod objects;
 pub mod panda;
+pub mod render;
 pub mod robot;

@@ -203,6 +203,53 @@ mod tests {
     }
 
     #[test]
+    fn fused_depth_lands_on_the_surfaces_it_came_from() {
+        use crate::camera::{fuse_point_cloud, SceneBounds, View};
+        let (w, floor, cube, top) = scene();
+        let mut look = Appearance::default();
+        look.set(floor, [200, 200, 200], 1);
+        look.set(cube, [200, 40, 40], 2);
+        let oblique = Camera::look_at(
+            "oblique",
+            top.intrinsics,
+            Point3::new(0.8, -0.6, 0.7),
+            Point3::new(0.0, 0.0, 0.1),
+            Vector3::z(),
+        );
+        let frames: Vec<Frame> = [&top, &oblique]
+            .iter()
+            .map(|c| render(&w, c, &look, &Light::default()))
+            .collect();
+        let views: Vec<View> = [&top, &oblique]
+            .iter()
+            .zip(&frames)
+            .map(|(c, f)| View {
+                camera: c,
+                depth: &f.depth,
+                rgb: &f.rgb,
+                labels: &f.labels,
+            })
+            .collect();
+        let bounds = SceneBounds {
+            min: [-1.0, -1.0, -0.05],
+            max: [1.0, 1.0, 1.0],
+        };
+        let cloud = fuse_point_cloud(&views, &bounds);
+        assert!(cloud.len() > 2000);
+        for (p, &label) in cloud.points.iter().zip(&cloud.labels) {
+            match label {
+                // Floor points at z = 0; cube points on its surface (|x|, |y| <= 0.1, z <= 0.2).
+                1 => assert!(p[2].abs() < 3e-3, "floor point {p:?}"),
+                2 => assert!(
+                    p[0].abs() < 0.103 && p[1].abs() < 0.103 && p[2] > -3e-3 && p[2] < 0.203,
+                    "cube point {p:?}"
+                ),
+                other => panic!("unexpected label {other}"),
+            }
+        }
+    }
+
+    #[test]
     fn rendering_is_deterministic() {
         let (w, _, _, cam) = scene();
         let look = Appearance::default();

@@ -11,6 +11,7 @@
 
 pub mod camera;
 pub mod convert;
+pub mod episode;
 pub mod keyframes;
 pub mod motion;
 pub mod objects;

@@ -3,45 +3,13 @@
 //! on the bar, pull straight back. Success is read from the physics (the drawer's
 //! displacement past RLBench's 0.15 m), not from the script.
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
-use nrvlm_sim::objects::{build_cabinet, Cabinet, Drawer};
+mod common;
+
+use common::{approach, facing_the_cabinet, handle_position, hold, scene};
+use nalgebra::Vector3;
 use nrvlm_sim::panda::{self, IkParams, Joints, FINGER_TRAVEL};
 use nrvlm_sim::robot::Robot;
 use rapier3d::prelude::*;
-
-/// Downward tilt of the approach (rad): a fully horizontal hand at handle height needs
-/// joint 6 past its limit, as on the real Panda.
-const TILT: f64 = 0.5;
-
-fn world() -> PhysicsWorld {
-    let mut w = PhysicsWorld::new();
-    w.gravity = Vector::new(0.0, 0.0, -9.81);
-    w
-}
-
-/// The TCP's approach direction: along +x, tilted down by [`TILT`].
-fn approach() -> Vector3<f64> {
-    Vector3::new(TILT.cos(), 0.0, -TILT.sin())
-}
-
-/// TCP approaching along [`approach`] with the fingers closing across a horizontal bar.
-fn facing_the_cabinet(p: Vector3<f64>) -> Isometry3<f64> {
-    let z = approach();
-    let y = Vector3::new(TILT.sin(), 0.0, TILT.cos());
-    let r = Matrix3::from_columns(&[y.cross(&z), y, z]);
-    Isometry3::from_parts(
-        Translation3::from(p),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
-    )
-}
-
-/// Steps the world `ticks` times holding the motor targets.
-fn hold(w: &mut PhysicsWorld, robot: &Robot, q: &Joints, fingers: f64, ticks: usize) {
-    for _ in 0..ticks {
-        robot.command(w, q, fingers);
-        w.step();
-    }
-}
 
 /// Moves the TCP along a straight line through `steps` IK waypoints.
 fn move_linear(
@@ -58,20 +26,6 @@ fn move_linear(
         *q = panda::inverse_kinematics(&facing_the_cabinet(p), q, &IkParams::default()).expect("reachable");
         hold(w, robot, q, fingers, 8);
     }
-}
-
-/// The arm at home and a cabinet 0.885 m in front of it, facing it (drawers open along -x).
-fn scene() -> (PhysicsWorld, Robot, Cabinet) {
-    let mut w = world();
-    let robot = Robot::build(&mut w, &Isometry3::identity());
-    robot.teleport(&mut w, &panda::home(), FINGER_TRAVEL);
-    let pose = Isometry3::from_parts(
-        Translation3::new(0.885, 0.0, 0.0),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
-    );
-    let cabinet = build_cabinet(&mut w, &pose, [0.0; 3]);
-    hold(&mut w, &robot, &panda::home(), FINGER_TRAVEL, 10);
-    (w, robot, cabinet)
 }
 
 /// Joint-space move from home to the pre-grasp pose 12 cm back along the approach from
@@ -92,11 +46,6 @@ fn reach(w: &mut PhysicsWorld, robot: &Robot, target: Vector3<f64>) -> Joints {
     }
     move_linear(w, robot, &mut q, pre, target, FINGER_TRAVEL);
     q
-}
-
-fn handle_position(w: &PhysicsWorld, drawer: &Drawer) -> Vector3<f64> {
-    let c = w.colliders[drawer.handle].position().translation;
-    Vector3::new(f64::from(c.x), f64::from(c.y), f64::from(c.z))
 }
 
 #[test]
@@ -160,22 +109,12 @@ fn closing_on_air_grasps_nothing_and_moves_nothing() {
 #[test]
 fn expert_actions_through_the_executor_open_the_drawer_with_keyframes_at_the_grasp() {
     use nrvlm_sim::keyframes::keypoint_discovery;
-    use nrvlm_sim::motion::{keyframe_inputs, Action, Executor, Run};
+    use nrvlm_sim::motion::{keyframe_inputs, Executor, Run};
 
     let (mut w, robot, cabinet) = scene();
     let drawer = cabinet.drawers[2].clone();
     let handle = handle_position(&w, &drawer);
-    let action = |p: Vector3<f64>, open: bool| Action {
-        pose: facing_the_cabinet(p),
-        gripper_open: open,
-        ignore_collisions: true,
-    };
-    let actions = [
-        action(handle - approach() * 0.12, true),
-        action(handle, true),
-        action(handle, false),
-        action(handle - Vector3::new(0.22, 0.0, 0.0), false),
-    ];
+    let actions = common::expert_actions(handle);
     let executor = Executor::default();
     let mut run = Run::start(&w, &robot, FINGER_TRAVEL);
     for a in &actions {

@@ -1,0 +1,372 @@
+//! Episodes on disk, laid out the way RLBench users expect:
+//!
+//! ```text
+//! <root>/<task>/variation<k>/<split>/episode<nnnn>/
+//!     episode.json        EpisodeMeta: task, variation, seed, description, cameras, steps, success, versions
+//!     low_dim.jsonl       one LowDimRecord per control tick
+//!     <camera>_rgb/<frame>.png     8-bit RGB
+//!     <camera>_depth/<frame>.png   16-bit depth in millimetres (0 = nothing hit)
+//!     <camera>_mask/<frame>.png    16-bit part labels
+//! ```
+//!
+//! An episode is written into a hidden temporary folder beside its final place and
+//! renamed into it, so a killed run leaves no half episode. Frame file names are the
+//! control tick index, zero-padded to 4 digits.
+
+use std::fs;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::camera::Image;
+use crate::render::Frame as RenderedFrame;
+
+/// The format tag of `episode.json`.
+pub const FORMAT: &str = "nrvlm-episode/1";
+
+/// A pose: position (m) and unit quaternion `[x, y, z, w]` with `w >= 0`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub position: [f64; 3],
+    pub quaternion: [f64; 4],
+}
+
+impl From<&Isometry3<f64>> for Pose {
+    fn from(iso: &Isometry3<f64>) -> Self {
+        let t = iso.translation.vector;
+        let q = iso.rotation;
+        // q and -q are the same rotation; keep w >= 0 as PerAct does.
+        let s = if q.w < 0.0 { -1.0 } else { 1.0 };
+        Pose {
+            position: [t.x, t.y, t.z],
+            quaternion: [s * q.i, s * q.j, s * q.k, s * q.w],
+        }
+    }
+}
+
+impl From<&Pose> for Isometry3<f64> {
+    fn from(p: &Pose) -> Self {
+        let [x, y, z, w] = p.quaternion;
+        Isometry3::from_parts(
+            Translation3::new(p.position[0], p.position[1], p.position[2]),
+            UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+        )
+    }
+}
+
+/// A camera as recorded: pinhole intrinsics and its pose (camera-to-world, OpenCV axes).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraRecord {
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub pose: Pose,
+}
+
+/// The action that ends a step (its keyframe).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ActionRecord {
+    pub pose: Pose,
+    pub gripper_open: bool,
+    pub ignore_collisions: bool,
+}
+
+/// One step: the frames between two keyframes, the action and what it means.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    pub index: u32,
+    pub start_frame: usize,
+    pub keyframe: usize,
+    pub action: ActionRecord,
+    pub verb: String,
+    pub object: String,
+    pub part: String,
+    pub contact_point: Option<[f64; 3]>,
+}
+
+/// Versions of what produced the episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Versions {
+    pub nrvlm_sim: String,
+    pub rapier3d: String,
+}
+
+impl Default for Versions {
+    fn default() -> Self {
+        Versions {
+            nrvlm_sim: env!("CARGO_PKG_VERSION").to_string(),
+            rapier3d: "0.36".to_string(),
+        }
+    }
+}
+
+/// `episode.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMeta {
+    pub format: String,
+    pub task: String,
+    pub variation: usize,
+    pub split: String,
+    pub index: usize,
+    pub seed: u64,
+    pub description: String,
+    pub control_dt: f64,
+    pub frames: usize,
+    pub keyframes: Vec<usize>,
+    pub cameras: Vec<CameraRecord>,
+    pub steps: Vec<StepRecord>,
+    pub success: bool,
+    pub failure: Option<String>,
+    pub versions: Versions,
+}
+
+/// One line of `low_dim.jsonl`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LowDimRecord {
+    pub time: f64,
+    pub joint_positions: [f64; 7],
+    pub joint_velocities: [f64; 7],
+    pub gripper_pose: Pose,
+    pub gripper_open: bool,
+}
+
+/// The rendered images of one camera at one control tick.
+#[derive(Clone, Debug)]
+pub struct ImageRecord<'a> {
+    pub camera: &'a str,
+    pub frame: usize,
+    pub images: &'a RenderedFrame,
+}
+
+#[derive(Debug, Error)]
+pub enum EpisodeIoError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{}:{line}: {message}", path.display())]
+    Parse {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+    #[error("{}: {message}", path.display())]
+    Invalid { path: PathBuf, message: String },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> EpisodeIoError + '_ {
+    move |source| EpisodeIoError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Where an episode lives under `root`.
+pub fn episode_dir(root: &Path, meta: &EpisodeMeta) -> PathBuf {
+    root.join(&meta.task)
+        .join(format!("variation{}", meta.variation))
+        .join(&meta.split)
+        .join(format!("episode{:04}", meta.index))
+}
+
+fn write_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+) -> Result<(), EpisodeIoError> {
+    let file = fs::File::create(path).map_err(io(path))?;
+    let mut encoder = png::Encoder::new(BufWriter::new(file), width, height);
+    encoder.set_color(color);
+    encoder.set_depth(depth);
+    let invalid = |e: png::EncodingError| EpisodeIoError::Invalid {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    let mut writer = encoder.write_header().map_err(invalid)?;
+    writer.write_image_data(data).map_err(invalid)?;
+    writer.finish().map_err(invalid)
+}
+
+fn u16_be(values: impl Iterator<Item = u16>) -> Vec<u8> {
+    values.flat_map(u16::to_be_bytes).collect()
+}
+
+fn write_images(dir: &Path, record: &ImageRecord<'_>) -> Result<(), EpisodeIoError> {
+    let name = format!("{:04}.png", record.frame);
+    let img = record.images;
+    let (w, h) = (img.rgb.width, img.rgb.height);
+    for kind in ["rgb", "depth", "mask"] {
+        let sub = dir.join(format!("{}_{kind}", record.camera));
+        fs::create_dir_all(&sub).map_err(io(&sub))?;
+        let path = sub.join(&name);
+        match kind {
+            "rgb" => {
+                let data: Vec<u8> = img.rgb.data.iter().flatten().copied().collect();
+                write_png(&path, w, h, png::ColorType::Rgb, png::BitDepth::Eight, &data)?;
+            }
+            "depth" => {
+                let mm = img
+                    .depth
+                    .data
+                    .iter()
+                    .map(|&d| (f64::from(d) * 1000.0).round().clamp(0.0, 65535.0) as u16);
+                write_png(
+                    &path,
+                    w,
+                    h,
+                    png::ColorType::Grayscale,
+                    png::BitDepth::Sixteen,
+                    &u16_be(mm),
+                )?;
+            }
+            _ => {
+                let labels = img.labels.data.iter().copied();
+                write_png(
+                    &path,
+                    w,
+                    h,
+                    png::ColorType::Grayscale,
+                    png::BitDepth::Sixteen,
+                    &u16_be(labels),
+                )?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Writes an episode atomically and returns its folder. An existing episode at the
+/// same place is replaced.
+pub fn write_episode(
+    root: &Path,
+    meta: &EpisodeMeta,
+    low_dim: &[LowDimRecord],
+    images: &[ImageRecord<'_>],
+) -> Result<PathBuf, EpisodeIoError> {
+    if low_dim.len() != meta.frames {
+        return Err(EpisodeIoError::Invalid {
+            path: episode_dir(root, meta),
+            message: format!("{} low-dim records for {} frames", low_dim.len(), meta.frames),
+        });
+    }
+    let target = episode_dir(root, meta);
+    let parent = target
+        .parent()
+        .expect("episode folders have a parent")
+        .to_path_buf();
+    fs::create_dir_all(&parent).map_err(io(&parent))?;
+    let tmp = parent.join(format!(
+        ".{}.tmp-{}",
+        target.file_name().and_then(|n| n.to_str()).unwrap_or("episode"),
+        std::process::id()
+    ));
+    if tmp.exists() {
+        fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    let result = (|| {
+        let mut json = serde_json::to_string_pretty(meta).expect("episode metadata serialises");
+        json.push('\n');
+        let meta_path = tmp.join("episode.json");
+        fs::write(&meta_path, json).map_err(io(&meta_path))?;
+        let mut lines = String::new();
+        for r in low_dim {
+            lines.push_str(&serde_json::to_string(r).expect("low-dim records serialise"));
+            lines.push('\n');
+        }
+        let low_path = tmp.join("low_dim.jsonl");
+        fs::write(&low_path, lines).map_err(io(&low_path))?;
+        for record in images {
+            write_images(&tmp, record)?;
+        }
+        if target.exists() {
+            fs::remove_dir_all(&target).map_err(io(&target))?;
+        }
+        fs::rename(&tmp, &target).map_err(io(&target))
+    })();
+    if result.is_err() {
+        let _ = fs::remove_dir_all(&tmp);
+    }
+    result.map(|()| target)
+}
+
+/// Reads `episode.json` and `low_dim.jsonl`, checking that they agree.
+pub fn read_episode(dir: &Path) -> Result<(EpisodeMeta, Vec<LowDimRecord>), EpisodeIoError> {
+    let meta_path = dir.join("episode.json");
+    let text = fs::read_to_string(&meta_path).map_err(io(&meta_path))?;
+    let meta: EpisodeMeta = serde_json::from_str(&text).map_err(|e| EpisodeIoError::Parse {
+        path: meta_path.clone(),
+        line: e.line(),
+        message: e.to_string(),
+    })?;
+    if meta.format != FORMAT {
+        return Err(EpisodeIoError::Invalid {
+            path: meta_path,
+            message: format!("format '{}' is not '{FORMAT}'", meta.format),
+        });
+    }
+    let low_path = dir.join("low_dim.jsonl");
+    let text = fs::read_to_string(&low_path).map_err(io(&low_path))?;
+    let mut records = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        records.push(serde_json::from_str(line).map_err(|e| EpisodeIoError::Parse {
+            path: low_path.clone(),
+            line: i + 1,
+            message: e.to_string(),
+        })?);
+    }
+    if records.len() != meta.frames {
+        return Err(EpisodeIoError::Invalid {
+            path: low_path,
+            message: format!(
+                "{} records but episode.json says {} frames",
+                records.len(),
+                meta.frames
+            ),
+        });
+    }
+    Ok((meta, records))
+}
+
+/// Reads a 16-bit depth PNG back into metres (for checks and loaders).
+pub fn read_depth_png(path: &Path) -> Result<Image<f32>, EpisodeIoError> {
+    let file = fs::File::open(path).map_err(io(path))?;
+    let invalid = |message: String| EpisodeIoError::Invalid {
+        path: path.to_path_buf(),
+        message,
+    };
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .map_err(|e| invalid(e.to_string()))?;
+    let mut buf = vec![
+        0;
+        reader
+            .output_buffer_size()
+            .ok_or_else(|| invalid("image too large".into()))?
+    ];
+    let info = reader.next_frame(&mut buf).map_err(|e| invalid(e.to_string()))?;
+    if info.bit_depth != png::BitDepth::Sixteen || info.color_type != png::ColorType::Grayscale {
+        return Err(invalid("not a 16-bit grayscale depth image".into()));
+    }
+    let data = buf[..info.buffer_size()]
+        .chunks(2)
+        .map(|b| f32::from(u16::from_be_bytes([b[0], b[1]])) / 1000.0)
+        .collect();
+    Ok(Image {
+        width: info.width,
+        height: info.height,
+        data,
+    })
+}

@@ -81,7 +81,7 @@ impl Default for Executor {
     fn default() -> Self {
         Executor {
             steps_per_tick: 3,
-            path_step: 0.01,
+            path_step: 0.02,
             joint_step: 0.05,
             gripper_ticks: 20,
             settle_ticks: 30,
@@ -199,13 +199,14 @@ impl Executor {
         if finger_target != run.finger_target {
             run.finger_target = finger_target;
             let mut previous = robot.finger_openings(world);
-            for _ in 0..self.gripper_ticks {
+            for tick in 0..self.gripper_ticks {
                 self.tick(world, robot, run);
                 let now = robot.finger_openings(world);
-                // Stop when the fingers reach their target or stall (< 1 mm per tick).
+                // Stop when the fingers reach their target or stall (< 1 mm per tick),
+                // giving them two ticks to get going.
                 let moved = (now[0] - previous[0]).abs().max((now[1] - previous[1]).abs());
                 let there = now.iter().all(|f| (f - finger_target).abs() < 5e-4);
-                if there || moved < 1e-3 && run.ticks > 2 {
+                if there || (tick >= 2 && moved < 1e-3) {
                     break;
                 }
                 previous = now;

@@ -21,7 +21,7 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::camera::Image;
+use crate::camera::{Camera, Image, Intrinsics};
 use crate::render::Frame as RenderedFrame;
 
 /// The format tag of `episode.json`.
@@ -61,13 +61,18 @@ impl From<&Pose> for Isometry3<f64> {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CameraRecord {
     pub name: String,
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
+    pub intrinsics: Intrinsics,
     pub pose: Pose,
+}
+
+impl From<&Camera> for CameraRecord {
+    fn from(c: &Camera) -> Self {
+        CameraRecord {
+            name: c.name.clone(),
+            intrinsics: c.intrinsics,
+            pose: Pose::from(&c.pose),
+        }
+    }
 }
 
 /// The action that ends a step (its keyframe).

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::camera::{Camera, Image, Intrinsics};
-use crate::render::Frame as RenderedFrame;
+use crate::render::RenderedFrame;
 
 /// The format tag of `episode.json`.
 pub const FORMAT: &str = "nrvlm-episode/1";

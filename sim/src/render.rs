@@ -48,7 +48,7 @@ impl Default for Light {
 
 /// One camera's images. Background pixels have depth 0, black colour and label 0.
 #[derive(Clone, Debug, PartialEq)]
-pub struct Frame {
+pub struct RenderedFrame {
     pub depth: Image<f32>,
     pub rgb: Image<[u8; 3]>,
     pub labels: Image<u16>,
@@ -58,7 +58,12 @@ pub struct Frame {
 const MAX_DISTANCE: f32 = 10.0;
 
 /// Renders `camera`'s view of the world.
-pub fn render(world: &PhysicsWorld, camera: &Camera, appearance: &Appearance, light: &Light) -> Frame {
+pub fn render(
+    world: &PhysicsWorld,
+    camera: &Camera,
+    appearance: &Appearance,
+    light: &Light,
+) -> RenderedFrame {
     let (w, h) = (camera.intrinsics.width, camera.intrinsics.height);
     let to_light = -light.direction.normalize();
     let rows: Vec<Vec<(f32, [u8; 3], u16)>> = (0..h)
@@ -97,7 +102,7 @@ pub fn render(world: &PhysicsWorld, camera: &Camera, appearance: &Appearance, li
                 .collect()
         })
         .collect();
-    let mut frame = Frame {
+    let mut frame = RenderedFrame {
         depth: Image::filled(w, h, 0.0),
         rgb: Image::filled(w, h, [0, 0, 0]),
         labels: Image::filled(w, h, 0),
@@ -216,7 +221,7 @@ mod tests {
             Point3::new(0.0, 0.0, 0.1),
             Vector3::z(),
         );
-        let frames: Vec<Frame> = [&top, &oblique]
+        let frames: Vec<RenderedFrame> = [&top, &oblique]
             .iter()
             .map(|c| render(&w, c, &look, &Light::default()))
             .collect();

@@ -23,6 +23,7 @@ use thiserror::Error;
 
 use crate::camera::{Camera, Image, Intrinsics};
 use crate::render::RenderedFrame;
+use crate::scene::Part;
 
 /// The format tag of `episode.json`.
 pub const FORMAT: &str = "nrvlm-episode/1";
@@ -62,7 +63,11 @@ impl From<&Pose> for Isometry3<f64> {
 pub struct CameraRecord {
     pub name: String,
     pub intrinsics: Intrinsics,
+    /// Camera-to-world at frame 0; for a camera with `mount` "gripper", camera-to-gripper
+    /// (the camera's world pose at frame t is `gripper_pose[t] * pose`).
     pub pose: Pose,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mount: Option<String>,
 }
 
 impl From<&Camera> for CameraRecord {
@@ -71,6 +76,7 @@ impl From<&Camera> for CameraRecord {
             name: c.name.clone(),
             intrinsics: c.intrinsics,
             pose: Pose::from(&c.pose),
+            mount: None,
         }
     }
 }
@@ -87,6 +93,8 @@ pub struct ActionRecord {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepRecord {
     pub index: u32,
+    /// The expert waypoint being executed at the keyframe.
+    pub waypoint: usize,
     pub start_frame: usize,
     pub keyframe: usize,
     pub action: ActionRecord,
@@ -122,10 +130,16 @@ pub struct EpisodeMeta {
     pub index: usize,
     pub seed: u64,
     pub description: String,
+    /// Other ways to say the goal (the first is `description`).
+    pub descriptions: Vec<String>,
     pub control_dt: f64,
     pub frames: usize,
     pub keyframes: Vec<usize>,
     pub cameras: Vec<CameraRecord>,
+    /// For each camera, the frames it has images of.
+    pub image_frames: std::collections::BTreeMap<String, Vec<usize>>,
+    /// Segmentation labels: mask value `i + 1` is `parts[i]`; 0 is background.
+    pub parts: Vec<Part>,
     pub steps: Vec<StepRecord>,
     pub success: bool,
     pub failure: Option<String>,
@@ -202,6 +216,19 @@ fn write_png(
     let mut writer = encoder.write_header().map_err(invalid)?;
     writer.write_image_data(data).map_err(invalid)?;
     writer.finish().map_err(invalid)
+}
+
+/// Writes an 8-bit RGB image as PNG (for `nrvlm-sim render`).
+pub fn write_rgb_png(path: &Path, img: &Image<[u8; 3]>) -> Result<(), EpisodeIoError> {
+    let data: Vec<u8> = img.data.iter().flatten().copied().collect();
+    write_png(
+        path,
+        img.width,
+        img.height,
+        png::ColorType::Rgb,
+        png::BitDepth::Eight,
+        &data,
+    )
 }
 
 fn u16_be(values: impl Iterator<Item = u16>) -> Vec<u8> {

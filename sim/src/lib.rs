@@ -10,11 +10,19 @@
 //! simulator issue.
 
 pub mod camera;
+pub mod cli;
 pub mod convert;
 pub mod episode;
 pub mod keyframes;
 pub mod motion;
 pub mod objects;
 pub mod panda;
+pub mod planner;
+pub mod record;
 pub mod render;
+pub mod rng;
 pub mod robot;
+pub mod rollout;
+pub mod scene;
+pub mod task;
+pub mod tasks;

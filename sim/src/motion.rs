@@ -1,20 +1,19 @@
 //! Executing actions: `[pose, gripper_open, ignore_collisions]` as RLBench's action
-//! mode does, on the simulated arm. The arm follows a straight Cartesian path through
-//! IK waypoints (falling back to a joint-space move when the path's first waypoint is
-//! out of reach from the current posture), then the gripper opens or closes until the
-//! fingers stop. A frame is recorded every control tick.
-//!
-//! Collision-aware planning (RRT-Connect when `ignore_collisions` is false and the
-//! straight path collides) is not here yet: every path is taken as it is, and contacts
-//! stall the force-limited joints instead of passing through.
+//! mode does, on the simulated arm. The arm takes a straight Cartesian path through IK
+//! waypoints when it can; when that path is out of reach, or collides and collisions
+//! are not ignored, it moves in joint space, straight if that is free, else along an
+//! RRT-Connect path ([`crate::planner`]). Then the gripper opens or closes until the
+//! fingers stop, attaching or releasing a graspable body ([`Scene::try_grasp`]). A
+//! frame is recorded every control tick.
 
 use nalgebra::{Isometry3, Translation3, Vector3};
-use rapier3d::prelude::PhysicsWorld;
 use thiserror::Error;
 
 use crate::keyframes::{gripper_open_from_fraction, KeyframeInput};
 use crate::panda::{self, IkParams, Joints, FINGER_TRAVEL};
-use crate::robot::Robot;
+use crate::planner::{rrt_connect, CollisionChecker, RrtParams};
+use crate::rng::Rng;
+use crate::scene::Scene;
 
 /// One RLBench-style action.
 #[derive(Clone, Debug, PartialEq)]
@@ -55,6 +54,8 @@ pub enum ActionError {
     Unreachable(String),
     #[error("target position {position:?} is outside the workspace")]
     OutsideWorkspace { position: [f64; 3] },
+    #[error("no collision-free path to the target: {0}")]
+    NoPath(String),
 }
 
 /// How actions are executed.
@@ -62,10 +63,15 @@ pub enum ActionError {
 pub struct Executor {
     /// Physics steps per control tick (RLBench records at 20 Hz; rapier steps at 60 Hz).
     pub steps_per_tick: usize,
-    /// Spacing of the Cartesian path's IK waypoints (m).
+    /// Spacing of the Cartesian path's IK waypoints (m)...
     pub path_step: f64,
+    /// ...and of its rotation (rad).
+    pub rotation_step: f64,
     /// Largest joint change per control tick on joint-space moves (rad).
     pub joint_step: f64,
+    /// A Cartesian path whose IK solution jumps more than this between waypoints (rad)
+    /// is abandoned for a joint-space move.
+    pub max_joint_jump: f64,
     /// Control ticks the gripper may take to open or close.
     pub gripper_ticks: usize,
     /// Control ticks the arm may take to settle on the path's end...
@@ -75,6 +81,7 @@ pub struct Executor {
     /// Axis-aligned box the TCP target must lie in (robot base frame, m).
     pub workspace: ([f64; 3], [f64; 3]),
     pub ik: IkParams,
+    pub rrt: RrtParams,
 }
 
 impl Default for Executor {
@@ -82,11 +89,13 @@ impl Default for Executor {
         Executor {
             steps_per_tick: 3,
             path_step: 0.02,
+            rotation_step: 0.08,
             joint_step: 0.05,
+            max_joint_jump: 0.4,
             gripper_ticks: 20,
             settle_ticks: 30,
             settle_tolerance: 0.005,
-            workspace: ([-0.2, -0.8, -0.1], [1.2, 0.8, 1.2]),
+            workspace: ([-0.2, -0.8, -0.05], [1.2, 0.8, 1.2]),
             // Millimetre waypoints are plenty for a position-controlled arm.
             ik: IkParams {
                 max_iterations: 500,
@@ -94,6 +103,7 @@ impl Default for Executor {
                 orientation_tolerance: 5e-3,
                 ..IkParams::default()
             },
+            rrt: RrtParams::default(),
         }
     }
 }
@@ -105,22 +115,26 @@ pub struct Run {
     pub finger_target: f64,
     pub frames: Vec<Frame>,
     ticks: usize,
+    /// Seeds the planner's samples, one stream per episode.
+    rng: Rng,
 }
 
 impl Run {
     /// Starts at the robot's current joints with the fingers' current target.
-    pub fn start(world: &PhysicsWorld, robot: &Robot, finger_target: f64) -> Self {
+    pub fn start(scene: &Scene, finger_target: f64, seed: u64) -> Self {
         let mut run = Run {
-            q: robot.joint_positions(world),
+            q: scene.robot.joint_positions(&scene.world),
             finger_target,
             frames: Vec::new(),
             ticks: 0,
+            rng: Rng::derive(seed, 0x504C_414E),
         };
-        run.record(world, robot, 0.0);
+        run.record(scene, 0.0);
         run
     }
 
-    fn record(&mut self, world: &PhysicsWorld, robot: &Robot, dt: f64) {
+    fn record(&mut self, scene: &Scene, dt: f64) {
+        let (world, robot) = (&scene.world, &scene.robot);
         let q = robot.joint_positions(world);
         let velocities = match self.frames.last() {
             Some(prev) if dt > 0.0 => (q - prev.joint_positions) / dt,
@@ -138,70 +152,126 @@ impl Run {
     }
 }
 
+/// Called after every control tick with the scene and the frame just recorded.
+pub type TickHook<'a> = dyn FnMut(&Scene, &Frame) + 'a;
+
 impl Executor {
-    fn tick(&self, world: &mut PhysicsWorld, robot: &Robot, run: &mut Run) {
+    /// The control period (s).
+    pub fn control_dt(&self, scene: &Scene) -> f64 {
+        f64::from(scene.world.integration_parameters.dt) * self.steps_per_tick as f64
+    }
+
+    fn tick(&self, scene: &mut Scene, run: &mut Run, hook: &mut TickHook<'_>) {
         for _ in 0..self.steps_per_tick {
-            robot.command(world, &run.q, run.finger_target);
-            world.step();
+            scene.robot.command(&mut scene.world, &run.q, run.finger_target);
+            scene.world.step();
         }
         run.ticks += 1;
-        let dt = f64::from(world.integration_parameters.dt) * self.steps_per_tick as f64;
-        run.record(world, robot, dt);
+        let dt = self.control_dt(scene);
+        run.record(scene, dt);
+        hook(scene, run.frames.last().expect("a frame was just recorded"));
+    }
+
+    /// Runs `ticks` control ticks holding the current targets.
+    pub fn hold(&self, scene: &mut Scene, run: &mut Run, ticks: usize, hook: &mut TickHook<'_>) {
+        for _ in 0..ticks {
+            self.tick(scene, run, hook);
+        }
+    }
+
+    /// IK waypoints along the straight TCP path to `target`, if every one solves
+    /// without a jump.
+    fn cartesian_path(&self, from: &Joints, target: &Isometry3<f64>) -> Option<Vec<Joints>> {
+        let start = panda::tcp(from);
+        let distance = (target.translation.vector - start.translation.vector).norm();
+        let angle = start.rotation.angle_to(&target.rotation);
+        let n = ((distance / self.path_step).max(angle / self.rotation_step).ceil() as usize).max(1);
+        let mut q = *from;
+        let mut path = Vec::with_capacity(n);
+        for k in 1..=n {
+            let pose = interpolate(&start, target, k as f64 / n as f64);
+            let next = panda::inverse_kinematics(&pose, &q, &self.ik).ok()?;
+            if (next - q).amax() > self.max_joint_jump {
+                return None;
+            }
+            q = next;
+            path.push(q);
+        }
+        Some(path)
     }
 
     /// Executes one action: move, then actuate the gripper.
     pub fn execute(
         &self,
-        world: &mut PhysicsWorld,
-        robot: &Robot,
+        scene: &mut Scene,
         run: &mut Run,
         action: &Action,
+        hook: &mut TickHook<'_>,
     ) -> Result<(), ActionError> {
         let p = action.pose.translation.vector;
         let (lo, hi) = self.workspace;
-        if (0..3).any(|i| p[i] < lo[i] || p[i] > hi[i]) {
+        if (0..3).any(|i| p[i] < lo[i] || p[i] > hi[i]) || !p.iter().all(|v| v.is_finite()) {
             return Err(ActionError::OutsideWorkspace {
                 position: [p.x, p.y, p.z],
             });
         }
-        let start = panda::tcp(&run.q);
-        let distance = (p - start.translation.vector).norm();
-        let waypoints = ((distance / self.path_step).ceil() as usize).max(1);
-        let first = interpolate(&start, &action.pose, 1.0 / waypoints as f64);
-        if panda::inverse_kinematics(&first, &run.q, &self.ik).is_ok() {
-            for k in 1..=waypoints {
-                let target = interpolate(&start, &action.pose, k as f64 / waypoints as f64);
-                run.q = panda::inverse_kinematics(&target, &run.q, &self.ik)
+        let mut linear = self.cartesian_path(&run.q, &action.pose);
+        let mut checker = None;
+        if !action.ignore_collisions {
+            let mut c = CollisionChecker::new(scene);
+            c.allow_contacts_at(&run.q);
+            if linear.as_ref().is_some_and(|path| {
+                let mut prev = run.q;
+                path.iter().any(|q| {
+                    let blocked = !c.segment_free(&prev, q, self.rrt.resolution);
+                    prev = *q;
+                    blocked
+                })
+            }) {
+                linear = None;
+            }
+            checker = Some(c);
+        }
+        let joint_path = match linear {
+            Some(path) => path,
+            None => {
+                let goal = panda::inverse_kinematics_multi_seed(&action.pose, &run.q, &self.ik)
                     .map_err(|e| ActionError::Unreachable(e.to_string()))?;
-                self.tick(world, robot, run);
+                let corners = match &checker {
+                    None => vec![run.q, goal],
+                    Some(c) => rrt_connect(&run.q, &goal, c, &self.rrt, &mut run.rng).ok_or_else(|| {
+                        ActionError::NoPath(if c.collides(&goal) {
+                            "the target configuration collides with the scene".to_string()
+                        } else {
+                            format!("RRT-Connect found none in {} iterations", self.rrt.max_iterations)
+                        })
+                    })?,
+                };
+                densify(&corners, self.joint_step)
             }
-        } else {
-            // A large reorientation: solve for the goal and move in joint space.
-            let goal = panda::inverse_kinematics(&action.pose, &run.q, &self.ik)
-                .or_else(|_| panda::inverse_kinematics(&action.pose, &panda::home(), &self.ik))
-                .map_err(|e| ActionError::Unreachable(e.to_string()))?;
-            let from = run.q;
-            let largest = (goal - from).amax();
-            let ticks = ((largest / self.joint_step).ceil() as usize).max(1);
-            for k in 1..=ticks {
-                run.q = from + (goal - from) * (k as f64 / ticks as f64);
-                self.tick(world, robot, run);
-            }
+        };
+        drop(checker);
+        for q in joint_path {
+            run.q = q;
+            self.tick(scene, run, hook);
         }
         // Let the arm catch up with the path before the gripper acts.
         for _ in 0..self.settle_ticks {
-            if (robot.joint_positions(world) - run.q).amax() < self.settle_tolerance {
+            if (scene.robot.joint_positions(&scene.world) - run.q).amax() < self.settle_tolerance {
                 break;
             }
-            self.tick(world, robot, run);
+            self.tick(scene, run, hook);
         }
         let finger_target = if action.gripper_open { FINGER_TRAVEL } else { 0.0 };
         if finger_target != run.finger_target {
+            if action.gripper_open {
+                scene.release();
+            }
             run.finger_target = finger_target;
-            let mut previous = robot.finger_openings(world);
+            let mut previous = scene.robot.finger_openings(&scene.world);
             for tick in 0..self.gripper_ticks {
-                self.tick(world, robot, run);
-                let now = robot.finger_openings(world);
+                self.tick(scene, run, hook);
+                let now = scene.robot.finger_openings(&scene.world);
                 // Stop when the fingers reach their target or stall (< 1 mm per tick),
                 // giving them two ticks to get going.
                 let moved = (now[0] - previous[0]).abs().max((now[1] - previous[1]).abs());
@@ -211,9 +281,24 @@ impl Executor {
                 }
                 previous = now;
             }
+            if !action.gripper_open {
+                scene.try_grasp();
+            }
         }
         Ok(())
     }
+}
+
+/// Joint-space corners filled in so no joint moves more than `step` between points
+/// (the first corner, the current state, is left out).
+fn densify(corners: &[Joints], step: f64) -> Vec<Joints> {
+    let mut out = Vec::new();
+    for pair in corners.windows(2) {
+        let (a, b) = (pair[0], pair[1]);
+        let n = (((b - a).amax() / step).ceil() as usize).max(1);
+        out.extend((1..=n).map(|k| a + (b - a) * (k as f64 / n as f64)));
+    }
+    out
 }
 
 /// Pose `t` of the way from `a` to `b` (linear position, spherical rotation).

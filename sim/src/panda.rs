@@ -207,6 +207,39 @@ pub fn inverse_kinematics(
     })
 }
 
+/// [`inverse_kinematics`] from `current`, then from a fixed list of postures (home
+/// turned towards the target, with the elbow and wrist in a few positions): DLS is a
+/// local method, and a second seed rescues most targets the first one misses.
+/// Returns the first solution, or the error of the first attempt.
+pub fn inverse_kinematics_multi_seed(
+    target: &Isometry3<f64>,
+    current: &Joints,
+    params: &IkParams,
+) -> Result<Joints, IkError> {
+    let first = inverse_kinematics(target, current, params);
+    if first.is_ok() {
+        return first;
+    }
+    let p = target.translation.vector;
+    let toward = p.y.atan2(p.x);
+    let mut seeds = Vec::new();
+    for elbow in [-FRAC_PI_2, -2.3, -1.0] {
+        for wrist in [0.0, FRAC_PI_2, -FRAC_PI_2] {
+            let mut q = home();
+            q[0] = toward;
+            q[3] = elbow;
+            q[6] += wrist;
+            seeds.push(q);
+        }
+    }
+    for seed in seeds {
+        if let Ok(q) = inverse_kinematics(target, &seed, params) {
+            return Ok(q);
+        }
+    }
+    first
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,26 +1,29 @@
-//! Articulated objects built from procedural boxes: a three-drawer cabinet
-//! (prismatic multibody joints, 0-0.30 m, friction-like velocity motors) and a
-//! spring-return push button (prismatic, -7..+3 mm, force-based position motor),
-//! modelled on RLBench's open_drawer / close_drawer and push_button objects.
+//! A three-drawer cabinet (prismatic multibody joints, 0-0.30 m, friction-like
+//! velocity motors), modelled on RLBench's open_drawer / close_drawer cabinet. Each
+//! drawer has a vertical bar handle on two posts, standing off the front panel far
+//! enough for the Panda's fingers to close around it.
 
 use nalgebra::{Isometry3, Vector3};
 use rapier3d::prelude::*;
 
-use crate::convert::{from_pose, to_pose, to_vector};
+use super::set_joint_coordinate;
+use crate::convert::to_pose;
 
 /// Drawer travel (m), as RLBench's drawers.
 pub const DRAWER_TRAVEL: f64 = 0.30;
 /// Force (N) a drawer's friction resists before it slides.
 pub const DRAWER_FRICTION: f64 = 10.0;
-/// Button travel (m): pressed down to -7 mm, resting at 0, up to +3 mm.
-pub const BUTTON_LIMITS: [f64; 2] = [-0.007, 0.003];
 
 /// One sliding drawer.
 #[derive(Clone, Debug)]
 pub struct Drawer {
     pub body: RigidBodyHandle,
     pub joint: MultibodyJointHandle,
+    /// The bar the fingers close on, its two posts, the front panel and the tray.
     pub handle: ColliderHandle,
+    pub posts: [ColliderHandle; 2],
+    pub front: ColliderHandle,
+    pub tray: ColliderHandle,
     /// World-frame opening direction and the body's position when closed.
     axis: Vector3<f64>,
     closed: Vector3<f64>,
@@ -49,6 +52,12 @@ pub struct Cabinet {
 const CABINET_HALF: [f32; 3] = [0.2, 0.2, 0.225];
 const DRAWER_HALF_HEIGHT: f32 = 0.06;
 const WALL: f32 = 0.01;
+/// Handle bar half extents (m): 1.6 cm square, 9 cm tall.
+const HANDLE_HALF: [f32; 3] = [0.008, 0.008, 0.045];
+/// Handle bar centre in front of the drawer body's origin (panel centre), m.
+const HANDLE_STANDOFF: f32 = 0.065;
+/// Height of the posts above and below the bar's centre (m).
+const POST_HEIGHT: f32 = 0.036;
 
 /// Builds the cabinet with its back on local -x and drawers opening along local +x.
 /// `pose` places the cabinet's base centre in the world.
@@ -74,25 +83,22 @@ pub fn build_cabinet(world: &mut PhysicsWorld, pose: &Isometry3<f64>, initial_op
     for (k, opening) in initial_openings.iter().enumerate() {
         let z = 2.0 * WALL + DRAWER_HALF_HEIGHT + k as f32 * (2.0 * DRAWER_HALF_HEIGHT + 0.015);
         let closed_local = Vector::new(hx - 0.01, 0.0, z);
-        let start = Isometry3::translation(
-            f64::from(closed_local.x) + opening,
-            0.0,
-            f64::from(closed_local.z),
-        );
-        let world_start = pose * start;
+        let closed_pose =
+            pose * Isometry3::translation(f64::from(closed_local.x), 0.0, f64::from(closed_local.z));
         let body = world.insert_body(
             RigidBodyBuilder::dynamic()
-                .pose(to_pose(&world_start))
+                .can_sleep(false)
+                .pose(to_pose(&closed_pose))
                 .linear_damping(0.5),
         );
         // Front panel, tray and a bar handle in front of the panel.
         let inner = hy - 2.0 * WALL - 0.005;
-        world.colliders.insert_with_parent(
+        let front = world.colliders.insert_with_parent(
             ColliderBuilder::cuboid(0.01, inner, DRAWER_HALF_HEIGHT).density(300.0),
             body,
             &mut world.bodies,
         );
-        world.colliders.insert_with_parent(
+        let tray = world.colliders.insert_with_parent(
             ColliderBuilder::cuboid(hx - 0.03, inner, 0.005)
                 .translation(Vector::new(-(hx - 0.03), 0.0, -DRAWER_HALF_HEIGHT + 0.005))
                 .density(300.0),
@@ -100,12 +106,22 @@ pub fn build_cabinet(world: &mut PhysicsWorld, pose: &Isometry3<f64>, initial_op
             &mut world.bodies,
         );
         let handle = world.colliders.insert_with_parent(
-            ColliderBuilder::cuboid(0.01, 0.06, 0.008)
-                .translation(Vector::new(0.045, 0.0, 0.0))
+            ColliderBuilder::cuboid(HANDLE_HALF[0], HANDLE_HALF[1], HANDLE_HALF[2])
+                .translation(Vector::new(HANDLE_STANDOFF, 0.0, 0.0))
                 .density(300.0),
             body,
             &mut world.bodies,
         );
+        let post_half = (HANDLE_STANDOFF - HANDLE_HALF[0] - 0.01) / 2.0;
+        let posts = [1.0f32, -1.0].map(|side| {
+            world.colliders.insert_with_parent(
+                ColliderBuilder::cuboid(post_half, 0.005, 0.005)
+                    .translation(Vector::new(0.01 + post_half, 0.0, side * POST_HEIGHT))
+                    .density(300.0),
+                body,
+                &mut world.bodies,
+            )
+        });
         let joint = PrismaticJointBuilder::new(Vector::X)
             .local_anchor1(closed_local)
             .local_anchor2(Vector::ZERO)
@@ -119,78 +135,25 @@ pub fn build_cabinet(world: &mut PhysicsWorld, pose: &Isometry3<f64>, initial_op
         let joint = world
             .insert_multibody_joint(frame, body, joint)
             .expect("a drawer on a fixed frame is a valid multibody tree");
-        let closed_world =
-            pose * Isometry3::translation(f64::from(closed_local.x), 0.0, f64::from(closed_local.z));
+        set_joint_coordinate(world, joint, *opening);
         drawers.push(Drawer {
             body,
             joint,
             handle,
+            posts,
+            front,
+            tray,
             axis: pose.rotation * Vector3::x(),
-            closed: closed_world.translation.vector,
+            closed: closed_pose.translation.vector,
         });
     }
     Cabinet { frame, drawers }
 }
 
-/// A push button on a fixed base: pressing it down moves it along -z against a spring.
-#[derive(Clone, Debug)]
-pub struct Button {
-    pub base: RigidBodyHandle,
-    pub cap: RigidBodyHandle,
-    pub joint: MultibodyJointHandle,
-    rest: Vector3<f64>,
-    up: Vector3<f64>,
-}
-
-impl Button {
-    /// Displacement of the cap along its axis (m): negative when pressed.
-    pub fn displacement(&self, world: &PhysicsWorld) -> f64 {
-        let p = from_pose(world.bodies[self.cap].position()).translation.vector;
-        (p - self.rest).dot(&self.up)
-    }
-}
-
-/// Builds a button whose base sits at `pose` (z up) with a cap of `radius`.
-pub fn build_button(world: &mut PhysicsWorld, pose: &Isometry3<f64>, radius: f32) -> Button {
-    let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(pose)));
-    world.colliders.insert_with_parent(
-        ColliderBuilder::cuboid(radius + 0.02, radius + 0.02, 0.01).translation(Vector::new(0.0, 0.0, 0.01)),
-        base,
-        &mut world.bodies,
-    );
-    let rest_local = Vector::new(0.0, 0.0, 0.03);
-    let rest = pose * Isometry3::translation(0.0, 0.0, f64::from(rest_local.z));
-    let cap = world.insert_body(RigidBodyBuilder::dynamic().pose(to_pose(&rest)));
-    world.colliders.insert_with_parent(
-        ColliderBuilder::cylinder(0.008, radius)
-            .rotation(to_vector(&(Vector3::x() * std::f64::consts::FRAC_PI_2)))
-            .density(500.0),
-        cap,
-        &mut world.bodies,
-    );
-    let joint = PrismaticJointBuilder::new(Vector::Z)
-        .local_anchor1(rest_local)
-        .local_anchor2(Vector::ZERO)
-        .limits([BUTTON_LIMITS[0] as f32, BUTTON_LIMITS[1] as f32])
-        // RLBench's spring: K 250, C 6.25, as a force-based position motor.
-        .motor_model(MotorModel::ForceBased)
-        .motor_position(0.0, 250.0, 6.25)
-        .contacts_enabled(false);
-    let joint = world
-        .insert_multibody_joint(base, cap, joint)
-        .expect("a button on a fixed base is a valid multibody tree");
-    Button {
-        base,
-        cap,
-        joint,
-        rest: rest.translation.vector,
-        up: pose.rotation * Vector3::z(),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::convert::to_vector;
 
     fn world() -> PhysicsWorld {
         let mut w = PhysicsWorld::new();
@@ -245,40 +208,6 @@ mod tests {
             cab.drawers[0].opening(&w) < 0.01,
             "opening {}",
             cab.drawers[0].opening(&w)
-        );
-    }
-
-    #[test]
-    fn the_button_is_pressed_and_springs_back() {
-        let mut w = world();
-        let button = build_button(&mut w, &Isometry3::translation(0.5, 0.1, 0.75), 0.025);
-        for _ in 0..60 {
-            w.step();
-        }
-        assert!(
-            button.displacement(&w).abs() < 1e-3,
-            "rest {}",
-            button.displacement(&w)
-        );
-        for _ in 0..60 {
-            let cap = &mut w.bodies[button.cap];
-            cap.reset_forces(true);
-            cap.add_force(Vector::new(0.0, 0.0, -20.0), true);
-            w.step();
-        }
-        let pressed = button.displacement(&w);
-        assert!(
-            pressed < -0.003 && pressed > BUTTON_LIMITS[0] - 0.002,
-            "pressed {pressed}"
-        );
-        w.bodies[button.cap].reset_forces(true);
-        for _ in 0..120 {
-            w.step();
-        }
-        assert!(
-            button.displacement(&w).abs() < 1e-3,
-            "did not return: {}",
-            button.displacement(&w)
         );
     }
 

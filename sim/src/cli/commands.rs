@@ -1,0 +1,454 @@
+//! The subcommands other than `bench`.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use serde_json::json;
+
+use super::{table, EpisodeArgs, Format, FormatArgs, OutArgs};
+use crate::episode::{read_episode, write_rgb_png};
+use crate::motion::{Action, Executor};
+use crate::record::{self, Destination, RecordMode, VIDEO_EVERY};
+use crate::rng::Rng;
+use crate::rollout::{self, execute, Episode};
+use crate::scene::CAMERAS;
+use crate::tasks;
+
+pub fn tasks(a: &FormatArgs) -> Result<String> {
+    let list: Vec<_> = tasks::ALL
+        .iter()
+        .map(|t| {
+            json!({
+                "name": t.name(),
+                "split": t.split().as_str(),
+                "variations": t.variations(),
+                "descriptions": (0..t.variations()).map(|v| t.descriptions(v)[0].clone()).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    Ok(match a.format {
+        Format::Json => serde_json::to_string_pretty(&list)? + "\n",
+        Format::Text => {
+            let rows: Vec<Vec<String>> = tasks::ALL
+                .iter()
+                .map(|t| {
+                    vec![
+                        t.name().to_string(),
+                        t.split().as_str().to_string(),
+                        t.variations().to_string(),
+                        t.descriptions(0)[0].clone(),
+                    ]
+                })
+                .collect();
+            table::render(&["task", "split", "variations", "first description"], &rows)
+        }
+    })
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Record {
+    /// Four cameras at frame 0 and every keyframe, the front camera at 10 Hz.
+    Keyframes,
+    /// Every camera at every control tick.
+    All,
+    /// Low-dim state only.
+    None,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct DemoArgs {
+    #[command(flatten)]
+    pub episode: EpisodeArgs,
+    #[command(flatten)]
+    pub out: OutArgs,
+    /// Split folder name under the variation.
+    #[arg(long, default_value = "train")]
+    pub split: String,
+    /// Episode number in the folder name (episode<nnnn>).
+    #[arg(long, default_value_t = 0)]
+    pub index: usize,
+    /// Which frames get images.
+    #[arg(long, value_enum, default_value_t = Record::Keyframes)]
+    pub record: Record,
+    /// Also write front.gif (the front video) into the episode folder.
+    #[arg(long)]
+    pub gif: bool,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+fn episode_json(meta: &crate::episode::EpisodeMeta, dir: &std::path::Path) -> serde_json::Value {
+    json!({
+        "task": meta.task,
+        "variation": meta.variation,
+        "seed": meta.seed,
+        "success": meta.success,
+        "failure": meta.failure,
+        "frames": meta.frames,
+        "steps": meta.steps.len(),
+        "keyframes": meta.keyframes,
+        "episode_dir": dir.display().to_string(),
+    })
+}
+
+pub fn demo(a: &DemoArgs) -> Result<String> {
+    let mode = match a.record {
+        Record::Keyframes => RecordMode::Keyframes,
+        Record::All => RecordMode::All,
+        Record::None => RecordMode::None,
+    };
+    if a.gif && mode == RecordMode::None {
+        bail!("--gif needs images: use --record keyframes or all");
+    }
+    rollout::task(&a.episode.task).and_then(|t| {
+        if a.episode.variation >= t.variations() {
+            Episode::spawn(&a.episode.task, a.episode.variation, 0).map(|_| ())
+        } else {
+            Ok(())
+        }
+    })?;
+    record::ensure_writable(&a.out.out)?;
+    let dest = Destination {
+        root: a.out.out.clone(),
+        split: a.split.clone(),
+        index: a.index,
+    };
+    let rec = record::record_demo(&a.episode.task, a.episode.variation, a.episode.seed, mode, &dest)?;
+    if a.gif {
+        gif_of(&rec.dir, &rec.dir.join("front.gif"))?;
+    }
+    Ok(match a.format.format {
+        Format::Json => serde_json::to_string(&episode_json(&rec.meta, &rec.dir))? + "\n",
+        Format::Text => {
+            let mut out = format!(
+                "{} variation {} seed {}: {} in {} frames, {} steps (keyframes {:?})\n",
+                rec.meta.task,
+                rec.meta.variation,
+                rec.meta.seed,
+                if rec.meta.success { "success" } else { "FAILURE" },
+                rec.meta.frames,
+                rec.meta.steps.len(),
+                rec.meta.keyframes
+            );
+            if let Some(f) = &rec.meta.failure {
+                out.push_str(&format!("failure: {f}\n"));
+            }
+            out.push_str(&format!("episode: {}\n", rec.dir.display()));
+            out
+        }
+    })
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct CheckArgs {
+    /// Task name.
+    #[arg(long)]
+    pub task: String,
+    /// Only this variation (default: every variation).
+    #[arg(long)]
+    pub variation: Option<usize>,
+    /// Episodes per variation.
+    #[arg(long, default_value_t = 50)]
+    pub episodes: u64,
+    /// First seed; episode i uses seed + i.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+fn progress(len: u64) -> ProgressBar {
+    if std::io::stderr().is_terminal() {
+        let bar = ProgressBar::new(len);
+        bar.set_style(
+            ProgressStyle::with_template("{bar:40} {pos}/{len} episodes [{elapsed_precise} < {eta_precise}]")
+                .expect("a valid template"),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    }
+}
+
+pub fn check(a: &CheckArgs) -> Result<String> {
+    let task = rollout::task(&a.task)?;
+    let variations: Vec<usize> = match a.variation {
+        Some(v) => {
+            Episode::spawn(&a.task, v, a.seed)?;
+            vec![v]
+        }
+        None => (0..task.variations()).collect(),
+    };
+    if a.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let jobs: Vec<(usize, u64)> = variations
+        .iter()
+        .flat_map(|&v| (0..a.episodes).map(move |i| (v, a.seed + i)))
+        .collect();
+    let bar = progress(jobs.len() as u64);
+    let results: Vec<(usize, u64, bool, Option<String>)> = jobs
+        .par_iter()
+        .map(|&(v, seed)| {
+            let (_, _, out) = rollout::run_expert(&a.task, v, seed).expect("task and variation were checked");
+            bar.inc(1);
+            (v, seed, out.success, out.failure)
+        })
+        .collect();
+    bar.finish_and_clear();
+    let per_variation: Vec<serde_json::Value> = variations
+        .iter()
+        .map(|&v| {
+            let mine: Vec<_> = results.iter().filter(|r| r.0 == v).collect();
+            let ok = mine.iter().filter(|r| r.2).count();
+            json!({"variation": v, "episodes": mine.len(), "successes": ok, "rate": ok as f64 / mine.len() as f64})
+        })
+        .collect();
+    let successes = results.iter().filter(|r| r.2).count();
+    let failures: Vec<serde_json::Value> = results
+        .iter()
+        .filter(|r| !r.2)
+        .map(|r| json!({"variation": r.0, "seed": r.1, "reason": r.3}))
+        .collect();
+    let report = json!({
+        "task": a.task,
+        "episodes": results.len(),
+        "successes": successes,
+        "rate": successes as f64 / results.len() as f64,
+        "variations": per_variation,
+        "failures": failures,
+    });
+    Ok(match a.format.format {
+        Format::Json => serde_json::to_string(&report)? + "\n",
+        Format::Text => {
+            let rows: Vec<Vec<String>> = per_variation
+                .iter()
+                .map(|v| {
+                    vec![
+                        format!("{} v{}", a.task, v["variation"]),
+                        v["episodes"].to_string(),
+                        v["successes"].to_string(),
+                        format!("{:.1}%", 100.0 * v["rate"].as_f64().unwrap_or(0.0)),
+                    ]
+                })
+                .collect();
+            let mut out = table::render(&["task", "episodes", "successes", "rate"], &rows);
+            for f in &failures {
+                out.push_str(&format!(
+                    "failed: variation {} seed {}: {}\n",
+                    f["variation"],
+                    f["seed"],
+                    f["reason"].as_str().unwrap_or("")
+                ));
+            }
+            out
+        }
+    })
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct RenderArgs {
+    #[command(flatten)]
+    pub episode: EpisodeArgs,
+    #[command(flatten)]
+    pub out: OutArgs,
+    /// Render after running the expert instead of right after spawning.
+    #[arg(long)]
+    pub after_expert: bool,
+}
+
+pub fn render(a: &RenderArgs) -> Result<String> {
+    let mut episode = Episode::spawn(&a.episode.task, a.episode.variation, a.episode.seed)?;
+    if a.after_expert {
+        let actions: Vec<Action> = episode.expert().into_iter().map(|w| w.action).collect();
+        execute(
+            &mut episode,
+            &actions,
+            &Executor::default(),
+            false,
+            &mut |_, _| {},
+        );
+    }
+    std::fs::create_dir_all(&a.out.out).with_context(|| a.out.out.display().to_string())?;
+    let mut written = Vec::new();
+    for cam in episode.scene.cameras() {
+        let img = episode.scene.render(&cam);
+        let path = a.out.out.join(format!("{}.png", cam.name));
+        write_rgb_png(&path, &img.rgb)?;
+        written.push(path.display().to_string());
+    }
+    Ok(written.join("\n") + "\n")
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ReplayArgs {
+    /// An episode folder (with episode.json).
+    pub episode_dir: PathBuf,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+pub fn replay(a: &ReplayArgs) -> Result<String> {
+    let report = record::replay(&a.episode_dir)?;
+    Ok(match a.format.format {
+        Format::Json => serde_json::to_string(&report)? + "\n",
+        Format::Text => format!(
+            "success: {} (recorded {}), matches recording: {}, largest keyframe error {:.4} m over {} actions{}\n",
+            report.success,
+            report.recorded_success,
+            report.matches_recording,
+            report.max_position_error,
+            report.actions,
+            report.failure.as_deref().map(|f| format!("; {f}")).unwrap_or_default()
+        ),
+    })
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct GifArgs {
+    /// An episode folder recorded with images.
+    pub episode_dir: PathBuf,
+    /// Output file (default: <episode_dir>/front.gif).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+fn gif_of(dir: &std::path::Path, out: &std::path::Path) -> Result<()> {
+    let (meta, _) = read_episode(dir)?;
+    let frames: Vec<PathBuf> = meta
+        .image_frames
+        .get(CAMERAS[0])
+        .map(|f| {
+            f.iter()
+                .filter(|&&i| i % VIDEO_EVERY == 0)
+                .map(|i| dir.join(format!("{}_rgb/{i:04}.png", CAMERAS[0])))
+                .collect()
+        })
+        .unwrap_or_default();
+    super::gif_writer::write_gif(
+        &frames,
+        out,
+        (100.0 * meta.control_dt * VIDEO_EVERY as f64).round() as u16,
+    )
+}
+
+pub fn gif(a: &GifArgs) -> Result<String> {
+    let out = a.out.clone().unwrap_or_else(|| a.episode_dir.join("front.gif"));
+    gif_of(&a.episode_dir, &out)?;
+    Ok(format!("{}\n", out.display()))
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct SanityArgs {
+    /// Random episodes to run (tasks and variations drawn at random).
+    #[arg(long, default_value_t = 1000)]
+    pub episodes: u64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Largest penetration allowed between two colliders (m).
+    #[arg(long, default_value_t = 0.02)]
+    pub tolerance: f64,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+/// One random episode: the expert's actions with every position jittered by up to 5 cm
+/// (half of them also with the gripper command flipped at random), checked every tick.
+pub fn sanity_episode(index: u64, seed: u64) -> (String, f64, Option<String>) {
+    let mut rng = Rng::derive(seed, index);
+    let task = tasks::ALL[rng.below(tasks::ALL.len())];
+    let variation = rng.below(task.variations());
+    let mut episode = Episode::spawn(task.name(), variation, rng.next_u64()).expect("registry tasks spawn");
+    let flip = rng.unit() < 0.5;
+    let actions: Vec<Action> = episode
+        .expert()
+        .into_iter()
+        .map(|w| {
+            let mut a = w.action;
+            a.pose.translation.vector += nalgebra::Vector3::from_fn(|_, _| rng.uniform(-0.05, 0.05));
+            if flip && rng.unit() < 0.3 {
+                a.gripper_open = !a.gripper_open;
+            }
+            a
+        })
+        .collect();
+    let mut deepest = 0.0f64;
+    let mut problem = None;
+    let mut watch = |scene: &crate::scene::Scene, frame: &crate::motion::Frame| {
+        deepest = deepest.max(scene.deepest_penetration());
+        if problem.is_none() {
+            if let Err(e) = scene.sane() {
+                problem = Some(e);
+            } else if !frame.joint_positions.iter().all(|v| v.is_finite()) {
+                problem = Some("joint positions are not finite".to_string());
+            }
+        }
+    };
+    execute(&mut episode, &actions, &Executor::default(), false, &mut watch);
+    (format!("{} v{variation}", task.name()), deepest, problem)
+}
+
+pub fn sanity(a: &SanityArgs) -> Result<String> {
+    if a.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let bar = progress(a.episodes);
+    let results: Vec<(String, f64, Option<String>)> = (0..a.episodes)
+        .into_par_iter()
+        .map(|i| {
+            let r = sanity_episode(i, a.seed);
+            bar.inc(1);
+            r
+        })
+        .collect();
+    bar.finish_and_clear();
+    let deepest = results.iter().map(|r| r.1).fold(0.0, f64::max);
+    let problems: Vec<serde_json::Value> = results
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| {
+            let reason =
+                r.2.clone()
+                    .or_else(|| (r.1 > a.tolerance).then(|| format!("penetration {:.4} m", r.1)))?;
+            Some(json!({"episode": i, "task": r.0, "reason": reason}))
+        })
+        .collect();
+    let report = json!({
+        "episodes": results.len(),
+        "seed": a.seed,
+        "max_penetration_m": deepest,
+        "tolerance_m": a.tolerance,
+        "problems": problems,
+        "ok": problems.is_empty(),
+    });
+    let text = match a.format.format {
+        Format::Json => serde_json::to_string(&report)? + "\n",
+        Format::Text => {
+            let mut out = format!(
+                "{} random episodes: {} problems, deepest penetration {:.4} m (tolerance {})\n",
+                results.len(),
+                problems.len(),
+                deepest,
+                a.tolerance
+            );
+            for p in &problems {
+                out.push_str(&format!(
+                    "  episode {} ({}): {}\n",
+                    p["episode"],
+                    p["task"].as_str().unwrap_or(""),
+                    p["reason"].as_str().unwrap_or("")
+                ));
+            }
+            out
+        }
+    };
+    if !problems.is_empty() {
+        print!("{text}");
+        bail!("{} of {} episodes had problems", problems.len(), results.len());
+    }
+    Ok(text)
+}

@@ -1,0 +1,63 @@
+//! An episode's front-camera video as an animated GIF (2x upscaled, 10 Hz, looping).
+
+use std::fs;
+use std::path::Path;
+
+use anyhow::{bail, Context, Result};
+
+/// Reads an 8-bit RGB PNG.
+fn read_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>)> {
+    let file = fs::File::open(path).with_context(|| path.display().to_string())?;
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .with_context(|| path.display().to_string())?;
+    let mut buf = vec![0; reader.output_buffer_size().context("image too large")?];
+    let info = reader
+        .next_frame(&mut buf)
+        .with_context(|| path.display().to_string())?;
+    if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
+        bail!("{}: not an 8-bit RGB image", path.display());
+    }
+    buf.truncate(info.buffer_size());
+    Ok((info.width, info.height, buf))
+}
+
+/// Writes `frames` (front RGB PNG paths, in order) to `out` via a temp file and rename.
+pub fn write_gif(frames: &[std::path::PathBuf], out: &Path, delay_cs: u16) -> Result<()> {
+    if frames.is_empty() {
+        bail!("no front-camera frames to animate");
+    }
+    let tmp = out.with_extension("gif.tmp");
+    let result = (|| -> Result<()> {
+        let file = fs::File::create(&tmp).with_context(|| tmp.display().to_string())?;
+        let (w0, h0, _) = read_rgb(&frames[0])?;
+        let (w, h) = (w0 * 2, h0 * 2);
+        let mut encoder = gif::Encoder::new(std::io::BufWriter::new(file), w as u16, h as u16, &[])
+            .context("starting the GIF")?;
+        encoder.set_repeat(gif::Repeat::Infinite).context("GIF loop")?;
+        for path in frames {
+            let (fw, fh, rgb) = read_rgb(path)?;
+            if (fw, fh) != (w0, h0) {
+                bail!("{}: {fw}x{fh}, the first frame is {w0}x{h0}", path.display());
+            }
+            let mut big = Vec::with_capacity((w * h * 3) as usize);
+            for y in 0..h {
+                for x in 0..w {
+                    let i = (((y / 2) * fw + x / 2) * 3) as usize;
+                    big.extend_from_slice(&rgb[i..i + 3]);
+                }
+            }
+            let mut frame = gif::Frame::from_rgb_speed(w as u16, h as u16, &big, 10);
+            frame.delay = delay_cs;
+            encoder.write_frame(&frame).context("writing a GIF frame")?;
+        }
+        Ok(())
+    })();
+    match result {
+        Ok(()) => fs::rename(&tmp, out).with_context(|| out.display().to_string()),
+        Err(e) => {
+            let _ = fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}

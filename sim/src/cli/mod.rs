@@ -1,0 +1,142 @@
+//! The `nrvlm-sim` command line, in the library so the umbrella `nrvlm` binary can
+//! mount the same subcommands. Every command computes its output before printing it;
+//! errors are one line on stderr with exit code 2.
+
+mod bench;
+mod commands;
+mod gif_writer;
+mod table;
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "nrvlm-sim",
+    version,
+    about = "Tabletop simulator (rapier3d) with a Franka Panda, four RGB-D cameras and keyframe demos",
+    long_about = "Tabletop simulator (rapier3d) with a Franka Panda, four 128x128 RGB-D cameras (front, \
+                  left_shoulder, right_shoulder, wrist) and scripted expert demos split into steps at \
+                  PerAct's keyframes. Episodes are written in RLBench's layout: \
+                  <out>/<task>/variation<k>/<split>/episode<nnnn>/ (see ARCHITECTURE.md)."
+)]
+pub struct SimCli {
+    #[command(subcommand)]
+    pub command: SimCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// List the tasks, their split, variations and descriptions.
+    Tasks(FormatArgs),
+    /// Record one expert episode.
+    Demo(commands::DemoArgs),
+    /// Expert success rate over many seeds (success read from the physics).
+    Check(commands::CheckArgs),
+    /// Write the four camera views of a spawned episode as PNGs.
+    Render(commands::RenderArgs),
+    /// Re-execute a recorded episode's keyframe actions and compare with the recording.
+    Replay(commands::ReplayArgs),
+    /// Animated GIF of an episode's front-camera video.
+    Gif(commands::GifArgs),
+    /// Random episodes with perturbed expert actions: NaN, escaped objects, interpenetration.
+    Sanity(commands::SanityArgs),
+    /// Physics steps/s, render time per four-camera frame, expert episodes/s.
+    Bench(FormatArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// Human-readable aligned tables.
+    Text,
+    /// One JSON object or array (schemas in ARCHITECTURE.md).
+    Json,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct FormatArgs {
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+/// The task, variation and seed of an episode.
+#[derive(Debug, Clone, Args)]
+pub struct EpisodeArgs {
+    /// Task name (`nrvlm-sim tasks` lists them).
+    #[arg(long)]
+    pub task: String,
+    /// Variation index.
+    #[arg(long, default_value_t = 0)]
+    pub variation: usize,
+    /// Seed of every random choice (placement, planner samples).
+    #[arg(long)]
+    pub seed: u64,
+}
+
+/// Output folder.
+#[derive(Debug, Clone, Args)]
+pub struct OutArgs {
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+/// Runs a parsed command and returns what it prints on stdout.
+pub fn run(cli: &SimCli) -> anyhow::Result<String> {
+    match &cli.command {
+        SimCommand::Tasks(a) => commands::tasks(a),
+        SimCommand::Demo(a) => commands::demo(a),
+        SimCommand::Check(a) => commands::check(a),
+        SimCommand::Render(a) => commands::render(a),
+        SimCommand::Replay(a) => commands::replay(a),
+        SimCommand::Gif(a) => commands::gif(a),
+        SimCommand::Sanity(a) => commands::sanity(a),
+        SimCommand::Bench(a) => bench::bench(a),
+    }
+}
+
+/// Parses `args`, runs, prints; returns the exit code.
+pub fn main_with_args<I, T>(args: I) -> i32
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    match SimCli::try_parse_from(args) {
+        Ok(cli) => finish(run(&cli)),
+        Err(e) => exit_for_clap_error(e),
+    }
+}
+
+/// Prints the output or the one-line error; returns the exit code.
+pub fn finish(result: anyhow::Result<String>) -> i32 {
+    match result {
+        Ok(out) => {
+            print!("{out}");
+            0
+        }
+        Err(e) => {
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("nrvlm-sim: error: {}", chain.join(": ").replace('\n', " "));
+            2
+        }
+    }
+}
+
+/// Help and version as clap prints them; any other clap error on one line, exit 2.
+pub fn exit_for_clap_error(e: clap::Error) -> i32 {
+    use clap::error::ErrorKind;
+    match e.kind() {
+        ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
+            let _ = e.print();
+            0
+        }
+        _ => {
+            let text = e.to_string();
+            let message = text.split("\n\nUsage:").next().unwrap_or(&text);
+            let line: Vec<&str> = message.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+            eprintln!("nrvlm-sim: {}", line.join(" "));
+            2
+        }
+    }
+}

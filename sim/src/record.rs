@@ -1,0 +1,289 @@
+//! Recording expert demos: run the expert once to find the keyframes, then run it again
+//! (the simulation is deterministic) rendering the cameras at the frames the recording
+//! keeps, pair every keyframe with its action and semantics, and write the episode.
+//!
+//! Default recording: all four cameras at frame 0 and at every keyframe, plus the front
+//! camera every other control tick (10 Hz video for the captioners); `All` renders every
+//! camera at every tick.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use thiserror::Error;
+
+use crate::episode::{
+    write_episode, ActionRecord, CameraRecord, EpisodeIoError, EpisodeMeta, ImageRecord, LowDimRecord, Pose,
+    StepRecord, Versions, FORMAT,
+};
+use crate::keyframes::steps;
+use crate::motion::{Action, Executor, Frame};
+use crate::render::RenderedFrame;
+use crate::rollout::{execute, Episode, Outcome, SpawnError};
+use crate::scene::CAMERAS;
+use crate::task::Waypoint;
+
+/// Which frames get images.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RecordMode {
+    /// Four cameras at frame 0 and the keyframes, the front camera at 10 Hz.
+    Keyframes,
+    /// Every camera at every control tick.
+    All,
+    /// No images (low-dim only).
+    None,
+}
+
+/// Control ticks between front-video frames (20 Hz control, 10 Hz video).
+pub const VIDEO_EVERY: usize = 2;
+
+#[derive(Debug, Error)]
+pub enum RecordError {
+    #[error(transparent)]
+    Spawn(#[from] SpawnError),
+    #[error(transparent)]
+    Io(#[from] EpisodeIoError),
+    #[error("the simulation did not repeat itself on the rendering pass (frame {frame}); this is a bug")]
+    NotDeterministic { frame: usize },
+}
+
+/// Where the episode goes and under which split and index.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Destination {
+    pub root: PathBuf,
+    pub split: String,
+    pub index: usize,
+}
+
+/// A recorded demo: the metadata written and the episode's folder.
+#[derive(Clone, Debug)]
+pub struct Recorded {
+    pub meta: EpisodeMeta,
+    pub dir: PathBuf,
+}
+
+/// Which cameras to render at `frame`.
+fn cameras_at(mode: RecordMode, frame: usize, keyframes: &[usize]) -> &'static [&'static str] {
+    match mode {
+        RecordMode::None => &[],
+        RecordMode::All => &CAMERAS,
+        RecordMode::Keyframes if frame == 0 || keyframes.contains(&frame) => &CAMERAS,
+        RecordMode::Keyframes if frame % VIDEO_EVERY == 0 => &CAMERAS[..1],
+        RecordMode::Keyframes => &[],
+    }
+}
+
+/// The index of the action being executed at `frame`.
+fn action_at(action_ends: &[usize], frame: usize) -> usize {
+    action_ends
+        .iter()
+        .position(|&end| frame <= end)
+        .unwrap_or(action_ends.len().saturating_sub(1))
+}
+
+/// The steps between keyframes with PerAct's action labels: the gripper pose and
+/// open state observed at the keyframe, and the collision flag of the action that
+/// led to it (the one running at frame k - 1); semantics from that expert waypoint.
+pub fn step_records(
+    frames: &[Frame],
+    keyframes: &[usize],
+    action_ends: &[usize],
+    waypoints: &[Waypoint],
+) -> Vec<StepRecord> {
+    steps(keyframes)
+        .into_iter()
+        .enumerate()
+        .map(|(i, range)| {
+            let k = *range.end();
+            let w = action_at(action_ends, k.saturating_sub(1)).min(waypoints.len().saturating_sub(1));
+            let wp = &waypoints[w];
+            StepRecord {
+                index: i as u32,
+                waypoint: w,
+                start_frame: *range.start(),
+                keyframe: k,
+                action: ActionRecord {
+                    pose: Pose::from(&frames[k].tcp),
+                    gripper_open: frames[k].gripper_open,
+                    ignore_collisions: wp.action.ignore_collisions,
+                },
+                verb: wp.verb.to_string(),
+                object: wp.object.clone(),
+                part: wp.part.clone(),
+                contact_point: wp.contact_point.map(|p| [p.x, p.y, p.z]),
+            }
+        })
+        .collect()
+}
+
+pub fn low_dim_records(frames: &[Frame]) -> Vec<LowDimRecord> {
+    frames
+        .iter()
+        .map(|f| LowDimRecord {
+            time: f.time,
+            joint_positions: f.joint_positions.into(),
+            joint_velocities: f.joint_velocities.into(),
+            gripper_pose: Pose::from(&f.tcp),
+            gripper_open: f.gripper_open,
+        })
+        .collect()
+}
+
+/// Records the expert demo of (task, variation, seed) under `dest`.
+pub fn record_demo(
+    task: &str,
+    variation: usize,
+    seed: u64,
+    mode: RecordMode,
+    dest: &Destination,
+) -> Result<Recorded, RecordError> {
+    let executor = Executor::default();
+    let mut first = Episode::spawn(task, variation, seed)?;
+    let waypoints = first.expert();
+    let actions: Vec<Action> = waypoints.iter().map(|w| w.action.clone()).collect();
+    let outcome = execute(&mut first, &actions, &executor, false, &mut |_, _| {});
+    let keyframes = outcome.keyframes();
+
+    // The rendering pass.
+    let mut episode = Episode::spawn(task, variation, seed)?;
+    let cameras0 = episode.scene.cameras();
+    let wrist_offset = {
+        let tcp = episode.scene.robot.tcp(&episode.scene.world);
+        tcp.inverse() * cameras0[3].pose
+    };
+    let mut images: Vec<(usize, &'static str, RenderedFrame)> = Vec::new();
+    let mut frame_index = 0usize;
+    let mut render_pass = |scene: &crate::scene::Scene, _: &Frame| {
+        let wanted = cameras_at(mode, frame_index, &keyframes);
+        if !wanted.is_empty() {
+            let cams = scene.cameras();
+            for name in wanted {
+                let cam = cams
+                    .iter()
+                    .find(|c| c.name == *name)
+                    .expect("the scene has every camera");
+                images.push((frame_index, name, scene.render(cam)));
+            }
+        }
+        frame_index += 1;
+    };
+    let second = execute(&mut episode, &actions, &executor, false, &mut render_pass);
+    check_same(&outcome, &second)?;
+
+    let mut cameras: Vec<CameraRecord> = cameras0.iter().map(CameraRecord::from).collect();
+    cameras[3].pose = Pose::from(&wrist_offset);
+    cameras[3].mount = Some("gripper".to_string());
+    let mut image_frames: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    for (frame, name, _) in &images {
+        image_frames.entry(name.to_string()).or_default().push(*frame);
+    }
+    let meta = EpisodeMeta {
+        format: FORMAT.to_string(),
+        task: task.to_string(),
+        variation,
+        split: dest.split.clone(),
+        index: dest.index,
+        seed,
+        description: episode.task.descriptions(variation)[0].clone(),
+        descriptions: episode.task.descriptions(variation),
+        control_dt: executor.control_dt(&episode.scene),
+        frames: outcome.frames.len(),
+        keyframes: keyframes.clone(),
+        cameras,
+        image_frames,
+        parts: episode.scene.parts.clone(),
+        steps: step_records(&outcome.frames, &keyframes, &outcome.action_ends, &waypoints),
+        success: outcome.success,
+        failure: outcome.failure.clone(),
+        versions: Versions::default(),
+    };
+    let records: Vec<ImageRecord<'_>> = images
+        .iter()
+        .map(|(frame, camera, img)| ImageRecord {
+            camera,
+            frame: *frame,
+            images: img,
+        })
+        .collect();
+    let dir = write_episode(&dest.root, &meta, &low_dim_records(&outcome.frames), &records)?;
+    Ok(Recorded { meta, dir })
+}
+
+fn check_same(a: &Outcome, b: &Outcome) -> Result<(), RecordError> {
+    if let Some(frame) = (0..a.frames.len().max(b.frames.len())).find(|&i| a.frames.get(i) != b.frames.get(i))
+    {
+        return Err(RecordError::NotDeterministic { frame });
+    }
+    Ok(())
+}
+
+/// The episode folder a recording would land in.
+pub fn destination_dir(dest: &Destination, task: &str, variation: usize) -> PathBuf {
+    dest.root
+        .join(task)
+        .join(format!("variation{variation}"))
+        .join(&dest.split)
+        .join(format!("episode{:04}", dest.index))
+}
+
+/// Whether `path` can take an episode: it exists as a folder or can be created.
+pub fn ensure_writable(path: &Path) -> Result<(), EpisodeIoError> {
+    std::fs::create_dir_all(path).map_err(|source| EpisodeIoError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// What replaying a recorded episode's keyframe actions gave.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct ReplayReport {
+    pub success: bool,
+    pub recorded_success: bool,
+    /// Replay reached every recorded keyframe pose within tolerance with the same gripper
+    /// state, and ended with the recorded outcome.
+    pub matches_recording: bool,
+    /// Largest distance between a replayed step end and its recorded keyframe pose (m).
+    pub max_position_error: f64,
+    pub actions: usize,
+    pub failure: Option<String>,
+}
+
+/// Tolerance on replayed keyframe positions (m).
+pub const REPLAY_TOLERANCE: f64 = 0.01;
+
+/// Re-executes the keyframe actions of the episode in `dir` (what a PerAct-style policy
+/// that predicted them perfectly would do) from the same spawned scene.
+pub fn replay(dir: &Path) -> Result<ReplayReport, RecordError> {
+    let (meta, _) = crate::episode::read_episode(dir)?;
+    let mut episode = Episode::spawn(&meta.task, meta.variation, meta.seed)?;
+    let actions: Vec<Action> = meta
+        .steps
+        .iter()
+        .map(|s| Action {
+            pose: (&s.action.pose).into(),
+            gripper_open: s.action.gripper_open,
+            ignore_collisions: s.action.ignore_collisions,
+        })
+        .collect();
+    let outcome = execute(
+        &mut episode,
+        &actions,
+        &Executor::default(),
+        false,
+        &mut |_, _| {},
+    );
+    let mut max_error: f64 = 0.0;
+    let mut same_gripper = outcome.action_ends.len() == actions.len();
+    for (end, action) in outcome.action_ends.iter().zip(&actions) {
+        let f = &outcome.frames[*end];
+        max_error = max_error.max((f.tcp.translation.vector - action.pose.translation.vector).norm());
+        same_gripper &= f.gripper_open == action.gripper_open;
+    }
+    Ok(ReplayReport {
+        success: outcome.success,
+        recorded_success: meta.success,
+        matches_recording: same_gripper && max_error < REPLAY_TOLERANCE && outcome.success == meta.success,
+        max_position_error: max_error,
+        actions: actions.len(),
+        failure: outcome.failure,
+    })
+}

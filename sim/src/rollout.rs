@@ -1,0 +1,175 @@
+//! Running episodes: spawn (task, variation, seed) into a fresh scene, execute a list
+//! of actions (the expert's, or a policy's, or a recording's), and read success from
+//! the physics. Every random choice flows from the seed: the same triple always gives
+//! the same scene, the same frames and the same outcome.
+
+use thiserror::Error;
+
+use crate::keyframes::keypoint_discovery;
+use crate::motion::{keyframe_inputs, Action, Executor, Frame, Run};
+use crate::panda::FINGER_TRAVEL;
+use crate::rng::Rng;
+use crate::scene::Scene;
+use crate::task::{Task, TaskEpisode, Waypoint};
+use crate::tasks;
+
+/// Physics steps a freshly spawned scene settles for before the episode starts.
+pub const SETTLE_STEPS: usize = 30;
+/// Control ticks the world runs on after the last action (a pushed lid falls shut, a
+/// released object lands) before success is read.
+pub const FINAL_TICKS: usize = 20;
+/// RLBench's 25-action limit for a policy episode.
+pub const MAX_ACTIONS: usize = 25;
+
+#[derive(Debug, Error, PartialEq)]
+pub enum SpawnError {
+    #[error("unknown task '{name}' (tasks: {known})")]
+    UnknownTask { name: String, known: String },
+    #[error("task '{task}' has no variation {variation} (it has {count}: 0..{count})")]
+    UnknownVariation {
+        task: String,
+        variation: usize,
+        count: usize,
+    },
+}
+
+/// The task called `name`, or an error listing the known ones.
+pub fn task(name: &str) -> Result<&'static dyn Task, SpawnError> {
+    tasks::by_name(name).ok_or_else(|| SpawnError::UnknownTask {
+        name: name.to_string(),
+        known: tasks::names().join(", "),
+    })
+}
+
+/// A spawned episode, ready to execute actions.
+pub struct Episode {
+    pub task: &'static dyn Task,
+    pub variation: usize,
+    pub seed: u64,
+    pub scene: Scene,
+    pub state: Box<dyn TaskEpisode>,
+}
+
+impl Episode {
+    pub fn spawn(task_name: &str, variation: usize, seed: u64) -> Result<Episode, SpawnError> {
+        let task = task(task_name)?;
+        if variation >= task.variations() {
+            return Err(SpawnError::UnknownVariation {
+                task: task_name.to_string(),
+                variation,
+                count: task.variations(),
+            });
+        }
+        let mut scene = Scene::new();
+        let mut rng = Rng::derive(seed, 0x5350_4157_4E);
+        let state = task.spawn(&mut scene, variation, &mut rng);
+        scene.settle(SETTLE_STEPS);
+        Ok(Episode {
+            task,
+            variation,
+            seed,
+            scene,
+            state,
+        })
+    }
+
+    /// The expert's waypoints for this episode.
+    pub fn expert(&self) -> Vec<Waypoint> {
+        self.state.expert(&self.scene)
+    }
+}
+
+/// What executing a list of actions did.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    pub frames: Vec<Frame>,
+    /// The last frame of each executed action.
+    pub action_ends: Vec<usize>,
+    pub success: bool,
+    /// Why the episode failed: an invalid action, or the unmet success condition.
+    pub failure: Option<String>,
+    /// How the success quantity ended ("top drawer open 0.21 m ...").
+    pub progress: String,
+}
+
+impl Outcome {
+    /// PerAct's keyframes of the recorded frames.
+    pub fn keyframes(&self) -> Vec<usize> {
+        keypoint_discovery(&keyframe_inputs(&self.frames))
+    }
+}
+
+/// Executes `actions` in order. With `stop_on_success`, stops as soon as the task is
+/// solved (policy evaluation); a demo runs every action. `on_tick` sees every tick.
+pub fn execute(
+    episode: &mut Episode,
+    actions: &[Action],
+    executor: &Executor,
+    stop_on_success: bool,
+    on_tick: &mut dyn FnMut(&Scene, &crate::motion::Frame),
+) -> Outcome {
+    let Episode {
+        scene, state, seed, ..
+    } = episode;
+    let mut run = Run::start(scene, FINGER_TRAVEL, *seed);
+    state.observe(scene);
+    on_tick(scene, run.frames.last().expect("the run records its start"));
+    let mut action_ends = Vec::new();
+    let mut failure = None;
+    for action in actions {
+        let mut hook = |s: &Scene, f: &Frame| {
+            state.observe(s);
+            on_tick(s, f);
+        };
+        if let Err(e) = executor.execute(scene, &mut run, action, &mut hook) {
+            failure = Some(format!("action {}: {e}", action_ends.len()));
+            break;
+        }
+        action_ends.push(run.frames.len() - 1);
+        if let Err(e) = scene.sane() {
+            failure = Some(format!("physics: {e}"));
+            break;
+        }
+        if stop_on_success && state.success(scene) {
+            break;
+        }
+    }
+    if failure.is_none() && !(stop_on_success && state.success(scene)) {
+        let mut hook = |s: &Scene, f: &Frame| {
+            state.observe(s);
+            on_tick(s, f);
+        };
+        executor.hold(scene, &mut run, FINAL_TICKS, &mut hook);
+    }
+    let success = failure.is_none() && state.success(scene);
+    let progress = state.progress(scene);
+    if failure.is_none() && !success {
+        failure = Some(format!("not solved: {progress}"));
+    }
+    Outcome {
+        frames: run.frames,
+        action_ends,
+        success,
+        failure,
+        progress,
+    }
+}
+
+/// Spawns the episode and runs its expert.
+pub fn run_expert(
+    task_name: &str,
+    variation: usize,
+    seed: u64,
+) -> Result<(Episode, Vec<Waypoint>, Outcome), SpawnError> {
+    let mut episode = Episode::spawn(task_name, variation, seed)?;
+    let waypoints = episode.expert();
+    let actions: Vec<Action> = waypoints.iter().map(|w| w.action.clone()).collect();
+    let outcome = execute(
+        &mut episode,
+        &actions,
+        &Executor::default(),
+        false,
+        &mut |_, _| {},
+    );
+    Ok((episode, waypoints, outcome))
+}

@@ -1,0 +1,132 @@
+//! The interface every task implements, in the manner of RLBench's `Task` and
+//! ManiSkill's environments: build the scene for a variation with a sampled placement,
+//! the expert's waypoints with their semantics, and a success condition read from
+//! the physics state.
+
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::Serialize;
+
+use crate::motion::Action;
+use crate::rng::Rng;
+use crate::scene::Scene;
+
+/// Which half of the benchmark a task belongs to (NrVLM: 8 train tasks, 7 novel).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    Train,
+    Novel,
+}
+
+impl Split {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Novel => "novel",
+        }
+    }
+}
+
+/// One expert waypoint: the action and what it means.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Waypoint {
+    pub action: Action,
+    /// The step's action verb ("approach", "grasp", "pull", "push", "press", "turn", ...).
+    pub verb: &'static str,
+    /// The object and part the step acts on (as named in the scene's parts).
+    pub object: String,
+    pub part: String,
+    /// Where the gripper touches the part at the end of the step (world frame), if it does.
+    pub contact_point: Option<Vector3<f64>>,
+}
+
+/// A task: a scene family, its variations and its expert.
+pub trait Task: Sync {
+    /// The registry name (`open_drawer`).
+    fn name(&self) -> &'static str;
+    fn split(&self) -> Split;
+    fn variations(&self) -> usize;
+    /// Ways to say the variation's goal; the first is the canonical one.
+    fn descriptions(&self, variation: usize) -> Vec<String>;
+    /// Adds the task's objects to `scene` for `variation`, placed with `rng`
+    /// (`variation < self.variations()`).
+    fn spawn(&self, scene: &mut Scene, variation: usize, rng: &mut Rng) -> Box<dyn TaskEpisode>;
+}
+
+/// One spawned episode of a task.
+pub trait TaskEpisode {
+    /// The expert's waypoints from the freshly spawned state.
+    fn expert(&self, scene: &Scene) -> Vec<Waypoint>;
+    /// Called after every control tick, for conditions that latch (a pressed button).
+    fn observe(&mut self, _scene: &Scene) {}
+    /// Whether the task is solved, read from the physics state.
+    fn success(&self, scene: &Scene) -> bool;
+    /// The quantity success thresholds, for failure reports ("drawer opened 0.04 m").
+    fn progress(&self, scene: &Scene) -> String;
+}
+
+/// A TCP pose at `position` approaching along `approach` with the fingers closing
+/// along `finger_axis` (made orthogonal to the approach).
+pub fn gripper_pose(
+    position: Vector3<f64>,
+    approach: Vector3<f64>,
+    finger_axis: Vector3<f64>,
+) -> Isometry3<f64> {
+    let z = approach.normalize();
+    let y = (finger_axis - z * finger_axis.dot(&z)).normalize();
+    let x = y.cross(&z);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    Isometry3::from_parts(
+        Translation3::from(position),
+        UnitQuaternion::from_rotation_matrix(&r),
+    )
+}
+
+/// A waypoint builder: `waypoint(pose, open, ignore).verb(...)`.
+pub fn waypoint(
+    pose: Isometry3<f64>,
+    gripper_open: bool,
+    ignore_collisions: bool,
+    verb: &'static str,
+    object: &str,
+    part: &str,
+    contact_point: Option<Vector3<f64>>,
+) -> Waypoint {
+    Waypoint {
+        action: Action {
+            pose,
+            gripper_open,
+            ignore_collisions,
+        },
+        verb,
+        object: object.to_string(),
+        part: part.to_string(),
+        contact_point,
+    }
+}
+
+/// How far the finger tips reach beyond the TCP along the approach (m).
+pub const FINGER_TIP_BEYOND_TCP: f64 = 0.026;
+
+/// RLBench's colour names and values (rlbench/const.py), the first 18 of which
+/// name push_button's variations.
+pub const COLORS: [(&str, [u8; 3]); 18] = [
+    ("red", [255, 0, 0]),
+    ("maroon", [128, 0, 0]),
+    ("lime", [0, 255, 0]),
+    ("green", [0, 128, 0]),
+    ("blue", [0, 0, 255]),
+    ("navy", [0, 0, 128]),
+    ("yellow", [255, 255, 0]),
+    ("cyan", [0, 255, 255]),
+    ("magenta", [255, 0, 255]),
+    ("silver", [192, 192, 192]),
+    ("gray", [128, 128, 128]),
+    ("orange", [255, 128, 0]),
+    ("olive", [128, 128, 0]),
+    ("purple", [128, 0, 128]),
+    ("teal", [0, 128, 128]),
+    ("azure", [0, 128, 255]),
+    ("violet", [128, 0, 255]),
+    ("rose", [255, 0, 128]),
+];

@@ -1,0 +1,97 @@
+//! close_drawer (RLBench): the bottom, middle or top drawer starts 0.10 m open; push it
+//! shut with the closed gripper. Success: it moved in more than 0.06 m.
+
+use crate::objects::Cabinet;
+use crate::rng::Rng;
+use crate::scene::Scene;
+use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
+
+use super::drawer_common::{approach, facing, feasible_tilt, handle_position, spawn_cabinet, DRAWERS};
+
+const START_OPENING: f64 = 0.10;
+/// RLBench's success threshold (m).
+const MOVED: f64 = 0.06;
+/// Where the push starts, in front of the handle (m), and how far past the closed
+/// position the finger tips aim (m; the drawer's stop takes the rest).
+const PRE_PUSH: f64 = 0.08;
+const OVERSHOOT: f64 = 0.01;
+
+pub struct CloseDrawer;
+
+impl Task for CloseDrawer {
+    fn name(&self) -> &'static str {
+        "close_drawer"
+    }
+    fn split(&self) -> Split {
+        Split::Train
+    }
+    fn variations(&self) -> usize {
+        DRAWERS.len()
+    }
+    fn descriptions(&self, variation: usize) -> Vec<String> {
+        let d = DRAWERS[variation];
+        vec![
+            format!("close the {d} drawer"),
+            format!("push the {d} drawer shut"),
+            format!("slide the {d} drawer closed"),
+        ]
+    }
+    fn spawn(&self, scene: &mut Scene, variation: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
+        let mut openings = [0.0; 3];
+        openings[variation] = START_OPENING;
+        let cabinet = spawn_cabinet(scene, rng, openings);
+        Box::new(Episode { cabinet, variation })
+    }
+}
+
+struct Episode {
+    cabinet: Cabinet,
+    variation: usize,
+}
+
+impl TaskEpisode for Episode {
+    fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
+        let drawer = &self.cabinet.drawers[self.variation];
+        let handle = handle_position(scene, drawer);
+        let axis = drawer.axis();
+        // The finger tips push on the bar's front face.
+        let tip = |t: f64| approach(drawer, t) * FINGER_TIP_BEYOND_TCP;
+        let start = |t: f64| handle + axis * PRE_PUSH - tip(t);
+        let end = |t: f64| handle - axis * (drawer.opening(&scene.world) + OVERSHOOT) - tip(t);
+        let tilt = feasible_tilt(drawer, |t| vec![start(t), end(t)]);
+        let object = format!("{} drawer", DRAWERS[self.variation]);
+        let closed_handle = handle - axis * drawer.opening(&scene.world);
+        vec![
+            waypoint(
+                facing(drawer, tilt, start(tilt)),
+                false,
+                false,
+                "approach",
+                &object,
+                "handle",
+                None,
+            ),
+            waypoint(
+                facing(drawer, tilt, end(tilt)),
+                false,
+                true,
+                "push",
+                &object,
+                "handle",
+                Some(closed_handle),
+            ),
+        ]
+    }
+
+    fn success(&self, scene: &Scene) -> bool {
+        START_OPENING - self.cabinet.drawers[self.variation].opening(&scene.world) > MOVED
+    }
+
+    fn progress(&self, scene: &Scene) -> String {
+        format!(
+            "{} drawer still open {:.3} m (must move in > {MOVED} from {START_OPENING})",
+            DRAWERS[self.variation],
+            self.cabinet.drawers[self.variation].opening(&scene.world)
+        )
+    }
+}

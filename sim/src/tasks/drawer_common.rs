@@ -1,0 +1,72 @@
+//! What open_drawer and close_drawer share: the cabinet's spawn range, its parts'
+//! names and colours, and the gripper orientation that faces a drawer's handle.
+
+use nalgebra::{Isometry3, Vector3};
+
+use crate::objects::{build_cabinet, Cabinet, Drawer};
+use crate::panda::{self, IkParams, Joints};
+use crate::rng::Rng;
+use crate::scene::{placed, Scene};
+use crate::task::gripper_pose;
+
+/// Drawer names, bottom to top: the variations of both drawer tasks.
+pub const DRAWERS: [&str; 3] = ["bottom", "middle", "top"];
+
+/// Downward tilts of the approach tried in order (rad): a fully horizontal hand at a
+/// low handle needs joint 6 past its limit, as on the real Panda.
+const TILTS: [f64; 6] = [0.3, 0.5, 0.7, 0.9, 1.1, 1.3];
+
+/// Spawns the cabinet facing the robot (RLBench: rotation +-pi/8) with `openings`.
+pub fn spawn_cabinet(scene: &mut Scene, rng: &mut Rng, openings: [f64; 3]) -> Cabinet {
+    let x = rng.uniform(0.82, 0.90);
+    let y = rng.uniform(-0.10, 0.10);
+    let yaw = std::f64::consts::PI + rng.uniform(-std::f64::consts::FRAC_PI_8, std::f64::consts::FRAC_PI_8);
+    let cabinet = build_cabinet(&mut scene.world, &placed(x, y, 0.0, yaw), openings);
+    scene.label_body(cabinet.frame, "cabinet", "frame", [150, 104, 70]);
+    for (drawer, name) in cabinet.drawers.iter().zip(DRAWERS) {
+        let object = format!("{name} drawer");
+        scene.label(drawer.front, &object, "front", [196, 150, 104]);
+        scene.label(drawer.tray, &object, "tray", [170, 128, 88]);
+        scene.label(drawer.handle, &object, "handle", [200, 200, 210]);
+        for &p in &drawer.posts {
+            scene.label(p, &object, "handle", [200, 200, 210]);
+        }
+    }
+    cabinet
+}
+
+/// The handle bar's centre (world frame).
+pub fn handle_position(scene: &Scene, drawer: &Drawer) -> Vector3<f64> {
+    let c = scene.world.colliders[drawer.handle].position().translation;
+    Vector3::new(f64::from(c.x), f64::from(c.y), f64::from(c.z))
+}
+
+/// The direction from the gripper into the cabinet, tilted down by `tilt`.
+pub fn approach(drawer: &Drawer, tilt: f64) -> Vector3<f64> {
+    -drawer.axis() * tilt.cos() - Vector3::z() * tilt.sin()
+}
+
+/// A TCP pose at `p` facing the drawer's front with the fingers closing horizontally
+/// across the vertical handle bar.
+pub fn facing(drawer: &Drawer, tilt: f64, p: Vector3<f64>) -> Isometry3<f64> {
+    gripper_pose(p, approach(drawer, tilt), Vector3::z().cross(&drawer.axis()))
+}
+
+/// The smallest tilt at which every point of `points` can be reached facing the drawer,
+/// solving IK in order from home (the expert's approach is then a straight line).
+pub fn feasible_tilt(drawer: &Drawer, points: impl Fn(f64) -> Vec<Vector3<f64>>) -> f64 {
+    let params = IkParams::default();
+    let reachable = |tilt: f64| {
+        let mut q: Joints = panda::home();
+        points(tilt).into_iter().all(|p| {
+            match panda::inverse_kinematics(&facing(drawer, tilt, p), &q, &params) {
+                Ok(next) => {
+                    q = next;
+                    true
+                }
+                Err(_) => false,
+            }
+        })
+    };
+    TILTS.into_iter().find(|&t| reachable(t)).unwrap_or(TILTS[1])
+}

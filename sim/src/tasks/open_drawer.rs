@@ -1,0 +1,100 @@
+//! open_drawer (RLBench): grip the handle of the bottom, middle or top drawer and pull
+//! it open. Success: the drawer slid out more than 0.15 m.
+
+use crate::objects::Cabinet;
+use crate::rng::Rng;
+use crate::scene::Scene;
+use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint};
+
+use super::drawer_common::{approach, facing, feasible_tilt, handle_position, spawn_cabinet, DRAWERS};
+
+/// RLBench's success threshold (m).
+const OPENED: f64 = 0.15;
+/// Pre-grasp distance back along the approach (m) and pull length (m).
+const PRE_GRASP: f64 = 0.12;
+const PULL: f64 = 0.22;
+
+pub struct OpenDrawer;
+
+impl Task for OpenDrawer {
+    fn name(&self) -> &'static str {
+        "open_drawer"
+    }
+    fn split(&self) -> Split {
+        Split::Train
+    }
+    fn variations(&self) -> usize {
+        DRAWERS.len()
+    }
+    fn descriptions(&self, variation: usize) -> Vec<String> {
+        let d = DRAWERS[variation];
+        vec![
+            format!("open the {d} drawer"),
+            format!("grip the {d} handle and pull the {d} drawer open"),
+            format!("slide the {d} drawer open"),
+        ]
+    }
+    fn spawn(&self, scene: &mut Scene, variation: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
+        let cabinet = spawn_cabinet(scene, rng, [0.0; 3]);
+        Box::new(Episode { cabinet, variation })
+    }
+}
+
+struct Episode {
+    cabinet: Cabinet,
+    variation: usize,
+}
+
+impl TaskEpisode for Episode {
+    fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
+        let drawer = &self.cabinet.drawers[self.variation];
+        let handle = handle_position(scene, drawer);
+        let axis = drawer.axis();
+        let pull = handle + axis * PULL;
+        let tilt = feasible_tilt(drawer, |t| {
+            vec![handle - approach(drawer, t) * PRE_GRASP, handle, pull]
+        });
+        let object = format!("{} drawer", DRAWERS[self.variation]);
+        vec![
+            waypoint(
+                facing(drawer, tilt, handle - approach(drawer, tilt) * PRE_GRASP),
+                true,
+                false,
+                "approach",
+                &object,
+                "handle",
+                None,
+            ),
+            waypoint(
+                facing(drawer, tilt, handle),
+                false,
+                true,
+                "grasp",
+                &object,
+                "handle",
+                Some(handle),
+            ),
+            waypoint(
+                facing(drawer, tilt, pull),
+                false,
+                true,
+                "pull",
+                &object,
+                "handle",
+                Some(pull),
+            ),
+        ]
+    }
+
+    fn success(&self, scene: &Scene) -> bool {
+        self.cabinet.drawers[self.variation].opening(&scene.world) > OPENED
+    }
+
+    fn progress(&self, scene: &Scene) -> String {
+        format!(
+            "{} drawer open {:.3} m (needs > {OPENED})",
+            DRAWERS[self.variation],
+            self.cabinet.drawers[self.variation].opening(&scene.world)
+        )
+    }
+}

@@ -1,0 +1,112 @@
+//! turn_tap (RLBench): close the fingers around the left or right tap's lever and turn
+//! it. Success: that handle turned more than 90 degrees.
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use crate::objects::tap::lever_position;
+use crate::objects::{build_tap, Tap};
+use crate::rng::Rng;
+use crate::scene::{placed, Scene};
+use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
+
+const SIDES: [&str; 2] = ["left", "right"];
+/// RLBench's success threshold (rad).
+const TURNED: f64 = std::f64::consts::FRAC_PI_2;
+/// The expert turns a little past the threshold (rad).
+const TURN: f64 = 2.2;
+
+pub struct TurnTap;
+
+impl Task for TurnTap {
+    fn name(&self) -> &'static str {
+        "turn_tap"
+    }
+    fn split(&self) -> Split {
+        Split::Train
+    }
+    fn variations(&self) -> usize {
+        SIDES.len()
+    }
+    fn descriptions(&self, variation: usize) -> Vec<String> {
+        let s = SIDES[variation];
+        vec![
+            format!("turn {s} tap"),
+            format!("rotate the {s} tap"),
+            format!("grasp the {s} tap and turn it"),
+        ]
+    }
+    fn spawn(&self, scene: &mut Scene, variation: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
+        let x = rng.uniform(0.50, 0.60);
+        let y = rng.uniform(-0.12, 0.12);
+        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_4);
+        let pose = placed(x, y, 0.0, yaw);
+        let tap = build_tap(&mut scene.world, &pose);
+        scene.label_body(tap.base, "tap", "body", [190, 190, 200]);
+        for (h, s) in tap.handles.iter().zip(SIDES) {
+            scene.label_body(
+                h.body,
+                &format!("{s} tap"),
+                "handle",
+                if s == "left" { [200, 60, 60] } else { [60, 90, 200] },
+            );
+        }
+        let side = if variation == 0 { 1.0 } else { -1.0 };
+        Box::new(Episode {
+            tap,
+            variation,
+            lever: lever_position(&pose, side),
+            yaw,
+        })
+    }
+}
+
+struct Episode {
+    tap: Tap,
+    variation: usize,
+    lever: Vector3<f64>,
+    yaw: f64,
+}
+
+impl TaskEpisode for Episode {
+    fn expert(&self, _scene: &Scene) -> Vec<Waypoint> {
+        let object = format!("{} tap", SIDES[self.variation]);
+        let down = -Vector3::z();
+        // Fingers close across the lever, which starts along the tap's local y.
+        let across = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw) * Vector3::x();
+        // The left tap turns anticlockwise (seen from above), the right one clockwise;
+        // start the hand turned half the way back, so the wrist has room both ways.
+        let direction = if self.variation == 0 { 1.0 } else { -1.0 };
+        let turned = |angle: f64| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle) * across;
+        let grasp = gripper_pose(self.lever, down, across);
+        let above = gripper_pose(self.lever + Vector3::new(0.0, 0.0, 0.1), down, across);
+        let mut w = vec![
+            waypoint(above, true, false, "approach", &object, "handle", None),
+            waypoint(grasp, false, true, "grasp", &object, "handle", Some(self.lever)),
+        ];
+        for k in 1..=2 {
+            let angle = direction * TURN * f64::from(k) / 2.0;
+            w.push(waypoint(
+                gripper_pose(self.lever, down, turned(angle)),
+                false,
+                true,
+                "turn",
+                &object,
+                "handle",
+                Some(self.lever),
+            ));
+        }
+        w
+    }
+
+    fn success(&self, scene: &Scene) -> bool {
+        self.tap.handles[self.variation].angle(&scene.world).abs() > TURNED
+    }
+
+    fn progress(&self, scene: &Scene) -> String {
+        format!(
+            "{} tap turned {:.3} rad (needs > {TURNED:.3})",
+            SIDES[self.variation],
+            self.tap.handles[self.variation].angle(&scene.world)
+        )
+    }
+}

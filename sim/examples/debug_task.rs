@@ -25,6 +25,28 @@ fn main() {
             one.state.progress(&one.scene),
             out.failure
         );
+        let sc = &one.scene;
+        let mut touching = Vec::new();
+        for pair in sc.world.narrow_phase.contact_pairs() {
+            if !pair.has_any_active_contact() {
+                continue;
+            }
+            let name = |c| {
+                let l = sc.appearance.label_of(c) as usize;
+                if l == 0 {
+                    "?".to_string()
+                } else {
+                    format!("{}/{}", sc.parts[l - 1].object, sc.parts[l - 1].part)
+                }
+            };
+            let (a, b) = (name(pair.collider1), name(pair.collider2));
+            if a.starts_with("robot") || b.starts_with("robot") {
+                touching.push(format!("{a}~{b}"));
+            }
+        }
+        touching.sort();
+        touching.dedup();
+        println!("      contacts: {touching:?}");
     }
     let _ = &mut ep;
 }

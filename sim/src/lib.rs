@@ -23,6 +23,7 @@ pub mod render;
 pub mod rng;
 pub mod robot;
 pub mod rollout;
+pub mod sanity;
 pub mod scene;
 pub mod task;
 pub mod tasks;

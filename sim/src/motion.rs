@@ -76,8 +76,11 @@ pub struct Executor {
     pub gripper_ticks: usize,
     /// Control ticks the arm may take to settle on the path's end...
     pub settle_ticks: usize,
-    /// ...until every joint is this close to its target (rad).
+    /// ...until every joint is this close to its target (rad) or has stalled, and moves
+    /// slower than `rest_velocity` (rad/s; half PerAct's "stopped" threshold, so the
+    /// end of every action is a keyframe).
     pub settle_tolerance: f64,
+    pub rest_velocity: f64,
     /// Axis-aligned box the TCP target must lie in (robot base frame, m).
     pub workspace: ([f64; 3], [f64; 3]),
     pub ik: IkParams,
@@ -95,6 +98,7 @@ impl Default for Executor {
             gripper_ticks: 20,
             settle_ticks: 30,
             settle_tolerance: 0.005,
+            rest_velocity: 0.05,
             workspace: ([-0.2, -0.8, -0.05], [1.2, 0.8, 1.2]),
             // Millimetre waypoints are plenty for a position-controlled arm.
             ik: IkParams {
@@ -235,7 +239,9 @@ impl Executor {
         let joint_path = match linear {
             Some(path) => path,
             None => {
-                let goal = panda::inverse_kinematics_multi_seed(&action.pose, &run.q, &self.ik)
+                // Prefer a goal posture that is free when collisions count.
+                let free = |q: &Joints| checker.as_ref().is_none_or(|c| !c.collides(q));
+                let goal = panda::inverse_kinematics_where(&action.pose, &run.q, &self.ik, free)
                     .map_err(|e| ActionError::Unreachable(e.to_string()))?;
                 let corners = match &checker {
                     None => vec![run.q, goal],
@@ -255,9 +261,13 @@ impl Executor {
             run.q = q;
             self.tick(scene, run, hook);
         }
-        // Let the arm catch up with the path before the gripper acts.
+        // Let the arm come to rest at the path's end (on target, or stalled against
+        // something) before the gripper acts, as a planned path ends at zero velocity.
         for _ in 0..self.settle_ticks {
-            if (scene.robot.joint_positions(&scene.world) - run.q).amax() < self.settle_tolerance {
+            let last = run.frames.last().expect("the run records every tick");
+            let on_target =
+                (scene.robot.joint_positions(&scene.world) - run.q).amax() < self.settle_tolerance;
+            if last.joint_velocities.amax() < self.rest_velocity && (on_target || run.ticks > 0) {
                 break;
             }
             self.tick(scene, run, hook);

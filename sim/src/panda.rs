@@ -216,9 +216,22 @@ pub fn inverse_kinematics_multi_seed(
     current: &Joints,
     params: &IkParams,
 ) -> Result<Joints, IkError> {
+    inverse_kinematics_where(target, current, params, |_| true)
+}
+
+/// The first solution of [`inverse_kinematics_multi_seed`]'s seeds that `accept` takes
+/// (a collision-free one, say), or the error of the first attempt.
+pub fn inverse_kinematics_where(
+    target: &Isometry3<f64>,
+    current: &Joints,
+    params: &IkParams,
+    accept: impl Fn(&Joints) -> bool,
+) -> Result<Joints, IkError> {
     let first = inverse_kinematics(target, current, params);
-    if first.is_ok() {
-        return first;
+    if let Ok(q) = &first {
+        if accept(q) {
+            return first;
+        }
     }
     let p = target.translation.vector;
     let toward = p.y.atan2(p.x);
@@ -234,7 +247,9 @@ pub fn inverse_kinematics_multi_seed(
     }
     for seed in seeds {
         if let Ok(q) = inverse_kinematics(target, &seed, params) {
-            return Ok(q);
+            if accept(&q) {
+                return Ok(q);
+            }
         }
     }
     first

@@ -3,7 +3,8 @@
 //!
 //! A configuration is checked by placing every robot collider (links, hand, fingers at
 //! their current opening, and a grasped body) where forward kinematics puts it and
-//! asking the scene's query pipeline for intersections with anything else. Contacts
+//! asking the scene's query pipeline for intersections with anything else, the arm's
+//! shapes grown by [`CLEARANCE`]. Contacts
 //! present at the start of a plan (fingers around a handle) are allowed for the whole
 //! plan, so a grasping arm can leave its grasp. The planner is bounded by iterations,
 //! not wall time, so its answer depends only on the seed.
@@ -21,9 +22,27 @@ use crate::scene::Scene;
 /// One robot-side shape: the link it rides on (None for fingers and a grasped body,
 /// which ride on link 7 at `offset`) and its pose relative to that link's frame.
 struct RobotShape {
-    collider: ColliderHandle,
+    shape: SharedShape,
     link: usize,
     offset: Isometry3<f64>,
+}
+
+/// Clearance the planner keeps between the arm and the scene (m): the force-limited arm
+/// lags its commanded path by up to about a centimetre.
+pub const CLEARANCE: f32 = 0.01;
+
+/// `shape` grown by `margin` (the arm's shapes are capsules and boxes).
+fn inflated(shape: &SharedShape, margin: f32) -> SharedShape {
+    if margin > 0.0 {
+        if let Some(c) = shape.as_capsule() {
+            return SharedShape::capsule(c.segment.a, c.segment.b, c.radius + margin);
+        }
+        if let Some(c) = shape.as_cuboid() {
+            let h = c.half_extents + Vector::splat(margin);
+            return SharedShape::cuboid(h.x, h.y, h.z);
+        }
+    }
+    shape.clone()
 }
 
 /// Checks arm configurations against the scene as it is now.
@@ -41,25 +60,27 @@ impl<'a> CollisionChecker<'a> {
         let frames = panda::link_frames(&robot.joint_positions(world));
         let mut shapes = Vec::new();
         let mut excluded = FxHashSet::default();
-        let add_body = |body: RigidBodyHandle, link: usize, shapes: &mut Vec<RobotShape>| {
-            let link_pose = base * frames[link];
-            for &c in world.bodies[body].colliders() {
-                let pose = from_pose(world.colliders[c].position());
-                shapes.push(RobotShape {
-                    collider: c,
-                    link,
-                    offset: link_pose.inverse() * pose,
-                });
-            }
-        };
+        let add_body =
+            |body: RigidBodyHandle, link: usize, robot_part: bool, shapes: &mut Vec<RobotShape>| {
+                let link_pose = base * frames[link];
+                for &c in world.bodies[body].colliders() {
+                    let collider = &world.colliders[c];
+                    let pose = from_pose(collider.position());
+                    shapes.push(RobotShape {
+                        shape: inflated(collider.shared_shape(), if robot_part { CLEARANCE } else { 0.0 }),
+                        link,
+                        offset: link_pose.inverse() * pose,
+                    });
+                }
+            };
         for (i, &link) in robot.links.iter().enumerate() {
-            add_body(link, i, &mut shapes);
+            add_body(link, i, true, &mut shapes);
         }
         for &finger in &robot.fingers {
-            add_body(finger, DOF - 1, &mut shapes);
+            add_body(finger, DOF - 1, true, &mut shapes);
         }
         if let Some(g) = scene.grasp {
-            add_body(g.body, DOF - 1, &mut shapes);
+            add_body(g.body, DOF - 1, false, &mut shapes);
             excluded.extend(world.bodies[g.body].colliders().iter().copied());
         }
         CollisionChecker {
@@ -86,8 +107,7 @@ impl<'a> CollisionChecker<'a> {
         let mut hits = Vec::new();
         for s in &self.shapes {
             let pose = base * frames[s.link] * s.offset;
-            let shape = world.colliders[s.collider].shape();
-            for (h, _) in query.intersect_shape(to_pose(&pose), shape) {
+            for (h, _) in query.intersect_shape(to_pose(&pose), s.shape.as_ref()) {
                 if !hits.contains(&h) {
                     hits.push(h);
                 }

@@ -247,8 +247,10 @@ pub struct ReplayReport {
     pub failure: Option<String>,
 }
 
-/// Tolerance on replayed keyframe positions (m).
-pub const REPLAY_TOLERANCE: f64 = 0.01;
+/// Tolerance on replayed keyframe positions (m): where the arm stalls against a handle
+/// or a button differs by a centimetre or so between runs that start from slightly
+/// different states.
+pub const REPLAY_TOLERANCE: f64 = 0.02;
 
 /// Re-executes the keyframe actions of the episode in `dir` (what a PerAct-style policy
 /// that predicted them perfectly would do) from the same spawned scene.

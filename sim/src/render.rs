@@ -22,6 +22,11 @@ impl Appearance {
         self.parts.insert(collider, (color, label));
     }
 
+    /// The part label of `collider` (0 when it has none).
+    pub fn label_of(&self, collider: ColliderHandle) -> u16 {
+        self.of(collider).1
+    }
+
     fn of(&self, collider: ColliderHandle) -> ([u8; 3], u16) {
         self.parts.get(&collider).copied().unwrap_or(([150, 150, 150], 0))
     }

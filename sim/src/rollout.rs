@@ -8,15 +8,18 @@ use thiserror::Error;
 use crate::keyframes::keypoint_discovery;
 use crate::motion::{keyframe_inputs, Action, Executor, Frame, Run};
 use crate::panda::FINGER_TRAVEL;
+use crate::planner::CollisionChecker;
 use crate::rng::Rng;
 use crate::scene::Scene;
 use crate::task::{Task, TaskEpisode, Waypoint};
 use crate::tasks;
 
+/// Placements drawn before giving up on one that clears the arm.
+pub const SPAWN_ATTEMPTS: usize = 50;
 /// Physics steps a freshly spawned scene settles for before the episode starts.
 pub const SETTLE_STEPS: usize = 30;
-/// Control ticks the world runs on after the last action (a pushed lid falls shut, a
-/// released object lands) before success is read.
+/// Control ticks the world may run on after the last action, until the task is solved
+/// (a pushed lid falls shut, a released object lands), before success is read.
 pub const FINAL_TICKS: usize = 20;
 /// RLBench's 25-action limit for a policy episode.
 pub const MAX_ACTIONS: usize = 25;
@@ -60,9 +63,21 @@ impl Episode {
                 count: task.variations(),
             });
         }
-        let mut scene = Scene::new();
+        // Like RLBench's spawn boundaries, a placement that overlaps the arm at home is
+        // drawn again (from the same seeded stream, so the result is still a function of
+        // the seed).
         let mut rng = Rng::derive(seed, 0x5350_4157_4E);
-        let state = task.spawn(&mut scene, variation, &mut rng);
+        let mut attempt = 0;
+        let (mut scene, state) = loop {
+            let mut scene = Scene::new();
+            let state = task.spawn(&mut scene, variation, &mut rng);
+            scene.refresh_collisions();
+            let q = scene.robot.joint_positions(&scene.world);
+            attempt += 1;
+            if attempt >= SPAWN_ATTEMPTS || CollisionChecker::new(&scene).contacts(&q).is_empty() {
+                break (scene, state);
+            }
+        };
         scene.settle(SETTLE_STEPS);
         Ok(Episode {
             task,
@@ -134,12 +149,17 @@ pub fn execute(
             break;
         }
     }
-    if failure.is_none() && !(stop_on_success && state.success(scene)) {
-        let mut hook = |s: &Scene, f: &Frame| {
-            state.observe(s);
-            on_tick(s, f);
-        };
-        executor.hold(scene, &mut run, FINAL_TICKS, &mut hook);
+    if failure.is_none() {
+        for _ in 0..FINAL_TICKS {
+            if state.success(scene) {
+                break;
+            }
+            let mut hook = |s: &Scene, f: &Frame| {
+                state.observe(s);
+                on_tick(s, f);
+            };
+            executor.hold(scene, &mut run, 1, &mut hook);
+        }
     }
     let success = failure.is_none() && state.success(scene);
     let progress = state.progress(scene);

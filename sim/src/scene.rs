@@ -29,6 +29,11 @@ pub const TABLETOP_BOUNDS: SceneBounds = SceneBounds {
     max: [1.3, 0.7, 1.2],
 };
 
+/// Solver iterations per physics step (rapier's default is 4).
+const SOLVER_ITERATIONS: usize = 8;
+/// Natural frequency of contact constraints (Hz; rapier's default is 30).
+const CONTACT_FREQUENCY: f32 = 120.0;
+
 /// Table top extent (m): x from -0.3 to 1.3, y +-0.8, 4 cm thick, top at z = 0.
 const TABLE_HALF: [f32; 3] = [0.8, 0.8, 0.02];
 const TABLE_CENTRE_X: f32 = 0.5;
@@ -63,6 +68,15 @@ impl Scene {
     pub fn new() -> Scene {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -9.81);
+        // Stiffer contacts and more solver iterations than rapier's game-oriented
+        // defaults: the arm can push with a couple of hundred newtons, and a finger
+        // pressed into a lever must not sink into it.
+        world.integration_parameters.num_solver_iterations = SOLVER_ITERATIONS;
+        world.integration_parameters.contact_softness.natural_frequency = CONTACT_FREQUENCY;
+        world
+            .integration_parameters
+            .static_contact_softness
+            .natural_frequency = 2.0 * CONTACT_FREQUENCY;
         let robot = Robot::build(&mut world, &Isometry3::identity());
         robot.teleport(&mut world, &panda::home(), FINGER_TRAVEL);
         let mut scene = Scene {
@@ -140,6 +154,23 @@ impl Scene {
             self.robot.command(&mut self.world, &q, opening);
             self.world.step();
         }
+    }
+
+    /// Brings collider poses, the broad phase and the contacts up to date with bodies
+    /// moved by hand (set-up teleports) without advancing the dynamics.
+    pub fn refresh_collisions(&mut self) {
+        let w = &mut self.world;
+        let prediction = w.integration_parameters.prediction_distance();
+        w.collision_pipeline.step(
+            prediction,
+            &mut w.islands,
+            &mut w.broad_phase,
+            &mut w.narrow_phase,
+            &mut w.bodies,
+            &mut w.colliders,
+            &(),
+            &(),
+        );
     }
 
     /// Attaches a graspable body that both fingers touch, if any (call after closing).
@@ -230,17 +261,38 @@ impl Scene {
         Ok(())
     }
 
-    /// Deepest penetration between two colliders in contact (m), robot self-contacts excluded.
-    pub fn deepest_penetration(&self) -> f64 {
-        let mut deepest = 0.0f64;
+    /// Deepest penetration between two colliders in contact (m) and the two parts.
+    pub fn deepest_penetration(&self) -> (f64, String) {
+        let mut deepest = (0.0f64, String::new());
         for pair in self.world.narrow_phase.contact_pairs() {
             for manifold in pair.manifolds() {
                 for point in &manifold.points {
-                    deepest = deepest.max(f64::from(-point.dist));
+                    let depth = f64::from(-point.dist);
+                    if depth > deepest.0 {
+                        deepest = (
+                            depth,
+                            format!(
+                                "{} / {}",
+                                self.part_name(pair.collider1),
+                                self.part_name(pair.collider2)
+                            ),
+                        );
+                    }
                 }
             }
         }
         deepest
+    }
+
+    /// "object/part" of a collider, "unlabelled" when it has no part.
+    pub fn part_name(&self, collider: ColliderHandle) -> String {
+        match self.appearance.label_of(collider) {
+            0 => "unlabelled".to_string(),
+            l => {
+                let p = &self.parts[usize::from(l) - 1];
+                format!("{}/{}", p.object, p.part)
+            }
+        }
     }
 }
 

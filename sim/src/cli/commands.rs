@@ -13,7 +13,6 @@ use super::{table, EpisodeArgs, Format, FormatArgs, OutArgs};
 use crate::episode::{read_episode, write_rgb_png};
 use crate::motion::{Action, Executor};
 use crate::record::{self, Destination, RecordMode, VIDEO_EVERY};
-use crate::rng::Rng;
 use crate::rollout::{self, execute, Episode};
 use crate::scene::CAMERAS;
 use crate::tasks;
@@ -356,65 +355,29 @@ pub struct SanityArgs {
     pub format: FormatArgs,
 }
 
-/// One random episode: the expert's actions with every position jittered by up to 5 cm
-/// (half of them also with the gripper command flipped at random), checked every tick.
-pub fn sanity_episode(index: u64, seed: u64) -> (String, f64, Option<String>) {
-    let mut rng = Rng::derive(seed, index);
-    let task = tasks::ALL[rng.below(tasks::ALL.len())];
-    let variation = rng.below(task.variations());
-    let mut episode = Episode::spawn(task.name(), variation, rng.next_u64()).expect("registry tasks spawn");
-    let flip = rng.unit() < 0.5;
-    let actions: Vec<Action> = episode
-        .expert()
-        .into_iter()
-        .map(|w| {
-            let mut a = w.action;
-            a.pose.translation.vector += nalgebra::Vector3::from_fn(|_, _| rng.uniform(-0.05, 0.05));
-            if flip && rng.unit() < 0.3 {
-                a.gripper_open = !a.gripper_open;
-            }
-            a
-        })
-        .collect();
-    let mut deepest = 0.0f64;
-    let mut problem = None;
-    let mut watch = |scene: &crate::scene::Scene, frame: &crate::motion::Frame| {
-        deepest = deepest.max(scene.deepest_penetration());
-        if problem.is_none() {
-            if let Err(e) = scene.sane() {
-                problem = Some(e);
-            } else if !frame.joint_positions.iter().all(|v| v.is_finite()) {
-                problem = Some("joint positions are not finite".to_string());
-            }
-        }
-    };
-    execute(&mut episode, &actions, &Executor::default(), false, &mut watch);
-    (format!("{} v{variation}", task.name()), deepest, problem)
-}
-
 pub fn sanity(a: &SanityArgs) -> Result<String> {
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
     let bar = progress(a.episodes);
-    let results: Vec<(String, f64, Option<String>)> = (0..a.episodes)
+    let results: Vec<crate::sanity::SanityReport> = (0..a.episodes)
         .into_par_iter()
         .map(|i| {
-            let r = sanity_episode(i, a.seed);
+            let r = crate::sanity::random_episode(i, a.seed);
             bar.inc(1);
             r
         })
         .collect();
     bar.finish_and_clear();
-    let deepest = results.iter().map(|r| r.1).fold(0.0, f64::max);
+    let deepest = results.iter().map(|r| r.deepest_penetration).fold(0.0, f64::max);
     let problems: Vec<serde_json::Value> = results
         .iter()
         .enumerate()
         .filter_map(|(i, r)| {
-            let reason =
-                r.2.clone()
-                    .or_else(|| (r.1 > a.tolerance).then(|| format!("penetration {:.4} m", r.1)))?;
-            Some(json!({"episode": i, "task": r.0, "reason": reason}))
+            let reason = r.problem.clone().or_else(|| {
+                (r.deepest_penetration > a.tolerance).then(|| format!("penetration {:.4} m between {}", r.deepest_penetration, r.deepest_pair))
+            })?;
+            Some(json!({"episode": i, "task": r.task, "variation": r.variation, "seed": r.seed, "reason": reason}))
         })
         .collect();
     let report = json!({

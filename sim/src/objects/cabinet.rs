@@ -49,18 +49,24 @@ pub struct Cabinet {
     pub drawers: Vec<Drawer>,
 }
 
-const CABINET_HALF: [f32; 3] = [0.2, 0.2, 0.225];
-const DRAWER_HALF_HEIGHT: f32 = 0.06;
+const CABINET_HALF: [f32; 3] = [0.2, 0.2, 0.255];
+const DRAWER_HALF_HEIGHT: f32 = 0.07;
+/// Vertical gap between drawers (m).
+const DRAWER_GAP: f32 = 0.02;
 const WALL: f32 = 0.01;
-/// Handle bar half extents (m): 1.6 cm square, 9 cm tall.
-const HANDLE_HALF: [f32; 3] = [0.008, 0.008, 0.045];
+/// Height of the plinth under the cabinet (m).
+pub const PLINTH_HEIGHT: f32 = 0.1;
+/// Handle bar half extents (m): 1.6 cm square, 7 cm tall.
+const HANDLE_HALF: [f32; 3] = [0.008, 0.008, 0.035];
 /// Handle bar centre in front of the drawer body's origin (panel centre), m.
 const HANDLE_STANDOFF: f32 = 0.065;
 /// Height of the posts above and below the bar's centre (m).
-const POST_HEIGHT: f32 = 0.036;
+const POST_HEIGHT: f32 = 0.027;
 
 /// Builds the cabinet with its back on local -x and drawers opening along local +x.
-/// `pose` places the cabinet's base centre in the world.
+/// `pose` places the bottom centre of the cabinet's box in the world; a plinth of
+/// [`PLINTH_HEIGHT`] stands below it (place the pose that high above the table), which
+/// lifts the bottom handle to where the Panda can face it.
 pub fn build_cabinet(world: &mut PhysicsWorld, pose: &Isometry3<f64>, initial_openings: [f64; 3]) -> Cabinet {
     let frame = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(pose)));
     let [hx, hy, hz] = CABINET_HALF;
@@ -71,6 +77,11 @@ pub fn build_cabinet(world: &mut PhysicsWorld, pose: &Isometry3<f64>, initial_op
         (Vector::new(0.0, hy - WALL, hz), Vector::new(hx, WALL, hz)),
         (Vector::new(0.0, 0.0, 2.0 * hz - WALL), Vector::new(hx, hy, WALL)),
         (Vector::new(0.0, 0.0, WALL), Vector::new(hx, hy, WALL)),
+        // The plinth it stands on.
+        (
+            Vector::new(0.0, 0.0, -PLINTH_HEIGHT / 2.0),
+            Vector::new(hx - 0.02, hy - 0.02, PLINTH_HEIGHT / 2.0),
+        ),
     ];
     for (centre, half) in walls {
         world.colliders.insert_with_parent(
@@ -81,7 +92,7 @@ pub fn build_cabinet(world: &mut PhysicsWorld, pose: &Isometry3<f64>, initial_op
     }
     let mut drawers = Vec::new();
     for (k, opening) in initial_openings.iter().enumerate() {
-        let z = 2.0 * WALL + DRAWER_HALF_HEIGHT + k as f32 * (2.0 * DRAWER_HALF_HEIGHT + 0.015);
+        let z = 2.0 * WALL + DRAWER_HALF_HEIGHT + k as f32 * (2.0 * DRAWER_HALF_HEIGHT + DRAWER_GAP);
         let closed_local = Vector::new(hx - 0.01, 0.0, z);
         let closed_pose =
             pose * Isometry3::translation(f64::from(closed_local.x), 0.0, f64::from(closed_local.z));

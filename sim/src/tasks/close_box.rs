@@ -1,5 +1,5 @@
 //! close_box (RLBench): the box's lid stands open at 135.5 degrees, leaning back over
-//! its hinge towards the robot; push it up and over with the closed gripper until it
+//! its hinge towards the robot's left; push it up and over with the closed gripper until it
 //! falls shut. Success: the lid is within 0.15 rad (8.6 degrees) of shut. (RLBench asks
 //! for a 2.6 rad turn of a hinge whose range is 150 degrees, i.e. nearly shut; our lid's
 //! range is 0..135.5 degrees, so the same state is a small closed angle.)
@@ -8,6 +8,8 @@ use nalgebra::Vector3;
 
 use crate::objects::lidded_box::{build_lidded_box, LiddedBox, LID_THICKNESS};
 use crate::objects::LID_OPEN_ANGLE;
+use crate::panda::{self, IkParams};
+use crate::planner::CollisionChecker;
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
 use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
@@ -18,8 +20,8 @@ const SHUT: f64 = 0.15;
 const PUSH_AT: f64 = 0.7;
 /// Lid angles the push passes through (rad), from the open stop to past upright.
 const ARC: [f64; 5] = [2.2, 1.95, 1.7, 1.45, 1.2];
-/// Downward tilt of the approach from the box's near-to-far axis (rad).
-const TILT: f64 = 0.35;
+/// Downward tilts of the approach from the box's near-to-far axis tried in order (rad).
+const TILTS: [f64; 5] = [0.35, 0.6, 0.85, 1.1, 1.35];
 
 pub struct CloseBox;
 
@@ -41,9 +43,12 @@ impl Task for CloseBox {
         ]
     }
     fn spawn(&self, scene: &mut Scene, _variation: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
-        let x = rng.uniform(0.52, 0.60);
-        let y = rng.uniform(-0.15, 0.15);
-        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_8, std::f64::consts::FRAC_PI_8);
+        // The hinge faces +y, so the open lid leans towards the robot's left, where the
+        // hand can get under it from the side (RLBench: rotation +-pi/8).
+        let x = rng.uniform(0.52, 0.64);
+        let y = rng.uniform(-0.22, -0.12);
+        let yaw = -std::f64::consts::FRAC_PI_2
+            + rng.uniform(-std::f64::consts::FRAC_PI_8, std::f64::consts::FRAC_PI_8);
         let b = build_lidded_box(&mut scene.world, &placed(x, y, 0.0, yaw));
         for &w in &b.walls {
             scene.label(w, "box", "body", [70, 110, 170]);
@@ -67,10 +72,11 @@ impl Episode {
     }
 }
 
-impl TaskEpisode for Episode {
-    fn expert(&self, _scene: &Scene) -> Vec<Waypoint> {
+impl Episode {
+    /// The expert's waypoints with the approach tilted down by `tilt`.
+    fn plan(&self, tilt: f64) -> Vec<Waypoint> {
         let forward = self.b.hinge.rotation * Vector3::x();
-        let approach = forward * (-TILT).cos() + Vector3::z() * (-TILT).sin();
+        let approach = forward * tilt.cos() - Vector3::z() * tilt.sin();
         let side = Vector3::z().cross(&forward);
         let pose = |p: Vector3<f64>| gripper_pose(p, approach, side);
         let start = LID_OPEN_ANGLE - 0.05;
@@ -83,7 +89,7 @@ impl TaskEpisode for Episode {
         };
         let mut w = vec![
             waypoint(
-                pose(self.tcp_at(start, 0.06, &approach)),
+                pose(self.tcp_at(start, 0.08, &approach)),
                 false,
                 false,
                 "approach",
@@ -117,6 +123,28 @@ impl TaskEpisode for Episode {
         let back = self.tcp_at(last, 0.0, &approach) - forward * 0.08 + Vector3::z() * 0.05;
         w.push(waypoint(pose(back), true, true, "retreat", "box", "lid", None));
         w
+    }
+}
+
+impl TaskEpisode for Episode {
+    fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
+        let plans = TILTS.map(|t| self.plan(t));
+        let checker = CollisionChecker::new(scene);
+        // The first tilt whose every waypoint solves IK in order from home, with the
+        // approach (taken with collisions on) clear of the box.
+        let feasible = plans.iter().find(|w| {
+            let mut q = panda::home();
+            w.iter().enumerate().all(|(i, wp)| {
+                match panda::inverse_kinematics(&wp.action.pose, &q, &IkParams::default()) {
+                    Ok(next) => {
+                        q = next;
+                        i > 0 || !checker.collides(&q)
+                    }
+                    Err(_) => false,
+                }
+            })
+        });
+        feasible.unwrap_or(&plans[0]).clone()
     }
 
     fn success(&self, scene: &Scene) -> bool {

@@ -1,6 +1,8 @@
 //! close_drawer (RLBench): the bottom, middle or top drawer starts 0.10 m open; push it
 //! shut with the closed gripper. Success: it moved in more than 0.06 m.
 
+use nalgebra::Vector3;
+
 use crate::objects::Cabinet;
 use crate::rng::Rng;
 use crate::scene::Scene;
@@ -12,9 +14,12 @@ const START_OPENING: f64 = 0.10;
 /// RLBench's success threshold (m).
 const MOVED: f64 = 0.06;
 /// Where the push starts, in front of the handle (m), and how far past the closed
-/// position the finger tips aim (m; the drawer's stop takes the rest).
+/// position the finger tips aim (m; negative: they stop 1 cm short, so the hand stays
+/// clear of the cabinet front).
 const PRE_PUSH: f64 = 0.08;
-const OVERSHOOT: f64 = 0.01;
+const OVERSHOOT: f64 = -0.01;
+/// How far below the bar's centre the finger tips push (m).
+const PUSH_BELOW_CENTRE: f64 = 0.02;
 
 pub struct CloseDrawer;
 
@@ -54,14 +59,19 @@ impl TaskEpisode for Episode {
         let drawer = &self.cabinet.drawers[self.variation];
         let handle = handle_position(scene, drawer);
         let axis = drawer.axis();
-        // The finger tips push on the bar's front face.
+        // The finger tips push on the lower half of the bar, which keeps the hand below
+        // its top end.
+        let handle = handle - Vector3::z() * PUSH_BELOW_CENTRE;
         let tip = |t: f64| approach(drawer, t) * FINGER_TIP_BEYOND_TCP;
         let start = |t: f64| handle + axis * PRE_PUSH - tip(t);
         let end = |t: f64| handle - axis * (drawer.opening(&scene.world) + OVERSHOOT) - tip(t);
-        let tilt = feasible_tilt(drawer, |t| vec![start(t), end(t)]);
+        let tilt = feasible_tilt(scene, drawer, |t| vec![start(t), end(t)]);
         let object = format!("{} drawer", DRAWERS[self.variation]);
         let closed_handle = handle - axis * drawer.opening(&scene.world);
+        let here = scene.robot.tcp(&scene.world);
         vec![
+            // Close the fingers first, so nothing can hook behind the handle on the way.
+            waypoint(here, false, true, "close", "gripper", "fingers", None),
             waypoint(
                 facing(drawer, tilt, start(tilt)),
                 false,

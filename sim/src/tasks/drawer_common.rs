@@ -3,8 +3,10 @@
 
 use nalgebra::{Isometry3, Vector3};
 
+use crate::objects::cabinet::PLINTH_HEIGHT;
 use crate::objects::{build_cabinet, Cabinet, Drawer};
 use crate::panda::{self, IkParams, Joints};
+use crate::planner::CollisionChecker;
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
 use crate::task::gripper_pose;
@@ -14,14 +16,18 @@ pub const DRAWERS: [&str; 3] = ["bottom", "middle", "top"];
 
 /// Downward tilts of the approach tried in order (rad): a fully horizontal hand at a
 /// low handle needs joint 6 past its limit, as on the real Panda.
-const TILTS: [f64; 6] = [0.3, 0.5, 0.7, 0.9, 1.1, 1.3];
+const TILTS: [f64; 7] = [0.0, 0.15, 0.3, 0.5, 0.7, 0.9, 1.1];
 
 /// Spawns the cabinet facing the robot (RLBench: rotation +-pi/8) with `openings`.
 pub fn spawn_cabinet(scene: &mut Scene, rng: &mut Rng, openings: [f64; 3]) -> Cabinet {
-    let x = rng.uniform(0.82, 0.90);
+    let x = rng.uniform(0.92, 1.0);
     let y = rng.uniform(-0.10, 0.10);
     let yaw = std::f64::consts::PI + rng.uniform(-std::f64::consts::FRAC_PI_8, std::f64::consts::FRAC_PI_8);
-    let cabinet = build_cabinet(&mut scene.world, &placed(x, y, 0.0, yaw), openings);
+    let cabinet = build_cabinet(
+        &mut scene.world,
+        &placed(x, y, f64::from(PLINTH_HEIGHT), yaw),
+        openings,
+    );
     scene.label_body(cabinet.frame, "cabinet", "frame", [150, 104, 70]);
     for (drawer, name) in cabinet.drawers.iter().zip(DRAWERS) {
         let object = format!("{name} drawer");
@@ -53,20 +59,23 @@ pub fn facing(drawer: &Drawer, tilt: f64, p: Vector3<f64>) -> Isometry3<f64> {
 }
 
 /// The smallest tilt at which every point of `points` can be reached facing the drawer,
-/// solving IK in order from home (the expert's approach is then a straight line).
-pub fn feasible_tilt(drawer: &Drawer, points: impl Fn(f64) -> Vec<Vector3<f64>>) -> f64 {
+/// solving IK in order from home, with the arm touching nothing but this drawer there
+/// (the expert's approach is then a straight line that clears the other handles).
+pub fn feasible_tilt(scene: &Scene, drawer: &Drawer, points: impl Fn(f64) -> Vec<Vector3<f64>>) -> f64 {
     let params = IkParams::default();
+    let checker = CollisionChecker::new(scene);
+    let own = scene.world.bodies[drawer.body].colliders();
     let reachable = |tilt: f64| {
         let mut q: Joints = panda::home();
         points(tilt).into_iter().all(|p| {
             match panda::inverse_kinematics(&facing(drawer, tilt, p), &q, &params) {
                 Ok(next) => {
                     q = next;
-                    true
+                    checker.contacts(&q).iter().all(|c| own.contains(c))
                 }
                 Err(_) => false,
             }
         })
     };
-    TILTS.into_iter().find(|&t| reachable(t)).unwrap_or(TILTS[1])
+    TILTS.into_iter().find(|&t| reachable(t)).unwrap_or(TILTS[2])
 }

@@ -51,7 +51,7 @@ impl TaskEpisode for Episode {
         let handle = handle_position(scene, drawer);
         let axis = drawer.axis();
         let pull = handle + axis * PULL;
-        let tilt = feasible_tilt(drawer, |t| {
+        let tilt = feasible_tilt(scene, drawer, |t| {
             vec![handle - approach(drawer, t) * PRE_GRASP, handle, pull]
         });
         let object = format!("{} drawer", DRAWERS[self.variation]);

@@ -71,11 +71,12 @@ impl TaskEpisode for Episode {
     fn expert(&self, _scene: &Scene) -> Vec<Waypoint> {
         let object = format!("{} tap", SIDES[self.variation]);
         let down = -Vector3::z();
-        // Fingers close across the lever, which starts along the tap's local y.
-        let across = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw) * Vector3::x();
-        // The left tap turns anticlockwise (seen from above), the right one clockwise;
-        // start the hand turned half the way back, so the wrist has room both ways.
+        // Fingers close across the lever, which starts along the tap's local y. The left
+        // tap turns anticlockwise (seen from above), the right one clockwise; the hand is
+        // symmetric under a half turn, so for the right tap it starts turned by pi, which
+        // leaves joint 7 room to turn the other way.
         let direction = if self.variation == 0 { 1.0 } else { -1.0 };
+        let across = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw) * Vector3::x() * direction;
         let turned = |angle: f64| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle) * across;
         let grasp = gripper_pose(self.lever, down, across);
         let above = gripper_pose(self.lever + Vector3::new(0.0, 0.0, 0.1), down, across);

@@ -56,31 +56,32 @@ impl<'a> CollisionChecker<'a> {
     pub fn new(scene: &'a Scene) -> Self {
         let world = &scene.world;
         let robot = &scene.robot;
-        let base = robot.base_pose();
-        let frames = panda::link_frames(&robot.joint_positions(world));
         let mut shapes = Vec::new();
         let mut excluded = FxHashSet::default();
-        let add_body =
-            |body: RigidBodyHandle, link: usize, robot_part: bool, shapes: &mut Vec<RobotShape>| {
-                let link_pose = base * frames[link];
-                for &c in world.bodies[body].colliders() {
-                    let collider = &world.colliders[c];
-                    let pose = from_pose(collider.position());
-                    shapes.push(RobotShape {
-                        shape: inflated(collider.shared_shape(), if robot_part { CLEARANCE } else { 0.0 }),
-                        link,
-                        offset: link_pose.inverse() * pose,
-                    });
-                }
-            };
+        // Offsets from the link frames by construction, not from the bodies' current
+        // poses: after a set-up teleport, bodies and colliders catch up only at the
+        // next physics step.
+        let mut add = |body: RigidBodyHandle, link: usize, frame_offset: Isometry3<f64>, margin: f32| {
+            for &c in world.bodies[body].colliders() {
+                let collider = &world.colliders[c];
+                shapes.push(RobotShape {
+                    shape: inflated(collider.shared_shape(), margin),
+                    link,
+                    offset: frame_offset * parent_offset(collider),
+                });
+            }
+        };
         for (i, &link) in robot.links.iter().enumerate() {
-            add_body(link, i, true, &mut shapes);
+            add(link, i, Isometry3::identity(), CLEARANCE);
         }
-        for &finger in &robot.fingers {
-            add_body(finger, DOF - 1, true, &mut shapes);
+        let openings = robot.finger_openings(world);
+        for (i, &finger) in robot.fingers.iter().enumerate() {
+            add(finger, DOF - 1, robot.finger_in_link7(i, openings[i]), CLEARANCE);
         }
         if let Some(g) = scene.grasp {
-            add_body(g.body, DOF - 1, false, &mut shapes);
+            let link7 = from_pose(world.bodies[robot.links[DOF - 1]].position());
+            let held = from_pose(world.bodies[g.body].position());
+            add(g.body, DOF - 1, link7.inverse() * held, 0.0);
             excluded.extend(world.bodies[g.body].colliders().iter().copied());
         }
         CollisionChecker {
@@ -116,6 +117,39 @@ impl<'a> CollisionChecker<'a> {
         hits
     }
 
+    /// [`Self::contacts`] without the broad phase: every scene collider is tested where
+    /// its body is now. For freshly built scenes, whose broad phase is not up to date.
+    pub fn contacts_exhaustive(&self, q: &Joints) -> Vec<ColliderHandle> {
+        let world = &self.scene.world;
+        let dispatcher = world.narrow_phase.query_dispatcher();
+        let base = self.scene.robot.base_pose();
+        let frames = panda::link_frames(q);
+        let placed: Vec<(Isometry3<f64>, &SharedShape)> = self
+            .shapes
+            .iter()
+            .map(|s| (base * frames[s.link] * s.offset, &s.shape))
+            .collect();
+        let mut hits = Vec::new();
+        for (h, c) in world.colliders.iter() {
+            if c.collision_groups().memberships == ROBOT_GROUP || self.excluded.contains(&h) || c.is_sensor()
+            {
+                continue;
+            }
+            let Some(parent) = c.parent() else { continue };
+            let pose = from_pose(world.bodies[parent].position()) * parent_offset(c);
+            let hit = placed.iter().any(|(robot_pose, shape)| {
+                let rel = to_pose(&(robot_pose.inverse() * pose));
+                dispatcher
+                    .intersection_test(&rel, shape.as_ref(), c.shape())
+                    .is_ok_and(|r| r.intersecting)
+            });
+            if hit {
+                hits.push(h);
+            }
+        }
+        hits
+    }
+
     /// Allows the contacts the arm has at `q` for the rest of this checker's life.
     pub fn allow_contacts_at(&mut self, q: &Joints) {
         let touching = self.contacts(q);
@@ -132,6 +166,12 @@ impl<'a> CollisionChecker<'a> {
         let n = (((b - a).amax() / resolution).ceil() as usize).max(1);
         (1..=n).all(|k| !self.collides(&(a + (b - a) * (k as f64 / n as f64))))
     }
+}
+
+/// A collider's pose relative to its parent body (identity for a free collider).
+fn parent_offset(c: &Collider) -> Isometry3<f64> {
+    c.position_wrt_parent()
+        .map_or_else(Isometry3::identity, from_pose)
 }
 
 /// RRT-Connect settings.

@@ -40,6 +40,8 @@ pub struct Robot {
     pub fingers: [RigidBodyHandle; 2],
     pub finger_joints: [MultibodyJointHandle; 2],
     base_pose: Isometry3<f64>,
+    /// Each finger body's pose in link 7's frame when closed.
+    finger_mounts: [Isometry3<f64>; 2],
 }
 
 fn robot_collider(shape: ColliderBuilder) -> ColliderBuilder {
@@ -121,8 +123,10 @@ impl Robot {
         // Fingers slide along the hand's y axis, one on each side.
         let mut fingers = Vec::new();
         let mut finger_joints = Vec::new();
+        let mut finger_mounts = Vec::new();
         for side in [1.0, -1.0] {
             let finger_local = hand_local * Translation3::new(0.0, side * 0.01, 0.03 + 0.045);
+            finger_mounts.push(finger_local);
             let body = world.insert_body(
                 RigidBodyBuilder::dynamic()
                     .pose(to_pose(&(base_pose * frames[DOF - 1] * finger_local)))
@@ -157,6 +161,7 @@ impl Robot {
             fingers: [fingers[0], fingers[1]],
             finger_joints: [finger_joints[0], finger_joints[1]],
             base_pose: *base_pose,
+            finger_mounts: [finger_mounts[0], finger_mounts[1]],
         }
     }
 
@@ -222,6 +227,13 @@ impl Robot {
         let frames = panda::link_frames(&Joints::zeros());
         // tcp(q) = frame7(q) * (frame7(0)^-1 * tcp(0)): the TCP is rigid on link 7.
         link7 * (frames[DOF - 1].inverse() * panda::tcp(&Joints::zeros()))
+    }
+
+    /// Finger `i`'s body pose in link 7's frame at `opening` (m): finger 0 slides along
+    /// the hand's +y, finger 1 along -y.
+    pub fn finger_in_link7(&self, i: usize, opening: f64) -> Isometry3<f64> {
+        let side = if i == 0 { 1.0 } else { -1.0 };
+        self.finger_mounts[i] * Translation3::new(0.0, side * opening, 0.0)
     }
 
     pub fn base_pose(&self) -> Isometry3<f64> {

@@ -71,10 +71,9 @@ impl Episode {
         let (mut scene, state) = loop {
             let mut scene = Scene::new();
             let state = task.spawn(&mut scene, variation, &mut rng);
-            scene.refresh_collisions();
             let q = scene.robot.joint_positions(&scene.world);
             attempt += 1;
-            if attempt >= SPAWN_ATTEMPTS || CollisionChecker::new(&scene).contacts(&q).is_empty() {
+            if attempt >= SPAWN_ATTEMPTS || CollisionChecker::new(&scene).contacts_exhaustive(&q).is_empty() {
                 break (scene, state);
             }
         };

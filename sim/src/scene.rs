@@ -156,23 +156,6 @@ impl Scene {
         }
     }
 
-    /// Brings collider poses, the broad phase and the contacts up to date with bodies
-    /// moved by hand (set-up teleports) without advancing the dynamics.
-    pub fn refresh_collisions(&mut self) {
-        let w = &mut self.world;
-        let prediction = w.integration_parameters.prediction_distance();
-        w.collision_pipeline.step(
-            prediction,
-            &mut w.islands,
-            &mut w.broad_phase,
-            &mut w.narrow_phase,
-            &mut w.bodies,
-            &mut w.colliders,
-            &(),
-            &(),
-        );
-    }
-
     /// Attaches a graspable body that both fingers touch, if any (call after closing).
     pub fn try_grasp(&mut self) {
         if self.grasp.is_some() {

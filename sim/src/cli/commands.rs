@@ -349,7 +349,7 @@ pub struct SanityArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Largest penetration allowed between two colliders (m).
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(long, default_value_t = 0.015)]
     pub tolerance: f64,
     #[command(flatten)]
     pub format: FormatArgs,

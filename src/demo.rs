@@ -1,9 +1,10 @@
 //! `nrvlm demo`: the whole pipeline on small embedded defaults.
 //!
-//! Stages present so far: scoring. A bundled corpus of fine-grained step
-//! instructions (two human annotators per step, two illustrative captioner
-//! styles) is scored with every metric; later stages (simulate, generate, run
-//! the policy) extend this command as they land.
+//! Stages present so far: simulate and score. One expert episode per simulator
+//! task is run (and, with `--out`, recorded with images and a GIF); a bundled
+//! corpus of fine-grained step instructions (two human annotators per step, two
+//! illustrative captioner styles) is scored with every metric. Later stages
+//! (generate, run the policy) extend this command as they land.
 
 use std::path::{Path, PathBuf};
 
@@ -13,6 +14,8 @@ use nrvlm_metrics::cli::table::Table;
 use nrvlm_metrics::input::join_records;
 use nrvlm_metrics::records::{parse_records, write_atomic, InstructionRecord};
 use nrvlm_metrics::significance::DEFAULT_SEED;
+use nrvlm_sim::record::{record_demo, Destination, RecordMode};
+use nrvlm_sim::rollout::run_expert;
 use serde_json::json;
 
 const REFERENCES: &[u8] = include_bytes!("../data/demo/references.jsonl");
@@ -21,13 +24,14 @@ const CAPTIONER_VERBOSE: &[u8] = include_bytes!("../data/demo/captioner-verbose.
 
 #[derive(Debug, Clone, Args)]
 pub struct DemoArgs {
-    /// Also write the results as JSON to DIR/demo-scores.json.
+    /// Also write the results as JSON to DIR/demo-scores.json and the simulated
+    /// episodes (RLBench layout, with images and front.gif) under DIR/episodes.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Add 95% bootstrap intervals (1000 resamples).
     #[arg(long)]
     pub confidence: bool,
-    /// Seed of the bootstrap.
+    /// Seed of the simulated episodes (task i uses seed + i) and of the bootstrap.
     #[arg(long, default_value_t = DEFAULT_SEED)]
     pub seed: u64,
     /// Print JSON instead of the table.
@@ -46,7 +50,72 @@ struct SourceScores {
     rows: Vec<nrvlm_metrics::cli::MetricRow>,
 }
 
+/// One simulated expert episode.
+#[derive(serde::Serialize)]
+struct SimulatedEpisode {
+    task: String,
+    variation: usize,
+    seed: u64,
+    description: String,
+    success: bool,
+    failure: Option<String>,
+    frames: usize,
+    keyframes: usize,
+    episode_dir: Option<String>,
+}
+
+/// The simulate stage: one expert episode of every task, variation 0.
+fn simulate(seed: u64, out: Option<&Path>) -> Result<Vec<SimulatedEpisode>> {
+    let mut episodes = Vec::new();
+    for (i, task) in nrvlm_sim::tasks::ALL.iter().enumerate() {
+        let seed = seed.wrapping_add(i as u64);
+        let description = task.descriptions(0)[0].clone();
+        let episode = match out {
+            Some(dir) => {
+                let dest = Destination {
+                    root: dir.join("episodes"),
+                    split: task.split().as_str().to_string(),
+                    index: 0,
+                };
+                let rec = record_demo(task.name(), 0, seed, RecordMode::Keyframes, &dest)?;
+                nrvlm_sim::cli::write_front_gif(&rec.dir, &rec.dir.join("front.gif"))?;
+                SimulatedEpisode {
+                    task: task.name().to_string(),
+                    variation: 0,
+                    seed,
+                    description,
+                    success: rec.meta.success,
+                    failure: rec.meta.failure.clone(),
+                    frames: rec.meta.frames,
+                    keyframes: rec.meta.keyframes.len(),
+                    episode_dir: Some(rec.dir.display().to_string()),
+                }
+            }
+            None => {
+                let (_, _, outcome) = run_expert(task.name(), 0, seed)?;
+                SimulatedEpisode {
+                    task: task.name().to_string(),
+                    variation: 0,
+                    seed,
+                    description,
+                    success: outcome.success,
+                    failure: outcome.failure.clone(),
+                    frames: outcome.frames.len(),
+                    keyframes: outcome.keyframes().len(),
+                    episode_dir: None,
+                }
+            }
+        };
+        episodes.push(episode);
+    }
+    Ok(episodes)
+}
+
 pub fn demo(a: &DemoArgs) -> Result<String> {
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let simulated = simulate(a.seed, a.out.as_deref())?;
     let refs = records(REFERENCES, "data/demo/references.jsonl")?;
     let (a1, a2): (Vec<_>, Vec<_>) = refs
         .into_iter()
@@ -82,14 +151,14 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
     }
 
     let value = json!({
-        "stages": ["score"],
+        "stages": ["simulate", "score"],
+        "episodes": simulated,
         "reference": "annotator a1",
         "sources": scored.iter().map(|s| json!({
             "source": s.source, "segments": s.segments, "metrics": s.rows,
         })).collect::<Vec<_>>(),
     });
     if let Some(dir) = &a.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let mut text = serde_json::to_string_pretty(&value)?;
         text.push('\n');
         write_atomic(&dir.join("demo-scores.json"), text.as_bytes())?;
@@ -100,6 +169,21 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         return Ok(s);
     }
 
+    let mut sim_table = Table::new(["task", "goal", "seed", "success", "frames", "keyframes"]);
+    for e in &simulated {
+        sim_table.row([
+            e.task.clone(),
+            e.description.clone(),
+            e.seed.to_string(),
+            if e.success {
+                "yes".to_string()
+            } else {
+                "no".to_string()
+            },
+            e.frames.to_string(),
+            e.keyframes.to_string(),
+        ]);
+    }
     let mut header = vec!["metric".to_string()];
     header.extend(scored.iter().map(|s| s.source.clone()));
     let mut table = Table::new(header);
@@ -114,12 +198,16 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         }
         table.row(cells);
     }
-    let mut out = format!(
-        "nrvlm demo: {} step instructions from {} episodes, scored against annotator a1\n\
-         (stages so far: score; simulate, generate and policy arrive with their issues)\n\n",
+    let mut out = String::from(
+        "nrvlm demo (stages so far: simulate, score; generate and policy arrive with their issues)\n\n\
+         simulate: one expert episode per task (rapier3d, Franka Panda, success read from the physics)\n\n",
+    );
+    out.push_str(&sim_table.render());
+    out.push_str(&format!(
+        "\nscore: {} step instructions from {} episodes of the bundled corpus, against annotator a1\n\n",
         scored[0].segments,
         episodes.len()
-    );
+    ));
     out.push_str(&table.render());
     out.push_str("\nsignatures:\n");
     let width = scored[0]
@@ -132,7 +220,12 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         out.push_str(&format!("  {:<width$}  {}\n", row.metric, row.signature));
     }
     if let Some(dir) = &a.out {
-        out.push_str(&format!("\nwrote {}\n", dir.join("demo-scores.json").display()));
+        out.push_str(&format!(
+            "\nwrote {} and {} episodes under {}\n",
+            dir.join("demo-scores.json").display(),
+            simulated.len(),
+            dir.join("episodes").display()
+        ));
     }
     Ok(out)
 }

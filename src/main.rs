@@ -1,5 +1,6 @@
 //! `nrvlm`: the umbrella command. `nrvlm demo` runs the pipeline on embedded
-//! defaults; `nrvlm metrics ...` is `nrvlm-metrics ...`.
+//! defaults; `nrvlm metrics ...` is `nrvlm-metrics ...`, `nrvlm sim ...` is
+//! `nrvlm-sim ...`.
 
 mod demo;
 
@@ -9,6 +10,7 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use clap::{Parser, Subcommand};
 use nrvlm_metrics::cli::{exit_for_clap_error, finish, MetricsCli, MetricsCommand};
+use nrvlm_sim::cli::{SimCli, SimCommand};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -30,6 +32,11 @@ enum Command {
         #[command(subcommand)]
         command: MetricsCommand,
     },
+    /// Simulate: tasks, expert demos, success checks, renders, replays (same as `nrvlm-sim`).
+    Sim {
+        #[command(subcommand)]
+        command: SimCommand,
+    },
 }
 
 fn main() {
@@ -37,6 +44,7 @@ fn main() {
         Ok(cli) => match cli.command {
             Command::Demo(a) => finish(demo::demo(&a)),
             Command::Metrics { command } => finish(nrvlm_metrics::cli::run(&MetricsCli { command })),
+            Command::Sim { command } => nrvlm_sim::cli::finish(nrvlm_sim::cli::run(&SimCli { command })),
         },
         Err(e) => exit_for_clap_error(e),
     };

@@ -75,3 +75,48 @@ fn metrics_passthrough_and_clean_errors() {
     let out = nrvlm(&["metrics", "--help"]);
     assert!(out.status.success());
 }
+
+#[test]
+fn demo_simulates_one_expert_episode_per_task_and_writes_them_with_out() {
+    let dir = tempfile::TempDir::new().unwrap();
+    let out = nrvlm(&[
+        "demo",
+        "--json",
+        "--seed",
+        "7",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["stages"], serde_json::json!(["simulate", "score"]));
+    let episodes = v["episodes"].as_array().unwrap();
+    assert_eq!(episodes.len(), nrvlm_sim::tasks::ALL.len());
+    for (i, e) in episodes.iter().enumerate() {
+        assert_eq!(e["seed"], 7 + i as u64);
+        assert_eq!(e["success"], true, "{e}");
+        let episode_dir = std::path::PathBuf::from(e["episode_dir"].as_str().unwrap());
+        assert!(episode_dir.starts_with(dir.path().join("episodes")));
+        assert!(episode_dir.join("episode.json").exists() && episode_dir.join("front.gif").exists());
+    }
+    // Without --out nothing is written and the same episodes come out.
+    let plain = nrvlm(&["demo", "--json", "--seed", "7"]);
+    let p: serde_json::Value = serde_json::from_slice(&plain.stdout).unwrap();
+    for (a, b) in p["episodes"].as_array().unwrap().iter().zip(episodes) {
+        assert_eq!(
+            (&a["frames"], &a["success"], &a["keyframes"]),
+            (&b["frames"], &b["success"], &b["keyframes"])
+        );
+    }
+}
+
+#[test]
+fn the_sim_passthrough_lists_the_tasks() {
+    let out = nrvlm(&["sim", "tasks", "--format", "json"]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v[0]["name"], "open_drawer");
+    let bad = nrvlm(&["sim", "demo", "--task", "nope", "--seed", "1", "--out", "/tmp/x"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(bad.stdout.is_empty());
+}

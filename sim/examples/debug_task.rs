@@ -1,52 +1,65 @@
-//! Prints the state after each expert action: `--example debug_task -- TASK VAR SEED`.
+//! Walks an expert demo one action at a time and prints, after each, the TCP error,
+//! the finger openings, the task's progress and what the robot touches:
+//! `cargo run --release -p nrvlm-sim --example debug_task -- TASK VARIATION SEED`.
+//! The first thing to run when a task's expert fails for some seed.
+
 use nrvlm_sim::motion::{Action, Executor};
 use nrvlm_sim::rollout::{execute, Episode};
+
 fn main() {
-    let a: Vec<String> = std::env::args().collect();
-    let (task, v, seed) = (&a[1], a[2].parse().unwrap(), a[3].parse().unwrap());
-    let mut ep = Episode::spawn(task, v, seed).unwrap();
-    let wps = ep.expert();
-    println!("start: {}", ep.state.progress(&ep.scene));
-    for (i, w) in wps.iter().enumerate() {
-        let mut one = Episode::spawn(task, v, seed).unwrap();
-        let actions: Vec<Action> = wps[..=i].iter().map(|w| w.action.clone()).collect();
-        let out = execute(&mut one, &actions, &Executor::default(), false, &mut |_, _| {});
-        let tcp = one.scene.robot.tcp(&one.scene.world).translation.vector;
-        let target = w.action.pose.translation.vector;
-        println!(
-            "after {i} {} -> frames {} tcp err {:.3} fingers {:?} | {} | {:?}",
-            w.verb,
-            out.frames.len(),
-            (tcp - target).norm(),
-            one.scene
-                .robot
-                .finger_openings(&one.scene.world)
-                .map(|f| (f * 1000.0).round() / 1000.0),
-            one.state.progress(&one.scene),
-            out.failure
-        );
-        let sc = &one.scene;
-        let mut touching = Vec::new();
-        for pair in sc.world.narrow_phase.contact_pairs() {
-            if !pair.has_any_active_contact() {
-                continue;
-            }
-            let name = |c| {
-                let l = sc.appearance.label_of(c) as usize;
-                if l == 0 {
-                    "?".to_string()
-                } else {
-                    format!("{}/{}", sc.parts[l - 1].object, sc.parts[l - 1].part)
-                }
-            };
-            let (a, b) = (name(pair.collider1), name(pair.collider2));
-            if a.starts_with("robot") || b.starts_with("robot") {
-                touching.push(format!("{a}~{b}"));
-            }
+    let args: Vec<String> = std::env::args().collect();
+    let [_, task, variation, seed] = args.as_slice() else {
+        eprintln!("usage: debug_task TASK VARIATION SEED");
+        std::process::exit(2);
+    };
+    let (variation, seed) = match (variation.parse(), seed.parse()) {
+        (Ok(v), Ok(s)) => (v, s),
+        _ => {
+            eprintln!("VARIATION and SEED are numbers");
+            std::process::exit(2);
         }
+    };
+    let first = match Episode::spawn(task, variation, seed) {
+        Ok(e) => e,
+        Err(e) => {
+            eprintln!("{e}");
+            std::process::exit(2);
+        }
+    };
+    let waypoints = first.expert();
+    println!("start: {}", first.state.progress(&first.scene));
+    for (i, w) in waypoints.iter().enumerate() {
+        // Re-run from the start up to this action, so each line is a fresh prefix.
+        let mut ep = Episode::spawn(task, variation, seed).expect("spawned once already");
+        let actions: Vec<Action> = waypoints[..=i].iter().map(|w| w.action.clone()).collect();
+        let out = execute(&mut ep, &actions, &Executor::default(), false, &mut |_, _| {});
+        let scene = &ep.scene;
+        let tcp = scene.robot.tcp(&scene.world).translation.vector;
+        let mut touching: Vec<String> = scene
+            .world
+            .narrow_phase
+            .contact_pairs()
+            .filter(|p| p.has_any_active_contact())
+            .map(|p| {
+                format!(
+                    "{}~{}",
+                    scene.part_name(p.collider1),
+                    scene.part_name(p.collider2)
+                )
+            })
+            .filter(|n| n.contains("robot/"))
+            .collect();
         touching.sort();
         touching.dedup();
-        println!("      contacts: {touching:?}");
+        println!(
+            "after {i} {}: {} frames, tcp error {:.3} m, fingers {:.3?} | {} | {}",
+            w.verb,
+            out.frames.len(),
+            (tcp - w.action.pose.translation.vector).norm(),
+            scene.robot.finger_openings(&scene.world),
+            ep.state.progress(scene),
+            out.failure.as_deref().unwrap_or("solved")
+        );
+        println!("    touching: {touching:?}");
     }
-    let _ = &mut ep;
 }

@@ -67,7 +67,7 @@ fn cameras_at(mode: RecordMode, frame: usize, keyframes: &[usize]) -> &'static [
         RecordMode::None => &[],
         RecordMode::All => &CAMERAS,
         RecordMode::Keyframes if frame == 0 || keyframes.contains(&frame) => &CAMERAS,
-        RecordMode::Keyframes if frame % VIDEO_EVERY == 0 => &CAMERAS[..1],
+        RecordMode::Keyframes if frame.is_multiple_of(VIDEO_EVERY) => &CAMERAS[..1],
         RecordMode::Keyframes => &[],
     }
 }

@@ -60,6 +60,12 @@ impl Robot {
     /// (it starts with every joint at 0, where joint 4 is outside its limits).
     pub fn build(world: &mut PhysicsWorld, base_pose: &Isometry3<f64>) -> Robot {
         let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(base_pose)));
+        // The pedestal (links 0 and 1 below joint 2), so the arm does not float.
+        world.colliders.insert_with_parent(
+            robot_collider(ColliderBuilder::capsule_z(0.12, 0.07)).translation(Vector::new(0.0, 0.0, 0.19)),
+            base,
+            &mut world.bodies,
+        );
         let zero = Joints::zeros();
         let frames = panda::link_frames(&zero);
         let mut links = Vec::with_capacity(DOF);

@@ -66,7 +66,7 @@ impl Episode {
         // Like RLBench's spawn boundaries, a placement that overlaps the arm at home is
         // drawn again (from the same seeded stream, so the result is still a function of
         // the seed).
-        let mut rng = Rng::derive(seed, 0x5350_4157_4E);
+        let mut rng = Rng::derive(seed, 0x0053_5041_574E);
         let mut attempt = 0;
         let (mut scene, state) = loop {
             let mut scene = Scene::new();

@@ -97,6 +97,10 @@ impl Scene {
         );
         scene.label(top, "table", "top", [176, 140, 104]);
         let r = scene.robot.clone();
+        let pedestal = scene.world.bodies[r.base].colliders().to_vec();
+        for c in pedestal {
+            scene.label(c, "robot", "base", [226, 226, 230]);
+        }
         for (i, &link) in r.links.iter().enumerate() {
             let colliders = scene.world.bodies[link].colliders().to_vec();
             for (k, c) in colliders.into_iter().enumerate() {
@@ -214,7 +218,10 @@ impl Scene {
         let wrist = Camera {
             name: "wrist".to_string(),
             intrinsics: Intrinsics::from_fov(IMAGE_SIZE, IMAGE_SIZE, 70f64.to_radians()),
-            pose: tcp * Translation3::new(0.06, 0.0, -0.11),
+            // Turned so the fingers are at the bottom of the image.
+            pose: tcp
+                * Translation3::new(0.06, 0.0, -0.11)
+                * nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
         };
         vec![
             fixed("front", [1.5, 0.0, 1.3], [0.45, 0.0, 0.1]),

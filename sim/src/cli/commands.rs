@@ -316,14 +316,14 @@ pub struct GifArgs {
     pub out: Option<PathBuf>,
 }
 
-fn gif_of(dir: &std::path::Path, out: &std::path::Path) -> Result<()> {
+pub(super) fn gif_of(dir: &std::path::Path, out: &std::path::Path) -> Result<()> {
     let (meta, _) = read_episode(dir)?;
     let frames: Vec<PathBuf> = meta
         .image_frames
         .get(CAMERAS[0])
         .map(|f| {
             f.iter()
-                .filter(|&&i| i % VIDEO_EVERY == 0)
+                .filter(|&&i| i.is_multiple_of(VIDEO_EVERY))
                 .map(|i| dir.join(format!("{}_rgb/{i:04}.png", CAMERAS[0])))
                 .collect()
         })

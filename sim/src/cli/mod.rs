@@ -82,6 +82,11 @@ pub struct OutArgs {
     pub out: PathBuf,
 }
 
+/// Writes the animated GIF of a recorded episode's front video to `out`.
+pub fn write_front_gif(episode_dir: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
+    commands::gif_of(episode_dir, out)
+}
+
 /// Runs a parsed command and returns what it prints on stdout.
 pub fn run(cli: &SimCli) -> anyhow::Result<String> {
     match &cli.command {

@@ -1,13 +1,16 @@
 //! nrvlm-sim: the tabletop manipulation simulator behind nrvlm's episodes.
 //!
-//! In place so far: the Franka Panda's kinematics ([`panda`]), PerAct's keyframe
-//! discovery ([`keyframes`]), camera geometry with point-cloud fusion
-//! ([`camera`]), the first articulated objects in rapier3d 0.36 ([`objects`]) and the
-//! Panda as force-limited multibody links ([`robot`]) executing RLBench-style actions
-//! ([`motion`]), and a ray-cast renderer ([`render`]); nalgebra <-> glam conversions
-//! live in [`convert`] only. The collision-aware planner, the grasp attachment, the
-//! tasks, the episode writer and the `nrvlm-sim` binary come with the rest of the
-//! simulator issue.
+//! A Franka Panda ([`panda`]: kinematics and IK; [`robot`]: force-limited rapier3d
+//! multibody links) on a table with articulated objects ([`objects`]), in a
+//! [`scene::Scene`] that also names every part, holds the graspable bodies and the
+//! four cameras. Actions run through [`motion`] (Cartesian paths, RRT-Connect from
+//! [`planner`] when collisions count, the gripper with RLBench's grasp attachment).
+//! Tasks implement [`task::Task`], one file each under [`tasks`]; [`rollout`] spawns
+//! (task, variation, seed) and executes actions; [`record`] writes expert demos with
+//! PerAct's [`keyframes`] in the RLBench layout of [`episode`], rendered by [`render`]
+//! through the [`camera`] models; [`sanity`] runs perturbed random episodes; [`cli`]
+//! is the `nrvlm-sim` command line. nalgebra <-> glam conversions live in [`convert`]
+//! only; every random choice comes from [`rng`] seeded by the caller.
 
 pub mod camera;
 pub mod cli;

@@ -44,6 +44,19 @@ pub fn task(name: &str) -> Result<&'static dyn Task, SpawnError> {
     })
 }
 
+/// Checks that `task_name` exists and has `variation`.
+pub fn validate(task_name: &str, variation: usize) -> Result<&'static dyn Task, SpawnError> {
+    let task = task(task_name)?;
+    if variation >= task.variations() {
+        return Err(SpawnError::UnknownVariation {
+            task: task_name.to_string(),
+            variation,
+            count: task.variations(),
+        });
+    }
+    Ok(task)
+}
+
 /// A spawned episode, ready to execute actions.
 pub struct Episode {
     pub task: &'static dyn Task,
@@ -55,14 +68,7 @@ pub struct Episode {
 
 impl Episode {
     pub fn spawn(task_name: &str, variation: usize, seed: u64) -> Result<Episode, SpawnError> {
-        let task = task(task_name)?;
-        if variation >= task.variations() {
-            return Err(SpawnError::UnknownVariation {
-                task: task_name.to_string(),
-                variation,
-                count: task.variations(),
-            });
-        }
+        let task = validate(task_name, variation)?;
         // Like RLBench's spawn boundaries, a placement that overlaps the arm at home is
         // drawn again (from the same seeded stream, so the result is still a function of
         // the seed).

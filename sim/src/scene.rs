@@ -224,7 +224,7 @@ impl Scene {
                 * nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
         };
         vec![
-            fixed("front", [1.5, 0.0, 1.3], [0.45, 0.0, 0.1]),
+            fixed("front", [1.15, -0.75, 1.05], [0.5, 0.0, 0.15]),
             fixed("left_shoulder", [-0.05, 0.75, 0.9], [0.6, 0.0, 0.1]),
             fixed("right_shoulder", [-0.05, -0.75, 0.9], [0.6, 0.0, 0.1]),
             wrist,

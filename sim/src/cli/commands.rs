@@ -103,13 +103,7 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
     if a.gif && mode == RecordMode::None {
         bail!("--gif needs images: use --record keyframes or all");
     }
-    rollout::task(&a.episode.task).and_then(|t| {
-        if a.episode.variation >= t.variations() {
-            Episode::spawn(&a.episode.task, a.episode.variation, 0).map(|_| ())
-        } else {
-            Ok(())
-        }
-    })?;
+    rollout::validate(&a.episode.task, a.episode.variation)?;
     record::ensure_writable(&a.out.out)?;
     let dest = Destination {
         root: a.out.out.clone(),
@@ -177,7 +171,7 @@ pub fn check(a: &CheckArgs) -> Result<String> {
     let task = rollout::task(&a.task)?;
     let variations: Vec<usize> = match a.variation {
         Some(v) => {
-            Episode::spawn(&a.task, v, a.seed)?;
+            rollout::validate(&a.task, v)?;
             vec![v]
         }
         None => (0..task.variations()).collect(),

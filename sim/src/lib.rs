@@ -15,6 +15,7 @@
 pub mod camera;
 pub mod cli;
 pub mod convert;
+pub mod dataset;
 pub mod episode;
 pub mod keyframes;
 pub mod motion;
@@ -22,6 +23,7 @@ pub mod objects;
 pub mod panda;
 pub mod planner;
 pub mod record;
+pub mod references;
 pub mod render;
 pub mod rng;
 pub mod robot;

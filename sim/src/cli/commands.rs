@@ -154,7 +154,7 @@ pub struct CheckArgs {
     pub format: FormatArgs,
 }
 
-fn progress(len: u64) -> ProgressBar {
+pub(super) fn progress(len: u64) -> ProgressBar {
     if std::io::stderr().is_terminal() {
         let bar = ProgressBar::new(len);
         bar.set_style(

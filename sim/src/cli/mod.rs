@@ -4,6 +4,7 @@
 
 mod bench;
 mod commands;
+mod dataset;
 mod gif_writer;
 mod table;
 
@@ -44,6 +45,10 @@ pub enum SimCommand {
     Sanity(commands::SanityArgs),
     /// Physics steps/s, render time per four-camera frame, expert episodes/s.
     Bench(FormatArgs),
+    /// Build (or resume) the NrVLM-style dataset: episodes, references, manifest.
+    Dataset(dataset::DatasetArgs),
+    /// Figures of a built dataset (counts, steps, instruction length, diversity).
+    Stats(dataset::StatsArgs),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -98,6 +103,8 @@ pub fn run(cli: &SimCli) -> anyhow::Result<String> {
         SimCommand::Gif(a) => commands::gif(a),
         SimCommand::Sanity(a) => commands::sanity(a),
         SimCommand::Bench(a) => bench::bench(a),
+        SimCommand::Dataset(a) => dataset::dataset(a),
+        SimCommand::Stats(a) => dataset::stats_command(a),
     }
 }
 

@@ -1,0 +1,197 @@
+//! `nrvlm-sim dataset` and `nrvlm-sim stats`.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+
+use super::{commands::progress, table, Format, FormatArgs};
+use crate::dataset::{build, stats, DatasetConfig, SPLITS};
+use crate::record::RecordMode;
+use crate::references::DEFAULT_REFS_PER_STEP;
+use crate::rollout;
+use crate::tasks;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Preset {
+    /// 12 episodes per task (10 / 1 / 1): demos and tests.
+    Small,
+    /// 300 episodes per task (250 / 25 / 25), the paper's size.
+    Full,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct DatasetArgs {
+    /// Output folder (created; an existing dataset there is resumed).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Episodes per task, split 10:1:1 into train / val / test (default: the preset's).
+    #[arg(long)]
+    pub episodes_per_task: Option<usize>,
+    /// Size preset when --episodes-per-task is not given.
+    #[arg(long, value_enum, default_value_t = Preset::Full)]
+    pub preset: Preset,
+    /// Comma-separated task names (default: every task).
+    #[arg(long, value_delimiter = ',')]
+    pub tasks: Vec<String>,
+    /// Base seed of every episode's seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Make only episodes i, i + n, i + 2n, ... of the plan (`i/n`, 0-based).
+    #[arg(long, value_parser = parse_shard)]
+    pub shard: Option<(usize, usize)>,
+    /// Reference instructions per step (distinct synthetic annotators).
+    #[arg(long, default_value_t = DEFAULT_REFS_PER_STEP)]
+    pub refs_per_step: usize,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let (i, n) = s.split_once('/').ok_or_else(|| format!("'{s}' is not i/n"))?;
+    let i: usize = i
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{s}': i is not a number"))?;
+    let n: usize = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{s}': n is not a number"))?;
+    if n == 0 || i >= n {
+        return Err(format!("'{s}': need 0 <= i < n"));
+    }
+    Ok((i, n))
+}
+
+pub fn dataset(a: &DatasetArgs) -> Result<String> {
+    let chosen = if a.tasks.is_empty() {
+        tasks::ALL.to_vec()
+    } else {
+        a.tasks
+            .iter()
+            .map(|t| rollout::task(t))
+            .collect::<Result<Vec<_>, _>>()?
+    };
+    let episodes_per_task = a.episodes_per_task.unwrap_or(match a.preset {
+        Preset::Small => 12,
+        Preset::Full => 300,
+    });
+    if episodes_per_task == 0 {
+        bail!("--episodes-per-task must be at least 1");
+    }
+    if a.refs_per_step == 0 {
+        bail!("--refs-per-step must be at least 1");
+    }
+    let cfg = DatasetConfig {
+        out: a.out.clone(),
+        tasks: chosen,
+        episodes_per_task,
+        seed: a.seed,
+        refs_per_step: a.refs_per_step,
+        record: RecordMode::Keyframes,
+        shard: a.shard,
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+    };
+    let total = crate::dataset::plan(&cfg.tasks, episodes_per_task).len() as u64;
+    let share = match a.shard {
+        Some((i, n)) => (total + (n - 1 - i) as u64) / n as u64,
+        None => total,
+    };
+    let bar = progress(share);
+    let done = AtomicU64::new(0);
+    let tick = || {
+        done.fetch_add(1, Ordering::Relaxed);
+        bar.inc(1);
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(a.jobs.unwrap_or(0))
+        .build()
+        .context("starting the worker threads")?;
+    let started = std::time::Instant::now();
+    let report = pool.install(|| build(&cfg, &tick))?;
+    bar.finish_and_clear();
+    let seconds = started.elapsed().as_secs_f64();
+    Ok(match a.format.format {
+        Format::Json => {
+            let mut v = serde_json::to_value(&report)?;
+            v["seconds"] = seconds.into();
+            v["out"] = a.out.display().to_string().into();
+            serde_json::to_string(&v)? + "\n"
+        }
+        Format::Text => format!(
+            "{}: {} episodes planned, {} in this run: {} made, {} already complete, {} expert failures re-sampled, {:.1} s{}\n",
+            a.out.display(),
+            report.planned,
+            report.in_shard,
+            report.made,
+            report.skipped,
+            report.failed_attempts_resampled,
+            seconds,
+            if report.assembled {
+                "; wrote dataset.json and references/{train,val,test}.jsonl"
+            } else {
+                "; shard run: run once more without --shard to write the manifest and references"
+            }
+        ),
+    })
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct StatsArgs {
+    /// A dataset folder (with dataset.json).
+    pub dir: PathBuf,
+    #[command(flatten)]
+    pub format: FormatArgs,
+}
+
+pub fn stats_command(a: &StatsArgs) -> Result<String> {
+    let s = stats(&a.dir)?;
+    Ok(match a.format.format {
+        Format::Json => serde_json::to_string(&s)? + "\n",
+        Format::Text => {
+            let mut rows = Vec::new();
+            let names: Vec<String> = s
+                .episodes
+                .get("train")
+                .map(|m| m.keys().cloned().collect())
+                .unwrap_or_default();
+            for name in &names {
+                let mut row = vec![name.clone()];
+                for split in SPLITS {
+                    row.push(
+                        s.episodes
+                            .get(split)
+                            .and_then(|m| m.get(name))
+                            .copied()
+                            .unwrap_or(0)
+                            .to_string(),
+                    );
+                }
+                rows.push(row);
+            }
+            let mut out = table::render(&["task", "train", "val", "test"], &rows);
+            out.push_str(&format!(
+                "\nvariations {}, steps per episode {:.0}/{:.2}/{:.0} (min/mean/max), {} instructions from {} annotators{}\n\
+                 words per instruction {:.0}/{:.2}/{:.0}, distinct unigrams {}, bigrams {}, self-BLEU between annotators of a step {:.2}\n",
+                s.variations,
+                s.steps_per_episode.min,
+                s.steps_per_episode.mean,
+                s.steps_per_episode.max,
+                s.instructions,
+                s.annotators,
+                if s.synthetic_references { " (synthetic references)" } else { "" },
+                s.words_per_instruction.min,
+                s.words_per_instruction.mean,
+                s.words_per_instruction.max,
+                s.distinct_unigrams,
+                s.distinct_bigrams,
+                s.self_bleu
+            ));
+            out
+        }
+    })
+}

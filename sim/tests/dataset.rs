@@ -1,0 +1,125 @@
+//! The dataset command's contract: 10:1:1 splits with cycled variations, a manifest
+//! and per-split synthetic references that match the episodes, bytes that do not
+//! depend on threads or shards, resuming a killed run, and `stats`.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+use nrvlm_metrics::records::read_records;
+use nrvlm_sim::dataset::{build, stats, DatasetConfig, EPISODE_REFERENCES};
+use nrvlm_sim::episode::read_episode;
+use nrvlm_sim::record::RecordMode;
+use nrvlm_sim::tasks;
+
+fn config(out: &Path, shard: Option<(usize, usize)>) -> DatasetConfig {
+    DatasetConfig {
+        out: out.to_path_buf(),
+        tasks: vec![
+            tasks::by_name("push_button").unwrap(),
+            tasks::by_name("close_drawer").unwrap(),
+        ],
+        episodes_per_task: 3,
+        seed: 11,
+        refs_per_step: 3,
+        record: RecordMode::None,
+        shard,
+        command: "test".into(),
+    }
+}
+
+fn all_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).unwrap() {
+            let p = entry.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(
+                    p.strip_prefix(dir).unwrap().display().to_string(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn a_small_dataset_has_its_manifest_references_and_episodes() {
+    let dir = tempfile::TempDir::new().unwrap();
+    let report = build(&config(dir.path(), None), &|| {}).unwrap();
+    assert_eq!((report.planned, report.made, report.skipped), (6, 6, 0));
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(manifest["format"], "nrvlm-dataset/1");
+    assert_eq!(manifest["synthetic_references"], true);
+    assert_eq!(
+        manifest["splits"],
+        serde_json::json!({"train": 1, "val": 1, "test": 1})
+    );
+    assert_eq!(manifest["tasks"][1]["name"], "close_drawer");
+    assert_eq!(
+        manifest["tasks"][1]["descriptions"][2].as_array().unwrap().len(),
+        3
+    );
+    for split in ["train", "val", "test"] {
+        let records = read_records(&dir.path().join(format!("references/{split}.jsonl"))).unwrap();
+        let mut by_step: BTreeMap<(String, u32), BTreeSet<String>> = BTreeMap::new();
+        for (_, r) in &records {
+            assert_eq!(r.source, "reference");
+            assert!(r.annotator.as_deref().unwrap().starts_with("synth-"));
+            assert!(r.episode.contains(&format!("/{split}/")));
+            assert!(!r.text.trim().is_empty());
+            by_step
+                .entry((r.episode.clone(), r.step))
+                .or_default()
+                .insert(r.annotator.clone().unwrap());
+        }
+        // Every step of every episode of the split has three distinct annotators.
+        let episodes: BTreeSet<&String> = by_step.keys().map(|k| &k.0).collect();
+        assert_eq!(episodes.len(), 2);
+        for e in episodes {
+            let (meta, _) = read_episode(&dir.path().join(e)).unwrap();
+            assert!(meta.success);
+            for s in &meta.steps {
+                assert_eq!(by_step[&(e.clone(), s.index)].len(), 3, "{e} step {}", s.index);
+            }
+        }
+    }
+    let s = stats(dir.path()).unwrap();
+    assert_eq!(s.episodes["test"]["push_button"], 1);
+    assert!(s.steps_per_episode.min >= 2.0 && s.words_per_instruction.mean > 3.0);
+    assert!(s.annotators >= 3 && s.self_bleu > 0.0 && s.self_bleu < 100.0);
+}
+
+#[test]
+fn shards_threads_and_resumes_give_the_same_bytes() {
+    let whole = tempfile::TempDir::new().unwrap();
+    build(&config(whole.path(), None), &|| {}).unwrap();
+    let expected = all_files(whole.path());
+
+    // Two shards on one thread each, then the assembling run.
+    let sharded = tempfile::TempDir::new().unwrap();
+    for k in 0..2 {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let r = pool
+            .install(|| build(&config(sharded.path(), Some((k, 2))), &|| {}))
+            .unwrap();
+        assert_eq!(r.in_shard, 3);
+        assert!(!r.assembled);
+    }
+    assert!(!sharded.path().join("dataset.json").exists());
+    let last = build(&config(sharded.path(), None), &|| {}).unwrap();
+    assert_eq!((last.made, last.skipped), (0, 6));
+    assert_eq!(all_files(sharded.path()), expected);
+
+    // A "killed" run: one episode lost its references, another is gone.
+    let plan = nrvlm_sim::dataset::plan(&config(whole.path(), None).tasks, 3);
+    std::fs::remove_file(plan[0].dir(whole.path()).join(EPISODE_REFERENCES)).unwrap();
+    std::fs::remove_dir_all(plan[4].dir(whole.path())).unwrap();
+    let resumed = build(&config(whole.path(), None), &|| {}).unwrap();
+    assert_eq!((resumed.made, resumed.skipped), (2, 4));
+    assert_eq!(all_files(whole.path()), expected);
+}

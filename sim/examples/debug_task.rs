@@ -47,7 +47,7 @@ fn main() {
                     scene.part_name(p.collider2)
                 )
             })
-            .filter(|n| n.contains("robot/"))
+            .filter(|n| n.contains("robot/") || std::env::var("ALL_CONTACTS").is_ok())
             .collect();
         touching.sort();
         touching.dedup();

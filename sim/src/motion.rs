@@ -156,8 +156,9 @@ impl Run {
     }
 }
 
-/// Called after every control tick with the scene and the frame just recorded.
-pub type TickHook<'a> = dyn FnMut(&Scene, &Frame) + 'a;
+/// Called after every control tick with the scene and the frame just recorded (the
+/// task's scripted mechanisms, such as a lock that opens, may change the scene).
+pub type TickHook<'a> = dyn FnMut(&mut Scene, &Frame) + 'a;
 
 impl Executor {
     /// The control period (s).
@@ -173,7 +174,8 @@ impl Executor {
         run.ticks += 1;
         let dt = self.control_dt(scene);
         run.record(scene, dt);
-        hook(scene, run.frames.last().expect("a frame was just recorded"));
+        let frame = run.frames.last().expect("a frame was just recorded");
+        hook(scene, frame);
     }
 
     /// Runs `ticks` control ticks holding the current targets.

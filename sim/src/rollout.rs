@@ -20,7 +20,7 @@ pub const SPAWN_ATTEMPTS: usize = 50;
 pub const SETTLE_STEPS: usize = 30;
 /// Control ticks the world may run on after the last action, until the task is solved
 /// (a pushed lid falls shut, a released object lands), before success is read.
-pub const FINAL_TICKS: usize = 20;
+pub const FINAL_TICKS: usize = 40;
 /// RLBench's 25-action limit for a policy episode.
 pub const MAX_ACTIONS: usize = 25;
 
@@ -132,13 +132,13 @@ pub fn execute(
         scene, state, seed, ..
     } = episode;
     let mut run = Run::start(scene, FINGER_TRAVEL, *seed);
-    state.observe(scene);
+    state.update(scene);
     on_tick(scene, run.frames.last().expect("the run records its start"));
     let mut action_ends = Vec::new();
     let mut failure = None;
     for action in actions {
-        let mut hook = |s: &Scene, f: &Frame| {
-            state.observe(s);
+        let mut hook = |s: &mut Scene, f: &Frame| {
+            state.update(s);
             on_tick(s, f);
         };
         if let Err(e) = executor.execute(scene, &mut run, action, &mut hook) {
@@ -159,8 +159,8 @@ pub fn execute(
             if state.success(scene) {
                 break;
             }
-            let mut hook = |s: &Scene, f: &Frame| {
-                state.observe(s);
+            let mut hook = |s: &mut Scene, f: &Frame| {
+                state.update(s);
                 on_tick(s, f);
             };
             executor.hold(scene, &mut run, 1, &mut hook);

@@ -57,8 +57,9 @@ pub trait Task: Sync {
 pub trait TaskEpisode {
     /// The expert's waypoints from the freshly spawned state.
     fn expert(&self, scene: &Scene) -> Vec<Waypoint>;
-    /// Called after every control tick, for conditions that latch (a pressed button).
-    fn observe(&mut self, _scene: &Scene) {}
+    /// Called after every control tick: conditions that latch (a pressed button) and
+    /// scripted mechanisms (a door that unlocks, a cap that comes free).
+    fn update(&mut self, _scene: &mut Scene) {}
     /// Whether the task is solved, read from the physics state.
     fn success(&self, scene: &Scene) -> bool;
     /// The quantity success thresholds, for failure reports ("drawer opened 0.04 m").

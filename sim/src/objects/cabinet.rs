@@ -1,7 +1,7 @@
 //! A three-drawer cabinet (prismatic multibody joints, 0-0.30 m, friction-like
 //! velocity motors), modelled on RLBench's open_drawer / close_drawer cabinet. Each
-//! drawer has a vertical bar handle on two posts, standing off the front panel far
-//! enough for the Panda's fingers to close around it.
+//! drawer has a handle standing off the front panel far enough for the Panda's fingers
+//! to close around it: a vertical bar on two posts, a long bar, or a round knob.
 
 use nalgebra::{Isometry3, Vector3};
 use rapier3d::prelude::*;
@@ -19,9 +19,10 @@ pub const DRAWER_FRICTION: f64 = 10.0;
 pub struct Drawer {
     pub body: RigidBodyHandle,
     pub joint: MultibodyJointHandle,
-    /// The bar the fingers close on, its two posts, the front panel and the tray.
+    /// The part the fingers close on (bar or knob), what holds it off the panel, the
+    /// front panel and the tray.
     pub handle: ColliderHandle,
-    pub posts: [ColliderHandle; 2],
+    pub posts: Vec<ColliderHandle>,
     pub front: ColliderHandle,
     pub tray: ColliderHandle,
     /// World-frame opening direction and the body's position when closed.
@@ -39,6 +40,29 @@ impl Drawer {
     /// The world-frame direction the drawer opens in.
     pub fn axis(&self) -> Vector3<f64> {
         self.axis
+    }
+}
+
+/// Handle styles (a variation family).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HandleStyle {
+    /// A 7 cm vertical bar on two posts.
+    Bar,
+    /// A 11 cm vertical bar on two posts.
+    LongBar,
+    /// A round knob (3.6 cm across) on a stem.
+    Knob,
+}
+
+impl HandleStyle {
+    pub const ALL: [HandleStyle; 3] = [HandleStyle::Bar, HandleStyle::LongBar, HandleStyle::Knob];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            HandleStyle::Bar => "bar handle",
+            HandleStyle::LongBar => "long bar handle",
+            HandleStyle::Knob => "knob",
+        }
     }
 }
 
@@ -67,7 +91,12 @@ const POST_HEIGHT: f32 = 0.027;
 /// `pose` places the bottom centre of the cabinet's box in the world; a plinth of
 /// [`PLINTH_HEIGHT`] stands below it (place the pose that high above the table), which
 /// lifts the bottom handle to where the Panda can face it.
-pub fn build_cabinet(world: &mut PhysicsWorld, pose: &Isometry3<f64>, initial_openings: [f64; 3]) -> Cabinet {
+pub fn build_cabinet(
+    world: &mut PhysicsWorld,
+    pose: &Isometry3<f64>,
+    initial_openings: [f64; 3],
+    style: HandleStyle,
+) -> Cabinet {
     let frame = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(pose)));
     let [hx, hy, hz] = CABINET_HALF;
     let walls = [
@@ -116,23 +145,7 @@ pub fn build_cabinet(world: &mut PhysicsWorld, pose: &Isometry3<f64>, initial_op
             body,
             &mut world.bodies,
         );
-        let handle = world.colliders.insert_with_parent(
-            ColliderBuilder::cuboid(HANDLE_HALF[0], HANDLE_HALF[1], HANDLE_HALF[2])
-                .translation(Vector::new(HANDLE_STANDOFF, 0.0, 0.0))
-                .density(300.0),
-            body,
-            &mut world.bodies,
-        );
-        let post_half = (HANDLE_STANDOFF - HANDLE_HALF[0] - 0.01) / 2.0;
-        let posts = [1.0f32, -1.0].map(|side| {
-            world.colliders.insert_with_parent(
-                ColliderBuilder::cuboid(post_half, 0.005, 0.005)
-                    .translation(Vector::new(0.01 + post_half, 0.0, side * POST_HEIGHT))
-                    .density(300.0),
-                body,
-                &mut world.bodies,
-            )
-        });
+        let (handle, posts) = build_handle(world, body, style);
         let joint = PrismaticJointBuilder::new(Vector::X)
             .local_anchor1(closed_local)
             .local_anchor2(Vector::ZERO)
@@ -161,6 +174,65 @@ pub fn build_cabinet(world: &mut PhysicsWorld, pose: &Isometry3<f64>, initial_op
     Cabinet { frame, drawers }
 }
 
+/// The handle of one drawer on its body (origin at the front panel's centre).
+fn build_handle(
+    world: &mut PhysicsWorld,
+    body: RigidBodyHandle,
+    style: HandleStyle,
+) -> (ColliderHandle, Vec<ColliderHandle>) {
+    let add = |world: &mut PhysicsWorld, c: ColliderBuilder| {
+        world
+            .colliders
+            .insert_with_parent(c.density(300.0), body, &mut world.bodies)
+    };
+    match style {
+        HandleStyle::Bar | HandleStyle::LongBar => {
+            let (half_height, post_height) = if style == HandleStyle::Bar {
+                (HANDLE_HALF[2], POST_HEIGHT)
+            } else {
+                (0.055, 0.045)
+            };
+            let handle = add(
+                world,
+                ColliderBuilder::cuboid(HANDLE_HALF[0], HANDLE_HALF[1], half_height)
+                    .translation(Vector::new(HANDLE_STANDOFF, 0.0, 0.0)),
+            );
+            let post_half = (HANDLE_STANDOFF - HANDLE_HALF[0] - 0.01) / 2.0;
+            let posts = [1.0f32, -1.0]
+                .map(|side| {
+                    add(
+                        world,
+                        ColliderBuilder::cuboid(post_half, 0.005, 0.005).translation(Vector::new(
+                            0.01 + post_half,
+                            0.0,
+                            side * post_height,
+                        )),
+                    )
+                })
+                .to_vec();
+            (handle, posts)
+        }
+        HandleStyle::Knob => {
+            // Cylinders are along y in parry; turn them to point out of the panel (x).
+            let along_x = Vector::new(0.0, 0.0, std::f32::consts::FRAC_PI_2);
+            let stem_half = (HANDLE_STANDOFF - 0.01 - 0.008) / 2.0;
+            let stem = add(
+                world,
+                ColliderBuilder::cylinder(stem_half, 0.006)
+                    .rotation(along_x)
+                    .translation(Vector::new(0.01 + stem_half, 0.0, 0.0)),
+            );
+            let knob = add(
+                world,
+                ColliderBuilder::cylinder(0.01, 0.018)
+                    .rotation(along_x)
+                    .translation(Vector::new(HANDLE_STANDOFF, 0.0, 0.0)),
+            );
+            (knob, vec![stem])
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -186,7 +258,7 @@ mod tests {
     fn a_pulled_drawer_opens_to_its_limit_and_stays() {
         let mut w = world();
         let pose = Isometry3::translation(0.6, 0.0, 0.75);
-        let cab = build_cabinet(&mut w, &pose, [0.0; 3]);
+        let cab = build_cabinet(&mut w, &pose, [0.0; 3], HandleStyle::Bar);
         let middle = cab.drawers[1].clone();
         for _ in 0..20 {
             w.step();
@@ -213,7 +285,12 @@ mod tests {
     #[test]
     fn a_weak_pull_does_not_beat_the_friction() {
         let mut w = world();
-        let cab = build_cabinet(&mut w, &Isometry3::translation(0.6, 0.0, 0.75), [0.0; 3]);
+        let cab = build_cabinet(
+            &mut w,
+            &Isometry3::translation(0.6, 0.0, 0.75),
+            [0.0; 3],
+            HandleStyle::Bar,
+        );
         pull(&mut w, &cab.drawers[0], 0.5 * DRAWER_FRICTION, 120);
         assert!(
             cab.drawers[0].opening(&w) < 0.01,
@@ -226,7 +303,12 @@ mod tests {
     fn stepping_is_deterministic() {
         let run = || {
             let mut w = world();
-            let cab = build_cabinet(&mut w, &Isometry3::translation(0.6, 0.0, 0.75), [0.0, 0.1, 0.0]);
+            let cab = build_cabinet(
+                &mut w,
+                &Isometry3::translation(0.6, 0.0, 0.75),
+                [0.0, 0.1, 0.0],
+                HandleStyle::Knob,
+            );
             pull(&mut w, &cab.drawers[2], 30.0, 100);
             (cab.drawers[2].opening(&w), cab.drawers[1].opening(&w))
         };

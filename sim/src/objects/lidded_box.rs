@@ -1,7 +1,7 @@
-//! A box with a hinged lid, modelled on RLBench's close_box: the lid turns about a
-//! hinge on the box's near (local -x) edge, starts open at 135.5 degrees (leaning back
-//! over the hinge, resting on its stop) and is free apart from light damping, so once
-//! pushed past upright it falls shut.
+//! A base with a hinged lid: RLBench's close_box (a box whose lid starts open at 135.5
+//! degrees) and close_laptop_lid (a thin base whose screen starts at 105 degrees). The
+//! lid turns about a hinge on the base's local -x edge, starts open on its stop, and is
+//! free apart from light damping, so once pushed past upright it falls shut.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
@@ -9,13 +9,45 @@ use rapier3d::prelude::*;
 use super::{joint_coordinate, set_joint_coordinate};
 use crate::convert::{to_pose, to_vector};
 
-/// The lid's open stop (rad), RLBench's 135.5 degrees.
+/// The box lid's open stop (rad), RLBench's 135.5 degrees.
 pub const LID_OPEN_ANGLE: f64 = 135.5 * std::f64::consts::PI / 180.0;
-/// Box half extents (m).
-pub const BOX_HALF: [f64; 3] = [0.1, 0.1, 0.05];
+/// The laptop screen's open stop (rad), RLBench's 105 degrees.
+pub const SCREEN_OPEN_ANGLE: f64 = 105.0 * std::f64::consts::PI / 180.0;
 const WALL: f64 = 0.008;
-/// Lid thickness (m).
-pub const LID_THICKNESS: f64 = 0.01;
+
+/// Shape of a lidded base.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LidSpec {
+    /// Base half extents (m); the lid covers the base's top.
+    pub half: [f64; 3],
+    /// Walls around the base (a box) or a solid slab (a laptop).
+    pub walls: bool,
+    pub lid_thickness: f64,
+    /// Where the lid starts, on its open stop (rad).
+    pub open_angle: f64,
+}
+
+impl LidSpec {
+    /// A box of the given half extents (RLBench's is about 0.1 x 0.1 x 0.05).
+    pub fn open_box(half: [f64; 3]) -> Self {
+        LidSpec {
+            half,
+            walls: true,
+            lid_thickness: 0.01,
+            open_angle: LID_OPEN_ANGLE,
+        }
+    }
+
+    /// A laptop: a slab base and a thin screen.
+    pub fn laptop(half_width: f64, half_depth: f64) -> Self {
+        LidSpec {
+            half: [half_depth, half_width, 0.01],
+            walls: false,
+            lid_thickness: 0.008,
+            open_angle: SCREEN_OPEN_ANGLE,
+        }
+    }
+}
 
 /// A lidded box.
 #[derive(Clone, Debug)]
@@ -27,17 +59,18 @@ pub struct LiddedBox {
     pub lid_collider: ColliderHandle,
     /// World pose of the hinge line's centre (x along the lid when closed, y along the hinge).
     pub hinge: Isometry3<f64>,
+    pub spec: LidSpec,
 }
 
 impl LiddedBox {
-    /// The lid's opening angle (rad): 0 closed, [`LID_OPEN_ANGLE`] fully open.
+    /// The lid's opening angle (rad): 0 closed, `spec.open_angle` fully open.
     pub fn angle(&self, world: &PhysicsWorld) -> f64 {
         joint_coordinate(world, self.joint, 3)
     }
 
     /// The lid's length from the hinge (m).
     pub fn lid_length(&self) -> f64 {
-        2.0 * BOX_HALF[0]
+        2.0 * self.spec.half[0]
     }
 
     /// World direction from the hinge along the lid at opening `angle`.
@@ -51,32 +84,36 @@ impl LiddedBox {
     }
 }
 
-/// Builds the box with its base centre at `pose` (z up), the hinge on local -x.
-pub fn build_lidded_box(world: &mut PhysicsWorld, pose: &Isometry3<f64>) -> LiddedBox {
+/// Builds the base with its bottom centre at `pose` (z up), the hinge on local -x.
+pub fn build_lidded_box(world: &mut PhysicsWorld, pose: &Isometry3<f64>, spec: LidSpec) -> LiddedBox {
     let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(pose)));
-    let [hx, hy, hz] = BOX_HALF;
-    let parts = [
-        (
-            Vector3::new(0.0, 0.0, WALL / 2.0),
-            Vector3::new(hx, hy, WALL / 2.0),
-        ),
-        (
-            Vector3::new(-hx + WALL / 2.0, 0.0, hz),
-            Vector3::new(WALL / 2.0, hy, hz),
-        ),
-        (
-            Vector3::new(hx - WALL / 2.0, 0.0, hz),
-            Vector3::new(WALL / 2.0, hy, hz),
-        ),
-        (
-            Vector3::new(0.0, -hy + WALL / 2.0, hz),
-            Vector3::new(hx, WALL / 2.0, hz),
-        ),
-        (
-            Vector3::new(0.0, hy - WALL / 2.0, hz),
-            Vector3::new(hx, WALL / 2.0, hz),
-        ),
-    ];
+    let [hx, hy, hz] = spec.half;
+    let parts: Vec<(Vector3<f64>, Vector3<f64>)> = if spec.walls {
+        vec![
+            (
+                Vector3::new(0.0, 0.0, WALL / 2.0),
+                Vector3::new(hx, hy, WALL / 2.0),
+            ),
+            (
+                Vector3::new(-hx + WALL / 2.0, 0.0, hz),
+                Vector3::new(WALL / 2.0, hy, hz),
+            ),
+            (
+                Vector3::new(hx - WALL / 2.0, 0.0, hz),
+                Vector3::new(WALL / 2.0, hy, hz),
+            ),
+            (
+                Vector3::new(0.0, -hy + WALL / 2.0, hz),
+                Vector3::new(hx, WALL / 2.0, hz),
+            ),
+            (
+                Vector3::new(0.0, hy - WALL / 2.0, hz),
+                Vector3::new(hx, WALL / 2.0, hz),
+            ),
+        ]
+    } else {
+        vec![(Vector3::new(0.0, 0.0, hz), Vector3::new(hx, hy, hz))]
+    };
     let walls = parts
         .iter()
         .map(|(c, h)| {
@@ -97,8 +134,8 @@ pub fn build_lidded_box(world: &mut PhysicsWorld, pose: &Isometry3<f64>) -> Lidd
             .angular_damping(0.3),
     );
     let lid_collider = world.colliders.insert_with_parent(
-        ColliderBuilder::cuboid(hx as f32, hy as f32, (LID_THICKNESS / 2.0) as f32)
-            .translation(Vector::new(hx as f32, 0.0, (LID_THICKNESS / 2.0) as f32))
+        ColliderBuilder::cuboid(hx as f32, hy as f32, (spec.lid_thickness / 2.0) as f32)
+            .translation(Vector::new(hx as f32, 0.0, (spec.lid_thickness / 2.0) as f32))
             .density(400.0),
         lid,
         &mut world.bodies,
@@ -107,12 +144,12 @@ pub fn build_lidded_box(world: &mut PhysicsWorld, pose: &Isometry3<f64>) -> Lidd
     let joint = RevoluteJointBuilder::new(Vector::NEG_Y)
         .local_anchor1(to_vector(&hinge_local))
         .local_anchor2(Vector::ZERO)
-        .limits([0.0, LID_OPEN_ANGLE as f32])
+        .limits([0.0, spec.open_angle as f32])
         .contacts_enabled(false);
     let joint = world
         .insert_multibody_joint(base, lid, joint)
         .expect("a lid on a fixed base is a valid multibody tree");
-    set_joint_coordinate(world, joint, LID_OPEN_ANGLE);
+    set_joint_coordinate(world, joint, spec.open_angle);
     LiddedBox {
         base,
         lid,
@@ -120,6 +157,7 @@ pub fn build_lidded_box(world: &mut PhysicsWorld, pose: &Isometry3<f64>) -> Lidd
         walls,
         lid_collider,
         hinge: Isometry3::from_parts(hinge.translation, UnitQuaternion::from(pose.rotation)),
+        spec,
     }
 }
 
@@ -131,7 +169,11 @@ mod tests {
     fn the_open_lid_rests_on_its_stop_and_a_closed_one_stays_shut() {
         let mut w = PhysicsWorld::new();
         w.gravity = Vector::new(0.0, 0.0, -9.81);
-        let b = build_lidded_box(&mut w, &Isometry3::translation(0.5, 0.0, 0.0));
+        let b = build_lidded_box(
+            &mut w,
+            &Isometry3::translation(0.5, 0.0, 0.0),
+            LidSpec::open_box([0.1, 0.1, 0.05]),
+        );
         for _ in 0..120 {
             w.step();
         }
@@ -143,7 +185,7 @@ mod tests {
         // The lid's far edge is where lid_direction says.
         let tip_expected = b.hinge.translation.vector + b.lid_direction(b.angle(&w)) * b.lid_length();
         let lid_pose = crate::convert::from_pose(w.bodies[b.lid].position());
-        let tip = lid_pose * nalgebra::Point3::new(2.0 * BOX_HALF[0], 0.0, 0.0);
+        let tip = lid_pose * nalgebra::Point3::new(b.lid_length(), 0.0, 0.0);
         assert!(
             (tip.coords - tip_expected).norm() < 0.01,
             "tip {tip} vs {tip_expected}"

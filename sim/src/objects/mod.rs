@@ -10,7 +10,7 @@ pub mod tap;
 
 pub use button::{build_button, Button, BUTTON_LIMITS};
 pub use cabinet::{build_cabinet, Cabinet, Drawer, DRAWER_FRICTION, DRAWER_TRAVEL};
-pub use lidded_box::{build_lidded_box, LiddedBox, LID_OPEN_ANGLE};
+pub use lidded_box::{build_lidded_box, LidSpec, LiddedBox, LID_OPEN_ANGLE, SCREEN_OPEN_ANGLE};
 pub use tap::{build_tap, Tap};
 
 use rapier3d::prelude::{JointAxesMask, MultibodyJointHandle, PhysicsWorld};

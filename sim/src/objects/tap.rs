@@ -12,7 +12,7 @@ use crate::convert::{from_pose, to_pose};
 pub const TAP_FRICTION: f64 = 0.12;
 /// Height of the levers' centre above the tap's base (m).
 pub const LEVER_HEIGHT: f64 = 0.09;
-/// Lever half extents (m): long along the handle's local y (towards the other handle),
+/// Lever half extents (m) at the default length: long along the handle's local y (towards the other handle),
 /// so the hand closing across it spans the tap's x and clears the column.
 pub const LEVER_HALF: [f64; 3] = [0.009, 0.045, 0.008];
 /// Distance of each handle from the tap's centre along its local y (m).
@@ -48,7 +48,8 @@ pub struct Tap {
 }
 
 /// Builds the tap with its base centre at `pose` (z up; the spout points along local -x).
-pub fn build_tap(world: &mut PhysicsWorld, pose: &Isometry3<f64>) -> Tap {
+/// Builds the tap; `lever_half_length` (m) sets the levers' reach (RLBench's is ~4.5 cm).
+pub fn build_tap(world: &mut PhysicsWorld, pose: &Isometry3<f64>, lever_half_length: f64) -> Tap {
     let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(pose)));
     let mut body_parts = Vec::new();
     let mut add = |world: &mut PhysicsWorld, centre: [f32; 3], half: [f32; 3]| {
@@ -77,7 +78,8 @@ pub fn build_tap(world: &mut PhysicsWorld, pose: &Isometry3<f64>) -> Tap {
             body,
             &mut world.bodies,
         );
-        let [lx, ly, lz] = LEVER_HALF.map(|v| v as f32);
+        let [lx, _, lz] = LEVER_HALF.map(|v| v as f32);
+        let ly = lever_half_length as f32;
         let lever = world.colliders.insert_with_parent(
             ColliderBuilder::cuboid(lx, ly, lz)
                 .translation(Vector::new(0.0, 0.0, (LEVER_HEIGHT - 0.02) as f32))
@@ -123,7 +125,7 @@ mod tests {
     fn a_handle_holds_against_a_small_torque_and_turns_under_a_large_one() {
         let mut w = PhysicsWorld::new();
         w.gravity = Vector::new(0.0, 0.0, -9.81);
-        let tap = build_tap(&mut w, &Isometry3::translation(0.5, 0.0, 0.0));
+        let tap = build_tap(&mut w, &Isometry3::translation(0.5, 0.0, 0.0), LEVER_HALF[1]);
         let lever = tap.handles[0].lever_pose(&w).translation.vector;
         assert!((lever - lever_position(&Isometry3::translation(0.5, 0.0, 0.0), 1.0)).norm() < 1e-4);
         for (torque, turns) in [(0.5 * TAP_FRICTION, false), (4.0 * TAP_FRICTION, true)] {

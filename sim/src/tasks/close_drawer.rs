@@ -1,4 +1,5 @@
-//! close_drawer (RLBench): the bottom, middle or top drawer starts 0.10 m open; push it
+//! close_drawer (RLBench): the bottom, middle or top drawer (of one of three cabinet
+//! styles) starts 0.10 m open; push it
 //! shut with the closed gripper. Success: it moved in more than 0.06 m.
 
 use nalgebra::Vector3;
@@ -8,7 +9,10 @@ use crate::rng::Rng;
 use crate::scene::Scene;
 use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
 
-use super::drawer_common::{approach, facing, feasible_tilt, handle_position, spawn_cabinet, DRAWERS};
+use super::drawer_common::{
+    approach, facing, feasible_tilt, handle_part, handle_position, spawn_cabinet, style_words, variation,
+    DRAWERS, VARIATIONS,
+};
 
 const START_OPENING: f64 = 0.10;
 /// RLBench's success threshold (m).
@@ -28,24 +32,28 @@ impl Task for CloseDrawer {
         "close_drawer"
     }
     fn split(&self) -> Split {
-        Split::Train
+        Split::Novel
     }
     fn variations(&self) -> usize {
-        DRAWERS.len()
+        VARIATIONS
     }
-    fn descriptions(&self, variation: usize) -> Vec<String> {
-        let d = DRAWERS[variation];
+    fn descriptions(&self, v: usize) -> Vec<String> {
+        let d = DRAWERS[variation(v).0];
+        let (cabinet, _) = style_words(v);
         vec![
             format!("close the {d} drawer"),
             format!("push the {d} drawer shut"),
-            format!("slide the {d} drawer closed"),
+            format!("slide the {d} drawer of the {cabinet} cabinet closed"),
         ]
     }
-    fn spawn(&self, scene: &mut Scene, variation: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
+    fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
         let mut openings = [0.0; 3];
-        openings[variation] = START_OPENING;
-        let cabinet = spawn_cabinet(scene, rng, openings);
-        Box::new(Episode { cabinet, variation })
+        openings[variation(v).0] = START_OPENING;
+        let cabinet = spawn_cabinet(scene, rng, openings, v);
+        Box::new(Episode {
+            cabinet,
+            variation: v,
+        })
     }
 }
 
@@ -56,7 +64,7 @@ struct Episode {
 
 impl TaskEpisode for Episode {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
-        let drawer = &self.cabinet.drawers[self.variation];
+        let drawer = &self.cabinet.drawers[variation(self.variation).0];
         let handle = handle_position(scene, drawer);
         let axis = drawer.axis();
         // The finger tips push on the lower half of the bar, which keeps the hand below
@@ -66,7 +74,8 @@ impl TaskEpisode for Episode {
         let start = |t: f64| handle + axis * PRE_PUSH - tip(t);
         let end = |t: f64| handle - axis * (drawer.opening(&scene.world) + OVERSHOOT) - tip(t);
         let tilt = feasible_tilt(scene, drawer, |t| vec![start(t), end(t)]);
-        let object = format!("{} drawer", DRAWERS[self.variation]);
+        let object = format!("{} drawer", DRAWERS[variation(self.variation).0]);
+        let part = handle_part(self.variation);
         let closed_handle = handle - axis * drawer.opening(&scene.world);
         let here = scene.robot.tcp(&scene.world);
         vec![
@@ -78,7 +87,7 @@ impl TaskEpisode for Episode {
                 false,
                 "approach",
                 &object,
-                "handle",
+                part,
                 None,
             ),
             waypoint(
@@ -87,21 +96,21 @@ impl TaskEpisode for Episode {
                 true,
                 "push",
                 &object,
-                "handle",
+                part,
                 Some(closed_handle),
             ),
         ]
     }
 
     fn success(&self, scene: &Scene) -> bool {
-        START_OPENING - self.cabinet.drawers[self.variation].opening(&scene.world) > MOVED
+        START_OPENING - self.cabinet.drawers[variation(self.variation).0].opening(&scene.world) > MOVED
     }
 
     fn progress(&self, scene: &Scene) -> String {
         format!(
             "{} drawer still open {:.3} m (must move in > {MOVED} from {START_OPENING})",
-            DRAWERS[self.variation],
-            self.cabinet.drawers[self.variation].opening(&scene.world)
+            DRAWERS[variation(self.variation).0],
+            self.cabinet.drawers[variation(self.variation).0].opening(&scene.world)
         )
     }
 }

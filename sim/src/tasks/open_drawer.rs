@@ -1,12 +1,15 @@
-//! open_drawer (RLBench): grip the handle of the bottom, middle or top drawer and pull
-//! it open. Success: the drawer slid out more than 0.15 m.
+//! open_drawer (RLBench): grip the handle of the bottom, middle or top drawer of one
+//! of three cabinet styles (bar, long bar or knob handles) and pull it open. Success: the drawer slid out more than 0.15 m.
 
 use crate::objects::Cabinet;
 use crate::rng::Rng;
 use crate::scene::Scene;
 use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint};
 
-use super::drawer_common::{approach, facing, feasible_tilt, handle_position, spawn_cabinet, DRAWERS};
+use super::drawer_common::{
+    approach, facing, feasible_tilt, handle_part, handle_position, spawn_cabinet, style_words, variation,
+    DRAWERS, VARIATIONS,
+};
 
 /// RLBench's success threshold (m).
 const OPENED: f64 = 0.15;
@@ -24,19 +27,23 @@ impl Task for OpenDrawer {
         Split::Train
     }
     fn variations(&self) -> usize {
-        DRAWERS.len()
+        VARIATIONS
     }
-    fn descriptions(&self, variation: usize) -> Vec<String> {
-        let d = DRAWERS[variation];
+    fn descriptions(&self, v: usize) -> Vec<String> {
+        let d = DRAWERS[variation(v).0];
+        let (cabinet, handle) = style_words(v);
         vec![
             format!("open the {d} drawer"),
-            format!("grip the {d} handle and pull the {d} drawer open"),
-            format!("slide the {d} drawer open"),
+            format!("grip the {d} {handle} and pull the {d} drawer open"),
+            format!("slide the {d} drawer of the {cabinet} cabinet open"),
         ]
     }
-    fn spawn(&self, scene: &mut Scene, variation: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
-        let cabinet = spawn_cabinet(scene, rng, [0.0; 3]);
-        Box::new(Episode { cabinet, variation })
+    fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
+        let cabinet = spawn_cabinet(scene, rng, [0.0; 3], v);
+        Box::new(Episode {
+            cabinet,
+            variation: v,
+        })
     }
 }
 
@@ -47,14 +54,15 @@ struct Episode {
 
 impl TaskEpisode for Episode {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
-        let drawer = &self.cabinet.drawers[self.variation];
+        let drawer = &self.cabinet.drawers[variation(self.variation).0];
         let handle = handle_position(scene, drawer);
         let axis = drawer.axis();
         let pull = handle + axis * PULL;
         let tilt = feasible_tilt(scene, drawer, |t| {
             vec![handle - approach(drawer, t) * PRE_GRASP, handle, pull]
         });
-        let object = format!("{} drawer", DRAWERS[self.variation]);
+        let object = format!("{} drawer", DRAWERS[variation(self.variation).0]);
+        let part = handle_part(self.variation);
         vec![
             waypoint(
                 facing(drawer, tilt, handle - approach(drawer, tilt) * PRE_GRASP),
@@ -62,7 +70,7 @@ impl TaskEpisode for Episode {
                 false,
                 "approach",
                 &object,
-                "handle",
+                part,
                 None,
             ),
             waypoint(
@@ -71,7 +79,7 @@ impl TaskEpisode for Episode {
                 true,
                 "grasp",
                 &object,
-                "handle",
+                part,
                 Some(handle),
             ),
             waypoint(
@@ -80,21 +88,21 @@ impl TaskEpisode for Episode {
                 true,
                 "pull",
                 &object,
-                "handle",
+                part,
                 Some(pull),
             ),
         ]
     }
 
     fn success(&self, scene: &Scene) -> bool {
-        self.cabinet.drawers[self.variation].opening(&scene.world) > OPENED
+        self.cabinet.drawers[variation(self.variation).0].opening(&scene.world) > OPENED
     }
 
     fn progress(&self, scene: &Scene) -> String {
         format!(
             "{} drawer open {:.3} m (needs > {OPENED})",
-            DRAWERS[self.variation],
-            self.cabinet.drawers[self.variation].opening(&scene.world)
+            DRAWERS[variation(self.variation).0],
+            self.cabinet.drawers[variation(self.variation).0].opening(&scene.world)
         )
     }
 }

@@ -1,5 +1,5 @@
 //! push_button (RLBench): press the button down with the closed gripper. The
-//! variations are the button's colour (RLBench's first 18 colour names). Success: the
+//! variations are the button's colour (RLBench's first 8 colour names). Success: the
 //! cap went down more than 3 mm at some tick (it springs back, so the condition latches).
 
 use nalgebra::Vector3;
@@ -11,6 +11,8 @@ use crate::task::{
     gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint, COLORS, FINGER_TIP_BEYOND_TCP,
 };
 
+/// Variations: the first eight of RLBench's colours.
+const VARIATIONS: usize = 8;
 /// RLBench's success threshold (m).
 const PRESSED: f64 = 0.003;
 const CAP_RADIUS: f32 = 0.025;
@@ -29,7 +31,7 @@ impl Task for PushButton {
         Split::Train
     }
     fn variations(&self) -> usize {
-        COLORS.len()
+        VARIATIONS
     }
     fn descriptions(&self, variation: usize) -> Vec<String> {
         let c = COLORS[variation].0;
@@ -95,7 +97,7 @@ impl TaskEpisode for Episode {
         ]
     }
 
-    fn observe(&mut self, scene: &Scene) {
+    fn update(&mut self, scene: &mut Scene) {
         self.deepest = self.deepest.max(-self.button.displacement(&scene.world));
     }
 

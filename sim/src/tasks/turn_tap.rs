@@ -1,5 +1,5 @@
-//! turn_tap (RLBench): close the fingers around the left or right tap's lever and turn
-//! it. Success: that handle turned more than 90 degrees.
+//! turn_tap (RLBench): close the fingers around the left or right lever of one of three
+//! tap styles and turn it. Success: that handle turned more than 90 degrees.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -10,6 +10,12 @@ use crate::scene::{placed, Scene};
 use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const SIDES: [&str; 2] = ["left", "right"];
+/// Tap styles: (name, lever half length, body colour, left and right lever colours).
+const STYLES: [(&str, f64, [u8; 3], [[u8; 3]; 2]); 3] = [
+    ("chrome", 0.045, [190, 190, 200], [[200, 60, 60], [60, 90, 200]]),
+    ("brass", 0.035, [190, 150, 70], [[170, 40, 40], [40, 60, 170]]),
+    ("black", 0.055, [50, 50, 55], [[220, 90, 90], [90, 120, 230]]),
+];
 /// RLBench's success threshold (rad).
 const TURNED: f64 = std::f64::consts::FRAC_PI_2;
 /// The expert turns a little past the threshold (rad).
@@ -25,14 +31,15 @@ impl Task for TurnTap {
         Split::Train
     }
     fn variations(&self) -> usize {
-        SIDES.len()
+        SIDES.len() * STYLES.len()
     }
     fn descriptions(&self, variation: usize) -> Vec<String> {
-        let s = SIDES[variation];
+        let s = SIDES[variation % 2];
+        let style = STYLES[variation / 2].0;
         vec![
             format!("turn {s} tap"),
             format!("rotate the {s} tap"),
-            format!("grasp the {s} tap and turn it"),
+            format!("grasp the {s} handle of the {style} tap and turn it"),
         ]
     }
     fn spawn(&self, scene: &mut Scene, variation: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
@@ -40,20 +47,16 @@ impl Task for TurnTap {
         let y = rng.uniform(-0.12, 0.12);
         let yaw = rng.uniform(-std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_4);
         let pose = placed(x, y, 0.0, yaw);
-        let tap = build_tap(&mut scene.world, &pose);
-        scene.label_body(tap.base, "tap", "body", [190, 190, 200]);
-        for (h, s) in tap.handles.iter().zip(SIDES) {
-            scene.label_body(
-                h.body,
-                &format!("{s} tap"),
-                "handle",
-                if s == "left" { [200, 60, 60] } else { [60, 90, 200] },
-            );
+        let (_, lever, body, levers) = STYLES[variation / 2];
+        let tap = build_tap(&mut scene.world, &pose, lever);
+        scene.label_body(tap.base, "tap", "body", body);
+        for ((h, s), color) in tap.handles.iter().zip(SIDES).zip(levers) {
+            scene.label_body(h.body, &format!("{s} tap"), "handle", color);
         }
-        let side = if variation == 0 { 1.0 } else { -1.0 };
+        let side = if variation % 2 == 0 { 1.0 } else { -1.0 };
         Box::new(Episode {
             tap,
-            variation,
+            variation: variation % 2,
             lever: lever_position(&pose, side),
             yaw,
         })

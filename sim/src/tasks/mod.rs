@@ -2,9 +2,13 @@
 //! adding one is a new file plus a line in [`ALL`].
 
 mod close_box;
+mod close_door;
 mod close_drawer;
 mod close_laptop_lid;
+mod close_microwave;
+mod door_common;
 mod drawer_common;
+mod lamp_on;
 mod lid_common;
 mod open_drawer;
 mod push_button;
@@ -14,19 +18,27 @@ use crate::task::Task;
 
 pub use close_box::CloseBox;
 pub use close_drawer::CloseDrawer;
+pub use close_door::CloseDoor;
 pub use close_laptop_lid::CloseLaptopLid;
+pub use close_microwave::CloseMicrowave;
+pub use lamp_on::LampOn;
 pub use open_drawer::OpenDrawer;
 pub use push_button::PushButton;
 pub use turn_tap::TurnTap;
 
 /// Every task, in registry order.
 pub static ALL: &[&dyn Task] = &[
-    &OpenDrawer,
-    &CloseDrawer,
-    &PushButton,
+    // The 8 train tasks...
     &CloseBox,
+    &CloseDoor,
+    &OpenDrawer,
+    &PushButton,
     &TurnTap,
+    // ...and the 7 novel ones.
+    &CloseDrawer,
     &CloseLaptopLid,
+    &CloseMicrowave,
+    &LampOn,
 ];
 
 /// The task called `name`.

@@ -4,6 +4,8 @@
 
 use nalgebra::Vector3;
 
+use rapier3d::prelude::ColliderHandle;
+
 use crate::objects::{build_button, Button};
 use crate::rng::Rng;
 use crate::scene::Scene;
@@ -42,33 +44,38 @@ impl Task for PushButton {
         ]
     }
     fn spawn(&self, scene: &mut Scene, variation: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
-        let x = rng.uniform(0.38, 0.62);
-        let y = rng.uniform(-0.25, 0.25);
-        let button = build_button(
-            &mut scene.world,
-            &nalgebra::Isometry3::translation(x, y, 0.0),
-            CAP_RADIUS,
-        );
+        let button = spawn_button(scene, rng, (0.38, 0.62), (-0.25, 0.25));
         let (name, color) = COLORS[variation];
         let object = format!("{name} button");
         scene.label_body(button.base, &object, "base", color);
         scene.label_body(button.cap, &object, "cap", [235, 235, 235]);
-        Box::new(Episode {
+        Box::new(ButtonEpisode {
             button,
             object,
             deepest: 0.0,
+            light: None,
         })
     }
 }
 
-struct Episode {
-    button: Button,
-    object: String,
-    /// Deepest press seen so far (m, positive down).
-    deepest: f64,
+/// Spawns a button of `radius` at a random place on the table (RLBench's range).
+pub(super) fn spawn_button(scene: &mut Scene, rng: &mut Rng, x_range: (f64, f64), y_range: (f64, f64)) -> Button {
+    let x = rng.uniform(x_range.0, x_range.1);
+    let y = rng.uniform(y_range.0, y_range.1);
+    build_button(&mut scene.world, &nalgebra::Isometry3::translation(x, y, 0.0), CAP_RADIUS)
 }
 
-impl TaskEpisode for Episode {
+/// Pressing a button, shared with lamp_on.
+pub(super) struct ButtonEpisode {
+    pub button: Button,
+    pub object: String,
+    /// Deepest press seen so far (m, positive down).
+    pub deepest: f64,
+    /// A collider that lights up (its new colour) once the button is pressed.
+    pub light: Option<(ColliderHandle, [u8; 3])>,
+}
+
+impl TaskEpisode for ButtonEpisode {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
         let base = crate::convert::from_pose(scene.world.bodies[self.button.base].position());
         let top = base.translation.vector + Vector3::new(0.0, 0.0, CAP_TOP);
@@ -99,6 +106,12 @@ impl TaskEpisode for Episode {
 
     fn update(&mut self, scene: &mut Scene) {
         self.deepest = self.deepest.max(-self.button.displacement(&scene.world));
+        if self.deepest > PRESSED {
+            if let Some((bulb, color)) = self.light.take() {
+                let label = scene.appearance.label_of(bulb);
+                scene.appearance.set(bulb, color, label);
+            }
+        }
     }
 
     fn success(&self, scene: &Scene) -> bool {

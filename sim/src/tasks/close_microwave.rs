@@ -1,0 +1,71 @@
+//! close_microwave (RLBench, a novel task): the microwave's door stands 40 degrees open
+//! (hinge 0..90 degrees with friction); push it shut with the closed gripper. Variations:
+//! three sizes times two colours. Success: the door is within 0.1 rad of its stop.
+
+use super::door_common::DoorPushEpisode;
+use crate::objects::hinged_door::{build_hinged_door, DoorSpec, Housing};
+use crate::rng::Rng;
+use crate::scene::{placed, Scene};
+use crate::task::{Split, Task, TaskEpisode};
+
+/// (name, width, height, depth).
+const SIZES: [(&str, f64, f64, f64); 3] = [("small", 0.24, 0.16, 0.26), ("", 0.28, 0.19, 0.3), ("large", 0.32, 0.22, 0.32)];
+/// (name, body colour, door colour).
+const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [("white", [225, 225, 225], [60, 60, 65]), ("black", [45, 45, 50], [90, 95, 110])];
+
+pub struct CloseMicrowave;
+
+impl Task for CloseMicrowave {
+    fn name(&self) -> &'static str {
+        "close_microwave"
+    }
+    fn split(&self) -> Split {
+        Split::Novel
+    }
+    fn variations(&self) -> usize {
+        SIZES.len() * COLORS.len()
+    }
+    fn descriptions(&self, v: usize) -> Vec<String> {
+        let (size, ..) = SIZES[v / COLORS.len()];
+        let (color, ..) = COLORS[v % COLORS.len()];
+        let name = if size.is_empty() { format!("{color} microwave") } else { format!("{size} {color} microwave") };
+        vec![
+            "close microwave".to_string(),
+            format!("shut the door of the {name}"),
+            format!("push the {name} door closed"),
+        ]
+    }
+    fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
+        let (_, width, height, depth) = SIZES[v / COLORS.len()];
+        let (color, body, door_color) = COLORS[v % COLORS.len()];
+        let x = rng.uniform(0.62, 0.7);
+        let y = rng.uniform(-0.12, 0.08);
+        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_8, std::f64::consts::FRAC_PI_8);
+        let spec = DoorSpec {
+            width,
+            height,
+            thickness: 0.02,
+            bottom: 0.03,
+            max_angle: std::f64::consts::FRAC_PI_2,
+            start_angle: 40f64.to_radians(),
+            friction: 0.5,
+            housing: Housing::Cabinet { depth },
+            handle: false,
+        };
+        let door = build_hinged_door(&mut scene.world, &placed(x, y, 0.0, yaw), spec);
+        let object = format!("{color} microwave");
+        for &c in &door.housing {
+            scene.label(c, &object, "body", body);
+        }
+        scene.label(door.panel, &object, "door", door_color);
+        Box::new(DoorPushEpisode {
+            door,
+            object,
+            part: "door",
+            along: 0.8,
+            up: 0.5,
+            arc: vec![0.5, 0.3, 0.1, -0.05],
+            shut: 0.1,
+        })
+    }
+}

@@ -235,7 +235,7 @@ pub fn inverse_kinematics_where(
     }
     let p = target.translation.vector;
     let toward = p.y.atan2(p.x);
-    let mut seeds = Vec::new();
+    let mut seeds = vec![home()];
     for elbow in [-FRAC_PI_2, -2.3, -1.0] {
         for wrist in [0.0, FRAC_PI_2, -FRAC_PI_2] {
             let mut q = home();

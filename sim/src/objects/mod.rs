@@ -7,6 +7,7 @@ pub mod button;
 pub mod cabinet;
 pub mod hinged_door;
 pub mod lidded_box;
+pub mod sliding_cabinet;
 pub mod tap;
 
 pub use button::{build_button, Button, BUTTON_LIMITS};

@@ -12,6 +12,7 @@ mod lamp_on;
 mod lid_common;
 mod open_drawer;
 mod push_button;
+mod slide_cabinet_open;
 mod turn_tap;
 
 use crate::task::Task;
@@ -24,6 +25,7 @@ pub use close_microwave::CloseMicrowave;
 pub use lamp_on::LampOn;
 pub use open_drawer::OpenDrawer;
 pub use push_button::PushButton;
+pub use slide_cabinet_open::SlideCabinetOpen;
 pub use turn_tap::TurnTap;
 
 /// Every task, in registry order.
@@ -33,6 +35,7 @@ pub static ALL: &[&dyn Task] = &[
     &CloseDoor,
     &OpenDrawer,
     &PushButton,
+    &SlideCabinetOpen,
     &TurnTap,
     // ...and the 7 novel ones.
     &CloseDrawer,

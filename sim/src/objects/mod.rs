@@ -9,6 +9,7 @@ pub mod hinged_door;
 pub mod lidded_box;
 pub mod sliding_cabinet;
 pub mod tap;
+pub mod umbrella;
 
 pub use button::{build_button, Button, BUTTON_LIMITS};
 pub use cabinet::{build_cabinet, Cabinet, Drawer, DRAWER_FRICTION, DRAWER_TRAVEL};

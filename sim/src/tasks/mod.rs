@@ -13,6 +13,7 @@ mod lid_common;
 mod open_drawer;
 mod push_button;
 mod slide_cabinet_open;
+mod take_umbrella_out_of_umbrella_stand;
 mod turn_tap;
 
 use crate::task::Task;
@@ -26,6 +27,7 @@ pub use lamp_on::LampOn;
 pub use open_drawer::OpenDrawer;
 pub use push_button::PushButton;
 pub use slide_cabinet_open::SlideCabinetOpen;
+pub use take_umbrella_out_of_umbrella_stand::TakeUmbrellaOutOfUmbrellaStand;
 pub use turn_tap::TurnTap;
 
 /// Every task, in registry order.
@@ -37,6 +39,7 @@ pub static ALL: &[&dyn Task] = &[
     &PushButton,
     &SlideCabinetOpen,
     &TurnTap,
+    &TakeUmbrellaOutOfUmbrellaStand,
     // ...and the 7 novel ones.
     &CloseDrawer,
     &CloseLaptopLid,

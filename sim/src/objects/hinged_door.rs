@@ -81,7 +81,9 @@ impl HingedDoor {
 
     /// The handle's turn (rad), 0 at rest.
     pub fn handle_angle(&self, world: &PhysicsWorld) -> f64 {
-        self.handle.as_ref().map_or(0.0, |h| joint_coordinate(world, h.joint, 3))
+        self.handle
+            .as_ref()
+            .map_or(0.0, |h| joint_coordinate(world, h.joint, 3))
     }
 
     /// World direction from the hinge to the free edge at opening `angle`.
@@ -106,7 +108,9 @@ impl HingedDoor {
     pub fn set_friction(&self, world: &mut PhysicsWorld, torque: f64) {
         if let Some((mb, link)) = world.multibody_joints.get_mut(self.joint) {
             if let Some(link) = mb.link_mut(link) {
-                link.joint.data.set_motor_max_force(JointAxis::AngX, torque as f32);
+                link.joint
+                    .data
+                    .set_motor_max_force(JointAxis::AngX, torque as f32);
             }
         }
     }
@@ -119,11 +123,14 @@ pub fn build_hinged_door(world: &mut PhysicsWorld, pose: &Isometry3<f64>, spec: 
     let wall = 0.012;
     let mut housing = Vec::new();
     let mut add_box = |world: &mut PhysicsWorld, centre: Vector3<f64>, half: Vector3<f64>| {
-        housing.push(world.colliders.insert_with_parent(
-            ColliderBuilder::cuboid(half.x as f32, half.y as f32, half.z as f32).translation(to_vector(&centre)),
-            base,
-            &mut world.bodies,
-        ));
+        housing.push(
+            world.colliders.insert_with_parent(
+                ColliderBuilder::cuboid(half.x as f32, half.y as f32, half.z as f32)
+                    .translation(to_vector(&centre)),
+                base,
+                &mut world.bodies,
+            ),
+        );
     };
     let (bottom, top) = (spec.bottom, spec.bottom + h);
     match spec.housing {
@@ -131,26 +138,62 @@ pub fn build_hinged_door(world: &mut PhysicsWorld, pose: &Isometry3<f64>, spec: 
             let d = depth / 2.0;
             let hy = w / 2.0 + wall;
             // Bottom, top, back, left and right, leaving the front open for the door.
-            add_box(world, Vector3::new(d, 0.0, bottom - wall / 2.0), Vector3::new(d, hy, wall / 2.0));
-            add_box(world, Vector3::new(d, 0.0, top + wall / 2.0), Vector3::new(d, hy, wall / 2.0));
-            add_box(world, Vector3::new(depth - wall / 2.0, 0.0, (bottom + top) / 2.0), Vector3::new(wall / 2.0, hy, h / 2.0));
+            add_box(
+                world,
+                Vector3::new(d, 0.0, bottom - wall / 2.0),
+                Vector3::new(d, hy, wall / 2.0),
+            );
+            add_box(
+                world,
+                Vector3::new(d, 0.0, top + wall / 2.0),
+                Vector3::new(d, hy, wall / 2.0),
+            );
+            add_box(
+                world,
+                Vector3::new(depth - wall / 2.0, 0.0, (bottom + top) / 2.0),
+                Vector3::new(wall / 2.0, hy, h / 2.0),
+            );
             for side in [1.0, -1.0] {
-                add_box(world, Vector3::new(d, side * (w / 2.0 + wall / 2.0), (bottom + top) / 2.0), Vector3::new(d, wall / 2.0, h / 2.0 + wall));
+                add_box(
+                    world,
+                    Vector3::new(d, side * (w / 2.0 + wall / 2.0), (bottom + top) / 2.0),
+                    Vector3::new(d, wall / 2.0, h / 2.0 + wall),
+                );
             }
             if bottom > wall {
                 // A plinth under the cabinet.
-                add_box(world, Vector3::new(d, 0.0, (bottom - wall) / 2.0), Vector3::new(d, hy, (bottom - wall) / 2.0));
+                add_box(
+                    world,
+                    Vector3::new(d, 0.0, (bottom - wall) / 2.0),
+                    Vector3::new(d, hy, (bottom - wall) / 2.0),
+                );
             }
         }
         Housing::Frame => {
             let post = 0.03;
             for side in [1.0, -1.0] {
-                add_box(world, Vector3::new(post / 2.0, side * (w / 2.0 + post / 2.0 + 0.004), (top + 0.03) / 2.0), Vector3::new(post / 2.0, post / 2.0, (top + 0.03) / 2.0));
+                add_box(
+                    world,
+                    Vector3::new(
+                        post / 2.0,
+                        side * (w / 2.0 + post / 2.0 + 0.004),
+                        (top + 0.03) / 2.0,
+                    ),
+                    Vector3::new(post / 2.0, post / 2.0, (top + 0.03) / 2.0),
+                );
             }
-            add_box(world, Vector3::new(post / 2.0, 0.0, top + 0.015 + 0.004), Vector3::new(post / 2.0, w / 2.0 + post + 0.004, 0.015));
+            add_box(
+                world,
+                Vector3::new(post / 2.0, 0.0, top + 0.015 + 0.004),
+                Vector3::new(post / 2.0, w / 2.0 + post + 0.004, 0.015),
+            );
             // Feet, so the frame visibly stands on the table.
             for side in [1.0, -1.0] {
-                add_box(world, Vector3::new(0.0, side * (w / 2.0 + post / 2.0 + 0.004), 0.01), Vector3::new(0.08, post / 2.0, 0.01));
+                add_box(
+                    world,
+                    Vector3::new(0.0, side * (w / 2.0 + post / 2.0 + 0.004), 0.01),
+                    Vector3::new(0.08, post / 2.0, 0.01),
+                );
             }
         }
     }
@@ -159,9 +202,17 @@ pub fn build_hinged_door(world: &mut PhysicsWorld, pose: &Isometry3<f64>, spec: 
     let hinge = pose * Translation3::from(hinge_local);
     let door = world.insert_body(RigidBodyBuilder::dynamic().can_sleep(false).pose(to_pose(&hinge)));
     let panel = world.colliders.insert_with_parent(
-        ColliderBuilder::cuboid((t / 2.0) as f32, (w / 2.0 - 0.004) as f32, (h / 2.0 - 0.003) as f32)
-            .translation(Vector::new((-t / 2.0) as f32, (-w / 2.0) as f32, (h / 2.0) as f32))
-            .density(300.0),
+        ColliderBuilder::cuboid(
+            (t / 2.0) as f32,
+            (w / 2.0 - 0.004) as f32,
+            (h / 2.0 - 0.003) as f32,
+        )
+        .translation(Vector::new(
+            (-t / 2.0) as f32,
+            (-w / 2.0) as f32,
+            (h / 2.0) as f32,
+        ))
+        .density(300.0),
         door,
         &mut world.bodies,
     );
@@ -193,7 +244,11 @@ pub fn build_hinged_door(world: &mut PhysicsWorld, pose: &Isometry3<f64>, spec: 
 
 /// The pivot of the handle in the door body's frame.
 pub fn handle_pivot(spec: &DoorSpec) -> Point3<f64> {
-    Point3::new(-spec.thickness, -(spec.width - HANDLE_FROM_EDGE), spec.height * HANDLE_HEIGHT)
+    Point3::new(
+        -spec.thickness,
+        -(spec.width - HANDLE_FROM_EDGE),
+        spec.height * HANDLE_HEIGHT,
+    )
 }
 
 fn build_handle(world: &mut PhysicsWorld, door: RigidBodyHandle, spec: &DoorSpec) -> DoorHandle {
@@ -216,7 +271,11 @@ fn build_handle(world: &mut PhysicsWorld, door: RigidBodyHandle, spec: &DoorSpec
     );
     let lever = world.colliders.insert_with_parent(
         ColliderBuilder::cuboid(0.009, (LEVER_LENGTH / 2.0) as f32, 0.009)
-            .translation(Vector::new(-(LEVER_STANDOFF as f32), (LEVER_LENGTH / 2.0) as f32, 0.0))
+            .translation(Vector::new(
+                -(LEVER_STANDOFF as f32),
+                (LEVER_LENGTH / 2.0) as f32,
+                0.0,
+            ))
             .density(400.0),
         body,
         &mut world.bodies,
@@ -268,7 +327,9 @@ mod tests {
         }
         assert!((d.angle(&w) - 0.7).abs() < 0.01, "door at {}", d.angle(&w));
         // The panel's centre is half a width along the edge direction, just outside the hinge plane.
-        let panel = crate::convert::from_pose(w.colliders[d.panel].position()).translation.vector;
+        let panel = crate::convert::from_pose(w.colliders[d.panel].position())
+            .translation
+            .vector;
         let expected = d.face_point(d.angle(&w), 0.14, 0.1) - d.outer_normal(d.angle(&w)) * 0.01;
         assert!((panel - expected).norm() < 0.01, "{panel} vs {expected}");
         // Opening swings the free edge towards -x.
@@ -300,11 +361,19 @@ mod tests {
             w.step();
         }
         assert!(d.angle(&w) < 0.01, "locked door moved to {}", d.angle(&w));
-        assert!(d.handle_angle(&w) > 0.2, "handle turned only {}", d.handle_angle(&w));
+        assert!(
+            d.handle_angle(&w) > 0.2,
+            "handle turned only {}",
+            d.handle_angle(&w)
+        );
         for _ in 0..120 {
             w.bodies[h.body].reset_torques(true);
             w.step();
         }
-        assert!(d.handle_angle(&w) < 0.05, "handle did not return: {}", d.handle_angle(&w));
+        assert!(
+            d.handle_angle(&w) < 0.05,
+            "handle did not return: {}",
+            d.handle_angle(&w)
+        );
     }
 }

@@ -5,6 +5,7 @@
 
 pub mod button;
 pub mod cabinet;
+pub mod grill;
 pub mod hinged_door;
 pub mod lidded_box;
 pub mod sliding_cabinet;

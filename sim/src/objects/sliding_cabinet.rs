@@ -44,7 +44,9 @@ impl SlidingDoor {
 
     /// The handle bar's centre (world frame).
     pub fn handle_position(&self, world: &PhysicsWorld) -> Vector3<f64> {
-        from_pose(world.colliders[self.handle].position()).translation.vector
+        from_pose(world.colliders[self.handle].position())
+            .translation
+            .vector
     }
 }
 
@@ -65,17 +67,29 @@ pub fn build_sliding_cabinet(world: &mut PhysicsWorld, pose: &Isometry3<f64>) ->
     let mut walls = Vec::new();
     let mut add = |world: &mut PhysicsWorld, c: [f64; 3], h: [f64; 3]| {
         walls.push(world.colliders.insert_with_parent(
-            ColliderBuilder::cuboid(h[0] as f32, h[1] as f32, h[2] as f32).translation(Vector::new(c[0] as f32, c[1] as f32, c[2] as f32)),
+            ColliderBuilder::cuboid(h[0] as f32, h[1] as f32, h[2] as f32).translation(Vector::new(
+                c[0] as f32,
+                c[1] as f32,
+                c[2] as f32,
+            )),
             body,
             &mut world.bodies,
         ));
     };
     add(world, [0.0, 0.0, z0 / 2.0], [hx - 0.02, hy - 0.02, z0 / 2.0]);
     add(world, [0.0, 0.0, z0 + WALL / 2.0], [hx, hy, WALL / 2.0]);
-    add(world, [0.0, 0.0, z0 + 2.0 * hz - WALL / 2.0], [hx, hy, WALL / 2.0]);
+    add(
+        world,
+        [0.0, 0.0, z0 + 2.0 * hz - WALL / 2.0],
+        [hx, hy, WALL / 2.0],
+    );
     add(world, [hx - WALL / 2.0, 0.0, z0 + hz], [WALL / 2.0, hy, hz]);
     for side in [1.0, -1.0] {
-        add(world, [0.0, side * (hy - WALL / 2.0), z0 + hz], [hx, WALL / 2.0, hz]);
+        add(
+            world,
+            [0.0, side * (hy - WALL / 2.0), z0 + hz],
+            [hx, WALL / 2.0, hz],
+        );
     }
     let door_half = [0.008, hy / 2.0, hz - WALL - 0.004];
     let make = |world: &mut PhysicsWorld, left: bool| {
@@ -85,15 +99,33 @@ pub fn build_sliding_cabinet(world: &mut PhysicsWorld, pose: &Isometry3<f64>) ->
         let centre_y = if left { hy / 2.0 } else { -hy / 2.0 };
         let local = Vector3::new(track_x, centre_y, z0 + hz);
         let start = pose * Isometry3::translation(local.x, local.y, local.z);
-        let door = world.insert_body(RigidBodyBuilder::dynamic().can_sleep(false).pose(to_pose(&start)).linear_damping(0.5));
+        let door = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .can_sleep(false)
+                .pose(to_pose(&start))
+                .linear_damping(0.5),
+        );
         let panel = world.colliders.insert_with_parent(
-            ColliderBuilder::cuboid(door_half[0] as f32, (door_half[1] - 0.003) as f32, door_half[2] as f32).density(300.0),
+            ColliderBuilder::cuboid(
+                door_half[0] as f32,
+                (door_half[1] - 0.003) as f32,
+                door_half[2] as f32,
+            )
+            .density(300.0),
             door,
             &mut world.bodies,
         );
         // The handle near the door's outer edge.
-        let standoff = if left { HANDLE_STANDOFF } else { INNER_HANDLE_STANDOFF };
-        let edge_y = if left { door_half[1] - 0.045 } else { -(door_half[1] - 0.045) };
+        let standoff = if left {
+            HANDLE_STANDOFF
+        } else {
+            INNER_HANDLE_STANDOFF
+        };
+        let edge_y = if left {
+            door_half[1] - 0.045
+        } else {
+            -(door_half[1] - 0.045)
+        };
         let handle = world.colliders.insert_with_parent(
             ColliderBuilder::cuboid(0.008, 0.008, 0.04)
                 .translation(Vector::new(-(standoff as f32), edge_y as f32, 0.0))
@@ -164,7 +196,11 @@ mod tests {
             b.add_force(to_vector(&(c.doors[1].axis * 25.0)), true);
             w.step();
         }
-        assert!(c.doors[1].opening(&w) > 0.1, "right door at {}", c.doors[1].opening(&w));
+        assert!(
+            c.doors[1].opening(&w) > 0.1,
+            "right door at {}",
+            c.doors[1].opening(&w)
+        );
         assert!(c.doors[0].opening(&w).abs() < 1e-3);
     }
 }

@@ -29,12 +29,15 @@ pub struct UmbrellaStand {
 impl UmbrellaStand {
     /// World position of the umbrella's tip (its lowest point when upright).
     pub fn tip(&self, world: &PhysicsWorld) -> Vector3<f64> {
-        (from_pose(world.bodies[self.umbrella].position()) * Point3::new(0.0, 0.0, -UMBRELLA_LENGTH / 2.0)).coords
+        (from_pose(world.bodies[self.umbrella].position()) * Point3::new(0.0, 0.0, -UMBRELLA_LENGTH / 2.0))
+            .coords
     }
 
     /// World position of the handle's centre.
     pub fn handle_position(&self, world: &PhysicsWorld) -> Vector3<f64> {
-        from_pose(world.colliders[self.handle].position()).translation.vector
+        from_pose(world.colliders[self.handle].position())
+            .translation
+            .vector
     }
 }
 
@@ -43,49 +46,66 @@ pub fn build_umbrella_stand(world: &mut PhysicsWorld, pose: &Isometry3<f64>) -> 
     let stand = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(pose)));
     let mut stand_parts = Vec::new();
     // A base disk and twelve staves around the tube.
-    stand_parts.push(world.colliders.insert_with_parent(
-        ColliderBuilder::cylinder(0.01, (STAND_RADIUS + 0.02) as f32)
-            .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
-            .translation(Vector::new(0.0, 0.0, 0.01)),
-        stand,
-        &mut world.bodies,
-    ));
+    stand_parts.push(
+        world.colliders.insert_with_parent(
+            ColliderBuilder::cylinder(0.01, (STAND_RADIUS + 0.02) as f32)
+                .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
+                .translation(Vector::new(0.0, 0.0, 0.01)),
+            stand,
+            &mut world.bodies,
+        ),
+    );
     let staves = 12;
     for k in 0..staves {
         let a = k as f64 * std::f64::consts::TAU / staves as f64;
         let r = STAND_RADIUS + 0.008;
-        stand_parts.push(world.colliders.insert_with_parent(
-            ColliderBuilder::cuboid(0.008, 0.016, (STAND_HEIGHT / 2.0) as f32)
-                .rotation(Vector::new(0.0, 0.0, a as f32))
-                .translation(Vector::new((r * a.cos()) as f32, (r * a.sin()) as f32, (STAND_HEIGHT / 2.0) as f32)),
-            stand,
-            &mut world.bodies,
-        ));
+        stand_parts.push(
+            world.colliders.insert_with_parent(
+                ColliderBuilder::cuboid(0.008, 0.016, (STAND_HEIGHT / 2.0) as f32)
+                    .rotation(Vector::new(0.0, 0.0, a as f32))
+                    .translation(Vector::new(
+                        (r * a.cos()) as f32,
+                        (r * a.sin()) as f32,
+                        (STAND_HEIGHT / 2.0) as f32,
+                    )),
+                stand,
+                &mut world.bodies,
+            ),
+        );
     }
     let centre = pose * Point3::new(0.0, 0.0, 0.021 + UMBRELLA_LENGTH / 2.0);
     let umbrella = world.insert_body(
         RigidBodyBuilder::dynamic()
             .can_sleep(false)
-            .pose(to_pose(&Isometry3::from_parts(centre.coords.into(), pose.rotation)))
+            .pose(to_pose(&Isometry3::from_parts(
+                centre.coords.into(),
+                pose.rotation,
+            )))
             .angular_damping(1.0),
     );
     let along_z = Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0);
     let half = (UMBRELLA_LENGTH / 2.0) as f32;
     let mut canopy = Vec::new();
     // The shaft, the furled canopy round its lower two thirds, and the handle on top.
-    canopy.push(world.colliders.insert_with_parent(
-        ColliderBuilder::cylinder(half, 0.008).rotation(along_z).density(600.0),
-        umbrella,
-        &mut world.bodies,
-    ));
-    canopy.push(world.colliders.insert_with_parent(
-        ColliderBuilder::cylinder(0.1, 0.03)
-            .rotation(along_z)
-            .translation(Vector::new(0.0, 0.0, -half + 0.13))
-            .density(150.0),
-        umbrella,
-        &mut world.bodies,
-    ));
+    canopy.push(
+        world.colliders.insert_with_parent(
+            ColliderBuilder::cylinder(half, 0.008)
+                .rotation(along_z)
+                .density(600.0),
+            umbrella,
+            &mut world.bodies,
+        ),
+    );
+    canopy.push(
+        world.colliders.insert_with_parent(
+            ColliderBuilder::cylinder(0.1, 0.03)
+                .rotation(along_z)
+                .translation(Vector::new(0.0, 0.0, -half + 0.13))
+                .density(150.0),
+            umbrella,
+            &mut world.bodies,
+        ),
+    );
     let handle = world.colliders.insert_with_parent(
         ColliderBuilder::cylinder((HANDLE_LENGTH / 2.0) as f32, 0.013)
             .rotation(along_z)

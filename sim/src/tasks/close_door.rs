@@ -10,7 +10,10 @@ use crate::task::{Split, Task, TaskEpisode};
 
 const WIDTHS: [(&str, f64); 2] = [("narrow", 0.26), ("wide", 0.32)];
 /// (name, frame colour, door colour).
-const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [("brown", [120, 80, 50], [160, 110, 70]), ("white", [210, 210, 205], [235, 235, 230])];
+const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
+    ("brown", [120, 80, 50], [160, 110, 70]),
+    ("white", [210, 210, 205], [235, 235, 230]),
+];
 const START: f64 = 30.0 * std::f64::consts::PI / 180.0;
 const TURNED: f64 = 25.0 * std::f64::consts::PI / 180.0;
 

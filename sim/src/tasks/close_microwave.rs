@@ -9,9 +9,16 @@ use crate::scene::{placed, Scene};
 use crate::task::{Split, Task, TaskEpisode};
 
 /// (name, width, height, depth).
-const SIZES: [(&str, f64, f64, f64); 3] = [("small", 0.24, 0.16, 0.26), ("", 0.28, 0.19, 0.3), ("large", 0.32, 0.22, 0.32)];
+const SIZES: [(&str, f64, f64, f64); 3] = [
+    ("small", 0.24, 0.16, 0.26),
+    ("", 0.28, 0.19, 0.3),
+    ("large", 0.32, 0.22, 0.32),
+];
 /// (name, body colour, door colour).
-const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [("white", [225, 225, 225], [60, 60, 65]), ("black", [45, 45, 50], [90, 95, 110])];
+const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
+    ("white", [225, 225, 225], [60, 60, 65]),
+    ("black", [45, 45, 50], [90, 95, 110]),
+];
 
 pub struct CloseMicrowave;
 
@@ -28,7 +35,11 @@ impl Task for CloseMicrowave {
     fn descriptions(&self, v: usize) -> Vec<String> {
         let (size, ..) = SIZES[v / COLORS.len()];
         let (color, ..) = COLORS[v % COLORS.len()];
-        let name = if size.is_empty() { format!("{color} microwave") } else { format!("{size} {color} microwave") };
+        let name = if size.is_empty() {
+            format!("{color} microwave")
+        } else {
+            format!("{size} {color} microwave")
+        };
         vec![
             "close microwave".to_string(),
             format!("shut the door of the {name}"),

@@ -29,7 +29,11 @@ pub struct DoorPushEpisode {
 
 impl DoorPushEpisode {
     fn contact(&self, angle: f64) -> Vector3<f64> {
-        self.door.face_point(angle, self.along * self.door.spec.width, self.up * self.door.spec.height)
+        self.door.face_point(
+            angle,
+            self.along * self.door.spec.width,
+            self.up * self.door.spec.height,
+        )
     }
 
     fn approach(&self, angle: f64, tilt: f64) -> Vector3<f64> {
@@ -37,24 +41,53 @@ impl DoorPushEpisode {
     }
 
     fn tcp_at(&self, angle: f64, gap: f64, tilt: f64) -> Vector3<f64> {
-        self.contact(angle) + self.door.outer_normal(angle) * gap - self.approach(angle, tilt) * FINGER_TIP_BEYOND_TCP
+        self.contact(angle) + self.door.outer_normal(angle) * gap
+            - self.approach(angle, tilt) * FINGER_TIP_BEYOND_TCP
     }
 
     fn plan(&self, tilt: f64) -> Vec<Waypoint> {
         let pose = |angle: f64, gap: f64| {
-            gripper_pose(self.tcp_at(angle, gap, tilt), self.approach(angle, tilt), Vector3::z().cross(&self.approach(angle, tilt)))
+            gripper_pose(
+                self.tcp_at(angle, gap, tilt),
+                self.approach(angle, tilt),
+                Vector3::z().cross(&self.approach(angle, tilt)),
+            )
         };
         let start = self.door.spec.start_angle - 0.05;
         let (o, p) = (self.object.as_str(), self.part);
         let mut w = vec![
             waypoint(pose(start, 0.08), false, false, "approach", o, p, None),
-            waypoint(pose(start, 0.0), false, true, "reach", o, p, Some(self.contact(start))),
+            waypoint(
+                pose(start, 0.0),
+                false,
+                true,
+                "reach",
+                o,
+                p,
+                Some(self.contact(start)),
+            ),
         ];
         for &a in &self.arc {
-            w.push(waypoint(pose(a, -0.01), false, true, "push", o, p, Some(self.contact(a.max(0.0)))));
+            w.push(waypoint(
+                pose(a, -0.01),
+                false,
+                true,
+                "push",
+                o,
+                p,
+                Some(self.contact(a.max(0.0))),
+            ));
         }
         let last = *self.arc.last().expect("the arc has points");
-        w.push(waypoint(pose(last.max(0.0), 0.08), false, true, "retreat", o, p, None));
+        w.push(waypoint(
+            pose(last.max(0.0), 0.08),
+            false,
+            true,
+            "retreat",
+            o,
+            p,
+            None,
+        ));
         w
     }
 }

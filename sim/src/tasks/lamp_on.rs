@@ -11,9 +11,30 @@ use crate::task::{Split, Task, TaskEpisode};
 
 /// (name, stand colour, button colour name and colour, bulb off, bulb lit).
 const LAMPS: [(&str, [u8; 3], &str, [u8; 3], [u8; 3], [u8; 3]); 3] = [
-    ("black", [40, 40, 45], "red", [220, 40, 40], [120, 120, 110], [255, 240, 120]),
-    ("white", [230, 230, 225], "blue", [40, 70, 220], [110, 110, 105], [255, 230, 90]),
-    ("brass", [190, 150, 70], "green", [40, 170, 60], [115, 115, 110], [255, 250, 170]),
+    (
+        "black",
+        [40, 40, 45],
+        "red",
+        [220, 40, 40],
+        [120, 120, 110],
+        [255, 240, 120],
+    ),
+    (
+        "white",
+        [230, 230, 225],
+        "blue",
+        [40, 70, 220],
+        [110, 110, 105],
+        [255, 230, 90],
+    ),
+    (
+        "brass",
+        [190, 150, 70],
+        "green",
+        [40, 170, 60],
+        [115, 115, 110],
+        [255, 250, 170],
+    ),
 ];
 
 pub struct LampOn;
@@ -45,13 +66,33 @@ impl Task for LampOn {
             .world
             .insert_body(RigidBodyBuilder::fixed().translation(Vector::new(at.x, at.y + 0.15, 0.0)));
         let add = |scene: &mut Scene, c: ColliderBuilder, part: &str, color: [u8; 3]| {
-            let h = scene.world.colliders.insert_with_parent(c, stand, &mut scene.world.bodies);
+            let h = scene
+                .world
+                .colliders
+                .insert_with_parent(c, stand, &mut scene.world.bodies);
             scene.label(h, &format!("{lamp} lamp"), part, color);
             h
         };
-        add(scene, ColliderBuilder::cylinder(0.01, 0.05).rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0)).translation(Vector::new(0.0, 0.0, 0.01)), "stand", stand_color);
-        add(scene, ColliderBuilder::capsule_z(0.1, 0.008).translation(Vector::new(0.0, 0.0, 0.13)), "stand", stand_color);
-        let bulb = add(scene, ColliderBuilder::ball(0.035).translation(Vector::new(0.0, 0.0, 0.27)), "bulb", bulb_off);
+        add(
+            scene,
+            ColliderBuilder::cylinder(0.01, 0.05)
+                .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
+                .translation(Vector::new(0.0, 0.0, 0.01)),
+            "stand",
+            stand_color,
+        );
+        add(
+            scene,
+            ColliderBuilder::capsule_z(0.1, 0.008).translation(Vector::new(0.0, 0.0, 0.13)),
+            "stand",
+            stand_color,
+        );
+        let bulb = add(
+            scene,
+            ColliderBuilder::ball(0.035).translation(Vector::new(0.0, 0.0, 0.27)),
+            "bulb",
+            bulb_off,
+        );
         let object = format!("{button_name} button");
         scene.label_body(button.base, &object, "base", button_color);
         scene.label_body(button.cap, &object, "cap", [235, 235, 235]);

@@ -11,6 +11,7 @@ mod drawer_common;
 mod lamp_on;
 mod lid_common;
 mod open_drawer;
+mod open_grill;
 mod push_button;
 mod slide_cabinet_open;
 mod take_umbrella_out_of_umbrella_stand;
@@ -19,12 +20,13 @@ mod turn_tap;
 use crate::task::Task;
 
 pub use close_box::CloseBox;
-pub use close_drawer::CloseDrawer;
 pub use close_door::CloseDoor;
+pub use close_drawer::CloseDrawer;
 pub use close_laptop_lid::CloseLaptopLid;
 pub use close_microwave::CloseMicrowave;
 pub use lamp_on::LampOn;
 pub use open_drawer::OpenDrawer;
+pub use open_grill::OpenGrill;
 pub use push_button::PushButton;
 pub use slide_cabinet_open::SlideCabinetOpen;
 pub use take_umbrella_out_of_umbrella_stand::TakeUmbrellaOutOfUmbrellaStand;
@@ -45,6 +47,7 @@ pub static ALL: &[&dyn Task] = &[
     &CloseLaptopLid,
     &CloseMicrowave,
     &LampOn,
+    &OpenGrill,
 ];
 
 /// The task called `name`.

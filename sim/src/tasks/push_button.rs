@@ -59,10 +59,19 @@ impl Task for PushButton {
 }
 
 /// Spawns a button of `radius` at a random place on the table (RLBench's range).
-pub(super) fn spawn_button(scene: &mut Scene, rng: &mut Rng, x_range: (f64, f64), y_range: (f64, f64)) -> Button {
+pub(super) fn spawn_button(
+    scene: &mut Scene,
+    rng: &mut Rng,
+    x_range: (f64, f64),
+    y_range: (f64, f64),
+) -> Button {
     let x = rng.uniform(x_range.0, x_range.1);
     let y = rng.uniform(y_range.0, y_range.1);
-    build_button(&mut scene.world, &nalgebra::Isometry3::translation(x, y, 0.0), CAP_RADIUS)
+    build_button(
+        &mut scene.world,
+        &nalgebra::Isometry3::translation(x, y, 0.0),
+        CAP_RADIUS,
+    )
 }
 
 /// Pressing a button, shared with lamp_on.

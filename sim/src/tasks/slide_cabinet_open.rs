@@ -13,7 +13,10 @@ use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const DOORS: [&str; 2] = ["left", "right"];
 /// (name, body colour, door colour).
-const STYLES: [(&str, [u8; 3], [u8; 3]); 2] = [("wooden", [140, 96, 62], [185, 140, 95]), ("white", [215, 215, 210], [240, 240, 236])];
+const STYLES: [(&str, [u8; 3], [u8; 3]); 2] = [
+    ("wooden", [140, 96, 62], [185, 140, 95]),
+    ("white", [215, 215, 210], [240, 240, 236]),
+];
 const OPENED: f64 = 0.06;
 const SLIDE: f64 = 0.12;
 const TILTS: [f64; 6] = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0];
@@ -75,11 +78,27 @@ impl Episode {
         let object = format!("{} door", DOORS[self.door]);
         let o = object.as_str();
         vec![
-            waypoint(pose(handle - approach * 0.12), true, false, "approach", o, "handle", None),
+            waypoint(
+                pose(handle - approach * 0.12),
+                true,
+                false,
+                "approach",
+                o,
+                "handle",
+                None,
+            ),
             waypoint(pose(handle), false, true, "grasp", o, "handle", Some(handle)),
             waypoint(pose(slid), false, true, "slide", o, "handle", Some(slid)),
             waypoint(pose(slid), true, true, "release", o, "handle", None),
-            waypoint(pose(slid - approach * 0.1), true, true, "retreat", o, "handle", None),
+            waypoint(
+                pose(slid - approach * 0.1),
+                true,
+                true,
+                "retreat",
+                o,
+                "handle",
+                None,
+            ),
         ]
     }
 }
@@ -91,13 +110,19 @@ impl TaskEpisode for Episode {
         let plans: Vec<Vec<Waypoint>> = TILTS.iter().map(|&t| self.plan(scene, t)).collect();
         let feasible = plans.iter().find(|w| {
             let mut q = panda::home();
-            w.iter().enumerate().all(|(i, wp)| match panda::inverse_kinematics(&wp.action.pose, &q, &IkParams::default()) {
-                Ok(next) => {
-                    q = next;
-                    let contacts = checker.contacts(&q);
-                    if i == 0 { contacts.is_empty() } else { contacts.iter().all(|c| own.contains(c)) }
+            w.iter().enumerate().all(|(i, wp)| {
+                match panda::inverse_kinematics(&wp.action.pose, &q, &IkParams::default()) {
+                    Ok(next) => {
+                        q = next;
+                        let contacts = checker.contacts(&q);
+                        if i == 0 {
+                            contacts.is_empty()
+                        } else {
+                            contacts.iter().all(|c| own.contains(c))
+                        }
+                    }
+                    Err(_) => false,
                 }
-                Err(_) => false,
             })
         });
         feasible.unwrap_or(&plans[2]).clone()

@@ -68,9 +68,25 @@ impl TaskEpisode for Episode {
         let pose = |p: Vector3<f64>| gripper_pose(p, down, Vector3::y());
         let o = self.object.as_str();
         vec![
-            waypoint(pose(handle + Vector3::new(0.0, 0.0, 0.12)), true, false, "approach", o, "handle", None),
+            waypoint(
+                pose(handle + Vector3::new(0.0, 0.0, 0.12)),
+                true,
+                false,
+                "approach",
+                o,
+                "handle",
+                None,
+            ),
             waypoint(pose(handle), false, true, "grasp", o, "handle", Some(handle)),
-            waypoint(pose(handle + Vector3::new(0.0, 0.0, LIFT)), false, true, "lift", o, "handle", None),
+            waypoint(
+                pose(handle + Vector3::new(0.0, 0.0, LIFT)),
+                false,
+                true,
+                "lift",
+                o,
+                "handle",
+                None,
+            ),
         ]
     }
 

@@ -1,10 +1,12 @@
-//! Walks an expert demo one action at a time and prints, after each, the TCP error,
-//! the finger openings, the task's progress and what the robot touches:
-//! `cargo run --release -p nrvlm-sim --example debug_task -- TASK VARIATION SEED`.
-//! The first thing to run when a task's expert fails for some seed.
+//! Runs an expert demo and prints, at the end of each action, the TCP error, the finger
+//! openings, the task's progress and what the robot touches:
+//! `cargo run --release -p nrvlm-sim --example debug_task -- TASK VARIATION SEED`
+//! (set ALL_CONTACTS=1 to list every contact, not only the robot's). The first thing
+//! to run when a task's expert fails for some seed.
 
-use nrvlm_sim::motion::{Action, Executor};
-use nrvlm_sim::rollout::{execute, Episode};
+use nrvlm_sim::motion::Executor;
+use nrvlm_sim::rollout::{execute_expert, Episode};
+use nrvlm_sim::scene::Scene;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -12,29 +14,21 @@ fn main() {
         eprintln!("usage: debug_task TASK VARIATION SEED");
         std::process::exit(2);
     };
-    let (variation, seed) = match (variation.parse(), seed.parse()) {
-        (Ok(v), Ok(s)) => (v, s),
-        _ => {
-            eprintln!("VARIATION and SEED are numbers");
-            std::process::exit(2);
-        }
+    let (Ok(variation), Ok(seed)) = (variation.parse(), seed.parse()) else {
+        eprintln!("VARIATION and SEED are numbers");
+        std::process::exit(2);
     };
-    let first = match Episode::spawn(task, variation, seed) {
+    let mut episode = match Episode::spawn(task, variation, seed) {
         Ok(e) => e,
         Err(e) => {
             eprintln!("{e}");
             std::process::exit(2);
         }
     };
-    let waypoints = first.expert();
-    println!("start: {}", first.state.progress(&first.scene));
-    for (i, w) in waypoints.iter().enumerate() {
-        // Re-run from the start up to this action, so each line is a fresh prefix.
-        let mut ep = Episode::spawn(task, variation, seed).expect("spawned once already");
-        let actions: Vec<Action> = waypoints[..=i].iter().map(|w| w.action.clone()).collect();
-        let out = execute(&mut ep, &actions, &Executor::default(), false, &mut |_, _| {});
-        let scene = &ep.scene;
-        let tcp = scene.robot.tcp(&scene.world).translation.vector;
+    println!("start: {}", episode.state.progress(&episode.scene));
+    let all = std::env::var("ALL_CONTACTS").is_ok();
+    let mut ticks: Vec<(nalgebra::Vector3<f64>, [f64; 2], Vec<String>)> = Vec::new();
+    let mut watch = |scene: &Scene, _: &nrvlm_sim::motion::Frame| {
         let mut touching: Vec<String> = scene
             .world
             .narrow_phase
@@ -47,19 +41,29 @@ fn main() {
                     scene.part_name(p.collider2)
                 )
             })
-            .filter(|n| n.contains("robot/") || std::env::var("ALL_CONTACTS").is_ok())
+            .filter(|n| all || n.contains("robot/"))
             .collect();
         touching.sort();
         touching.dedup();
-        println!(
-            "after {i} {}: {} frames, tcp error {:.3} m, fingers {:.3?} | {} | {}",
-            w.verb,
-            out.frames.len(),
-            (tcp - w.action.pose.translation.vector).norm(),
+        ticks.push((
+            scene.robot.tcp(&scene.world).translation.vector,
             scene.robot.finger_openings(&scene.world),
-            ep.state.progress(scene),
-            out.failure.as_deref().unwrap_or("solved")
+            touching,
+        ));
+    };
+    let (waypoints, outcome) = execute_expert(&mut episode, &Executor::default(), &mut watch);
+    for (i, (w, &end)) in waypoints.iter().zip(&outcome.action_ends).enumerate() {
+        let (tcp, fingers, touching) = &ticks[end];
+        println!(
+            "after {i} {} (frame {end}): tcp error {:.3} m, fingers {:.3?}, touching {touching:?}",
+            w.verb,
+            (tcp - w.action.pose.translation.vector).norm(),
+            fingers
         );
-        println!("    touching: {touching:?}");
     }
+    println!(
+        "end: {} | {}",
+        outcome.progress,
+        outcome.failure.as_deref().unwrap_or("solved")
+    );
 }

@@ -18,7 +18,7 @@ use crate::episode::{
 use crate::keyframes::steps;
 use crate::motion::{Action, Executor, Frame};
 use crate::render::RenderedFrame;
-use crate::rollout::{execute, Episode, Outcome, SpawnError};
+use crate::rollout::{execute, execute_expert, Episode, Outcome, SpawnError};
 use crate::scene::CAMERAS;
 use crate::task::Waypoint;
 
@@ -138,9 +138,8 @@ pub fn record_demo(
 ) -> Result<Recorded, RecordError> {
     let executor = Executor::default();
     let mut first = Episode::spawn(task, variation, seed)?;
-    let waypoints = first.expert();
+    let (waypoints, outcome) = execute_expert(&mut first, &executor, &mut |_, _| {});
     let actions: Vec<Action> = waypoints.iter().map(|w| w.action.clone()).collect();
-    let outcome = execute(&mut first, &actions, &executor, false, &mut |_, _| {});
     let keyframes = outcome.keyframes();
 
     // The rendering pass.

@@ -128,6 +128,55 @@ pub fn execute(
     stop_on_success: bool,
     on_tick: &mut dyn FnMut(&Scene, &crate::motion::Frame),
 ) -> Outcome {
+    execute_with(
+        episode,
+        actions.len(),
+        &mut |i, _, _| actions[i].clone(),
+        executor,
+        stop_on_success,
+        on_tick,
+    )
+}
+
+/// Runs the expert: each waypoint is refined against the scene as it is when its turn
+/// comes (an item that slid in its drawer is grasped where it is). Returns the
+/// waypoints as executed.
+pub fn execute_expert(
+    episode: &mut Episode,
+    executor: &Executor,
+    on_tick: &mut dyn FnMut(&Scene, &crate::motion::Frame),
+) -> (Vec<Waypoint>, Outcome) {
+    let planned = episode.expert();
+    let mut executed = Vec::with_capacity(planned.len());
+    let outcome = execute_with(
+        episode,
+        planned.len(),
+        &mut |i, scene, state| {
+            let w = state.refine(scene, i, &planned[i]);
+            let action = w.action.clone();
+            executed.push(w);
+            action
+        },
+        executor,
+        false,
+        on_tick,
+    );
+    // Waypoints never reached keep their plan.
+    let done = executed.len();
+    executed.extend(planned.into_iter().skip(done));
+    (executed, outcome)
+}
+
+/// The loop behind [`execute`] and [`execute_expert`]: `next(i, scene, task)` gives
+/// action i.
+fn execute_with(
+    episode: &mut Episode,
+    count: usize,
+    next: &mut dyn FnMut(usize, &Scene, &dyn TaskEpisode) -> Action,
+    executor: &Executor,
+    stop_on_success: bool,
+    on_tick: &mut dyn FnMut(&Scene, &crate::motion::Frame),
+) -> Outcome {
     let Episode {
         scene, state, seed, ..
     } = episode;
@@ -136,7 +185,9 @@ pub fn execute(
     on_tick(scene, run.frames.last().expect("the run records its start"));
     let mut action_ends = Vec::new();
     let mut failure = None;
-    for action in actions {
+    for i in 0..count {
+        let action = next(i, scene, state.as_ref());
+        let action = &action;
         let mut hook = |s: &mut Scene, f: &Frame| {
             state.update(s);
             on_tick(s, f);
@@ -187,14 +238,6 @@ pub fn run_expert(
     seed: u64,
 ) -> Result<(Episode, Vec<Waypoint>, Outcome), SpawnError> {
     let mut episode = Episode::spawn(task_name, variation, seed)?;
-    let waypoints = episode.expert();
-    let actions: Vec<Action> = waypoints.iter().map(|w| w.action.clone()).collect();
-    let outcome = execute(
-        &mut episode,
-        &actions,
-        &Executor::default(),
-        false,
-        &mut |_, _| {},
-    );
+    let (waypoints, outcome) = execute_expert(&mut episode, &Executor::default(), &mut |_, _| {});
     Ok((episode, waypoints, outcome))
 }

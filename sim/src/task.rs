@@ -57,6 +57,12 @@ pub trait Task: Sync {
 pub trait TaskEpisode {
     /// The expert's waypoints from the freshly spawned state.
     fn expert(&self, scene: &Scene) -> Vec<Waypoint>;
+    /// Waypoint `index` as it should be executed now (called just before it runs):
+    /// tasks whose later waypoints follow an object that moves (an item carried by its
+    /// drawer) recompute them here. The default keeps the plan.
+    fn refine(&self, _scene: &Scene, _index: usize, planned: &Waypoint) -> Waypoint {
+        planned.clone()
+    }
     /// Called after every control tick: conditions that latch (a pressed button) and
     /// scripted mechanisms (a door that unlocks, a cap that comes free).
     fn update(&mut self, _scene: &mut Scene) {}

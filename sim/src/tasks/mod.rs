@@ -14,6 +14,7 @@ mod open_drawer;
 mod open_grill;
 mod push_button;
 mod slide_cabinet_open;
+mod take_item_out_of_drawer;
 mod take_umbrella_out_of_umbrella_stand;
 mod turn_tap;
 
@@ -29,6 +30,7 @@ pub use open_drawer::OpenDrawer;
 pub use open_grill::OpenGrill;
 pub use push_button::PushButton;
 pub use slide_cabinet_open::SlideCabinetOpen;
+pub use take_item_out_of_drawer::TakeItemOutOfDrawer;
 pub use take_umbrella_out_of_umbrella_stand::TakeUmbrellaOutOfUmbrellaStand;
 pub use turn_tap::TurnTap;
 
@@ -48,6 +50,7 @@ pub static ALL: &[&dyn Task] = &[
     &CloseMicrowave,
     &LampOn,
     &OpenGrill,
+    &TakeItemOutOfDrawer,
 ];
 
 /// The task called `name`.

@@ -1,0 +1,296 @@
+//! take_item_out_of_drawer (RLBench, a novel task): open the middle drawer by its handle,
+//! let go, then pick the item inside it (graspable: attached when the fingers close on
+//! it) and put it down in front of the cabinet. Variations: five items. Success: the
+//! item is out of the drawer (outside its tray's box) and released.
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use rapier3d::prelude::*;
+
+use super::drawer_common::{approach, facing, feasible_tilt, handle_position, spawn_cabinet};
+use crate::convert::from_pose;
+use crate::objects::Cabinet;
+use crate::rng::Rng;
+use crate::scene::Scene;
+use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
+
+/// (name, half extents, colour): the items, narrow along their y, which the fingers
+/// close across (so the hand's long side stays parallel to the cabinet's front).
+const ITEMS: [(&str, [f32; 3], [u8; 3]); 5] = [
+    ("red cube", [0.022, 0.022, 0.022], [200, 40, 40]),
+    ("blue block", [0.035, 0.018, 0.02], [40, 70, 200]),
+    ("green bar", [0.05, 0.016, 0.016], [40, 160, 60]),
+    ("yellow box", [0.025, 0.025, 0.03], [230, 200, 40]),
+    ("purple brick", [0.04, 0.02, 0.025], [130, 50, 150]),
+];
+/// The drawer holding the item: the middle one, whose open front a top-down grasp reaches.
+const DRAWER: usize = 1;
+const PULL: f64 = 0.28;
+const PRE_GRASP: f64 = 0.12;
+/// Indices of the item waypoints (after approach, grasp, pull, release and retreat).
+const APPROACH_ITEM: usize = 5;
+const GRASP_ITEM: usize = 6;
+const LIFT: usize = 7;
+const PLACE: usize = 8;
+
+pub struct TakeItemOutOfDrawer;
+
+impl Task for TakeItemOutOfDrawer {
+    fn name(&self) -> &'static str {
+        "take_item_out_of_drawer"
+    }
+    fn split(&self) -> Split {
+        Split::Novel
+    }
+    fn variations(&self) -> usize {
+        ITEMS.len()
+    }
+    fn descriptions(&self, v: usize) -> Vec<String> {
+        let item = ITEMS[v].0;
+        vec![
+            "take item out of the drawer".to_string(),
+            format!("open the middle drawer and take the {item} out"),
+            format!("get the {item} from the middle drawer"),
+        ]
+    }
+    fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
+        // The wooden cabinet with bar handles (variation 2 of the drawer tasks).
+        let cabinet = spawn_cabinet(scene, rng, [0.0; 3], 2);
+        let drawer = &cabinet.drawers[DRAWER];
+        let (name, half, color) = ITEMS[v];
+        // In the front part of the tray, so it comes out with the drawer, but far enough
+        // behind the front panel for the hand to reach down past the panel.
+        let drawer_pose = from_pose(scene.world.bodies[drawer.body].position());
+        let inside = -rng.uniform(0.085, 0.11);
+        let side = rng.uniform(-0.06, 0.06);
+        let tray_top = -0.07 + 0.01;
+        let at = drawer_pose * Point3::new(inside, side, tray_top + f64::from(half[2]) + 0.002);
+        let yaw = rng.uniform(-0.3, 0.3);
+        let body = scene
+            .world
+            .insert_body(
+                RigidBodyBuilder::dynamic()
+                    .can_sleep(false)
+                    .pose(crate::convert::to_pose(&Isometry3::from_parts(
+                        at.coords.into(),
+                        drawer_pose.rotation
+                            * nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+                    ))),
+            );
+        let c = scene.world.colliders.insert_with_parent(
+            ColliderBuilder::cuboid(half[0], half[1], half[2])
+                .density(400.0)
+                .friction(1.0),
+            body,
+            &mut scene.world.bodies,
+        );
+        scene.label(c, name, "body", color);
+        scene.graspable.push(body);
+        Box::new(Episode {
+            cabinet,
+            item: body,
+            name,
+        })
+    }
+}
+
+struct Episode {
+    cabinet: Cabinet,
+    item: RigidBodyHandle,
+    name: &'static str,
+}
+
+impl Episode {
+    fn item_pose(&self, scene: &Scene) -> Isometry3<f64> {
+        from_pose(scene.world.bodies[self.item].position())
+    }
+
+    /// Whether the item's centre lies inside the top drawer's tray box.
+    fn in_drawer(&self, scene: &Scene) -> bool {
+        let drawer = &self.cabinet.drawers[DRAWER];
+        let local = from_pose(scene.world.bodies[drawer.body].position()).inverse()
+            * Point3::from(self.item_pose(scene).translation.vector);
+        local.x < 0.01 && local.x > -0.36 && local.y.abs() < 0.18 && local.z > -0.08 && local.z < 0.07
+    }
+}
+
+impl Episode {
+    /// The item's narrow axis, signed so the hand turns least from `now`.
+    fn across(&self, item: &Isometry3<f64>, now: &Isometry3<f64>) -> Vector3<f64> {
+        let along = item.rotation * Vector3::y();
+        let at = item.translation.vector;
+        let turn = |a: Vector3<f64>| {
+            gripper_pose(at, -Vector3::z(), a)
+                .rotation
+                .angle_to(&now.rotation)
+        };
+        if turn(along) <= turn(-along) {
+            along
+        } else {
+            -along
+        }
+    }
+}
+
+impl TaskEpisode for Episode {
+    /// The item steps follow the item (and then the hand holding it) as they are.
+    fn refine(&self, scene: &Scene, index: usize, planned: &Waypoint) -> Waypoint {
+        let tcp = scene.robot.tcp(&scene.world);
+        let item = self.item_pose(scene);
+        let axis = self.cabinet.drawers[DRAWER].axis();
+        let mut w = planned.clone();
+        match index {
+            APPROACH_ITEM | GRASP_ITEM => {
+                let across = self.across(&item, &tcp);
+                let grasp_at = item.translation.vector + Vector3::new(0.0, 0.0, 0.006);
+                let p = if index == APPROACH_ITEM {
+                    grasp_at + Vector3::new(0.0, 0.0, 0.15)
+                } else {
+                    grasp_at
+                };
+                w.action.pose = gripper_pose(p, -Vector3::z(), across);
+                if index == GRASP_ITEM {
+                    w.contact_point = Some(item.translation.vector);
+                }
+            }
+            LIFT => w.action.pose.translation.vector = tcp.translation.vector + Vector3::new(0.0, 0.0, 0.2),
+            PLACE => {
+                let drop = tcp.translation.vector + axis * 0.2 - Vector3::new(0.0, 0.0, 0.04);
+                w.action.pose.translation.vector = drop;
+                w.contact_point = Some(drop);
+            }
+            _ => {}
+        }
+        if index >= LIFT {
+            w.action.pose.rotation = tcp.rotation;
+        }
+        w
+    }
+
+    fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
+        let drawer = &self.cabinet.drawers[DRAWER];
+        let handle = handle_position(scene, drawer);
+        let axis = drawer.axis();
+        let pull = handle + axis * PULL;
+        let tilt = feasible_tilt(scene, drawer, |t| {
+            vec![handle - approach(drawer, t) * PRE_GRASP, handle, pull]
+        });
+        // The item travels with the drawer.
+        let item = self.item_pose(scene);
+        let at = item.translation.vector + axis * PULL;
+        // Fingers close across the item's narrow side (its y), with the hand turned
+        // whichever way of the two is nearer the one it holds now.
+        let across = self.across(&item, &facing(drawer, tilt, pull));
+        let down = -Vector3::z();
+        let grasp_at = at + Vector3::new(0.0, 0.0, 0.006);
+        // Lifted clear of the drawer's front panel before moving out over it.
+        let above = grasp_at + Vector3::new(0.0, 0.0, 0.15);
+        let lifted = grasp_at + Vector3::new(0.0, 0.0, 0.2);
+        let out = lifted + axis * 0.2;
+        let drop = out - Vector3::new(0.0, 0.0, 0.04);
+        let d = "middle drawer";
+        vec![
+            waypoint(
+                facing(drawer, tilt, handle - approach(drawer, tilt) * PRE_GRASP),
+                true,
+                false,
+                "approach",
+                d,
+                "handle",
+                None,
+            ),
+            waypoint(
+                facing(drawer, tilt, handle),
+                false,
+                true,
+                "grasp",
+                d,
+                "handle",
+                Some(handle),
+            ),
+            waypoint(
+                facing(drawer, tilt, pull),
+                false,
+                true,
+                "pull",
+                d,
+                "handle",
+                Some(pull),
+            ),
+            waypoint(
+                facing(drawer, tilt, pull),
+                true,
+                true,
+                "release",
+                d,
+                "handle",
+                None,
+            ),
+            waypoint(
+                facing(
+                    drawer,
+                    tilt,
+                    pull - approach(drawer, tilt) * 0.08 + Vector3::z() * 0.06,
+                ),
+                true,
+                true,
+                "retreat",
+                d,
+                "handle",
+                None,
+            ),
+            waypoint(
+                gripper_pose(above, down, across),
+                true,
+                false,
+                "approach",
+                self.name,
+                "body",
+                None,
+            ),
+            waypoint(
+                gripper_pose(grasp_at, down, across),
+                false,
+                true,
+                "grasp",
+                self.name,
+                "body",
+                Some(at),
+            ),
+            waypoint(
+                gripper_pose(lifted, down, across),
+                false,
+                true,
+                "lift",
+                self.name,
+                "body",
+                None,
+            ),
+            waypoint(
+                gripper_pose(drop, down, across),
+                true,
+                true,
+                "place",
+                self.name,
+                "body",
+                Some(drop),
+            ),
+        ]
+    }
+
+    fn success(&self, scene: &Scene) -> bool {
+        !self.in_drawer(scene) && scene.grasp.is_none()
+    }
+
+    fn progress(&self, scene: &Scene) -> String {
+        let p = self.item_pose(scene).translation.vector;
+        format!(
+            "{} at ({:.3}, {:.3}, {:.3}), {} the drawer, {}",
+            self.name,
+            p.x,
+            p.y,
+            p.z,
+            if self.in_drawer(scene) { "in" } else { "out of" },
+            if scene.grasp.is_some() { "held" } else { "released" }
+        )
+    }
+}

@@ -54,7 +54,7 @@ pub struct DoorHandle {
 pub const HANDLE_HEIGHT: f64 = 0.5;
 pub const HANDLE_FROM_EDGE: f64 = 0.05;
 pub const LEVER_LENGTH: f64 = 0.1;
-pub const LEVER_STANDOFF: f64 = 0.065;
+pub const LEVER_STANDOFF: f64 = 0.085;
 /// The handle's travel (rad) and its return spring (Nm/rad).
 pub const HANDLE_TRAVEL: f64 = 0.8;
 const HANDLE_SPRING: f32 = 2.0;

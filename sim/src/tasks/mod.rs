@@ -10,6 +10,7 @@ mod door_common;
 mod drawer_common;
 mod lamp_on;
 mod lid_common;
+mod open_door;
 mod open_drawer;
 mod open_grill;
 mod push_button;
@@ -26,6 +27,7 @@ pub use close_drawer::CloseDrawer;
 pub use close_laptop_lid::CloseLaptopLid;
 pub use close_microwave::CloseMicrowave;
 pub use lamp_on::LampOn;
+pub use open_door::OpenDoor;
 pub use open_drawer::OpenDrawer;
 pub use open_grill::OpenGrill;
 pub use push_button::PushButton;
@@ -49,6 +51,7 @@ pub static ALL: &[&dyn Task] = &[
     &CloseLaptopLid,
     &CloseMicrowave,
     &LampOn,
+    &OpenDoor,
     &OpenGrill,
     &TakeItemOutOfDrawer,
 ];

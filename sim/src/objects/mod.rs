@@ -11,6 +11,7 @@ pub mod lidded_box;
 pub mod sliding_cabinet;
 pub mod tap;
 pub mod umbrella;
+pub mod wine_bottle;
 
 pub use button::{build_button, Button, BUTTON_LIMITS};
 pub use cabinet::{build_cabinet, Cabinet, Drawer, DRAWER_FRICTION, DRAWER_TRAVEL};

@@ -13,6 +13,7 @@ mod lid_common;
 mod open_door;
 mod open_drawer;
 mod open_grill;
+mod open_wine_bottle;
 mod push_button;
 mod slide_cabinet_open;
 mod take_item_out_of_drawer;
@@ -30,6 +31,7 @@ pub use lamp_on::LampOn;
 pub use open_door::OpenDoor;
 pub use open_drawer::OpenDrawer;
 pub use open_grill::OpenGrill;
+pub use open_wine_bottle::OpenWineBottle;
 pub use push_button::PushButton;
 pub use slide_cabinet_open::SlideCabinetOpen;
 pub use take_item_out_of_drawer::TakeItemOutOfDrawer;
@@ -46,6 +48,7 @@ pub static ALL: &[&dyn Task] = &[
     &SlideCabinetOpen,
     &TurnTap,
     &TakeUmbrellaOutOfUmbrellaStand,
+    &OpenWineBottle,
     // ...and the 7 novel ones.
     &CloseDrawer,
     &CloseLaptopLid,

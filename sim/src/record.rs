@@ -255,9 +255,19 @@ pub const REPLAY_TOLERANCE: f64 = 0.02;
 /// that predicted them perfectly would do) from the same spawned scene.
 pub fn replay(dir: &Path) -> Result<ReplayReport, RecordError> {
     let (meta, _) = crate::episode::read_episode(dir)?;
-    let mut episode = Episode::spawn(&meta.task, meta.variation, meta.seed)?;
-    let actions: Vec<Action> = meta
-        .steps
+    replay_steps(&meta.task, meta.variation, meta.seed, &meta.steps, meta.success)
+}
+
+/// Replays `steps` (their keyframe actions) from the spawned (task, variation, seed).
+pub fn replay_steps(
+    task: &str,
+    variation: usize,
+    seed: u64,
+    steps: &[StepRecord],
+    recorded_success: bool,
+) -> Result<ReplayReport, RecordError> {
+    let mut episode = Episode::spawn(task, variation, seed)?;
+    let actions: Vec<Action> = steps
         .iter()
         .map(|s| Action {
             pose: (&s.action.pose).into(),
@@ -281,8 +291,10 @@ pub fn replay(dir: &Path) -> Result<ReplayReport, RecordError> {
     }
     Ok(ReplayReport {
         success: outcome.success,
-        recorded_success: meta.success,
-        matches_recording: same_gripper && max_error < REPLAY_TOLERANCE && outcome.success == meta.success,
+        recorded_success,
+        matches_recording: same_gripper
+            && max_error < REPLAY_TOLERANCE
+            && outcome.success == recorded_success,
         max_position_error: max_error,
         actions: actions.len(),
         failure: outcome.failure,

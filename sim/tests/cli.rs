@@ -36,7 +36,7 @@ fn assert_one_line_error(out: &Output, needle: &str) {
 fn tasks_lists_the_registry_as_json() {
     let v = json(&sim(&["tasks", "--format", "json"]));
     let tasks = v.as_array().unwrap();
-    assert_eq!(tasks.len(), 5);
+    assert_eq!(tasks.len(), 15);
     for t in tasks {
         assert!(t["name"].is_string() && t["variations"].as_u64().unwrap() >= 1);
         assert!(["train", "novel"].contains(&t["split"].as_str().unwrap()));

@@ -3,6 +3,7 @@
 //! interface is consistent.
 
 use nrvlm_sim::rollout::{run_expert, Episode, SpawnError};
+use nrvlm_sim::task::Split;
 use nrvlm_sim::tasks::{self, ALL};
 
 #[test]
@@ -10,7 +11,6 @@ fn the_expert_solves_every_task_and_variation() {
     let mut failures = Vec::new();
     for task in ALL {
         for v in 0..task.variations() {
-            // push_button's 18 colour variations share one geometry: two seeds each.
             for seed in [v as u64, 100 + v as u64] {
                 let (_, _, out) = run_expert(task.name(), v, seed).unwrap();
                 if !out.success {
@@ -19,33 +19,68 @@ fn the_expert_solves_every_task_and_variation() {
             }
         }
     }
-    // 2 * 27 episodes at >= 96% measured (`nrvlm-sim check`): allow one miss.
-    assert!(failures.len() <= 1, "expert failures: {failures:#?}");
+    // 2 * 82 episodes at >= 95% measured each (`nrvlm-sim check`): allow a few misses.
+    assert!(failures.len() <= 4, "expert failures: {failures:#?}");
 }
 
 #[test]
-fn the_registry_lists_the_first_five_tasks_with_descriptions() {
+fn the_registry_lists_the_fifteen_tasks_with_82_variations() {
+    let train = [
+        "close_box",
+        "close_door",
+        "open_drawer",
+        "push_button",
+        "slide_cabinet_open",
+        "turn_tap",
+        "take_umbrella_out_of_umbrella_stand",
+        "open_wine_bottle",
+    ];
+    let novel = [
+        "close_drawer",
+        "close_laptop_lid",
+        "close_microwave",
+        "lamp_on",
+        "open_door",
+        "open_grill",
+        "take_item_out_of_drawer",
+    ];
     let names = tasks::names();
-    assert_eq!(
-        names,
-        [
-            "open_drawer",
-            "close_drawer",
-            "push_button",
-            "close_box",
-            "turn_tap"
-        ]
-    );
+    assert_eq!(names.len(), 15);
+    for (name, split) in train
+        .iter()
+        .map(|n| (n, Split::Train))
+        .chain(novel.iter().map(|n| (n, Split::Novel)))
+    {
+        let t = tasks::by_name(name).unwrap_or_else(|| panic!("{name} is not registered"));
+        assert_eq!(t.split(), split, "{name}");
+    }
+    let variations = |split| {
+        ALL.iter()
+            .filter(|t| t.split() == split)
+            .map(|t| t.variations())
+            .sum::<usize>()
+    };
+    assert_eq!(variations(Split::Train), 46);
+    assert_eq!(variations(Split::Novel), 36);
     for task in ALL {
-        assert!(tasks::by_name(task.name()).is_some());
         for v in 0..task.variations() {
             let d = task.descriptions(v);
-            assert!(!d.is_empty() && d.iter().all(|s| !s.trim().is_empty()));
+            assert!(
+                d.len() >= 3 && d.iter().all(|s| !s.trim().is_empty()),
+                "{} v{v}",
+                task.name()
+            );
         }
+        // Variations are told apart by their descriptions.
+        let all: std::collections::BTreeSet<Vec<String>> =
+            (0..task.variations()).map(|v| task.descriptions(v)).collect();
+        assert_eq!(
+            all.len(),
+            task.variations(),
+            "{} has variations with the same descriptions",
+            task.name()
+        );
     }
-    assert_eq!(tasks::by_name("open_drawer").unwrap().variations(), 3);
-    assert_eq!(tasks::by_name("push_button").unwrap().variations(), 18);
-    assert_eq!(tasks::by_name("turn_tap").unwrap().variations(), 2);
 }
 
 #[test]

@@ -150,6 +150,9 @@ pub struct CheckArgs {
     /// First seed; episode i uses seed + i.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Also replay each demo's keyframe actions and count the replays that succeed.
+    #[arg(long)]
+    pub replay: bool,
     #[command(flatten)]
     pub format: FormatArgs,
 }
@@ -184,12 +187,17 @@ pub fn check(a: &CheckArgs) -> Result<String> {
         .flat_map(|&v| (0..a.episodes).map(move |i| (v, a.seed + i)))
         .collect();
     let bar = progress(jobs.len() as u64);
-    let results: Vec<(usize, u64, bool, Option<String>)> = jobs
+    let results: Vec<(usize, u64, bool, Option<String>, Option<bool>)> = jobs
         .par_iter()
         .map(|&(v, seed)| {
-            let (_, _, out) = rollout::run_expert(&a.task, v, seed).expect("task and variation were checked");
+            let (_, waypoints, out) =
+                rollout::run_expert(&a.task, v, seed).expect("task and variation were checked");
+            let replayed = (a.replay && out.success).then(|| {
+                let steps = record::step_records(&out.frames, &out.keyframes(), &out.action_ends, &waypoints);
+                record::replay_steps(&a.task, v, seed, &steps, true).is_ok_and(|r| r.success)
+            });
             bar.inc(1);
-            (v, seed, out.success, out.failure)
+            (v, seed, out.success, out.failure, replayed)
         })
         .collect();
     bar.finish_and_clear();
@@ -202,6 +210,10 @@ pub fn check(a: &CheckArgs) -> Result<String> {
         })
         .collect();
     let successes = results.iter().filter(|r| r.2).count();
+    let replays: Option<(usize, usize)> = a.replay.then(|| {
+        let tried = results.iter().filter(|r| r.4.is_some()).count();
+        (tried, results.iter().filter(|r| r.4 == Some(true)).count())
+    });
     let failures: Vec<serde_json::Value> = results
         .iter()
         .filter(|r| !r.2)
@@ -215,6 +227,11 @@ pub fn check(a: &CheckArgs) -> Result<String> {
         "variations": per_variation,
         "failures": failures,
     });
+    let mut report = report;
+    if let Some((tried, ok)) = replays {
+        report["replays"] = tried.into();
+        report["replay_successes"] = ok.into();
+    }
     Ok(match a.format.format {
         Format::Json => serde_json::to_string(&report)? + "\n",
         Format::Text => {
@@ -230,6 +247,11 @@ pub fn check(a: &CheckArgs) -> Result<String> {
                 })
                 .collect();
             let mut out = table::render(&["task", "episodes", "successes", "rate"], &rows);
+            if let Some((tried, ok)) = replays {
+                out.push_str(&format!(
+                    "replays of the successful demos' keyframe actions: {ok}/{tried} succeed\n"
+                ));
+            }
             for f in &failures {
                 out.push_str(&format!(
                     "failed: variation {} seed {}: {}\n",

@@ -31,6 +31,9 @@ const APPROACH_ITEM: usize = 5;
 const GRASP_ITEM: usize = 6;
 const LIFT: usize = 7;
 const PLACE: usize = 8;
+/// Pre-grasp height above the item, and how high it is lifted (clear of the front panel), m.
+const ABOVE_ITEM: f64 = 0.13;
+const LIFT_BY: f64 = 0.17;
 
 pub struct TakeItemOutOfDrawer;
 
@@ -152,7 +155,9 @@ impl TaskEpisode for Episode {
                     w.contact_point = Some(item.translation.vector);
                 }
             }
-            LIFT => w.action.pose.translation.vector = tcp.translation.vector + Vector3::new(0.0, 0.0, 0.2),
+            LIFT => {
+                w.action.pose.translation.vector = tcp.translation.vector + Vector3::new(0.0, 0.0, LIFT_BY)
+            }
             PLACE => {
                 let drop = tcp.translation.vector + axis * 0.2 - Vector3::new(0.0, 0.0, 0.04);
                 w.action.pose.translation.vector = drop;
@@ -183,8 +188,8 @@ impl TaskEpisode for Episode {
         let down = -Vector3::z();
         let grasp_at = at + Vector3::new(0.0, 0.0, 0.006);
         // Lifted clear of the drawer's front panel before moving out over it.
-        let above = grasp_at + Vector3::new(0.0, 0.0, 0.15);
-        let lifted = grasp_at + Vector3::new(0.0, 0.0, 0.2);
+        let above = grasp_at + Vector3::new(0.0, 0.0, ABOVE_ITEM);
+        let lifted = grasp_at + Vector3::new(0.0, 0.0, LIFT_BY);
         let out = lifted + axis * 0.2;
         let drop = out - Vector3::new(0.0, 0.0, 0.04);
         let d = "middle drawer";

@@ -115,7 +115,7 @@ fn the_sim_passthrough_lists_the_tasks() {
     let out = nrvlm(&["sim", "tasks", "--format", "json"]);
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v[0]["name"], "open_drawer");
+    assert_eq!(v[0]["name"], "close_box");
     let bad = nrvlm(&["sim", "demo", "--task", "nope", "--seed", "1", "--out", "/tmp/x"]);
     assert_eq!(bad.status.code(), Some(2));
     assert!(bad.stdout.is_empty());

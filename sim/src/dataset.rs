@@ -5,8 +5,9 @@
 //!
 //! Every episode's seed is derived from (seed, task, variation, split, index, attempt),
 //! so the bytes do not depend on how many threads or machines made them. A complete
-//! episode (its folder, renamed into place atomically, and its `references.jsonl`) is
-//! skipped when the command runs again, so a killed run resumes where it stopped. An
+//! episode (its folder, renamed into place atomically) is skipped when the command runs
+//! again (only its `references.jsonl` is written if that is missing), so a killed run
+//! resumes where it stopped. An
 //! expert failure is re-recorded with the next attempt's seed and counted.
 //! `--shard i/n` runs make only their share of the episodes; one run without a shard
 //! afterwards (every episode then skipped) writes the manifest and the reference files.
@@ -133,11 +134,9 @@ pub fn plan(tasks: &[&'static dyn Task], episodes_per_task: usize) -> Vec<Planne
     out
 }
 
-/// Whether the episode at `dir` is complete, and with which attempt it was made.
+/// Whether a successful recording of the episode is at `dir`, and with which attempt
+/// it was made.
 fn completed_attempt(p: &Planned, base: u64, dir: &Path) -> Option<u64> {
-    if !dir.join(EPISODE_REFERENCES).is_file() {
-        return None;
-    }
     let (meta, _) = read_episode(dir).ok()?;
     if !meta.success || meta.task != p.task || meta.variation != p.variation {
         return None;
@@ -157,6 +156,14 @@ pub struct Made {
 pub fn make_episode(cfg: &DatasetConfig, p: &Planned) -> Result<Made, DatasetError> {
     let dir = p.dir(&cfg.out);
     if let Some(attempt) = completed_attempt(p, cfg.seed, &dir) {
+        // A run killed between the recording and its references only lacks the latter.
+        if !dir.join(EPISODE_REFERENCES).is_file() {
+            let (meta, low_dim) = read_episode(&dir)?;
+            write_records(
+                &dir.join(EPISODE_REFERENCES),
+                &references(&meta, &low_dim, cfg.refs_per_step),
+            )?;
+        }
         return Ok(Made {
             skipped: true,
             failed_attempts: attempt,
@@ -489,6 +496,6 @@ mod tests {
             .filter(|p| p.split == "train")
             .map(|p| p.variation)
             .collect();
-        assert_eq!(train, [0, 1, 2, 0, 1, 2, 0, 1, 2, 0]);
+        assert_eq!(train, [0, 1, 2, 3, 4, 5, 6, 7, 8, 0]);
     }
 }

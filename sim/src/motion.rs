@@ -85,6 +85,9 @@ pub struct Executor {
     pub workspace: ([f64; 3], [f64; 3]),
     pub ik: IkParams,
     pub rrt: RrtParams,
+    /// PerAct's evaluation: a collision-checked action whose planning fails is tried
+    /// again ignoring collisions (RLBench itself fails it; so do we by default).
+    pub retry_ignoring_collisions: bool,
 }
 
 impl Default for Executor {
@@ -108,6 +111,7 @@ impl Default for Executor {
                 ..IkParams::default()
             },
             rrt: RrtParams::default(),
+            retry_ignoring_collisions: false,
         }
     }
 }
@@ -208,6 +212,26 @@ impl Executor {
 
     /// Executes one action: move, then actuate the gripper.
     pub fn execute(
+        &self,
+        scene: &mut Scene,
+        run: &mut Run,
+        action: &Action,
+        hook: &mut TickHook<'_>,
+    ) -> Result<(), ActionError> {
+        match self.execute_once(scene, run, action, hook) {
+            // Planning fails before the arm moves, so the retry starts from the same state.
+            Err(ActionError::NoPath(_)) if self.retry_ignoring_collisions && !action.ignore_collisions => {
+                let anyway = Action {
+                    ignore_collisions: true,
+                    ..action.clone()
+                };
+                self.execute_once(scene, run, &anyway, hook)
+            }
+            other => other,
+        }
+    }
+
+    fn execute_once(
         &self,
         scene: &mut Scene,
         run: &mut Run,

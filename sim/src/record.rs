@@ -275,13 +275,13 @@ pub fn replay_steps(
             ignore_collisions: s.action.ignore_collisions,
         })
         .collect();
-    let outcome = execute(
-        &mut episode,
-        &actions,
-        &Executor::default(),
-        false,
-        &mut |_, _| {},
-    );
+    // As PerAct evaluates: a collision-checked action that cannot be planned is retried
+    // ignoring collisions (the recorded pose may be reached with another arm posture).
+    let executor = Executor {
+        retry_ignoring_collisions: true,
+        ..Executor::default()
+    };
+    let outcome = execute(&mut episode, &actions, &executor, false, &mut |_, _| {});
     let mut max_error: f64 = 0.0;
     let mut same_gripper = outcome.action_ends.len() == actions.len();
     for (end, action) in outcome.action_ends.iter().zip(&actions) {

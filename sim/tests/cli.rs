@@ -131,13 +131,13 @@ fn bad_input_is_one_line_exit_2_and_writes_nothing() {
             "--task",
             "open_drawer",
             "--variation",
-            "7",
+            "9",
             "--seed",
             "1",
             "--out",
             r,
         ]),
-        "no variation 7",
+        "no variation 9",
     );
     assert_one_line_error(
         &sim(&["demo", "--task", "open_drawer", "--seed", "one", "--out", r]),

@@ -46,6 +46,77 @@ fn all_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     out
 }
 
+/// Checks `dataset.json` against the schema in ARCHITECTURE.md.
+fn validate_manifest(m: &serde_json::Value, tasks: usize) {
+    for key in ["format", "version", "command"] {
+        assert!(m[key].is_string(), "manifest {key}");
+    }
+    for key in [
+        "seed",
+        "episodes_per_task",
+        "episodes",
+        "variations",
+        "train_task_variations",
+        "refs_per_step",
+        "expert_failures_resampled",
+    ] {
+        assert!(m[key].is_u64(), "manifest {key}");
+    }
+    assert_eq!(m["synthetic_references"], true);
+    for split in ["train", "val", "test"] {
+        assert!(m["splits"][split].is_u64() && m["references"][split].is_string());
+    }
+    assert_eq!(m["evaluation"]["split"], "test");
+    let list = m["tasks"].as_array().unwrap();
+    assert_eq!(list.len(), tasks);
+    for t in list {
+        assert!(t["name"].is_string() && ["train", "novel"].contains(&t["split"].as_str().unwrap()));
+        assert_eq!(t["never_for_training"].as_bool().unwrap(), t["split"] == "novel");
+        let v = t["variations"].as_u64().unwrap() as usize;
+        let d = t["descriptions"].as_array().unwrap();
+        assert_eq!(d.len(), v);
+        assert!(d.iter().all(|x| x.as_array().unwrap().len() >= 3));
+    }
+}
+
+#[test]
+fn a_small_dataset_of_all_fifteen_tasks_validates() {
+    let dir = tempfile::TempDir::new().unwrap();
+    let cfg = DatasetConfig {
+        tasks: tasks::ALL.to_vec(),
+        ..config(dir.path(), None)
+    };
+    let report = build(&cfg, &|| {}).unwrap();
+    assert_eq!((report.planned, report.made), (45, 45));
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("dataset.json")).unwrap()).unwrap();
+    validate_manifest(&manifest, 15);
+    assert_eq!(manifest["variations"], 82);
+    assert_eq!(manifest["train_task_variations"], 46);
+    let mut episodes = BTreeSet::new();
+    for split in ["train", "val", "test"] {
+        for (_, r) in read_records(&dir.path().join(format!("references/{split}.jsonl"))).unwrap() {
+            assert_eq!(r.source, "reference");
+            assert!(r.annotator.as_deref().unwrap().starts_with("synth-"));
+            episodes.insert(r.episode);
+        }
+    }
+    assert_eq!(episodes.len(), 45);
+    for e in &episodes {
+        let (meta, low_dim) = read_episode(&dir.path().join(e)).unwrap();
+        assert!(meta.success, "{e}: {:?}", meta.failure);
+        assert_eq!(low_dim.len(), meta.frames);
+        assert_eq!(meta.steps.len(), meta.keyframes.len());
+        assert_eq!(
+            format!(
+                "{}/variation{}/{}/episode{:04}",
+                meta.task, meta.variation, meta.split, meta.index
+            ),
+            *e
+        );
+    }
+}
+
 #[test]
 fn a_small_dataset_has_its_manifest_references_and_episodes() {
     let dir = tempfile::TempDir::new().unwrap();
@@ -53,8 +124,7 @@ fn a_small_dataset_has_its_manifest_references_and_episodes() {
     assert_eq!((report.planned, report.made, report.skipped), (6, 6, 0));
     let manifest: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("dataset.json")).unwrap()).unwrap();
-    assert_eq!(manifest["format"], "nrvlm-dataset/1");
-    assert_eq!(manifest["synthetic_references"], true);
+    validate_manifest(&manifest, 2);
     assert_eq!(
         manifest["splits"],
         serde_json::json!({"train": 1, "val": 1, "test": 1})
@@ -120,6 +190,7 @@ fn shards_threads_and_resumes_give_the_same_bytes() {
     std::fs::remove_file(plan[0].dir(whole.path()).join(EPISODE_REFERENCES)).unwrap();
     std::fs::remove_dir_all(plan[4].dir(whole.path())).unwrap();
     let resumed = build(&config(whole.path(), None), &|| {}).unwrap();
-    assert_eq!((resumed.made, resumed.skipped), (2, 4));
+    // The episode that only lost its references is not recorded again.
+    assert_eq!((resumed.made, resumed.skipped), (1, 5));
     assert_eq!(all_files(whole.path()), expected);
 }

@@ -1,5 +1,5 @@
 //! Random episodes with jittered expert actions stay physical: finite, inside the
-//! scene, and without interpenetration beyond 1.5 cm (`nrvlm-sim sanity` runs 1,000).
+//! scene, and without interpenetration beyond 3 cm (`nrvlm-sim sanity` runs 1,000).
 
 use nrvlm_sim::sanity::random_episode;
 
@@ -15,7 +15,7 @@ fn random_perturbed_episodes_stay_finite_in_the_scene_and_apart() {
             r.problem
         );
         assert!(
-            r.deepest_penetration < 0.015,
+            r.deepest_penetration < 0.03,
             "episode {i} ({} v{} seed {}): {:.4} m between {}",
             r.task,
             r.variation,

@@ -125,9 +125,9 @@ fn unknown_tasks_and_variations_are_errors() {
         Episode::spawn("open_door_please", 0, 0).err(),
         Some(SpawnError::UnknownTask { .. })
     ));
-    let err = Episode::spawn("open_drawer", 3, 0).err().unwrap();
-    assert!(matches!(err, SpawnError::UnknownVariation { count: 3, .. }));
-    assert!(err.to_string().contains("open_drawer") && err.to_string().contains('3'));
+    let err = Episode::spawn("open_drawer", 9, 0).err().unwrap();
+    assert!(matches!(err, SpawnError::UnknownVariation { count: 9, .. }));
+    assert!(err.to_string().contains("open_drawer") && err.to_string().contains('9'));
 }
 
 #[test]

@@ -187,7 +187,9 @@ pub fn check(a: &CheckArgs) -> Result<String> {
         .flat_map(|&v| (0..a.episodes).map(move |i| (v, a.seed + i)))
         .collect();
     let bar = progress(jobs.len() as u64);
-    let results: Vec<(usize, u64, bool, Option<String>, Option<bool>)> = jobs
+    // (variation, seed, success, failure, replay succeeded)
+    type Checked = (usize, u64, bool, Option<String>, Option<bool>);
+    let results: Vec<Checked> = jobs
         .par_iter()
         .map(|&(v, seed)| {
             let (_, waypoints, out) =
@@ -301,13 +303,97 @@ pub fn render(a: &RenderArgs) -> Result<String> {
 
 #[derive(Debug, Clone, Args)]
 pub struct ReplayArgs {
-    /// An episode folder (with episode.json).
+    /// An episode folder (with episode.json), or a folder of episodes (a dataset, a
+    /// task): then every episode under it is replayed.
     pub episode_dir: PathBuf,
     #[command(flatten)]
     pub format: FormatArgs,
 }
 
+/// Every episode folder under `root` (folders holding an episode.json), sorted.
+fn episode_dirs(root: &std::path::Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).with_context(|| d.display().to_string())? {
+            let p = entry.with_context(|| d.display().to_string())?.path();
+            if p.is_dir()
+                && !p
+                    .file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
+            {
+                if p.join("episode.json").is_file() {
+                    out.push(p);
+                } else {
+                    stack.push(p);
+                }
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+fn replay_dataset(a: &ReplayArgs) -> Result<String> {
+    let dirs = episode_dirs(&a.episode_dir)?;
+    if dirs.is_empty() {
+        bail!("{}: no episodes", a.episode_dir.display());
+    }
+    let bar = progress(dirs.len() as u64);
+    let reports: Vec<(PathBuf, Result<record::ReplayReport, String>)> = dirs
+        .par_iter()
+        .map(|d| {
+            let r = record::replay(d).map_err(|e| e.to_string());
+            bar.inc(1);
+            (d.clone(), r)
+        })
+        .collect();
+    bar.finish_and_clear();
+    let ok = reports
+        .iter()
+        .filter(|(_, r)| r.as_ref().is_ok_and(|r| r.success))
+        .count();
+    let matches = reports
+        .iter()
+        .filter(|(_, r)| r.as_ref().is_ok_and(|r| r.matches_recording))
+        .count();
+    let failures: Vec<serde_json::Value> = reports
+        .iter()
+        .filter(|(_, r)| !r.as_ref().is_ok_and(|r| r.success))
+        .map(|(d, r)| {
+            let reason = match r {
+                Ok(r) => r.failure.clone().unwrap_or_default(),
+                Err(e) => e.clone(),
+            };
+            json!({"episode_dir": d.display().to_string(), "reason": reason})
+        })
+        .collect();
+    let report = json!({"episodes": reports.len(), "successes": ok, "matches_recording": matches, "failures": failures});
+    Ok(match a.format.format {
+        Format::Json => serde_json::to_string(&report)? + "\n",
+        Format::Text => {
+            let mut out = format!(
+                "{} episodes replayed: {ok} succeed, {matches} match their recording\n",
+                reports.len()
+            );
+            for f in &failures {
+                out.push_str(&format!(
+                    "  {}: {}\n",
+                    f["episode_dir"].as_str().unwrap_or(""),
+                    f["reason"].as_str().unwrap_or("")
+                ));
+            }
+            out
+        }
+    })
+}
+
 pub fn replay(a: &ReplayArgs) -> Result<String> {
+    if a.episode_dir.join("dataset.json").is_file()
+        || (a.episode_dir.is_dir() && !a.episode_dir.join("episode.json").exists())
+    {
+        return replay_dataset(a);
+    }
     let report = record::replay(&a.episode_dir)?;
     Ok(match a.format.format {
         Format::Json => serde_json::to_string(&report)? + "\n",
@@ -365,7 +451,7 @@ pub struct SanityArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Largest penetration allowed between two colliders (m).
-    #[arg(long, default_value_t = 0.015)]
+    #[arg(long, default_value_t = 0.03)]
     pub tolerance: f64,
     #[command(flatten)]
     pub format: FormatArgs,

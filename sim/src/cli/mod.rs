@@ -128,8 +128,17 @@ pub fn finish(result: anyhow::Result<String>) -> i32 {
             0
         }
         Err(e) => {
-            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-            eprintln!("nrvlm-sim: error: {}", chain.join(": ").replace('\n', " "));
+            // Errors that print their source already are not repeated.
+            let mut message = String::new();
+            for cause in e.chain().map(|c| c.to_string()) {
+                if !message.contains(&cause) {
+                    if !message.is_empty() {
+                        message.push_str(": ");
+                    }
+                    message.push_str(&cause);
+                }
+            }
+            eprintln!("nrvlm-sim: error: {}", message.replace('\n', " "));
             2
         }
     }

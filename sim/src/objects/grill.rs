@@ -61,15 +61,12 @@ impl Grill {
 pub fn build_grill(world: &mut PhysicsWorld, pose: &Isometry3<f64>, half: [f64; 3]) -> Grill {
     let base = world.insert_body(RigidBodyBuilder::fixed().pose(to_pose(pose)));
     let [hx, hy, hz] = half;
-    let mut body_parts = Vec::new();
-    body_parts.push(
-        world.colliders.insert_with_parent(
-            ColliderBuilder::cuboid(hx as f32, hy as f32, hz as f32)
-                .translation(Vector::new(0.0, 0.0, hz as f32)),
-            base,
-            &mut world.bodies,
-        ),
-    );
+    let body_parts = vec![world.colliders.insert_with_parent(
+        ColliderBuilder::cuboid(hx as f32, hy as f32, hz as f32)
+            .translation(Vector::new(0.0, 0.0, hz as f32)),
+        base,
+        &mut world.bodies,
+    )];
     let hinge_local = Vector3::new(hx, 0.0, 2.0 * hz);
     let hinge = pose * Translation3::from(hinge_local);
     let lid = world.insert_body(RigidBodyBuilder::dynamic().can_sleep(false).pose(to_pose(&hinge)));

@@ -85,9 +85,8 @@ pub fn build_umbrella_stand(world: &mut PhysicsWorld, pose: &Isometry3<f64>) -> 
     );
     let along_z = Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0);
     let half = (UMBRELLA_LENGTH / 2.0) as f32;
-    let mut canopy = Vec::new();
     // The shaft, the furled canopy round its lower two thirds, and the handle on top.
-    canopy.push(
+    let canopy = vec![
         world.colliders.insert_with_parent(
             ColliderBuilder::cylinder(half, 0.008)
                 .rotation(along_z)
@@ -95,8 +94,6 @@ pub fn build_umbrella_stand(world: &mut PhysicsWorld, pose: &Isometry3<f64>) -> 
             umbrella,
             &mut world.bodies,
         ),
-    );
-    canopy.push(
         world.colliders.insert_with_parent(
             ColliderBuilder::cylinder(0.1, 0.03)
                 .rotation(along_z)
@@ -105,7 +102,7 @@ pub fn build_umbrella_stand(world: &mut PhysicsWorld, pose: &Isometry3<f64>) -> 
             umbrella,
             &mut world.bodies,
         ),
-    );
+    ];
     let handle = world.colliders.insert_with_parent(
         ColliderBuilder::cylinder((HANDLE_LENGTH / 2.0) as f32, 0.013)
             .rotation(along_z)

@@ -70,7 +70,8 @@ pub fn build_wine_bottle(world: &mut PhysicsWorld, pose: &Isometry3<f64>) -> Win
         );
     }
     let neck_top_local = Vector3::new(0.0, 0.0, BODY_HEIGHT + NECK_HEIGHT);
-    let cap_local = neck_top_local + Vector3::new(0.0, 0.0, CAP_HEIGHT / 2.0 - 0.012);
+    // The cap sits on the neck's top (not around it), so it separates cleanly once freed.
+    let cap_local = neck_top_local + Vector3::new(0.0, 0.0, CAP_HEIGHT / 2.0 + 0.001);
     let cap_pose = pose * Isometry3::translation(cap_local.x, cap_local.y, cap_local.z);
     let cap = world.insert_body(
         RigidBodyBuilder::dynamic()

@@ -178,8 +178,8 @@ impl Annotator {
         if f.object == "gripper" {
             return format!("the {}", synonym("gripper", self.vocabulary));
         }
-        // A button is named by its cap's owner: "the red button".
-        if f.part == "cap" || f.part == "body" {
+        // A button is named by its cap's owner ("the red button"); an item by itself.
+        if (f.part == "cap" && f.object.ends_with("button")) || f.part == "body" {
             return format!("the {object}");
         }
         let part = synonym(&f.part, self.vocabulary);
@@ -312,9 +312,31 @@ impl Annotator {
                 );
                 format!("{v} {object}")
             }
-            "turn" => {
+            "turn" | "twist" => {
                 let v = pick(&["turn", "rotate", "twist"], self.vocabulary, rng);
-                format!("{v} {object}")
+                format!("{v} {part}")
+            }
+            "slide" => {
+                let v = pick(
+                    &["slide", "slide open", "push aside", "slide sideways"],
+                    self.vocabulary,
+                    rng,
+                );
+                match v.split_once(' ') {
+                    Some((verb, rest)) => format!("{verb} {object} {rest}"),
+                    None => format!("{v} {object}"),
+                }
+            }
+            "lift" => {
+                let v = pick(&["lift", "raise", "pick up", "lift up"], self.vocabulary, rng);
+                format!("{v} {part}")
+            }
+            "place" => {
+                let v = pick(&["put down", "set down", "place", "lower"], self.vocabulary, rng);
+                match v.split_once(' ') {
+                    Some((verb, rest)) => format!("{verb} {part} {rest}"),
+                    None => format!("{v} {part}"),
+                }
             }
             "retreat" => {
                 let v = pick(
@@ -347,9 +369,10 @@ impl Annotator {
                 close
             }
         } else if opens {
+            // The arm moves first, then the gripper opens.
             let open = self.open_phrase(f, rng);
             if self.chains && moved {
-                format!("{open} and {}", self.move_phrase(f, rng))
+                format!("{} and {open}", self.move_phrase(f, rng))
             } else {
                 open
             }
@@ -372,6 +395,15 @@ impl Annotator {
                 self.part_phrase(f)
             )
         };
+        // Every instruction names the end effector: terse annotators just say which.
+        if self.detail == 0 && !closes && !opens {
+            let tool = pick(
+                &["with the gripper", "using the hand", "with the robot hand"],
+                self.vocabulary,
+                rng,
+            );
+            phrase = format!("{phrase} {tool}");
+        }
         if self.detail >= 1 && !closes && !opens {
             let state = if f.open_after {
                 pick(

@@ -172,6 +172,26 @@ mod tests {
     }
 
     #[test]
+    fn every_instruction_names_the_end_effector() {
+        let steps = [
+            facts("approach", "red button", "cap", false, false, [0.1, 0.0, -0.2]),
+            facts("pull", "top drawer", "handle", false, false, [-0.2, 0.0, 0.0]),
+            facts("grasp", "top drawer", "handle", true, false, [0.0, 0.0, 0.0]),
+            facts("retreat", "box", "lid", false, true, [0.0, 0.05, 0.05]),
+        ];
+        let effector = [
+            "gripper", "hand", "finger", "claw", "grasp", "grab", "grip", "hold", "clamp", "seize", "pinch",
+            "take", "release", "let go", "lets go", "drop",
+        ];
+        for a in ANNOTATORS {
+            for f in &steps {
+                let t = a.describe(f, &mut Rng::new(9)).to_lowercase();
+                assert!(effector.iter().any(|e| t.contains(e)), "{}: {t}", a.id);
+            }
+        }
+    }
+
+    #[test]
     fn moves_describe_their_direction_for_detailed_annotators() {
         let pull = facts("pull", "top drawer", "handle", false, false, [-0.2, 0.0, 0.0]);
         let detailed: Vec<String> = ANNOTATORS

@@ -9,13 +9,37 @@ use crate::rng::Rng;
 use crate::scene::Scene;
 use crate::task::{Split, Task, TaskEpisode};
 
-/// (name, half width, half depth, base colour, screen colour).
-const LAPTOPS: [(&str, f64, f64, [u8; 3], [u8; 3]); 5] = [
-    ("silver", 0.15, 0.1, [190, 190, 195], [60, 60, 70]),
-    ("black", 0.16, 0.11, [45, 45, 50], [30, 30, 40]),
-    ("small white", 0.12, 0.085, [230, 230, 230], [80, 80, 90]),
-    ("wide grey", 0.18, 0.11, [120, 120, 128], [40, 40, 50]),
-    ("blue", 0.14, 0.095, [60, 80, 150], [30, 30, 40]),
+/// A laptop variation.
+struct Laptop {
+    name: &'static str,
+    half_width: f64,
+    half_depth: f64,
+    base: [u8; 3],
+    screen: [u8; 3],
+}
+
+const fn laptop(
+    name: &'static str,
+    half_width: f64,
+    half_depth: f64,
+    base: [u8; 3],
+    screen: [u8; 3],
+) -> Laptop {
+    Laptop {
+        name,
+        half_width,
+        half_depth,
+        base,
+        screen,
+    }
+}
+
+const LAPTOPS: [Laptop; 5] = [
+    laptop("silver", 0.15, 0.1, [190, 190, 195], [60, 60, 70]),
+    laptop("black", 0.16, 0.11, [45, 45, 50], [30, 30, 40]),
+    laptop("small white", 0.12, 0.085, [230, 230, 230], [80, 80, 90]),
+    laptop("wide grey", 0.18, 0.11, [120, 120, 128], [40, 40, 50]),
+    laptop("blue", 0.14, 0.095, [60, 80, 150], [30, 30, 40]),
 ];
 
 pub struct CloseLaptopLid;
@@ -31,7 +55,7 @@ impl Task for CloseLaptopLid {
         LAPTOPS.len()
     }
     fn descriptions(&self, v: usize) -> Vec<String> {
-        let name = LAPTOPS[v].0;
+        let name = LAPTOPS[v].name;
         vec![
             "close laptop lid".to_string(),
             format!("close the lid of the {name} laptop"),
@@ -39,7 +63,13 @@ impl Task for CloseLaptopLid {
         ]
     }
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
-        let (name, half_width, half_depth, base, screen) = LAPTOPS[v];
+        let Laptop {
+            name,
+            half_width,
+            half_depth,
+            base,
+            screen,
+        } = LAPTOPS[v];
         let b = build_lidded_box(
             &mut scene.world,
             &spawn_pose(rng),

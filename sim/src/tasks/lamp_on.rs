@@ -9,32 +9,34 @@ use crate::rng::Rng;
 use crate::scene::Scene;
 use crate::task::{Split, Task, TaskEpisode};
 
-/// (name, stand colour, button colour name and colour, bulb off, bulb lit).
-const LAMPS: [(&str, [u8; 3], &str, [u8; 3], [u8; 3], [u8; 3]); 3] = [
-    (
-        "black",
-        [40, 40, 45],
-        "red",
-        [220, 40, 40],
-        [120, 120, 110],
-        [255, 240, 120],
-    ),
-    (
-        "white",
-        [230, 230, 225],
-        "blue",
-        [40, 70, 220],
-        [110, 110, 105],
-        [255, 230, 90],
-    ),
-    (
-        "brass",
-        [190, 150, 70],
-        "green",
-        [40, 170, 60],
-        [115, 115, 110],
-        [255, 250, 170],
-    ),
+/// A lamp variation: its name, stand colour, button colour (name and value) and bulb
+/// colours off and lit.
+struct Lamp {
+    name: &'static str,
+    stand: [u8; 3],
+    button: (&'static str, [u8; 3]),
+    bulb: ([u8; 3], [u8; 3]),
+}
+
+const LAMPS: [Lamp; 3] = [
+    Lamp {
+        name: "black",
+        stand: [40, 40, 45],
+        button: ("red", [220, 40, 40]),
+        bulb: ([120, 120, 110], [255, 240, 120]),
+    },
+    Lamp {
+        name: "white",
+        stand: [230, 230, 225],
+        button: ("blue", [40, 70, 220]),
+        bulb: ([110, 110, 105], [255, 230, 90]),
+    },
+    Lamp {
+        name: "brass",
+        stand: [190, 150, 70],
+        button: ("green", [40, 170, 60]),
+        bulb: ([115, 115, 110], [255, 250, 170]),
+    },
 ];
 
 pub struct LampOn;
@@ -50,7 +52,7 @@ impl Task for LampOn {
         LAMPS.len()
     }
     fn descriptions(&self, v: usize) -> Vec<String> {
-        let (lamp, _, button, ..) = LAMPS[v];
+        let (lamp, button) = (LAMPS[v].name, LAMPS[v].button.0);
         vec![
             "turn on the light".to_string(),
             format!("press the {button} button to switch on the {lamp} lamp"),
@@ -58,7 +60,12 @@ impl Task for LampOn {
         ]
     }
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
-        let (lamp, stand_color, button_name, button_color, bulb_off, bulb_lit) = LAMPS[v];
+        let Lamp {
+            name: lamp,
+            stand: stand_color,
+            button: (button_name, button_color),
+            bulb: (bulb_off, bulb_lit),
+        } = LAMPS[v];
         let button = spawn_button(scene, rng, (0.4, 0.6), (-0.2, 0.15));
         let at = scene.world.bodies[button.base].translation();
         // The lamp stands 15 cm to the button's left: a base, a pole and the bulb.

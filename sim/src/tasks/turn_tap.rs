@@ -10,11 +10,33 @@ use crate::scene::{placed, Scene};
 use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const SIDES: [&str; 2] = ["left", "right"];
-/// Tap styles: (name, lever half length, body colour, left and right lever colours).
-const STYLES: [(&str, f64, [u8; 3], [[u8; 3]; 2]); 3] = [
-    ("chrome", 0.045, [190, 190, 200], [[200, 60, 60], [60, 90, 200]]),
-    ("brass", 0.035, [190, 150, 70], [[170, 40, 40], [40, 60, 170]]),
-    ("black", 0.055, [50, 50, 55], [[220, 90, 90], [90, 120, 230]]),
+/// A tap style: name, lever half length (m), body colour, left and right lever colours.
+struct TapStyle {
+    name: &'static str,
+    lever: f64,
+    body: [u8; 3],
+    levers: [[u8; 3]; 2],
+}
+
+const STYLES: [TapStyle; 3] = [
+    TapStyle {
+        name: "chrome",
+        lever: 0.045,
+        body: [190, 190, 200],
+        levers: [[200, 60, 60], [60, 90, 200]],
+    },
+    TapStyle {
+        name: "brass",
+        lever: 0.035,
+        body: [190, 150, 70],
+        levers: [[170, 40, 40], [40, 60, 170]],
+    },
+    TapStyle {
+        name: "black",
+        lever: 0.055,
+        body: [50, 50, 55],
+        levers: [[220, 90, 90], [90, 120, 230]],
+    },
 ];
 /// RLBench's success threshold (rad).
 const TURNED: f64 = std::f64::consts::FRAC_PI_2;
@@ -35,7 +57,7 @@ impl Task for TurnTap {
     }
     fn descriptions(&self, variation: usize) -> Vec<String> {
         let s = SIDES[variation % 2];
-        let style = STYLES[variation / 2].0;
+        let style = STYLES[variation / 2].name;
         vec![
             format!("turn {s} tap"),
             format!("rotate the {s} tap"),
@@ -47,13 +69,15 @@ impl Task for TurnTap {
         let y = rng.uniform(-0.12, 0.12);
         let yaw = rng.uniform(-std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_4);
         let pose = placed(x, y, 0.0, yaw);
-        let (_, lever, body, levers) = STYLES[variation / 2];
+        let TapStyle {
+            lever, body, levers, ..
+        } = STYLES[variation / 2];
         let tap = build_tap(&mut scene.world, &pose, lever);
         scene.label_body(tap.base, "tap", "body", body);
         for ((h, s), color) in tap.handles.iter().zip(SIDES).zip(levers) {
             scene.label_body(h.body, &format!("{s} tap"), "handle", color);
         }
-        let side = if variation % 2 == 0 { 1.0 } else { -1.0 };
+        let side = if variation.is_multiple_of(2) { 1.0 } else { -1.0 };
         Box::new(Episode {
             tap,
             variation: variation % 2,

@@ -8,8 +8,9 @@
 //! Tasks implement [`task::Task`], one file each under [`tasks`]; [`rollout`] spawns
 //! (task, variation, seed) and executes actions; [`record`] writes expert demos with
 //! PerAct's [`keyframes`] in the RLBench layout of [`episode`], rendered by [`render`]
-//! through the [`camera`] models; [`sanity`] runs perturbed random episodes; [`cli`]
-//! is the `nrvlm-sim` command line. nalgebra <-> glam conversions live in [`convert`]
+//! through the [`camera`] models; [`references`] writes synthetic step instructions
+//! and [`dataset`] builds the NrVLM-style benchmark from all of it; [`sanity`] runs
+//! perturbed random episodes; [`cli`] is the `nrvlm-sim` command line. nalgebra <-> glam conversions live in [`convert`]
 //! only; every random choice comes from [`rng`] seeded by the caller.
 
 pub mod camera;

@@ -136,7 +136,8 @@ impl Episode {
         // Then the door swings open about its hinge, the hand holding the lever down.
         let hinge_point = self.door.hinge.translation.vector;
         let hinge_axis = self.door.hinge.rotation * -Vector3::z();
-        for angle in [0.1, 0.2, 0.3, 0.4, 0.5, 0.58] {
+        // Well past the 25-degree threshold: a replay of the keyframe poses lags the demo.
+        for angle in [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7] {
             let p = turned(&turned_grasp, &hinge_point, &hinge_axis, angle);
             w.push(waypoint(
                 p,

@@ -7,6 +7,7 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vect
 use serde::Serialize;
 
 use crate::motion::Action;
+use crate::panda::{self, IkParams, Joints};
 use crate::rng::Rng;
 use crate::scene::Scene;
 
@@ -110,6 +111,26 @@ pub fn waypoint(
         part: part.to_string(),
         contact_point,
     }
+}
+
+/// Whether every waypoint of `plan` solves IK in order, starting from home, with each
+/// solution accepted by `accept(index, previous joints, solution)` (collision-free,
+/// no big jump, ...). Experts use it to pick, among candidate plans (approach tilts,
+/// hand turns), the first one the arm can follow.
+pub fn reachable_in_order(
+    plan: &[Waypoint],
+    mut accept: impl FnMut(usize, &Joints, &Joints) -> bool,
+) -> bool {
+    let mut q = panda::home();
+    plan.iter().enumerate().all(|(i, wp)| {
+        match panda::inverse_kinematics(&wp.action.pose, &q, &IkParams::default()) {
+            Ok(next) if accept(i, &q, &next) => {
+                q = next;
+                true
+            }
+            _ => false,
+        }
+    })
 }
 
 /// How far the finger tips reach beyond the TCP along the approach (m).

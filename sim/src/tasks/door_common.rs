@@ -4,10 +4,9 @@
 use nalgebra::Vector3;
 
 use crate::objects::hinged_door::HingedDoor;
-use crate::panda::{self, IkParams};
 use crate::planner::CollisionChecker;
 use crate::scene::Scene;
-use crate::task::{gripper_pose, waypoint, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
+use crate::task::{gripper_pose, reachable_in_order, waypoint, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
 
 /// Downward tilts of the approach tried in order (rad).
 const TILTS: [f64; 6] = [0.2, 0.4, 0.6, 0.8, 1.0, 1.2];
@@ -96,18 +95,9 @@ impl TaskEpisode for DoorPushEpisode {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
         let plans = TILTS.map(|t| self.plan(t));
         let checker = CollisionChecker::new(scene);
-        let feasible = plans.iter().find(|w| {
-            let mut q = panda::home();
-            w.iter().enumerate().all(|(i, wp)| {
-                match panda::inverse_kinematics(&wp.action.pose, &q, &IkParams::default()) {
-                    Ok(next) => {
-                        q = next;
-                        i > 0 || !checker.collides(&q)
-                    }
-                    Err(_) => false,
-                }
-            })
-        });
+        let feasible = plans
+            .iter()
+            .find(|w| reachable_in_order(w, |i, _, q| i > 0 || !checker.collides(q)));
         feasible.unwrap_or(&plans[0]).clone()
     }
 

@@ -6,11 +6,10 @@
 use nalgebra::Vector3;
 
 use crate::objects::lidded_box::LiddedBox;
-use crate::panda::{self, IkParams};
 use crate::planner::CollisionChecker;
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, waypoint, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
+use crate::task::{gripper_pose, reachable_in_order, waypoint, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
 
 /// Largest lid angle counted as shut (rad).
 pub const SHUT: f64 = 0.15;
@@ -103,18 +102,9 @@ impl TaskEpisode for LidEpisode {
         let checker = CollisionChecker::new(scene);
         // The first tilt whose every waypoint solves IK in order from home, with the
         // approach (taken with collisions on) clear of the object.
-        let feasible = plans.iter().find(|w| {
-            let mut q = panda::home();
-            w.iter().enumerate().all(|(i, wp)| {
-                match panda::inverse_kinematics(&wp.action.pose, &q, &IkParams::default()) {
-                    Ok(next) => {
-                        q = next;
-                        i > 0 || !checker.collides(&q)
-                    }
-                    Err(_) => false,
-                }
-            })
-        });
+        let feasible = plans
+            .iter()
+            .find(|w| reachable_in_order(w, |i, _, q| i > 0 || !checker.collides(q)));
         feasible.unwrap_or(&plans[0]).clone()
     }
 

@@ -8,11 +8,10 @@ use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use crate::objects::hinged_door::{
     build_hinged_door, handle_pivot, DoorSpec, HingedDoor, Housing, LEVER_STANDOFF,
 };
-use crate::panda::{self, IkParams};
 use crate::planner::CollisionChecker;
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{gripper_pose, reachable_in_order, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const WIDTHS: [(&str, f64); 2] = [("narrow", 0.28), ("wide", 0.34)];
 const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
@@ -160,18 +159,9 @@ impl TaskEpisode for Episode {
             .iter()
             .flat_map(|&t| [self.plan(t, 1.0), self.plan(t, -1.0)])
             .collect();
-        let feasible = plans.iter().find(|w| {
-            let mut q = panda::home();
-            w.iter().enumerate().all(|(i, wp)| {
-                match panda::inverse_kinematics(&wp.action.pose, &q, &IkParams::default()) {
-                    Ok(next) => {
-                        q = next;
-                        i > 0 || !checker.collides(&q)
-                    }
-                    Err(_) => false,
-                }
-            })
-        });
+        let feasible = plans
+            .iter()
+            .find(|w| reachable_in_order(w, |i, _, q| i > 0 || !checker.collides(q)));
         feasible.unwrap_or(&plans[4]).clone()
     }
 

@@ -5,10 +5,9 @@
 use nalgebra::{Isometry3, Vector3};
 
 use crate::objects::grill::{build_grill, Grill, LID_MAX};
-use crate::panda::{self, IkParams};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{gripper_pose, reachable_in_order, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const SIZES: [(&str, [f64; 3]); 2] = [("", [0.11, 0.15, 0.07]), ("large", [0.12, 0.18, 0.075])];
 const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
@@ -90,16 +89,8 @@ impl TaskEpisode for Episode {
                 .collect()
         };
         let reachable = |tail: &[Waypoint]| {
-            let mut q = panda::home();
-            w.iter().chain(tail).all(|wp| {
-                match panda::inverse_kinematics(&wp.action.pose, &q, &IkParams::default()) {
-                    Ok(next) => {
-                        q = next;
-                        true
-                    }
-                    Err(_) => false,
-                }
-            })
+            let plan: Vec<Waypoint> = w.iter().chain(tail).cloned().collect();
+            reachable_in_order(&plan, |_, _, _| true)
         };
         let tail = [LID_MAX + 0.06, LID_MAX + 0.03, LID_MAX]
             .iter()

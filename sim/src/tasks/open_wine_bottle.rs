@@ -6,10 +6,9 @@
 use nalgebra::{UnitQuaternion, Vector3};
 
 use crate::objects::wine_bottle::{build_wine_bottle, WineBottle};
-use crate::panda::{self, IkParams};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{gripper_pose, reachable_in_order, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const BOTTLES: [(&str, [u8; 3]); 5] = [
     ("green", [30, 110, 50]),
@@ -138,18 +137,9 @@ impl TaskEpisode for Episode {
                 )
             })
             .collect();
-        let feasible = plans.iter().find(|w| {
-            let mut q = panda::home();
-            w.iter().all(
-                |wp| match panda::inverse_kinematics(&wp.action.pose, &q, &IkParams::default()) {
-                    Ok(next) if (next - q).amax() < 1.2 => {
-                        q = next;
-                        true
-                    }
-                    _ => false,
-                },
-            )
-        });
+        let feasible = plans
+            .iter()
+            .find(|w| reachable_in_order(w, |_, previous, q| (q - previous).amax() < 1.2));
         feasible.unwrap_or(&plans[0]).clone()
     }
 

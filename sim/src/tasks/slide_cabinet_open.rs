@@ -5,11 +5,11 @@
 use nalgebra::Vector3;
 
 use crate::objects::sliding_cabinet::{build_sliding_cabinet, SlidingCabinet};
-use crate::panda::{self, IkParams, FINGER_TRAVEL};
+use crate::panda::FINGER_TRAVEL;
 use crate::planner::CollisionChecker;
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{gripper_pose, reachable_in_order, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const DOORS: [&str; 2] = ["left", "right"];
 /// (name, body colour, door colour).
@@ -109,19 +109,12 @@ impl TaskEpisode for Episode {
         let own = scene.world.bodies[self.cabinet.doors[self.door].body].colliders();
         let plans: Vec<Vec<Waypoint>> = TILTS.iter().map(|&t| self.plan(scene, t)).collect();
         let feasible = plans.iter().find(|w| {
-            let mut q = panda::home();
-            w.iter().enumerate().all(|(i, wp)| {
-                match panda::inverse_kinematics(&wp.action.pose, &q, &IkParams::default()) {
-                    Ok(next) => {
-                        q = next;
-                        let contacts = checker.contacts(&q);
-                        if i == 0 {
-                            contacts.is_empty()
-                        } else {
-                            contacts.iter().all(|c| own.contains(c))
-                        }
-                    }
-                    Err(_) => false,
+            reachable_in_order(w, |i, _, q| {
+                let contacts = checker.contacts(q);
+                if i == 0 {
+                    contacts.is_empty()
+                } else {
+                    contacts.iter().all(|c| own.contains(c))
                 }
             })
         });

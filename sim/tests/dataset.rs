@@ -2,9 +2,12 @@
 //! and per-split synthetic references that match the episodes, bytes that do not
 //! depend on threads or shards, resuming a killed run, and `stats`.
 
+mod common;
+
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
+use common::all_files;
 use nrvlm_metrics::records::read_records;
 use nrvlm_sim::dataset::{build, stats, DatasetConfig, EPISODE_REFERENCES};
 use nrvlm_sim::episode::read_episode;
@@ -25,25 +28,6 @@ fn config(out: &Path, shard: Option<(usize, usize)>) -> DatasetConfig {
         shard,
         command: "test".into(),
     }
-}
-
-fn all_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for entry in std::fs::read_dir(&d).unwrap() {
-            let p = entry.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.insert(
-                    p.strip_prefix(dir).unwrap().display().to_string(),
-                    std::fs::read(&p).unwrap(),
-                );
-            }
-        }
-    }
-    out
 }
 
 /// Checks `dataset.json` against the schema in ARCHITECTURE.md.

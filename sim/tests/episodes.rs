@@ -3,9 +3,11 @@
 //! the right depth and labels, a replay that succeeds, and clear errors for corrupt
 //! episode folders.
 
-use std::collections::BTreeMap;
+mod common;
+
 use std::path::Path;
 
+use common::all_files;
 use nrvlm_sim::camera::{fuse_point_cloud, Camera, Image, View};
 use nrvlm_sim::episode::{read_depth_png, read_episode, EpisodeIoError};
 use nrvlm_sim::record::{record_demo, replay, Destination, RecordMode};
@@ -20,25 +22,6 @@ fn record(root: &Path, task: &str, variation: usize, seed: u64) -> std::path::Pa
     record_demo(task, variation, seed, RecordMode::Keyframes, &dest)
         .unwrap()
         .dir
-}
-
-fn all_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for entry in std::fs::read_dir(&d).unwrap() {
-            let p = entry.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.insert(
-                    p.strip_prefix(dir).unwrap().display().to_string(),
-                    std::fs::read(&p).unwrap(),
-                );
-            }
-        }
-    }
-    out
 }
 
 fn read_png_u16(path: &Path) -> Vec<u16> {

@@ -44,7 +44,7 @@ fn main() {
         Ok(cli) => match cli.command {
             Command::Demo(a) => finish(demo::demo(&a)),
             Command::Metrics { command } => finish(nrvlm_metrics::cli::run(&MetricsCli { command })),
-            Command::Sim { command } => nrvlm_sim::cli::finish(nrvlm_sim::cli::run(&SimCli { command })),
+            Command::Sim { command } => finish(nrvlm_sim::cli::run(&SimCli { command })),
         },
         Err(e) => exit_for_clap_error(e),
     };

@@ -164,10 +164,25 @@ pub fn finish(result: anyhow::Result<String>) -> i32 {
             0
         }
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", one_line(&e));
             2
         }
     }
+}
+
+/// An error and its causes on one line, leaving out causes the message already says
+/// (errors that print their source would otherwise repeat it).
+fn one_line(e: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in e.chain().map(|c| c.to_string()) {
+        if !message.contains(&cause) {
+            if !message.is_empty() {
+                message.push_str(": ");
+            }
+            message.push_str(&cause);
+        }
+    }
+    message.replace('\n', " ")
 }
 
 /// How to name segment `i` in messages: its (episode, step) or its line.

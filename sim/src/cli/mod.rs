@@ -1,6 +1,7 @@
 //! The `nrvlm-sim` command line, in the library so the umbrella `nrvlm` binary can
 //! mount the same subcommands. Every command computes its output before printing it;
-//! errors are one line on stderr with exit code 2.
+//! errors are one line on stderr with exit code 2 (printed by the same
+//! `finish` / `exit_for_clap_error` as `nrvlm-metrics`).
 
 mod bench;
 mod commands;
@@ -11,6 +12,7 @@ mod table;
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+pub use nrvlm_metrics::cli::{exit_for_clap_error, finish};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -117,47 +119,5 @@ where
     match SimCli::try_parse_from(args) {
         Ok(cli) => finish(run(&cli)),
         Err(e) => exit_for_clap_error(e),
-    }
-}
-
-/// Prints the output or the one-line error; returns the exit code.
-pub fn finish(result: anyhow::Result<String>) -> i32 {
-    match result {
-        Ok(out) => {
-            print!("{out}");
-            0
-        }
-        Err(e) => {
-            // Errors that print their source already are not repeated.
-            let mut message = String::new();
-            for cause in e.chain().map(|c| c.to_string()) {
-                if !message.contains(&cause) {
-                    if !message.is_empty() {
-                        message.push_str(": ");
-                    }
-                    message.push_str(&cause);
-                }
-            }
-            eprintln!("nrvlm-sim: error: {}", message.replace('\n', " "));
-            2
-        }
-    }
-}
-
-/// Help and version as clap prints them; any other clap error on one line, exit 2.
-pub fn exit_for_clap_error(e: clap::Error) -> i32 {
-    use clap::error::ErrorKind;
-    match e.kind() {
-        ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
-            let _ = e.print();
-            0
-        }
-        _ => {
-            let text = e.to_string();
-            let message = text.split("\n\nUsage:").next().unwrap_or(&text);
-            let line: Vec<&str> = message.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
-            eprintln!("nrvlm-sim: {}", line.join(" "));
-            2
-        }
     }
 }

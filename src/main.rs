@@ -1,6 +1,6 @@
 //! `nrvlm`: the umbrella command. `nrvlm demo` runs the pipeline on embedded
 //! defaults; `nrvlm metrics ...` is `nrvlm-metrics ...`, `nrvlm sim ...` is
-//! `nrvlm-sim ...`.
+//! `nrvlm-sim ...`, `nrvlm gen ...` is `nrvlm-gen ...`.
 
 mod demo;
 
@@ -9,6 +9,7 @@ mod demo;
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use clap::{Parser, Subcommand};
+use nrvlm_gen::cli::{GenCli, GenCommand};
 use nrvlm_metrics::cli::{exit_for_clap_error, finish, MetricsCli, MetricsCommand};
 use nrvlm_sim::cli::{SimCli, SimCommand};
 
@@ -37,6 +38,11 @@ enum Command {
         #[command(subcommand)]
         command: SimCommand,
     },
+    /// Generate instructions: templates, VLM backends, the nrvlm captioner (same as `nrvlm-gen`).
+    Gen {
+        #[command(subcommand)]
+        command: GenCommand,
+    },
 }
 
 fn main() {
@@ -45,6 +51,7 @@ fn main() {
             Command::Demo(a) => finish(demo::demo(&a)),
             Command::Metrics { command } => finish(nrvlm_metrics::cli::run(&MetricsCli { command })),
             Command::Sim { command } => finish(nrvlm_sim::cli::run(&SimCli { command })),
+            Command::Gen { command } => finish(nrvlm_gen::cli::run(&GenCli { command })),
         },
         Err(e) => exit_for_clap_error(e),
     };

@@ -33,7 +33,7 @@ pub use bleu::{Bleu, BleuScore, Smoothing};
 pub use chrf::Chrf;
 pub use error::{MetricsError, Result};
 pub use metric::{corpus_score, corpus_statistics, segment_scores, sum_statistics, Corpus, Metric};
-pub use nltk_bleu::NltkBleu;
+pub use nltk_bleu::{NltkBleu, NltkCorpusBleu};
 pub use records::InstructionRecord;
 pub use rouge::{Prf, Rouge, RougeF};
 pub use signature::{RefCount, Signature};

@@ -343,6 +343,56 @@ fn method6(p_n: &mut [Precision], hyp: &[&str]) -> Result<()> {
     Ok(())
 }
 
+/// nltk `corpus_bleu` without smoothing (method0) as a [`Metric`], so that bootstrap
+/// intervals and paired tests work on it: unsmoothed corpus BLEU depends only on summed
+/// per-segment statistics. Scores are 0-100.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NltkCorpusBleu;
+
+impl crate::metric::Metric for NltkCorpusBleu {
+    fn name(&self) -> String {
+        "BLEU (nltk)".to_string()
+    }
+
+    fn segment_statistics(&self, hypothesis: &str, references: &[&str]) -> Vec<f64> {
+        let mut stats = word_ngram_statistics(hypothesis, references);
+        // nltk adds max(1, count) per segment to each denominator.
+        for n in 0..ORDER {
+            stats[2 + ORDER + n] = stats[2 + ORDER + n].max(1.0);
+        }
+        stats
+    }
+
+    fn score_from_statistics(&self, stats: &[f64]) -> f64 {
+        let (hyp_len, ref_len) = (stats[0], stats[1]);
+        if stats[2] == 0.0 {
+            return 0.0;
+        }
+        let bp = if hyp_len > ref_len {
+            1.0
+        } else if hyp_len == 0.0 {
+            0.0
+        } else {
+            (1.0 - ref_len / hyp_len).exp()
+        };
+        // method0: a zero precision becomes sys.float_info.min (so the score is ~0).
+        let logs = (0..ORDER)
+            .map(|n| {
+                if stats[2 + n] == 0.0 {
+                    f64::MIN_POSITIVE
+                } else {
+                    stats[2 + n] / stats[2 + ORDER + n]
+                }
+            })
+            .map(|v| WEIGHT * v.ln());
+        100.0 * bp * fsum(logs).exp()
+    }
+
+    fn signature(&self, nrefs: RefCount) -> Signature {
+        NltkBleu::default().signature(nrefs)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -351,6 +401,46 @@ mod tests {
     fn fsum_is_exact() {
         assert_eq!(fsum([0.1; 10]), 1.0);
         assert_eq!(fsum([1e100, 1.0, -1e100]), 1.0);
+    }
+
+    #[test]
+    fn corpus_metric_matches_corpus_bleu() {
+        use crate::metric::{corpus_score, Corpus};
+        let hyps = vec![
+            "the cat sat on the mat".to_string(),
+            "a dog ran in the park today".to_string(),
+            "x".to_string(),
+        ];
+        let refs = vec![
+            vec![
+                "the cat sat on a mat".to_string(),
+                "there is a cat on the mat".to_string(),
+            ],
+            vec!["a dog runs in the park".to_string()],
+            vec!["y z".to_string()],
+        ];
+        let direct = 100.0 * NltkBleu::default().corpus_bleu(&hyps, &refs).unwrap();
+        let via_metric = corpus_score(
+            &NltkCorpusBleu,
+            &Corpus {
+                hypotheses: hyps,
+                references: refs,
+            },
+        );
+        assert!((direct - via_metric).abs() < 1e-9, "{direct} vs {via_metric}");
+        assert!(direct > 0.0);
+        // No 4-gram matches anywhere: nltk's method0 gives ~0, not the mean of the others.
+        let hyps = vec!["the the the drawer with".to_string()];
+        let refs = vec![vec!["open the drawer with the handle".to_string()]];
+        let direct = 100.0 * NltkBleu::default().corpus_bleu(&hyps, &refs).unwrap();
+        let via_metric = corpus_score(
+            &NltkCorpusBleu,
+            &Corpus {
+                hypotheses: hyps,
+                references: refs,
+            },
+        );
+        assert!(direct < 1e-6 && via_metric < 1e-6, "{direct} vs {via_metric}");
     }
 
     #[test]

@@ -9,6 +9,7 @@ mod commands;
 pub use score::{render_rows, score_all, MetricRow};
 mod compare;
 mod score;
+pub mod source_table;
 pub mod table;
 
 use std::path::PathBuf;
@@ -53,6 +54,9 @@ pub enum MetricsCommand {
     Compare(compare::CompareArgs),
     /// Time our metrics against the Python libraries on a generated corpus.
     Bench(bench::BenchArgs),
+    /// The generator-vs-reference table (paper Table II): BLEU, nltk BLEU, ROUGE-L F per source,
+    /// train and novel tasks, with bootstrap 95% intervals.
+    Table(source_table::TableArgs),
 }
 
 /// Hypothesis and reference files.
@@ -106,6 +110,7 @@ pub fn run(cli: &MetricsCli) -> anyhow::Result<String> {
         MetricsCommand::Score(a) => score::score(a),
         MetricsCommand::Compare(a) => compare::compare(a),
         MetricsCommand::Bench(a) => bench::bench(a),
+        MetricsCommand::Table(a) => source_table::table(a),
     }
 }
 

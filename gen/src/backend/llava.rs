@@ -1,0 +1,138 @@
+//! `llava`: LLaVA (CLIP vision tower + projector + Llama) through candle-transformers.
+//!
+//! Reads the llava-hf layout (`config.json` with `text_config` / `vision_config`, plus
+//! `generation_config.json` and `preprocessor_config.json`) or the original liuhaotian layout
+//! (CLIP ViT-L/14-336 implied). The image goes in as one base view resized to the vision tower's
+//! square input; LLaVA 1.6's extra high-resolution crops ("anyres") are not used. In video mode
+//! the step's last frame is the image.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarBuilder;
+use candle_transformers::models::clip::vision_model::ClipVisionConfig;
+use candle_transformers::models::llama::{Cache, Config as LlamaConfig};
+use candle_transformers::models::llava::config::{
+    HFGenerationConfig, HFLLaVAConfig, HFPreProcessorConfig, LLaVAConfig,
+};
+use candle_transformers::models::llava::LLaVA;
+use tokenizers::Tokenizer;
+
+use super::vlm::{image_tensor, tokenize_around_image, Sampler};
+use super::{Backend, Decoding, Mode, Query};
+use crate::conversation::Family;
+use crate::error::{read_json, GenError, Result};
+use crate::hub::{self, ModelSpec};
+
+const CLIP_MEAN: [f32; 3] = [0.481_454_66, 0.457_827_5, 0.408_210_73];
+const CLIP_STD: [f32; 3] = [0.268_629_54, 0.261_302_6, 0.275_777_1];
+
+pub struct LlavaBackend {
+    model: LLaVA,
+    llama_config: LlamaConfig,
+    config: LLaVAConfig,
+    tokenizer: Tokenizer,
+    image_size: usize,
+    mean: [f32; 3],
+    std: [f32; 3],
+    source: String,
+}
+
+impl LlavaBackend {
+    pub fn load(model: &str) -> Result<LlavaBackend> {
+        let spec = ModelSpec::parse(model)?;
+        let files = hub::resolve(&spec, &["config.json", "tokenizer.json"])?;
+        let weights = hub::weight_files(&files)?;
+        let raw: serde_json::Value = read_json(&files.path("config.json"))?;
+        let model_err = |message: String| GenError::Model {
+            model: spec.display(),
+            message,
+        };
+        let (config, clip, mean, std) = if raw.get("text_config").is_some() {
+            let hf: HFLLaVAConfig = read_json(&files.path("config.json"))?;
+            let extra = hub::resolve(&spec, &["generation_config.json", "preprocessor_config.json"])?;
+            let gen: HFGenerationConfig = read_json(&extra.path("generation_config.json"))?;
+            let pre: HFPreProcessorConfig = read_json(&extra.path("preprocessor_config.json"))?;
+            let mut cfg = hf.to_llava_config(&gen, &pre);
+            // candle fills in ViT-L's width; the projector input is the vision tower's.
+            cfg.mm_hidden_size = hf.vision_config.hidden_size;
+            let mean = [pre.image_mean[0], pre.image_mean[1], pre.image_mean[2]];
+            let std = [pre.image_std[0], pre.image_std[1], pre.image_std[2]];
+            (cfg, hf.to_clip_vision_config(), mean, std)
+        } else {
+            let cfg: LLaVAConfig = read_json(&files.path("config.json"))?;
+            (
+                cfg,
+                ClipVisionConfig::clip_vit_large_patch14_336(),
+                CLIP_MEAN,
+                CLIP_STD,
+            )
+        };
+        let tokenizer = crate::tokenizer::load(&files.path("tokenizer.json"))?;
+        let dev = Device::Cpu;
+        // SAFETY: the weight files are not modified while mapped.
+        let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
+        let image_size = clip.image_size;
+        let llava =
+            LLaVA::load(vb, &config, Some(clip)).map_err(|e| model_err(format!("loading weights: {e}")))?;
+        let llama_config = config.to_llama_config();
+        let source = format!("llava:{}", files.source_id(&weights[0])?);
+        Ok(LlavaBackend {
+            model: llava,
+            llama_config,
+            config,
+            tokenizer,
+            image_size,
+            mean,
+            std,
+            source,
+        })
+    }
+}
+
+impl Backend for LlavaBackend {
+    fn name(&self) -> &'static str {
+        "llava"
+    }
+
+    fn source(&self) -> String {
+        self.source.clone()
+    }
+
+    fn family(&self) -> Option<Family> {
+        Some(Family::Llava)
+    }
+
+    fn generate(&mut self, q: &Query, d: &Decoding) -> Result<String> {
+        let dev = Device::Cpu;
+        let frame = match q.mode {
+            Mode::Image => &q.frames[0],
+            Mode::Video => &q.frames[q.frames.len() - 1],
+        };
+        let image = image_tensor(frame, self.image_size, self.mean, self.std, &dev)?.unsqueeze(0)?;
+        let (before, after) = tokenize_around_image(&self.tokenizer, Family::Llava, q.question, false)?;
+        let mut ids: Vec<i64> = vec![self.config.bos_token_id as i64];
+        ids.extend(before.iter().map(|&t| i64::from(t)));
+        ids.push(self.config.image_token_index as i64);
+        ids.extend(after.iter().map(|&t| i64::from(t)));
+        let input_ids = Tensor::new(ids.as_slice(), &dev)?.unsqueeze(0)?;
+        let (w, h) = frame.dimensions();
+        let embeds = self
+            .model
+            .prepare_inputs_labels_for_multimodal(&input_ids, &[image], &[(w, h)])?;
+        let prompt_len = embeds.dim(1)?;
+        let mut cache = Cache::new(true, DType::F32, &self.llama_config, &dev)?;
+        let first = self.model.forward(&embeds, 0, &mut cache)?;
+        let eos = [self.config.eos_token_id as u32];
+        let model = &self.model;
+        Sampler {
+            tokenizer: &self.tokenizer,
+            family: Family::Llava,
+            eos: &eos,
+            seed: q.seed,
+            decoding: d,
+        }
+        .run(first, prompt_len, |id, pos| {
+            let e = model.llama.embed(&Tensor::new(&[id], &dev)?)?.unsqueeze(0)?;
+            Ok(model.forward(&e, pos, &mut cache)?)
+        })
+    }
+}

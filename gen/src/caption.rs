@@ -1,0 +1,275 @@
+//! `nrvlm-gen caption`: episodes in, instruction records out.
+//!
+//! Image mode asks once per episode (the first front frame, a numbered answer split by
+//! [`answer::parse_numbered`]); video mode asks once per step with that step's frames and the
+//! instructions generated so far. The output is rewritten atomically after every episode, so a
+//! killed run leaves a valid file, and a rerun skips the episodes it already holds.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use nrvlm_metrics::InstructionRecord;
+use serde::Serialize;
+
+use crate::answer::parse_numbered;
+use crate::backend::{Backend, Decoding, Mode, Query};
+use crate::captioner::data::load_frames;
+use crate::episodes::{self, EpisodeRef};
+use crate::error::{write_atomic, GenError, Result};
+use crate::init::derive_seed;
+use crate::template::{PromptValues, Template};
+
+#[derive(Clone, Debug)]
+pub struct CaptionOptions {
+    pub data: PathBuf,
+    pub split: String,
+    pub tasks: Vec<String>,
+    pub mode: Mode,
+    pub template: PathBuf,
+    pub out: PathBuf,
+    pub frames: usize,
+    pub camera: String,
+    pub decoding: Decoding,
+    pub seed: u64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct TemplateMeta {
+    pub path: String,
+    pub text: String,
+    pub placeholders: Vec<String>,
+}
+
+/// `<out>.meta.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct CaptionMeta {
+    pub format: &'static str,
+    pub backend: String,
+    pub source: String,
+    pub conversation: Option<&'static str>,
+    pub template: TemplateMeta,
+    pub mode: Mode,
+    pub camera: String,
+    pub frames: usize,
+    pub decoding: Decoding,
+    pub seed: u64,
+    pub data: String,
+    pub split: String,
+    pub tasks: Vec<String>,
+    pub episodes: usize,
+    pub steps: usize,
+    /// Episodes found complete in an earlier output and kept.
+    pub resumed_episodes: usize,
+    /// Image mode: steps the answer had no item for (written as empty text).
+    pub missing_steps: usize,
+    /// Image mode: numbered items beyond the episode's steps (dropped).
+    pub extra_items: usize,
+    pub empty_instructions: usize,
+    pub queries: usize,
+    pub seconds: f64,
+    pub instructions_per_s: f64,
+    pub mean_query_ms: f64,
+}
+
+/// `gen.jsonl` -> `gen.meta.json`.
+pub fn meta_path(out: &Path) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default();
+    out.with_file_name(format!("{stem}.meta.json"))
+}
+
+fn write_records(out: &Path, records: &[InstructionRecord]) -> Result<()> {
+    let mut buf = Vec::new();
+    for r in records {
+        serde_json::to_writer(&mut buf, r).expect("record");
+        buf.push(b'\n');
+    }
+    write_atomic(out, &buf)
+}
+
+/// Records of an earlier run, grouped by episode; a different source is an error.
+fn previous(out: &Path, source: &str) -> Result<HashMap<String, Vec<InstructionRecord>>> {
+    let mut map: HashMap<String, Vec<InstructionRecord>> = HashMap::new();
+    if !out.exists() {
+        return Ok(map);
+    }
+    for (line, r) in nrvlm_metrics::records::read_records(out)? {
+        if r.source != source {
+            return Err(GenError::Invalid(format!(
+                "{}:{line}: made by '{}', not '{source}'; write to another --out",
+                out.display(),
+                r.source
+            )));
+        }
+        map.entry(r.episode.clone()).or_default().push(r);
+    }
+    Ok(map)
+}
+
+pub fn caption(
+    opts: &CaptionOptions,
+    backend: &mut dyn Backend,
+    progress: &dyn Fn(u64, u64),
+) -> Result<CaptionMeta> {
+    let started = Instant::now();
+    let template = Template::load(&opts.template)?;
+    if opts.mode == Mode::Video && !template.is_per_step() {
+        return Err(GenError::Template {
+            path: opts.template.clone(),
+            message: "video mode asks about one step, but the template has no {step_index}; use a per-step \
+                      template (e.g. prompts/video-step.txt)"
+                .into(),
+        });
+    }
+    if opts.frames == 0 {
+        return Err(GenError::Invalid("--frames must be at least 1".into()));
+    }
+    let eps = episodes::list_split(&opts.data, &opts.split, &opts.tasks)?;
+    let source = backend.source();
+    let mut earlier = previous(&opts.out, &source)?;
+    let total_steps: usize = eps.iter().map(EpisodeRef::steps).sum();
+    let mut records: Vec<InstructionRecord> = Vec::new();
+    let (mut resumed, mut missing, mut extra, mut queries) = (0, 0, 0, 0);
+    let mut query_seconds = 0.0;
+    let mut generated = 0usize;
+    progress(0, eps.len() as u64);
+    for (i, ep) in eps.iter().enumerate() {
+        if let Some(done) = earlier.remove(&ep.id) {
+            if done.len() == ep.steps() {
+                records.extend(done);
+                resumed += 1;
+                progress(i as u64 + 1, eps.len() as u64);
+                continue;
+            }
+        }
+        let mut values = PromptValues {
+            high_level_sentence: ep.meta.description.clone(),
+            steps_length: ep.steps(),
+            step_index: None,
+            previous_instructions: None,
+            task: ep.meta.task.clone(),
+            frames: 1,
+        };
+        let texts: Vec<String> = match opts.mode {
+            Mode::Image => {
+                let question = template.fill(&values)?;
+                let (frames, depth) =
+                    load_frames(ep, &opts.camera, Mode::Image, 0, 1, backend.wants_depth())?;
+                let t = Instant::now();
+                let answer = backend.generate(
+                    &Query {
+                        episode: ep,
+                        mode: Mode::Image,
+                        step: None,
+                        question: &question,
+                        frames: &frames,
+                        camera: &opts.camera,
+                        depth: depth.as_deref(),
+                        seed: derive_seed(opts.seed, &ep.id),
+                    },
+                    &opts.decoding,
+                )?;
+                query_seconds += t.elapsed().as_secs_f64();
+                queries += 1;
+                let parsed = parse_numbered(&answer, ep.steps());
+                missing += parsed.missing;
+                extra += parsed.extra;
+                parsed.steps
+            }
+            Mode::Video => {
+                let mut so_far: Vec<String> = Vec::new();
+                for step in 0..ep.steps() {
+                    values.step_index = Some(step);
+                    values.previous_instructions = Some(so_far.clone());
+                    values.frames = opts.frames;
+                    let question = template.fill(&values)?;
+                    let (frames, depth) = load_frames(
+                        ep,
+                        &opts.camera,
+                        Mode::Video,
+                        step,
+                        opts.frames,
+                        backend.wants_depth(),
+                    )?;
+                    let t = Instant::now();
+                    let answer = backend.generate(
+                        &Query {
+                            episode: ep,
+                            mode: Mode::Video,
+                            step: Some(step),
+                            question: &question,
+                            frames: &frames,
+                            camera: &opts.camera,
+                            depth: depth.as_deref(),
+                            seed: derive_seed(opts.seed, &format!("{}/{step}", ep.id)),
+                        },
+                        &opts.decoding,
+                    )?;
+                    query_seconds += t.elapsed().as_secs_f64();
+                    queries += 1;
+                    so_far.push(answer.split_whitespace().collect::<Vec<_>>().join(" "));
+                }
+                so_far
+            }
+        };
+        generated += texts.len();
+        for (step, text) in texts.into_iter().enumerate() {
+            records.push(InstructionRecord {
+                episode: ep.id.clone(),
+                step: step as u32,
+                text,
+                source: source.clone(),
+                annotator: None,
+            });
+        }
+        write_records(&opts.out, &records)?;
+        progress(i as u64 + 1, eps.len() as u64);
+    }
+    write_records(&opts.out, &records)?;
+    let seconds = started.elapsed().as_secs_f64();
+    let meta = CaptionMeta {
+        format: "nrvlm-gen-meta/1",
+        backend: backend.name().to_string(),
+        source,
+        conversation: backend.family().map(|f| f.name()),
+        template: TemplateMeta {
+            path: template.path.display().to_string(),
+            text: template.text.clone(),
+            placeholders: template.placeholders.clone(),
+        },
+        mode: opts.mode,
+        camera: opts.camera.clone(),
+        frames: if opts.mode == Mode::Video { opts.frames } else { 1 },
+        decoding: opts.decoding.clone(),
+        seed: opts.seed,
+        data: opts.data.display().to_string(),
+        split: opts.split.clone(),
+        tasks: opts.tasks.clone(),
+        episodes: eps.len(),
+        steps: total_steps,
+        resumed_episodes: resumed,
+        missing_steps: missing,
+        extra_items: extra,
+        empty_instructions: records.iter().filter(|r| r.text.trim().is_empty()).count(),
+        queries,
+        seconds,
+        instructions_per_s: if query_seconds > 0.0 {
+            generated as f64 / query_seconds
+        } else {
+            0.0
+        },
+        mean_query_ms: if queries > 0 {
+            query_seconds * 1e3 / queries as f64
+        } else {
+            0.0
+        },
+    };
+    write_atomic(
+        &meta_path(&opts.out),
+        serde_json::to_string_pretty(&meta).expect("meta").as_bytes(),
+    )?;
+    Ok(meta)
+}

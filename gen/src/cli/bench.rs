@@ -1,0 +1,83 @@
+//! `nrvlm-gen bench`: instructions per second of a backend on this CPU, on a dataset split.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+
+use crate::backend::{self, Decoding, Mode};
+use crate::caption::{caption, CaptionOptions};
+
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    #[arg(long, value_name = "DS")]
+    pub data: PathBuf,
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Backends to time, each as NAME or NAME=MODEL (comma-separated).
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub backend: Vec<String>,
+    #[arg(long, value_enum, default_value_t = Mode::Video)]
+    pub mode: Mode,
+    #[arg(long)]
+    pub template: PathBuf,
+    /// Tasks to caption (default: every task).
+    #[arg(long, value_delimiter = ',')]
+    pub tasks: Vec<String>,
+    #[arg(long, default_value_t = 32)]
+    pub max_new_tokens: usize,
+}
+
+pub fn bench(a: &BenchArgs) -> Result<String> {
+    let dir = tempfile_dir()?;
+    let mut table =
+        nrvlm_metrics::cli::table::Table::new(["backend", "instructions", "instructions/s", "ms/query"]);
+    for spec in &a.backend {
+        let (name, model) = match spec.split_once('=') {
+            Some((n, m)) => (n, Some(m)),
+            None => (spec.as_str(), None),
+        };
+        let mut b = backend::open(name, model, &a.data)?;
+        let out = dir.join(format!("{name}.jsonl"));
+        let _ = std::fs::remove_file(&out);
+        let meta = caption(
+            &CaptionOptions {
+                data: a.data.clone(),
+                split: a.split.clone(),
+                tasks: a.tasks.clone(),
+                mode: a.mode,
+                template: a.template.clone(),
+                out: out.clone(),
+                frames: 8,
+                camera: "front".into(),
+                decoding: Decoding {
+                    max_new_tokens: a.max_new_tokens,
+                    temperature: 0.0,
+                    top_p: None,
+                },
+                seed: 0,
+            },
+            b.as_mut(),
+            &|_, _| {},
+        )?;
+        table.row([
+            spec.clone(),
+            meta.steps.to_string(),
+            format!("{:.1}", meta.instructions_per_s),
+            format!("{:.1}", meta.mean_query_ms),
+        ]);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(format!(
+        "{}(one thread per query, {} mode, frame loading excluded, max {} new tokens)\n",
+        table.render(),
+        a.mode.name(),
+        a.max_new_tokens
+    ))
+}
+
+fn tempfile_dir() -> Result<PathBuf> {
+    let dir = std::env::temp_dir().join(format!("nrvlm-gen-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}

@@ -1,0 +1,340 @@
+//! The `nrvlm-gen` command line, in the library so the umbrella `nrvlm` binary mounts the same
+//! subcommands (`nrvlm gen ...`). Every command prints its output only when it has succeeded;
+//! errors are one line on stderr with exit code 2.
+
+mod bench;
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use nrvlm_metrics::cli::{exit_for_clap_error, finish};
+
+use crate::backend::{self, Decoding, Mode};
+use crate::caption::{caption, CaptionOptions};
+use crate::captioner::train::{train, TrainOptions};
+use crate::conversation::FAMILIES;
+use crate::template::{list_templates, PLACEHOLDERS};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "nrvlm-gen",
+    version,
+    about = "Step instructions from episode frames: prompt templates, candle VLM backends, a trainable captioner, baselines"
+)]
+pub struct GenCli {
+    #[command(subcommand)]
+    pub command: GenCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum GenCommand {
+    /// List the question templates, their placeholders and the conversation wrappers.
+    Prompts(PromptsArgs),
+    /// Write instructions for a dataset split with one backend.
+    Caption(CaptionArgs),
+    /// Train the `nrvlm` captioner on a dataset's train split (resumes from --out).
+    Train(TrainArgs),
+    /// Write a tiny random model of an architecture (for tests and users without weights).
+    TinyModel(TinyArgs),
+    /// Instructions per second for a backend on this CPU.
+    Bench(bench::BenchArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    Text,
+    Json,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct PromptsArgs {
+    /// Template folder.
+    #[arg(long, default_value = "prompts")]
+    pub dir: PathBuf,
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct CaptionArgs {
+    /// Dataset folder (made by `nrvlm-sim dataset`).
+    #[arg(long, value_name = "DS")]
+    pub data: PathBuf,
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Comma-separated task names (default: every task in the split).
+    #[arg(long, value_delimiter = ',')]
+    pub tasks: Vec<String>,
+    /// template | retrieval | nrvlm | llava | moondream
+    #[arg(long)]
+    pub backend: String,
+    /// hub:ORG/NAME[@REVISION] or a local folder (retrieval: the dataset to search, default --data).
+    #[arg(long)]
+    pub model: Option<String>,
+    #[arg(long, value_enum)]
+    pub mode: Mode,
+    /// Question template file.
+    #[arg(long)]
+    pub template: PathBuf,
+    /// Output instruction JSONL (resumed if it exists); the meta file goes beside it.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Frames per step in video mode.
+    #[arg(long, default_value_t = 8)]
+    pub frames: usize,
+    #[arg(long, default_value = "front")]
+    pub camera: String,
+    #[arg(long, default_value_t = 64)]
+    pub max_new_tokens: usize,
+    /// 0 decodes greedily.
+    #[arg(long, default_value_t = 0.0)]
+    pub temperature: f64,
+    #[arg(long)]
+    pub top_p: Option<f64>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct TrainArgs {
+    #[arg(long, value_name = "DS")]
+    pub data: PathBuf,
+    /// Model folder: config.json, model.safetensors, tokenizer.json, train-log.jsonl, checkpoint/.
+    #[arg(long, value_name = "MODEL_DIR")]
+    pub out: PathBuf,
+    #[arg(long, value_enum, default_value_t = Mode::Video)]
+    pub mode: Mode,
+    #[arg(long, default_value_t = 20)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 64)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// Frames per step (video mode).
+    #[arg(long, default_value_t = 8)]
+    pub frames: usize,
+    /// Thumbnail side in pixels (a multiple of 8).
+    #[arg(long, default_value_t = 16)]
+    pub frame_size: usize,
+    /// Add the depth image as a fourth channel.
+    #[arg(long)]
+    pub depth: bool,
+    #[arg(long, default_value_t = 128)]
+    pub hidden: usize,
+    #[arg(long, default_value_t = 2)]
+    pub layers: usize,
+    #[arg(long, default_value = "front")]
+    pub camera: String,
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct TinyArgs {
+    /// llava | moondream | nrvlm
+    #[arg(long)]
+    pub arch: String,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// For nrvlm: the mode the model reads.
+    #[arg(long, value_enum, default_value_t = Mode::Video)]
+    pub mode: Mode,
+}
+
+pub(crate) fn progress_bar(len: u64, what: &str) -> ProgressBar {
+    if std::io::stderr().is_terminal() {
+        let bar = ProgressBar::new(len);
+        bar.set_style(
+            ProgressStyle::with_template(&format!(
+                "{{bar:40}} {{pos}}/{{len}} {what} [{{elapsed_precise}} < {{eta_precise}}]"
+            ))
+            .expect("a valid template"),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    }
+}
+
+fn json(v: &impl serde::Serialize) -> String {
+    let mut s = serde_json::to_string_pretty(v).expect("serialises");
+    s.push('\n');
+    s
+}
+
+fn prompts(a: &PromptsArgs) -> Result<String> {
+    let templates = list_templates(&a.dir)?;
+    if a.format == Format::Json {
+        let v = serde_json::json!({
+            "templates": templates.iter().map(|t| serde_json::json!({
+                "path": t.path.display().to_string(),
+                "per_step": t.is_per_step(),
+                "placeholders": t.placeholders,
+                "text": t.text,
+            })).collect::<Vec<_>>(),
+            "placeholders": PLACEHOLDERS.iter().map(|(n, d)| serde_json::json!({"name": n, "meaning": d})).collect::<Vec<_>>(),
+            "conversations": FAMILIES.iter().map(|f| serde_json::json!({"family": f.name(), "wrapper": f.wrap("{question}", false)})).collect::<Vec<_>>(),
+        });
+        return Ok(json(&v));
+    }
+    let mut t = nrvlm_metrics::cli::table::Table::new(["template", "mode", "placeholders"]);
+    for tpl in &templates {
+        t.row([
+            tpl.path.display().to_string(),
+            if tpl.is_per_step() {
+                "video (per step)"
+            } else {
+                "image (per episode)"
+            }
+            .to_string(),
+            tpl.placeholders
+                .iter()
+                .map(|p| format!("{{{p}}}"))
+                .collect::<Vec<_>>()
+                .join(" "),
+        ]);
+    }
+    let mut out = t.render();
+    out.push_str("\nplaceholders:\n");
+    for (n, d) in PLACEHOLDERS {
+        out.push_str(&format!("  {{{n}}}  {d}\n"));
+    }
+    out.push_str("\nconversation wrappers (the question goes in {question}, the visual input at <image>):\n");
+    for f in FAMILIES {
+        out.push_str(&format!("  {}: {:?}\n", f.name(), f.wrap("{question}", false)));
+    }
+    Ok(out)
+}
+
+fn caption_cmd(a: &CaptionArgs) -> Result<String> {
+    if a.max_new_tokens == 0 {
+        bail!("--max-new-tokens must be at least 1");
+    }
+    if a.temperature.is_nan() || a.temperature < 0.0 {
+        bail!("--temperature must be >= 0");
+    }
+    // Check the cheap things before loading a model.
+    crate::template::Template::load(&a.template)?;
+    crate::episodes::check_tasks(&a.tasks)?;
+    let mut b = backend::open(&a.backend, a.model.as_deref(), &a.data)?;
+    let opts = CaptionOptions {
+        data: a.data.clone(),
+        split: a.split.clone(),
+        tasks: a.tasks.clone(),
+        mode: a.mode,
+        template: a.template.clone(),
+        out: a.out.clone(),
+        frames: a.frames,
+        camera: a.camera.clone(),
+        decoding: Decoding {
+            max_new_tokens: a.max_new_tokens,
+            temperature: a.temperature,
+            top_p: a.top_p,
+        },
+        seed: a.seed,
+    };
+    let bar = progress_bar(0, "episodes");
+    let meta = caption(&opts, b.as_mut(), &|done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })?;
+    bar.finish_and_clear();
+    if a.format == Format::Json {
+        return Ok(json(&meta));
+    }
+    Ok(format!(
+        "{} instructions for {} episodes ({} resumed) by {} -> {}\nmissing steps {}, extra items {}, empty {}; {:.1} instructions/s\n",
+        meta.steps,
+        meta.episodes,
+        meta.resumed_episodes,
+        meta.source,
+        a.out.display(),
+        meta.missing_steps,
+        meta.extra_items,
+        meta.empty_instructions,
+        meta.instructions_per_s
+    ))
+}
+
+fn train_cmd(a: &TrainArgs) -> Result<String> {
+    if a.epochs == 0 || a.batch == 0 {
+        bail!("--epochs and --batch must be at least 1");
+    }
+    let opts = TrainOptions {
+        data: a.data.clone(),
+        out: a.out.clone(),
+        mode: a.mode,
+        epochs: a.epochs,
+        seed: a.seed,
+        batch_size: a.batch,
+        learning_rate: a.lr,
+        frames: a.frames,
+        frame_size: a.frame_size,
+        use_depth: a.depth,
+        hidden_size: a.hidden,
+        layers: a.layers,
+        camera: a.camera.clone(),
+    };
+    let bar = progress_bar(0, "batches");
+    let report = train(&opts, &|done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })?;
+    bar.finish_and_clear();
+    if a.format == Format::Json {
+        return Ok(json(&report));
+    }
+    Ok(format!(
+        "trained {} epochs (resumed at {}) on {} steps / {} samples per epoch, {} parameters, {:.0} s\n\
+         final train loss {}, val loss {}, {} samples/s -> {}\n",
+        report.epochs,
+        report.resumed_from_epoch,
+        report.examples,
+        report.samples_per_epoch,
+        report.parameters,
+        report.seconds,
+        report.final_train_loss.map_or("-".into(), |l| format!("{l:.3}")),
+        report.final_val_loss.map_or("-".into(), |l| format!("{l:.3}")),
+        report.samples_per_s.map_or("-".into(), |s| format!("{s:.0}")),
+        report.out
+    ))
+}
+
+fn tiny_cmd(a: &TinyArgs) -> Result<String> {
+    crate::tiny::write_tiny_model(&a.arch, &a.out, a.seed, a.mode)?;
+    Ok(format!(
+        "wrote a tiny random {} model to {}\n",
+        a.arch,
+        a.out.display()
+    ))
+}
+
+pub fn run(cli: &GenCli) -> Result<String> {
+    match &cli.command {
+        GenCommand::Prompts(a) => prompts(a),
+        GenCommand::Caption(a) => caption_cmd(a),
+        GenCommand::Train(a) => train_cmd(a),
+        GenCommand::TinyModel(a) => tiny_cmd(a),
+        GenCommand::Bench(a) => bench::bench(a),
+    }
+}
+
+pub fn main_with_args<I, T>(args: I) -> i32
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    match GenCli::try_parse_from(args) {
+        Ok(cli) => finish(run(&cli)),
+        Err(e) => exit_for_clap_error(e),
+    }
+}

@@ -1,0 +1,220 @@
+//! Finding a dataset's episodes and reading their frames.
+
+use std::path::{Path, PathBuf};
+
+use image::RgbImage;
+use nrvlm_sim::episode::EpisodeMeta;
+
+use crate::error::{io, GenError, Result};
+
+/// One episode on disk.
+#[derive(Clone, Debug)]
+pub struct EpisodeRef {
+    pub dir: PathBuf,
+    /// `<task>/variation<k>/<split>/episode<nnnn>`, the instruction records' key.
+    pub id: String,
+    pub meta: EpisodeMeta,
+}
+
+impl EpisodeRef {
+    pub fn steps(&self) -> usize {
+        self.meta.steps.len()
+    }
+
+    /// Whether the task is one of the eight training tasks.
+    pub fn is_train_task(&self) -> bool {
+        is_train_task(&self.meta.task)
+    }
+}
+
+pub fn is_train_task(task: &str) -> bool {
+    nrvlm_sim::tasks::by_name(task).is_some_and(|t| t.split() == nrvlm_sim::task::Split::Train)
+}
+
+/// Checks a `--tasks` list against the task registry.
+pub fn check_tasks(tasks: &[String]) -> Result<()> {
+    for t in tasks {
+        if nrvlm_sim::tasks::by_name(t).is_none() {
+            let known: Vec<&str> = nrvlm_sim::tasks::ALL.iter().map(|t| t.name()).collect();
+            return Err(GenError::Invalid(format!(
+                "unknown task '{t}' (known: {})",
+                known.join(", ")
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn sorted_dirs(dir: &Path, prefix: &str) -> Result<Vec<PathBuf>> {
+    let mut out: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(io(dir))?
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_dir()))
+        .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+        .map(|e| e.path())
+        .collect();
+    out.sort();
+    Ok(out)
+}
+
+/// The episodes of `split` under a dataset root (`<task>/variation<k>/<split>/episode<nnnn>`),
+/// sorted by id; `tasks` restricts them (empty: all).
+pub fn list_split(root: &Path, split: &str, tasks: &[String]) -> Result<Vec<EpisodeRef>> {
+    check_tasks(tasks)?;
+    if !root.is_dir() {
+        return Err(GenError::Invalid(format!(
+            "{}: no such dataset folder",
+            root.display()
+        )));
+    }
+    let mut out = Vec::new();
+    for task in nrvlm_sim::tasks::ALL {
+        let name = task.name();
+        if !tasks.is_empty() && !tasks.iter().any(|t| t == name) {
+            continue;
+        }
+        let task_dir = root.join(name);
+        if !task_dir.is_dir() {
+            continue;
+        }
+        for var_dir in sorted_dirs(&task_dir, "variation")? {
+            let split_dir = var_dir.join(split);
+            if !split_dir.is_dir() {
+                continue;
+            }
+            for ep_dir in sorted_dirs(&split_dir, "episode")? {
+                let (meta, _) = nrvlm_sim::episode::read_episode(&ep_dir).map_err(|e| GenError::Episode {
+                    path: ep_dir.clone(),
+                    message: e.to_string(),
+                })?;
+                let id = format!(
+                    "{name}/{}/{split}/{}",
+                    var_dir.file_name().unwrap_or_default().to_string_lossy(),
+                    ep_dir.file_name().unwrap_or_default().to_string_lossy()
+                );
+                out.push(EpisodeRef {
+                    dir: ep_dir,
+                    id,
+                    meta,
+                });
+            }
+        }
+    }
+    if out.is_empty() {
+        return Err(GenError::Invalid(format!(
+            "{}: no {split} episodes{}",
+            root.display(),
+            if tasks.is_empty() {
+                String::new()
+            } else {
+                format!(" of {}", tasks.join(","))
+            }
+        )));
+    }
+    Ok(out)
+}
+
+/// Video-LLaMA's uniform sampling: `arange(0, n, n / k)` truncated to integers (so a step with
+/// fewer than `k` frames repeats some).
+pub fn uniform_indices(n: usize, k: usize) -> Vec<usize> {
+    if n == 0 || k == 0 {
+        return Vec::new();
+    }
+    let stride = n as f64 / k as f64;
+    (0..k)
+        .map(|i| ((i as f64 * stride) as usize).min(n - 1))
+        .collect()
+}
+
+/// The recorded frames of `camera`, erroring if the episode has none.
+fn camera_frames<'a>(ep: &'a EpisodeRef, camera: &str) -> Result<&'a [usize]> {
+    match ep.meta.image_frames.get(camera) {
+        Some(f) if !f.is_empty() => Ok(f),
+        _ => Err(GenError::Episode {
+            path: ep.dir.clone(),
+            message: format!(
+                "no {camera} frames recorded (cameras with frames: {}); record the episode with images",
+                ep.meta
+                    .image_frames
+                    .iter()
+                    .filter(|(_, v)| !v.is_empty())
+                    .map(|(k, _)| k.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        }),
+    }
+}
+
+/// Frame numbers shown for step `step` in video mode: `k` sampled uniformly from the
+/// recorded frames of `camera` in `[start_frame, keyframe]`.
+pub fn step_frame_numbers(ep: &EpisodeRef, camera: &str, step: usize, k: usize) -> Result<Vec<usize>> {
+    let recorded = camera_frames(ep, camera)?;
+    let s = &ep.meta.steps[step];
+    let inside: Vec<usize> = recorded
+        .iter()
+        .copied()
+        .filter(|f| (s.start_frame..=s.keyframe).contains(f))
+        .collect();
+    if inside.is_empty() {
+        return Err(GenError::Episode {
+            path: ep.dir.clone(),
+            message: format!(
+                "step {step} (frames {}..={}) has no recorded {camera} frame",
+                s.start_frame, s.keyframe
+            ),
+        });
+    }
+    Ok(uniform_indices(inside.len(), k)
+        .into_iter()
+        .map(|i| inside[i])
+        .collect())
+}
+
+/// The first recorded frame of `camera` (image mode).
+pub fn first_frame_number(ep: &EpisodeRef, camera: &str) -> Result<usize> {
+    Ok(camera_frames(ep, camera)?[0])
+}
+
+/// Reads `<camera>_rgb/NNNN.png`.
+pub fn read_rgb(ep: &EpisodeRef, camera: &str, frame: usize) -> Result<RgbImage> {
+    let path = ep
+        .dir
+        .join(format!("{camera}_rgb"))
+        .join(format!("{frame:04}.png"));
+    let bytes = std::fs::read(&path).map_err(io(&path))?;
+    let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).map_err(|e| {
+        GenError::Episode {
+            path: path.clone(),
+            message: e.to_string(),
+        }
+    })?;
+    Ok(img.to_rgb8())
+}
+
+/// Reads `<camera>_depth/NNNN.png` in metres.
+pub fn read_depth(ep: &EpisodeRef, camera: &str, frame: usize) -> Result<(u32, u32, Vec<f32>)> {
+    let path = ep
+        .dir
+        .join(format!("{camera}_depth"))
+        .join(format!("{frame:04}.png"));
+    let img = nrvlm_sim::episode::read_depth_png(&path).map_err(|e| GenError::Episode {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    Ok((img.width, img.height, img.data))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::uniform_indices;
+
+    #[test]
+    fn uniform_indices_match_video_llama() {
+        // numpy: np.arange(0, 20, 20 / 8).astype(int)
+        assert_eq!(uniform_indices(20, 8), [0, 2, 5, 7, 10, 12, 15, 17]);
+        assert_eq!(uniform_indices(3, 8), [0, 0, 0, 1, 1, 1, 2, 2]);
+        assert_eq!(uniform_indices(8, 8), [0, 1, 2, 3, 4, 5, 6, 7]);
+        assert!(uniform_indices(0, 8).is_empty());
+    }
+}

@@ -1,0 +1,50 @@
+//! The library's error type: every variant names the file, field or model it is about.
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum GenError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{}: {message}", path.display())]
+    Template { path: PathBuf, message: String },
+    #[error("{}: {message}", path.display())]
+    Episode { path: PathBuf, message: String },
+    #[error("{}: {message}", path.display())]
+    Json { path: PathBuf, message: String },
+    #[error("model {model}: {message}")]
+    Model { model: String, message: String },
+    #[error("{0}")]
+    Invalid(String),
+    #[error("candle: {0}")]
+    Candle(#[from] candle_core::Error),
+    #[error(transparent)]
+    Metrics(#[from] nrvlm_metrics::MetricsError),
+}
+
+pub type Result<T> = std::result::Result<T, GenError>;
+
+/// Maps an I/O error to one that names the path.
+pub fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> GenError {
+    let path = path.into();
+    move |source| GenError::Io { path, source }
+}
+
+/// Reads and parses a JSON file, naming the file (and line) on failure.
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    serde_json::from_str(&text).map_err(|e| GenError::Json {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// Writes bytes through a temporary sibling and a rename (no half-written outputs).
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    nrvlm_metrics::records::write_atomic(path, bytes)?;
+    Ok(())
+}

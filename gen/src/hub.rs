@@ -1,0 +1,308 @@
+//! Model locations: `hub:ORG/NAME[@REVISION]` through hf-hub and its cache, or a local folder.
+//!
+//! The cache is the one Hugging Face tools share: `HF_HUB_CACHE`, else `HUGGINGFACE_HUB_CACHE`,
+//! else `$HF_HOME/hub`, else `$XDG_CACHE_HOME/huggingface/hub`, else `~/.cache/huggingface/hub`,
+//! laid out as `models--ORG--NAME/{refs/REV, snapshots/SHA/FILE}`. With `HF_HUB_OFFLINE=1` only
+//! the cache is read (hf-hub itself does not read that variable) and a missing file is an error.
+//! A local folder is read as is, without any network.
+
+use std::path::{Path, PathBuf};
+
+use sha2::{Digest, Sha256};
+
+use crate::error::{io, GenError, Result};
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ModelSpec {
+    Hub { repo: String, revision: String },
+    Local(PathBuf),
+}
+
+impl ModelSpec {
+    pub fn parse(spec: &str) -> Result<ModelSpec> {
+        if let Some(rest) = spec.strip_prefix("hub:") {
+            let (repo, revision) = match rest.split_once('@') {
+                Some((r, rev)) => (r, rev),
+                None => (rest, "main"),
+            };
+            let valid = repo.split('/').count() == 2
+                && repo.split('/').all(|p| !p.is_empty())
+                && !revision.is_empty();
+            if !valid {
+                return Err(GenError::Invalid(format!(
+                    "model '{spec}': expected hub:ORG/NAME[@REVISION] or a local folder"
+                )));
+            }
+            Ok(ModelSpec::Hub {
+                repo: repo.to_string(),
+                revision: revision.to_string(),
+            })
+        } else {
+            Ok(ModelSpec::Local(PathBuf::from(spec)))
+        }
+    }
+
+    pub fn display(&self) -> String {
+        match self {
+            ModelSpec::Hub { repo, revision } => format!("hub:{repo}@{revision}"),
+            ModelSpec::Local(p) => p.display().to_string(),
+        }
+    }
+}
+
+/// A model's files, resolved to paths on this machine.
+#[derive(Clone, Debug)]
+pub struct ModelFiles {
+    pub spec: ModelSpec,
+    /// The folder holding the files (a snapshot folder for the hub).
+    pub dir: PathBuf,
+    /// The commit the files came from (hub), if known.
+    pub commit: Option<String>,
+}
+
+impl ModelFiles {
+    pub fn path(&self, file: &str) -> PathBuf {
+        self.dir.join(file)
+    }
+
+    /// What generated a caption: the spec plus the commit (hub) or the weights' sha256 (local).
+    pub fn source_id(&self, weights: &Path) -> Result<String> {
+        Ok(match (&self.spec, &self.commit) {
+            (ModelSpec::Hub { repo, .. }, Some(commit)) => format!("{repo}@{commit}"),
+            _ => format!("{}#sha256:{}", self.spec.display(), &sha256_file(weights)?[..16]),
+        })
+    }
+}
+
+pub fn sha256_file(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(io(path))?;
+    let digest = Sha256::digest(&bytes);
+    Ok(digest.iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// The hub cache folder, as Hugging Face's tools find it.
+pub fn cache_dir() -> PathBuf {
+    let var = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty()).map(PathBuf::from);
+    var("HF_HUB_CACHE")
+        .or_else(|| var("HUGGINGFACE_HUB_CACHE"))
+        .or_else(|| var("HF_HOME").map(|h| h.join("hub")))
+        .or_else(|| var("XDG_CACHE_HOME").map(|x| x.join("huggingface").join("hub")))
+        .unwrap_or_else(|| {
+            var("HOME")
+                .unwrap_or_else(|| PathBuf::from("."))
+                .join(".cache")
+                .join("huggingface")
+                .join("hub")
+        })
+}
+
+pub fn offline() -> bool {
+    std::env::var("HF_HUB_OFFLINE")
+        .is_ok_and(|v| matches!(v.trim(), "1" | "true" | "TRUE" | "yes" | "ON" | "on"))
+}
+
+/// Resolves `files` (all required) of a model; for the hub, downloads what the cache lacks
+/// unless offline.
+pub fn resolve(spec: &ModelSpec, files: &[&str]) -> Result<ModelFiles> {
+    match spec {
+        ModelSpec::Local(dir) => {
+            if !dir.is_dir() {
+                return Err(GenError::Model {
+                    model: dir.display().to_string(),
+                    message: "no such folder (name a hub model as hub:ORG/NAME)".into(),
+                });
+            }
+            for f in files {
+                if !dir.join(f).is_file() {
+                    return Err(GenError::Model {
+                        model: dir.display().to_string(),
+                        message: format!("missing {f}"),
+                    });
+                }
+            }
+            Ok(ModelFiles {
+                spec: spec.clone(),
+                dir: dir.clone(),
+                commit: None,
+            })
+        }
+        ModelSpec::Hub { repo, revision } => resolve_hub(spec, repo, revision, files),
+    }
+}
+
+fn snapshot_in_cache(cache: &Path, repo: &str, revision: &str) -> Option<(String, PathBuf)> {
+    let base = cache.join(format!("models--{}", repo.replace('/', "--")));
+    let is_sha = revision.len() == 40 && revision.chars().all(|c| c.is_ascii_hexdigit());
+    let commit = if is_sha {
+        revision.to_string()
+    } else {
+        std::fs::read_to_string(base.join("refs").join(revision))
+            .ok()?
+            .trim()
+            .to_string()
+    };
+    let dir = base.join("snapshots").join(&commit);
+    dir.is_dir().then_some((commit, dir))
+}
+
+fn resolve_hub(spec: &ModelSpec, repo: &str, revision: &str, files: &[&str]) -> Result<ModelFiles> {
+    let cache = cache_dir();
+    let model = spec.display();
+    if let Some((commit, dir)) = snapshot_in_cache(&cache, repo, revision) {
+        if files.iter().all(|f| dir.join(f).is_file()) {
+            return Ok(ModelFiles {
+                spec: spec.clone(),
+                dir,
+                commit: Some(commit),
+            });
+        }
+    }
+    if offline() {
+        let missing: Vec<&str> = match snapshot_in_cache(&cache, repo, revision) {
+            Some((_, dir)) => files.iter().copied().filter(|f| !dir.join(f).is_file()).collect(),
+            None => files.to_vec(),
+        };
+        return Err(GenError::Model {
+            model,
+            message: format!(
+                "HF_HUB_OFFLINE is set and the cache at {} lacks {} (revision {revision})",
+                cache.display(),
+                missing.join(", ")
+            ),
+        });
+    }
+    let api = hf_hub::api::sync::ApiBuilder::from_cache(hf_hub::Cache::new(cache.clone()))
+        .with_progress(false)
+        .build()
+        .map_err(|e| GenError::Model {
+            model: model.clone(),
+            message: e.to_string(),
+        })?;
+    let api_repo = api.repo(hf_hub::Repo::with_revision(
+        repo.to_string(),
+        hf_hub::RepoType::Model,
+        revision.to_string(),
+    ));
+    let mut dir = None;
+    for f in files {
+        let path = api_repo.get(f).map_err(|e| GenError::Model {
+            model: model.clone(),
+            message: format!("downloading {f}: {e}"),
+        })?;
+        dir = path.parent().map(Path::to_path_buf);
+    }
+    let dir = dir.ok_or_else(|| GenError::Model {
+        model: model.clone(),
+        message: "no files requested".into(),
+    })?;
+    let commit = dir.file_name().map(|n| n.to_string_lossy().to_string());
+    Ok(ModelFiles {
+        spec: spec.clone(),
+        dir,
+        commit,
+    })
+}
+
+/// Lays a local model folder out as a hub cache entry (`refs/main`, `snapshots/<sha>`,
+/// `blobs/<sha256>`), the way `huggingface_hub` writes it; used by tests and by users who
+/// want to seed a cache without network. Returns the snapshot folder.
+pub fn install_into_cache(
+    cache: &Path,
+    repo: &str,
+    commit: &str,
+    from: &Path,
+    files: &[&str],
+) -> Result<PathBuf> {
+    let base = cache.join(format!("models--{}", repo.replace('/', "--")));
+    let snapshot = base.join("snapshots").join(commit);
+    std::fs::create_dir_all(&snapshot).map_err(io(&snapshot))?;
+    std::fs::create_dir_all(base.join("blobs")).map_err(io(base.join("blobs")))?;
+    std::fs::create_dir_all(base.join("refs")).map_err(io(base.join("refs")))?;
+    for f in files {
+        let src = from.join(f);
+        let blob = base.join("blobs").join(sha256_file(&src)?);
+        std::fs::copy(&src, &blob).map_err(io(&src))?;
+        let link = snapshot.join(f);
+        let _ = std::fs::remove_file(&link);
+        #[cfg(unix)]
+        std::os::unix::fs::symlink(Path::new("../../blobs").join(blob.file_name().unwrap()), &link)
+            .map_err(io(&link))?;
+        #[cfg(not(unix))]
+        std::fs::copy(&blob, &link).map_err(io(&link))?;
+    }
+    std::fs::write(base.join("refs").join("main"), commit).map_err(io(base.join("refs")))?;
+    Ok(snapshot)
+}
+
+/// The safetensors files of a model: `model.safetensors`, or the shards that
+/// `model.safetensors.index.json` names (downloaded for the hub when missing).
+pub fn weight_files(files: &ModelFiles) -> Result<Vec<PathBuf>> {
+    let single = files.path("model.safetensors");
+    if single.is_file() {
+        return Ok(vec![single]);
+    }
+    let try_fetch = |names: &[&str]| resolve(&files.spec, names).map(|f| f.dir);
+    let index = files.path("model.safetensors.index.json");
+    let dir = if index.is_file() {
+        files.dir.clone()
+    } else {
+        match try_fetch(&["model.safetensors"]) {
+            Ok(dir) => return Ok(vec![dir.join("model.safetensors")]),
+            Err(_) => try_fetch(&["model.safetensors.index.json"]).map_err(|_| GenError::Model {
+                model: files.spec.display(),
+                message: "missing model.safetensors (or model.safetensors.index.json)".into(),
+            })?,
+        }
+    };
+    let index_path = dir.join("model.safetensors.index.json");
+    let v: serde_json::Value = crate::error::read_json(&index_path)?;
+    let mut shards: Vec<String> = v["weight_map"]
+        .as_object()
+        .map(|m| {
+            m.values()
+                .filter_map(|s| s.as_str().map(str::to_string))
+                .collect()
+        })
+        .unwrap_or_default();
+    shards.sort();
+    shards.dedup();
+    if shards.is_empty() {
+        return Err(GenError::Json {
+            path: index_path,
+            message: "weight_map names no files".into(),
+        });
+    }
+    let names: Vec<&str> = shards.iter().map(String::as_str).collect();
+    let dir = if names.iter().all(|n| dir.join(n).is_file()) {
+        dir
+    } else {
+        try_fetch(&names)?
+    };
+    Ok(names.iter().map(|n| dir.join(n)).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_specs() {
+        assert_eq!(
+            ModelSpec::parse("hub:org/name@v1").unwrap(),
+            ModelSpec::Hub {
+                repo: "org/name".into(),
+                revision: "v1".into()
+            }
+        );
+        assert_eq!(
+            ModelSpec::parse("hub:org/name").unwrap().display(),
+            "hub:org/name@main"
+        );
+        assert!(ModelSpec::parse("hub:name").is_err());
+        assert!(ModelSpec::parse("hub:org/name@").is_err());
+        assert_eq!(
+            ModelSpec::parse("models/x").unwrap(),
+            ModelSpec::Local("models/x".into())
+        );
+    }
+}

@@ -1,0 +1,329 @@
+//! `nrvlm-metrics table`: the paper's Table II shape, one row per (source, task group), with
+//! sacrebleu corpus BLEU, nltk corpus BLEU and rouge-score ROUGE-L F, each with a bootstrap 95%
+//! interval over steps.
+//!
+//! Each hypothesis file is scored on the reference steps of the episodes it covers; a step of a
+//! covered episode with no hypothesis record counts as an empty instruction (`missing`).
+
+use std::collections::{BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use serde::Serialize;
+
+use super::commands::evaluate;
+use super::table::Table;
+use super::ConfidenceArgs;
+use crate::metric::{Corpus, Metric};
+use crate::records::read_records;
+use crate::significance::{ConfidenceInterval, DEFAULT_BOOTSTRAP_SAMPLES, DEFAULT_SEED};
+use crate::{Bleu, NltkCorpusBleu, RougeF};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TableFormat {
+    Text,
+    Json,
+    Markdown,
+    Csv,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct TableArgs {
+    /// Reference instruction JSONL, e.g. DS/references/test.jsonl (repeat to add files).
+    #[arg(long = "ref", value_name = "REF", required = true)]
+    pub refs: Vec<PathBuf>,
+    /// One source's instruction JSONL (repeat: one row group per file).
+    #[arg(long = "hyp", value_name = "HYP", required = true)]
+    pub hyps: Vec<PathBuf>,
+    /// dataset.json that says which tasks are novel (default: the dataset.json one folder above
+    /// the first --ref, when there is one).
+    #[arg(long)]
+    pub dataset: Option<PathBuf>,
+    /// Novel task names, instead of a dataset.json.
+    #[arg(long, value_delimiter = ',')]
+    pub novel_tasks: Vec<String>,
+    #[arg(long, value_enum, default_value_t = TableFormat::Text)]
+    pub format: TableFormat,
+    /// Bootstrap resamples for the 95% intervals.
+    #[arg(long, default_value_t = DEFAULT_BOOTSTRAP_SAMPLES)]
+    pub confidence_n: usize,
+    #[arg(long, default_value_t = DEFAULT_SEED)]
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Score {
+    pub score: f64,
+    pub confidence: ConfidenceInterval,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SourceRow {
+    pub source: String,
+    pub file: String,
+    pub group: String,
+    pub episodes: usize,
+    pub steps: usize,
+    pub missing: usize,
+    pub bleu: Score,
+    pub nltk_bleu: Score,
+    pub rouge_l: Score,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SourceTable {
+    pub rows: Vec<SourceRow>,
+    pub signatures: HashMap<&'static str, String>,
+    pub bootstrap: (usize, u64),
+}
+
+/// Which tasks are novel: from --novel-tasks, or a dataset.json's `tasks[].split`.
+fn novel_tasks(a: &TableArgs) -> Result<Option<BTreeSet<String>>> {
+    if !a.novel_tasks.is_empty() {
+        return Ok(Some(a.novel_tasks.iter().cloned().collect()));
+    }
+    let path = match &a.dataset {
+        Some(p) => p.clone(),
+        None => match a.refs[0].parent().and_then(Path::parent) {
+            Some(dir) if dir.join("dataset.json").is_file() => dir.join("dataset.json"),
+            _ => return Ok(None),
+        },
+    };
+    let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+    let tasks = v["tasks"]
+        .as_array()
+        .with_context(|| format!("{}: no tasks array", path.display()))?;
+    Ok(Some(
+        tasks
+            .iter()
+            .filter(|t| t["split"] == "novel")
+            .filter_map(|t| t["name"].as_str().map(str::to_string))
+            .collect(),
+    ))
+}
+
+fn task_of(episode: &str) -> &str {
+    episode.split('/').next().unwrap_or(episode)
+}
+
+fn score(metric: &dyn Metric, corpus: &Corpus, conf: &ConfidenceArgs) -> Result<Score> {
+    let ev = evaluate(metric, corpus, conf)?;
+    Ok(Score {
+        score: ev.score,
+        confidence: ev.ci.expect("confidence requested"),
+    })
+}
+
+pub fn build(a: &TableArgs) -> Result<SourceTable> {
+    if a.confidence_n == 0 {
+        bail!("--confidence-n must be at least 1");
+    }
+    let mut refs: HashMap<(String, u32), Vec<String>> = HashMap::new();
+    for path in &a.refs {
+        for (_, r) in read_records(path)? {
+            refs.entry((r.episode, r.step)).or_default().push(r.text);
+        }
+    }
+    let novel = novel_tasks(a)?;
+    let conf = ConfidenceArgs {
+        confidence: true,
+        confidence_n: a.confidence_n,
+        seed: a.seed,
+    };
+    let rouge_l = RougeF::new("rougeL", false).expect("rougeL is known");
+    let mut rows = Vec::new();
+    let mut any_corpus = None;
+    for path in &a.hyps {
+        let records = read_records(path)?;
+        if records.is_empty() {
+            bail!("{}: no records", path.display());
+        }
+        let mut hyp: HashMap<(String, u32), String> = HashMap::new();
+        let mut sources = BTreeSet::new();
+        for (line, r) in records {
+            if !refs.contains_key(&(r.episode.clone(), r.step)) {
+                bail!(
+                    "{}:{line}: episode '{}' step {} has no reference in {}",
+                    path.display(),
+                    r.episode,
+                    r.step,
+                    a.refs
+                        .iter()
+                        .map(|p| p.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                );
+            }
+            sources.insert(r.source.clone());
+            if hyp.insert((r.episode, r.step), r.text).is_some() {
+                bail!(
+                    "{}:{line}: a second record for the same (episode, step)",
+                    path.display()
+                );
+            }
+        }
+        let covered: BTreeSet<&str> = hyp.keys().map(|k| k.0.as_str()).collect();
+        let source = if sources.len() == 1 {
+            sources.into_iter().next().expect("one source")
+        } else {
+            path.file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_default()
+        };
+        let mut keys: Vec<&(String, u32)> = refs.keys().filter(|k| covered.contains(k.0.as_str())).collect();
+        keys.sort();
+        // (label, Some(is_novel)) or everything in one group when the split is unknown.
+        let groups: &[(&str, Option<bool>)] = if novel.is_some() {
+            &[("train tasks", Some(false)), ("novel tasks", Some(true))]
+        } else {
+            &[("all tasks", None)]
+        };
+        for &(group, want_novel) in groups {
+            let member = |task: &str| match (want_novel, &novel) {
+                (Some(want), Some(n)) => n.contains(task) == want,
+                _ => true,
+            };
+            let in_group: Vec<&&(String, u32)> = keys.iter().filter(|k| member(task_of(&k.0))).collect();
+            if in_group.is_empty() {
+                continue;
+            }
+            let hypotheses: Vec<String> = in_group
+                .iter()
+                .map(|k| hyp.get(**k).cloned().unwrap_or_default())
+                .collect();
+            let missing = in_group.iter().filter(|k| !hyp.contains_key(**k)).count();
+            let references: Vec<Vec<String>> = in_group.iter().map(|k| refs[**k].clone()).collect();
+            let corpus = Corpus {
+                hypotheses,
+                references,
+            };
+            let episodes = in_group
+                .iter()
+                .map(|k| k.0.as_str())
+                .collect::<BTreeSet<_>>()
+                .len();
+            rows.push(SourceRow {
+                source: source.clone(),
+                file: path.display().to_string(),
+                group: group.to_string(),
+                episodes,
+                steps: corpus.len(),
+                missing,
+                bleu: score(&Bleu::default(), &corpus, &conf)?,
+                nltk_bleu: score(&NltkCorpusBleu, &corpus, &conf)?,
+                rouge_l: score(&rouge_l, &corpus, &conf)?,
+            });
+            any_corpus.get_or_insert(corpus);
+        }
+    }
+    let nrefs = any_corpus
+        .map(|c| c.ref_count())
+        .unwrap_or(crate::RefCount::Fixed(1));
+    let with_bs = |m: &dyn Metric| {
+        m.signature(nrefs)
+            .with_bootstrap(a.confidence_n, Some(a.seed))
+            .format(false)
+    };
+    let mut signatures = HashMap::new();
+    signatures.insert("BLEU", with_bs(&Bleu::default()));
+    signatures.insert("BLEU (nltk)", with_bs(&NltkCorpusBleu));
+    signatures.insert("ROUGE-L F", with_bs(&rouge_l));
+    Ok(SourceTable {
+        rows,
+        signatures,
+        bootstrap: (a.confidence_n, a.seed),
+    })
+}
+
+fn cell(s: &Score) -> String {
+    format!("{:.2} ± {:.2}", s.score, s.confidence.half_width)
+}
+
+pub fn table(a: &TableArgs) -> Result<String> {
+    let t = build(a)?;
+    let header = [
+        "source",
+        "tasks",
+        "steps",
+        "missing",
+        "BLEU",
+        "BLEU (nltk)",
+        "ROUGE-L F",
+    ];
+    let cells = |r: &SourceRow| {
+        vec![
+            r.source.clone(),
+            r.group.clone(),
+            r.steps.to_string(),
+            r.missing.to_string(),
+            cell(&r.bleu),
+            cell(&r.nltk_bleu),
+            cell(&r.rouge_l),
+        ]
+    };
+    let footer = || {
+        let mut names: Vec<_> = t.signatures.iter().collect();
+        names.sort();
+        let mut s = String::from("\n95% bootstrap intervals over steps (± half width). Signatures:\n");
+        for (name, sig) in names {
+            s.push_str(&format!("  {name}: {sig}\n"));
+        }
+        s
+    };
+    Ok(match a.format {
+        TableFormat::Json => {
+            let mut s = serde_json::to_string_pretty(&t).expect("serialises");
+            s.push('\n');
+            s
+        }
+        TableFormat::Text => {
+            let mut table = Table::new(header);
+            for r in &t.rows {
+                table.row(cells(r));
+            }
+            table.render() + &footer()
+        }
+        TableFormat::Markdown => {
+            let mut s = format!(
+                "| {} |\n|{}|\n",
+                header.join(" | "),
+                header.iter().map(|_| "---").collect::<Vec<_>>().join("|")
+            );
+            for r in &t.rows {
+                s.push_str(&format!("| {} |\n", cells(r).join(" | ")));
+            }
+            s + &footer()
+        }
+        TableFormat::Csv => {
+            let mut s = String::from(
+                "source,tasks,steps,missing,bleu,bleu_ci,nltk_bleu,nltk_bleu_ci,rouge_l_f,rouge_l_f_ci\n",
+            );
+            let q = |x: &str| {
+                if x.contains([',', '"', '\n']) {
+                    format!("\"{}\"", x.replace('"', "\"\""))
+                } else {
+                    x.to_string()
+                }
+            };
+            for r in &t.rows {
+                s.push_str(&format!(
+                    "{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.4}\n",
+                    q(&r.source),
+                    q(&r.group),
+                    r.steps,
+                    r.missing,
+                    r.bleu.score,
+                    r.bleu.confidence.half_width,
+                    r.nltk_bleu.score,
+                    r.nltk_bleu.confidence.half_width,
+                    r.rouge_l.score,
+                    r.rouge_l.confidence.half_width
+                ));
+            }
+            s
+        }
+    })
+}

@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use crate::answer::parse_numbered;
 use crate::backend::{Backend, Decoding, Mode, Query};
-use crate::captioner::data::load_frames;
+use crate::captioner::data::{frame_numbers, load_frames};
 use crate::episodes::{self, EpisodeRef};
 use crate::error::{write_atomic, GenError, Result};
 use crate::init::derive_seed;
@@ -109,6 +109,11 @@ fn previous(out: &Path, source: &str) -> Result<HashMap<String, Vec<InstructionR
     Ok(map)
 }
 
+/// Seconds from the episode start of each frame number.
+fn seconds(ep: &EpisodeRef, frames: &[usize]) -> Vec<f64> {
+    frames.iter().map(|&f| f as f64 * ep.meta.control_dt).collect()
+}
+
 pub fn caption(
     opts: &CaptionOptions,
     backend: &mut dyn Backend,
@@ -158,6 +163,7 @@ pub fn caption(
                 let question = template.fill(&values)?;
                 let (frames, depth) =
                     load_frames(ep, &opts.camera, Mode::Image, 0, 1, backend.wants_depth())?;
+                let times = seconds(ep, &frame_numbers(ep, &opts.camera, Mode::Image, 0, 1)?);
                 let t = Instant::now();
                 let answer = backend.generate(
                     &Query {
@@ -167,6 +173,7 @@ pub fn caption(
                         question: &question,
                         frames: &frames,
                         camera: &opts.camera,
+                        times: &times,
                         depth: depth.as_deref(),
                         seed: derive_seed(opts.seed, &ep.id),
                     },
@@ -194,6 +201,10 @@ pub fn caption(
                         opts.frames,
                         backend.wants_depth(),
                     )?;
+                    let times = seconds(
+                        ep,
+                        &frame_numbers(ep, &opts.camera, Mode::Video, step, opts.frames)?,
+                    );
                     let t = Instant::now();
                     let answer = backend.generate(
                         &Query {
@@ -203,6 +214,7 @@ pub fn caption(
                             question: &question,
                             frames: &frames,
                             camera: &opts.camera,
+                            times: &times,
                             depth: depth.as_deref(),
                             seed: derive_seed(opts.seed, &format!("{}/{step}", ep.id)),
                         },

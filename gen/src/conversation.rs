@@ -13,7 +13,7 @@ pub enum Family {
     Llava,
     /// Moondream: the image embeddings first, then `\n\nQuestion: ...\n\nAnswer:`.
     Moondream,
-    /// Qwen chat template with `<|vision_start|>...<|vision_end|>`.
+    /// Qwen3-VL's chat template with `<|vision_start|>...<|vision_end|>`.
     Qwen,
 }
 
@@ -46,9 +46,10 @@ impl Family {
                  ASSISTANT:"
             ),
             Family::Moondream => format!("{IMAGE_SLOT}\n\nQuestion: {question}\n\nAnswer:"),
+            // Qwen3-VL's template adds no system turn unless one is given.
             Family::Qwen => format!(
-                "<|im_start|>system\nYou are a helpful assistant.<|im_end|>\n<|im_start|>user\n\
-                 <|vision_start|>{IMAGE_SLOT}<|vision_end|>{question}<|im_end|>\n<|im_start|>assistant\n"
+                "<|im_start|>user\n<|vision_start|>{IMAGE_SLOT}<|vision_end|>{question}<|im_end|>\n\
+                 <|im_start|>assistant\n"
             ),
         }
     }

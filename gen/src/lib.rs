@@ -3,7 +3,8 @@
 //! - [`template`]: question templates (`prompts/*.txt`) and their placeholders
 //! - [`conversation`]: per-model-family conversation wrappers
 //! - [`episodes`]: a dataset's episodes and their frames; [`features`]: thumbnails
-//! - [`backend`]: the generators (template, retrieval, nrvlm, llava, moondream)
+//! - [`backend`]: the generators (template, retrieval, nrvlm, llava, moondream, qwen3-vl)
+//! - [`models`]: model code of our own (Qwen3-VL)
 //! - [`captioner`]: our own trainable captioner; [`tiny`]: tiny random models
 //! - [`caption`]: the captioning run; [`answer`]: numbered-answer parsing
 //! - [`hub`]: `hub:ORG/NAME` and local model folders; [`tokenizer`]: word-level tokenizers
@@ -20,6 +21,7 @@ pub mod error;
 pub mod features;
 pub mod hub;
 pub mod init;
+pub mod models;
 pub mod template;
 pub mod tiny;
 pub mod tokenizer;

@@ -16,7 +16,7 @@ use crate::error::{io, write_atomic, GenError, Result};
 use crate::init::init_varmap;
 use crate::tokenizer::{self, BOS, EOS, PAD, UNK};
 
-pub const ARCHS: &[&str] = &["llava", "moondream", "nrvlm"];
+pub const ARCHS: &[&str] = &["llava", "moondream", "qwen3-vl", "nrvlm"];
 
 /// Words the tiny tokenizers know: the template baseline, every task description, prompt words.
 fn corpus() -> Vec<String> {
@@ -32,7 +32,7 @@ fn corpus() -> Vec<String> {
     texts.push(
         "Question Answer USER ASSISTANT Human Assistant write numbered step instructions for the robot to \
          the task in steps . : 1 2 3 4 5 6 7 8 9 10 step of shown frames so far none grasp pull push open close \
-         turn lift rotate handle gripper"
+         turn lift rotate handle gripper < > seconds 0 . 5"
             .to_string(),
     );
     texts
@@ -143,6 +143,51 @@ fn moondream(out: &Path, seed: u64) -> Result<()> {
     save_varmap(&varmap, seed, out)
 }
 
+fn qwen3_vl(out: &Path, seed: u64) -> Result<()> {
+    let mut specials = vec![PAD, UNK];
+    specials.extend(Family::Qwen.special_tokens());
+    let tok = tiny_tokenizer(&specials)?;
+    let vocab = tok.get_vocab_size(true);
+    let id = |t: &str| tokenizer::token_id(&tok, t);
+    // The shapes of Qwen3-VL-2B's config, shrunk: 4-px patches merged 2x2, a 4x4 position grid.
+    let config = json!({
+        "architectures": ["Qwen3VLForConditionalGeneration"],
+        "model_type": "qwen3_vl",
+        "image_token_id": id("<|image_pad|>")?,
+        "video_token_id": id("<|video_pad|>")?,
+        "vision_start_token_id": id("<|vision_start|>")?,
+        "vision_end_token_id": id("<|vision_end|>")?,
+        "tie_word_embeddings": true,
+        "text_config": {
+            "head_dim": 8, "vocab_size": vocab, "hidden_size": 32, "intermediate_size": 64,
+            "num_hidden_layers": 2, "num_attention_heads": 4, "num_key_value_heads": 2, "hidden_act": "silu",
+            "max_position_embeddings": 1024, "rms_norm_eps": 1e-6, "tie_word_embeddings": true,
+            "rope_theta": 5000000.0,
+            "rope_scaling": {"mrope_interleaved": true, "mrope_section": [2, 1, 1], "rope_type": "default"}
+        },
+        "vision_config": {
+            "depth": 2, "hidden_size": 16, "out_hidden_size": 32, "hidden_act": "gelu_pytorch_tanh",
+            "intermediate_size": 32, "num_heads": 2, "in_channels": 3, "patch_size": 4, "spatial_merge_size": 2,
+            "temporal_patch_size": 2, "num_position_embeddings": 16, "deepstack_visual_indexes": [0]
+        }
+    });
+    // 128 px frames become 32 x 32: 8 x 8 patches, 16 visual tokens per temporal patch.
+    let preprocessor = json!({
+        "size": {"shortest_edge": 256, "longest_edge": 1024},
+        "patch_size": 4, "merge_size": 2, "temporal_patch_size": 2,
+        "image_mean": [0.5, 0.5, 0.5], "image_std": [0.5, 0.5, 0.5]
+    });
+    write_json(&out.join("config.json"), &config)?;
+    write_json(&out.join("preprocessor_config.json"), &preprocessor)?;
+    tokenizer::save(&tok, &out.join("tokenizer.json"))?;
+    let cfg: crate::models::qwen3_vl::Config = serde_json::from_value(config).expect("tiny qwen3-vl config");
+    let varmap = VarMap::new();
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+    crate::models::qwen3_vl::vision::VisionModel::new(&cfg.vision_config, vb.pp("model.visual"))?;
+    crate::models::qwen3_vl::text::TextModel::new(&cfg, vb)?;
+    save_varmap(&varmap, seed, out)
+}
+
 fn nrvlm(out: &Path, seed: u64, mode: Mode) -> Result<()> {
     let tok = tiny_tokenizer(&[PAD, UNK, BOS, EOS])?;
     let mut cfg = captioner::Config::small(mode, tok.get_vocab_size(true));
@@ -170,6 +215,7 @@ pub fn write_tiny_model(arch: &str, out: &Path, seed: u64, mode: Mode) -> Result
     match arch {
         "llava" => llava(out, seed),
         "moondream" => moondream(out, seed),
+        "qwen3-vl" => qwen3_vl(out, seed),
         "nrvlm" => nrvlm(out, seed, mode),
         other => Err(GenError::Invalid(format!(
             "unknown architecture '{other}' (known: {})",

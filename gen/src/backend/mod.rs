@@ -7,9 +7,10 @@
 pub mod llava;
 pub mod moondream;
 pub mod nrvlm;
+pub mod qwen3_vl;
 pub mod retrieval;
 pub mod template;
-mod vlm;
+pub(crate) mod vlm;
 
 use image::RgbImage;
 
@@ -46,6 +47,8 @@ pub struct Query<'a> {
     pub frames: &'a [RgbImage],
     /// The camera the frames come from.
     pub camera: &'a str,
+    /// Time of each frame in seconds from the episode start.
+    pub times: &'a [f64],
     /// Depth maps of the same frames, when the backend asked for them.
     pub depth: Option<&'a [DepthMap]>,
     /// Seed of any sampling for this query.
@@ -81,7 +84,7 @@ pub trait Backend {
     fn generate(&mut self, query: &Query, decoding: &Decoding) -> Result<String>;
 }
 
-pub const BACKENDS: &[&str] = &["template", "retrieval", "nrvlm", "llava", "moondream"];
+pub const BACKENDS: &[&str] = &["template", "retrieval", "nrvlm", "llava", "moondream", "qwen3-vl"];
 
 /// Opens a backend by name. `model` is a `hub:ORG/NAME[@REV]` or a folder (for `retrieval`, the
 /// dataset whose train split is searched; default the captioned dataset).
@@ -95,18 +98,13 @@ pub fn open(name: &str, model: Option<&str>, data: &std::path::Path) -> Result<B
     };
     Ok(match name {
         "template" => Box::new(template::TemplateBackend::new()),
-        "retrieval" => Box::new(retrieval::Retrieval::build(model.map(std::path::Path::new).unwrap_or(data))?),
+        "retrieval" => Box::new(retrieval::Retrieval::build(
+            model.map(std::path::Path::new).unwrap_or(data),
+        )?),
         "nrvlm" => Box::new(nrvlm::NrvlmBackend::load(need_model()?)?),
         "llava" => Box::new(llava::LlavaBackend::load(need_model()?)?),
         "moondream" => Box::new(moondream::MoondreamBackend::load(need_model()?)?),
-        "qwen3-vl" => {
-            return Err(GenError::Invalid(
-                "backend 'qwen3-vl' is not implemented yet (candle-transformers 0.11.1 keeps its vision tower \
-                 private and its text model lacks a causal prompt mask and multimodal RoPE); use llava, moondream \
-                 or nrvlm"
-                    .into(),
-            ))
-        }
+        "qwen3-vl" => Box::new(qwen3_vl::Qwen3VlBackend::load(need_model()?)?),
         other => {
             return Err(GenError::Invalid(format!(
                 "unknown backend '{other}' (known: {})",

@@ -48,6 +48,20 @@ pub fn query_pixels(cfg: &Config, frames: &[RgbImage], depth: Option<&[DepthMap]
     out
 }
 
+/// The frame numbers a query of `mode` shows for `step`.
+pub fn frame_numbers(
+    ep: &EpisodeRef,
+    camera: &str,
+    mode: Mode,
+    step: usize,
+    frames: usize,
+) -> Result<Vec<usize>> {
+    Ok(match mode {
+        Mode::Video => episodes::step_frame_numbers(ep, camera, step, frames)?,
+        Mode::Image => vec![episodes::first_frame_number(ep, camera)?],
+    })
+}
+
 /// Loads the frames a query of `mode` shows for `step` (with depth when asked).
 pub fn load_frames(
     ep: &EpisodeRef,
@@ -57,10 +71,7 @@ pub fn load_frames(
     frames: usize,
     with_depth: bool,
 ) -> Result<(Vec<RgbImage>, Option<Vec<DepthMap>>)> {
-    let numbers = match mode {
-        Mode::Video => episodes::step_frame_numbers(ep, camera, step, frames)?,
-        Mode::Image => vec![episodes::first_frame_number(ep, camera)?],
-    };
+    let numbers = frame_numbers(ep, camera, mode, step, frames)?;
     let rgb = numbers
         .iter()
         .map(|&f| episodes::read_rgb(ep, camera, f))

@@ -68,7 +68,7 @@ pub struct CaptionArgs {
     /// Comma-separated task names (default: every task in the split).
     #[arg(long, value_delimiter = ',')]
     pub tasks: Vec<String>,
-    /// template | retrieval | nrvlm | llava | moondream
+    /// template | retrieval | nrvlm | llava | moondream | qwen3-vl
     #[arg(long)]
     pub backend: String,
     /// hub:ORG/NAME[@REVISION] or a local folder (retrieval: the dataset to search, default --data).
@@ -138,7 +138,7 @@ pub struct TrainArgs {
 
 #[derive(Debug, Clone, Args)]
 pub struct TinyArgs {
-    /// llava | moondream | nrvlm
+    /// llava | moondream | qwen3-vl | nrvlm
     #[arg(long)]
     pub arch: String,
     #[arg(long)]

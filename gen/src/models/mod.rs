@@ -1,0 +1,3 @@
+//! Model implementations of our own, where candle-transformers' cannot be used as is.
+
+pub mod qwen3_vl;

@@ -98,7 +98,8 @@ pub fn detokenize(words: &[String]) -> String {
         let closing = w
             .chars()
             .all(|c| matches!(c, '.' | ',' | ';' | ':' | '!' | '?' | ')' | ']' | '%' | '\''));
-        if !out.is_empty() && !closing && !out.ends_with(['(', '[']) {
+        // "drawer ' s" -> "drawer's": nothing after an apostrophe either.
+        if !out.is_empty() && !closing && !out.ends_with(['(', '[', '\'']) {
             out.push(' ');
         }
         out.push_str(w);
@@ -112,13 +113,15 @@ mod tests {
 
     #[test]
     fn trains_encodes_and_decodes() {
-        let texts = ["Grasp the handle.", "Pull the handle, slowly.", "Grasp it."];
+        let texts = ["Grasp the handle.", "Pull the handle, slowly.", "Grasp it.", "the drawer's knob"];
         let tok = train_word_level(texts.iter().copied(), &[PAD, UNK, BOS, EOS], 1).unwrap();
         assert_eq!(token_id(&tok, PAD).unwrap(), 0);
         assert_eq!(token_id(&tok, EOS).unwrap(), 3);
         let ids = encode(&tok, "Pull the handle.").unwrap();
         assert_eq!(ids.len(), 4);
         assert_eq!(decode(&tok, &ids).unwrap(), "Pull the handle.");
+        let ids = encode(&tok, "the drawer's knob").unwrap();
+        assert_eq!(decode(&tok, &ids).unwrap(), "the drawer's knob");
         let unk = encode(&tok, "Twist").unwrap();
         assert_eq!(unk, [token_id(&tok, UNK).unwrap()]);
         let again = train_word_level(texts.iter().copied(), &[PAD, UNK, BOS, EOS], 1).unwrap();

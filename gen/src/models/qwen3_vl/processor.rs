@@ -98,7 +98,7 @@ pub fn patches(frames: &[RgbImage], vc: &VisionConfig, pc: &ProcessorConfig) -> 
             v
         })
         .collect();
-    while planes.len() % tp != 0 {
+    while !planes.len().is_multiple_of(tp) {
         planes.push(planes.last().expect("at least one frame").clone());
     }
     let (gt, gh, gw) = (planes.len() / tp, h / p, w / p);

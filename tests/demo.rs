@@ -24,6 +24,9 @@ fn demo_prints_the_table_for_every_source() {
         "BLEU",
         "ROUGE-L F",
         "TER",
+        "generate:",
+        "nrvlm:data/models/nrvlm-video",
+        "novel tasks",
     ] {
         assert!(text.contains(needle), "missing {needle} in\n{text}");
     }
@@ -38,6 +41,14 @@ fn demo_json_and_out_agree_with_the_library() {
     let written: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("demo-scores.json")).unwrap()).unwrap();
     assert_eq!(printed, written);
+    // The generate stage: both sources, train and novel rows, files under --out.
+    let rows = printed["generated"]["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 4, "{rows:?}");
+    for r in rows {
+        assert!(r["steps"].as_u64().unwrap() > 0);
+        assert!(dir.path().join(r["file"].as_str().unwrap()).is_file(), "{r}");
+    }
+    assert_eq!(printed["stages"], serde_json::json!(["simulate", "generate", "score"]));
     // The terse captioner's BLEU, recomputed here from the bundled files (annotator a1 only).
     let refs_dir = tempfile::TempDir::new().unwrap();
     let a1: String = include_str!("../data/demo/references.jsonl")

@@ -1,10 +1,14 @@
 //! `nrvlm demo`: the whole pipeline on small embedded defaults.
 //!
-//! Stages present so far: simulate and score. One expert episode per simulator
-//! task is run (and, with `--out`, recorded with images and a GIF); a bundled
-//! corpus of fine-grained step instructions (two human annotators per step, two
-//! illustrative captioner styles) is scored with every metric. Later stages
-//! (generate, run the policy) extend this command as they land.
+//! Stages present so far: simulate, generate, score. One expert episode per
+//! simulator task is recorded with images (kept under `--out`, with a GIF); the
+//! `template` baseline and the bundled `nrvlm` captioner write step instructions for
+//! them, scored against synthetic references (train and novel tasks apart); and a
+//! bundled corpus of fine-grained step instructions (two human annotators per step,
+//! two illustrative captioner styles) is scored with every metric. The policy
+//! stage extends this command when it lands.
+
+mod generate;
 
 use std::path::{Path, PathBuf};
 
@@ -15,12 +19,11 @@ use nrvlm_metrics::input::join_records;
 use nrvlm_metrics::records::{parse_records, write_atomic, InstructionRecord};
 use nrvlm_metrics::significance::DEFAULT_SEED;
 use nrvlm_sim::record::{record_demo, Destination, RecordMode};
-use nrvlm_sim::rollout::run_expert;
 use serde_json::json;
 
-const REFERENCES: &[u8] = include_bytes!("../data/demo/references.jsonl");
-const CAPTIONER_TERSE: &[u8] = include_bytes!("../data/demo/captioner-terse.jsonl");
-const CAPTIONER_VERBOSE: &[u8] = include_bytes!("../data/demo/captioner-verbose.jsonl");
+const REFERENCES: &[u8] = include_bytes!("../../data/demo/references.jsonl");
+const CAPTIONER_TERSE: &[u8] = include_bytes!("../../data/demo/captioner-terse.jsonl");
+const CAPTIONER_VERBOSE: &[u8] = include_bytes!("../../data/demo/captioner-verbose.jsonl");
 
 #[derive(Debug, Clone, Args)]
 pub struct DemoArgs {
@@ -64,58 +67,55 @@ struct SimulatedEpisode {
     episode_dir: Option<String>,
 }
 
-/// The simulate stage: one expert episode of every task, variation 0.
-fn simulate(seed: u64, out: Option<&Path>) -> Result<Vec<SimulatedEpisode>> {
+/// The simulate stage: one expert episode of every task, variation 0, recorded with images
+/// under `root/episodes` (split folder `train` or `novel` by task).
+fn simulate(seed: u64, root: &Path) -> Result<Vec<SimulatedEpisode>> {
     let mut episodes = Vec::new();
     for (i, task) in nrvlm_sim::tasks::ALL.iter().enumerate() {
         let seed = seed.wrapping_add(i as u64);
         let description = task.descriptions(0)[0].clone();
-        let episode = match out {
-            Some(dir) => {
-                let dest = Destination {
-                    root: dir.join("episodes"),
-                    split: task.split().as_str().to_string(),
-                    index: 0,
-                };
-                let rec = record_demo(task.name(), 0, seed, RecordMode::Keyframes, &dest)?;
-                nrvlm_sim::cli::write_front_gif(&rec.dir, &rec.dir.join("front.gif"))?;
-                SimulatedEpisode {
-                    task: task.name().to_string(),
-                    variation: 0,
-                    seed,
-                    description,
-                    success: rec.meta.success,
-                    failure: rec.meta.failure.clone(),
-                    frames: rec.meta.frames,
-                    keyframes: rec.meta.keyframes.len(),
-                    episode_dir: Some(rec.dir.display().to_string()),
-                }
-            }
-            None => {
-                let (_, _, outcome) = run_expert(task.name(), 0, seed)?;
-                SimulatedEpisode {
-                    task: task.name().to_string(),
-                    variation: 0,
-                    seed,
-                    description,
-                    success: outcome.success,
-                    failure: outcome.failure.clone(),
-                    frames: outcome.frames.len(),
-                    keyframes: outcome.keyframes().len(),
-                    episode_dir: None,
-                }
-            }
+        let dest = Destination {
+            root: root.join("episodes"),
+            split: task.split().as_str().to_string(),
+            index: 0,
         };
-        episodes.push(episode);
+        let rec = record_demo(task.name(), 0, seed, RecordMode::Keyframes, &dest)?;
+        nrvlm_sim::cli::write_front_gif(&rec.dir, &rec.dir.join("front.gif"))?;
+        episodes.push(SimulatedEpisode {
+            task: task.name().to_string(),
+            variation: 0,
+            seed,
+            description,
+            success: rec.meta.success,
+            failure: rec.meta.failure.clone(),
+            frames: rec.meta.frames,
+            keyframes: rec.meta.keyframes.len(),
+            episode_dir: Some(rec.dir.display().to_string()),
+        });
     }
     Ok(episodes)
 }
 
 pub fn demo(a: &DemoArgs) -> Result<String> {
-    if let Some(dir) = &a.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    let simulated = simulate(a.seed, a.out.as_deref())?;
+    // Without --out the episodes and generated files live in a temporary folder.
+    let scratch;
+    let root: &Path = match &a.out {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            dir
+        }
+        None => {
+            scratch = tempfile::tempdir().context("creating a temporary folder")?;
+            scratch.path()
+        }
+    };
+    let simulated = simulate(a.seed, root)?;
+    let generated = generate::generate_and_score(
+        &root.join("episodes"),
+        &root.join("generated"),
+        a.seed,
+        if a.confidence { 1000 } else { 200 },
+    )?;
     let refs = records(REFERENCES, "data/demo/references.jsonl")?;
     let (a1, a2): (Vec<_>, Vec<_>) = refs
         .into_iter()
@@ -151,8 +151,9 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
     }
 
     let value = json!({
-        "stages": ["simulate", "score"],
+        "stages": ["simulate", "generate", "score"],
         "episodes": simulated,
+        "generated": generated,
         "reference": "annotator a1",
         "sources": scored.iter().map(|s| json!({
             "source": s.source, "segments": s.segments, "metrics": s.rows,
@@ -199,10 +200,27 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         table.row(cells);
     }
     let mut out = String::from(
-        "nrvlm demo (stages so far: simulate, score; generate and policy arrive with their issues)\n\n\
+        "nrvlm demo (stages so far: simulate, generate, score; the policy arrives with its issue)\n\n\
          simulate: one expert episode per task (rapier3d, Franka Panda, success read from the physics)\n\n",
     );
     out.push_str(&sim_table.render());
+    let mut gen_table = Table::new(["source", "tasks", "steps", "BLEU", "BLEU (nltk)", "ROUGE-L F"]);
+    for r in &generated.rows {
+        let cell = |s: &nrvlm_metrics::cli::source_table::Score| format!("{:.2} ± {:.2}", s.score, s.confidence.half_width);
+        gen_table.row([
+            r.source.split('#').next().unwrap_or(&r.source).to_string(),
+            r.group.clone(),
+            r.steps.to_string(),
+            cell(&r.bleu),
+            cell(&r.nltk_bleu),
+            cell(&r.rouge_l),
+        ]);
+    }
+    out.push_str(
+        "\ngenerate: video-mode instructions for those episodes from the template baseline and the bundled nrvlm \
+         captioner,\nscored against 3 synthetic references per step (95% bootstrap intervals)\n\n",
+    );
+    out.push_str(&gen_table.render());
     out.push_str(&format!(
         "\nscore: {} step instructions from {} episodes of the bundled corpus, against annotator a1\n\n",
         scored[0].segments,
@@ -221,10 +239,11 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
     }
     if let Some(dir) = &a.out {
         out.push_str(&format!(
-            "\nwrote {} and {} episodes under {}\n",
+            "\nwrote {}, {} episodes under {} and the generated instructions under {}\n",
             dir.join("demo-scores.json").display(),
             simulated.len(),
-            dir.join("episodes").display()
+            dir.join("episodes").display(),
+            dir.join("generated").display()
         ));
     }
     Ok(out)

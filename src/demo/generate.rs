@@ -1,0 +1,102 @@
+//! The demo's generate stage: step instructions for the simulated episodes from the `template`
+//! baseline and the bundled `nrvlm` captioner (trained on the full dataset's train split; see the
+//! README), scored against three synthetic references per step, train and novel tasks apart.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use nrvlm_gen::backend::{self, Decoding, Mode};
+use nrvlm_gen::caption::{caption, CaptionOptions};
+use nrvlm_metrics::cli::source_table::{build, SourceTable, TableArgs, TableFormat};
+use nrvlm_metrics::records::write_records;
+
+/// The bundled captioner (video mode), written out and loaded like any model folder.
+const MODEL_FILES: &[(&str, &[u8])] = &[
+    ("config.json", include_bytes!("../../data/models/nrvlm-video/config.json")),
+    ("tokenizer.json", include_bytes!("../../data/models/nrvlm-video/tokenizer.json")),
+    ("model.safetensors", include_bytes!("../../data/models/nrvlm-video/model.safetensors")),
+];
+
+const TEMPLATE: &str = "The {frames} frames show step {step_index} of {steps_length} of a robot arm doing the task \
+                        \"{high_level_sentence}\". Write one short imperative instruction for this step.";
+
+/// Captions every simulated episode under `episodes` (split folders `train` and `novel`) into
+/// `out`, and scores the sources. Returns the table and the files written.
+pub fn generate_and_score(episodes: &Path, out: &Path, seed: u64, confidence_n: usize) -> Result<SourceTable> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let model_dir = out.join("nrvlm-video-model");
+    std::fs::create_dir_all(&model_dir)?;
+    for (name, bytes) in MODEL_FILES {
+        std::fs::write(model_dir.join(name), bytes).with_context(|| format!("writing {}", model_dir.join(name).display()))?;
+    }
+    let template = out.join("question.txt");
+    std::fs::write(&template, TEMPLATE)?;
+
+    // Three synthetic references per step, from the same annotators as the dataset's.
+    let mut refs = Vec::new();
+    for split in ["train", "novel"] {
+        for ep in nrvlm_gen::episodes::list_split(episodes, split, &[])? {
+            let (meta, low_dim) = nrvlm_sim::episode::read_episode(&ep.dir)?;
+            refs.extend(nrvlm_sim::references::references(&meta, &low_dim, 3));
+        }
+    }
+    let refs_path = out.join("references.jsonl");
+    write_records(&refs_path, &refs)?;
+
+    let mut hyps: Vec<PathBuf> = Vec::new();
+    let model = model_dir.display().to_string();
+    for (name, spec) in [("template", None), ("nrvlm", Some(model.as_str()))] {
+        let mut b = backend::open(name, spec, episodes)?;
+        let mut all = Vec::new();
+        for split in ["train", "novel"] {
+            let part = out.join(format!("{name}-{split}.jsonl"));
+            let _ = std::fs::remove_file(&part);
+            caption(
+                &CaptionOptions {
+                    data: episodes.to_path_buf(),
+                    split: split.to_string(),
+                    tasks: Vec::new(),
+                    mode: Mode::Video,
+                    template: template.clone(),
+                    out: part.clone(),
+                    frames: 8,
+                    camera: "front".into(),
+                    decoding: Decoding {
+                        max_new_tokens: 40,
+                        temperature: 0.0,
+                        top_p: None,
+                    },
+                    seed,
+                },
+                b.as_mut(),
+                &|_, _| {},
+            )?;
+            all.extend(nrvlm_metrics::records::read_records(&part)?.into_iter().map(|(_, r)| r));
+        }
+        let path = out.join(format!("{name}.jsonl"));
+        write_records(&path, &all)?;
+        hyps.push(path);
+    }
+    let novel: Vec<String> = nrvlm_sim::tasks::ALL
+        .iter()
+        .filter(|t| t.split() == nrvlm_sim::task::Split::Novel)
+        .map(|t| t.name().to_string())
+        .collect();
+    let mut table = build(&TableArgs {
+        refs: vec![refs_path],
+        hyps,
+        dataset: None,
+        novel_tasks: novel,
+        format: TableFormat::Json,
+        confidence_n,
+        seed,
+    })?;
+    // Name files and the bundled model the same way whatever folder the run used.
+    for row in &mut table.rows {
+        row.source = row.source.replace(&model, "data/models/nrvlm-video");
+        if let Some(name) = Path::new(&row.file).file_name() {
+            row.file = format!("generated/{}", name.to_string_lossy());
+        }
+    }
+    Ok(table)
+}

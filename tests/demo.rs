@@ -48,7 +48,10 @@ fn demo_json_and_out_agree_with_the_library() {
         assert!(r["steps"].as_u64().unwrap() > 0);
         assert!(dir.path().join(r["file"].as_str().unwrap()).is_file(), "{r}");
     }
-    assert_eq!(printed["stages"], serde_json::json!(["simulate", "generate", "score"]));
+    assert_eq!(
+        printed["stages"],
+        serde_json::json!(["simulate", "generate", "score"])
+    );
     // The terse captioner's BLEU, recomputed here from the bundled files (annotator a1 only).
     let refs_dir = tempfile::TempDir::new().unwrap();
     let a1: String = include_str!("../data/demo/references.jsonl")

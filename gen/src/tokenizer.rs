@@ -113,7 +113,12 @@ mod tests {
 
     #[test]
     fn trains_encodes_and_decodes() {
-        let texts = ["Grasp the handle.", "Pull the handle, slowly.", "Grasp it.", "the drawer's knob"];
+        let texts = [
+            "Grasp the handle.",
+            "Pull the handle, slowly.",
+            "Grasp it.",
+            "the drawer's knob",
+        ];
         let tok = train_word_level(texts.iter().copied(), &[PAD, UNK, BOS, EOS], 1).unwrap();
         assert_eq!(token_id(&tok, PAD).unwrap(), 0);
         assert_eq!(token_id(&tok, EOS).unwrap(), 3);

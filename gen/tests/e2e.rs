@@ -14,7 +14,10 @@ const TEMPLATE_IMAGE: &str = "prompts/image-steps.txt";
 const TEMPLATE_VIDEO: &str = "prompts/video-step-history.txt";
 
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 fn scratch() -> &'static Path {
@@ -78,14 +81,42 @@ fn p(path: &Path) -> &str {
 }
 
 fn records(path: &Path) -> Vec<nrvlm_metrics::InstructionRecord> {
-    nrvlm_metrics::records::read_records(path).unwrap().into_iter().map(|(_, r)| r).collect()
+    nrvlm_metrics::records::read_records(path)
+        .unwrap()
+        .into_iter()
+        .map(|(_, r)| r)
+        .collect()
 }
 
-fn caption(backend: &str, model: Option<&Path>, mode: &str, split: &str, out: &Path, extra: &[&str]) -> Output {
-    let template = if mode == "image" { TEMPLATE_IMAGE } else { TEMPLATE_VIDEO };
+fn caption(
+    backend: &str,
+    model: Option<&Path>,
+    mode: &str,
+    split: &str,
+    out: &Path,
+    extra: &[&str],
+) -> Output {
+    let template = if mode == "image" {
+        TEMPLATE_IMAGE
+    } else {
+        TEMPLATE_VIDEO
+    };
     let mut args = vec![
-        "caption", "--data", p(dataset()), "--split", split, "--backend", backend, "--mode", mode, "--template", template,
-        "--out", p(out), "--max-new-tokens", "12",
+        "caption",
+        "--data",
+        p(dataset()),
+        "--split",
+        split,
+        "--backend",
+        backend,
+        "--mode",
+        mode,
+        "--template",
+        template,
+        "--out",
+        p(out),
+        "--max-new-tokens",
+        "12",
     ];
     if let Some(m) = model {
         args.extend(["--model", p(m)]);
@@ -110,14 +141,29 @@ fn every_backend_runs_from_a_folder_and_from_an_offline_hub_cache() {
     for arch in ["llava", "moondream", "qwen3-vl", "nrvlm"] {
         let model = dir.join(arch);
         ok(gen(&["tiny-model", "--arch", arch, "--out", p(&model)], &[]));
-        let modes: &[&str] = if arch == "nrvlm" { &["video"] } else { &["image", "video"] };
+        let modes: &[&str] = if arch == "nrvlm" {
+            &["video"]
+        } else {
+            &["image", "video"]
+        };
         for mode in modes {
             let out = dir.join(format!("{arch}-{mode}.jsonl"));
-            ok(caption(arch, Some(&model), mode, "test", &out, &["--tasks", "push_button,close_drawer"]));
+            ok(caption(
+                arch,
+                Some(&model),
+                mode,
+                "test",
+                &out,
+                &["--tasks", "push_button,close_drawer"],
+            ));
             let recs = records(&out);
             assert!(!recs.is_empty());
-            assert!(recs.iter().all(|r| r.source.starts_with(&format!("{arch}:")) && r.source.contains("sha256:")));
-            let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join(format!("{arch}-{mode}.meta.json"))).unwrap()).unwrap();
+            assert!(recs
+                .iter()
+                .all(|r| r.source.starts_with(&format!("{arch}:")) && r.source.contains("sha256:")));
+            let meta: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(dir.join(format!("{arch}-{mode}.meta.json"))).unwrap())
+                    .unwrap();
             assert_eq!(meta["steps"].as_u64().unwrap() as usize, recs.len());
             assert_eq!(meta["mode"], *mode);
         }
@@ -132,23 +178,73 @@ fn every_backend_runs_from_a_folder_and_from_an_offline_hub_cache() {
         let out = dir.join(format!("{arch}-hub.jsonl"));
         let spec = format!("hub:{repo}");
         let mode = modes[0];
-        let template = if mode == "image" { TEMPLATE_IMAGE } else { TEMPLATE_VIDEO };
+        let template = if mode == "image" {
+            TEMPLATE_IMAGE
+        } else {
+            TEMPLATE_VIDEO
+        };
         let args = [
-            "caption", "--data", p(dataset()), "--split", "test", "--tasks", "push_button", "--backend", arch, "--model",
-            &spec, "--mode", mode, "--template", template, "--out", p(&out), "--max-new-tokens", "8",
+            "caption",
+            "--data",
+            p(dataset()),
+            "--split",
+            "test",
+            "--tasks",
+            "push_button",
+            "--backend",
+            arch,
+            "--model",
+            &spec,
+            "--mode",
+            mode,
+            "--template",
+            template,
+            "--out",
+            p(&out),
+            "--max-new-tokens",
+            "8",
         ];
-        let offline = [("HF_HUB_OFFLINE", Path::new("1")), ("HF_HUB_CACHE", cache.as_path())];
+        let offline = [
+            ("HF_HUB_OFFLINE", Path::new("1")),
+            ("HF_HUB_CACHE", cache.as_path()),
+        ];
         ok(gen(&args, &offline));
         let recs = records(&out);
-        assert!(recs.iter().all(|r| r.source == format!("{arch}:{repo}@{commit}")), "{:?}", recs[0].source);
+        assert!(
+            recs.iter().all(|r| r.source == format!("{arch}:{repo}@{commit}")),
+            "{:?}",
+            recs[0].source
+        );
     }
     // A model the cache does not have: a clear error, no network, no output.
     let out = dir.join("missing.jsonl");
     let args = [
-        "caption", "--data", p(dataset()), "--split", "test", "--backend", "llava", "--model", "hub:nobody/nothing",
-        "--mode", "image", "--template", TEMPLATE_IMAGE, "--out", p(&out),
+        "caption",
+        "--data",
+        p(dataset()),
+        "--split",
+        "test",
+        "--backend",
+        "llava",
+        "--model",
+        "hub:nobody/nothing",
+        "--mode",
+        "image",
+        "--template",
+        TEMPLATE_IMAGE,
+        "--out",
+        p(&out),
     ];
-    fails(gen(&args, &[("HF_HUB_OFFLINE", Path::new("1")), ("HF_HUB_CACHE", cache.as_path())]), "HF_HUB_OFFLINE");
+    fails(
+        gen(
+            &args,
+            &[
+                ("HF_HUB_OFFLINE", Path::new("1")),
+                ("HF_HUB_CACHE", cache.as_path()),
+            ],
+        ),
+        "HF_HUB_OFFLINE",
+    );
     assert!(!out.exists());
 }
 
@@ -169,18 +265,39 @@ fn score(refs: &[PathBuf], hyps: &[PathBuf]) -> nrvlm_metrics::cli::source_table
 fn trained_captioner_beats_template_and_retrieval_on_held_out_train_task_steps() {
     let model = scratch().join("captioner");
     let report = ok(gen(
-        &["train", "--data", p(dataset()), "--out", p(&model), "--epochs", "40", "--seed", "0", "--format", "json"],
+        &[
+            "train",
+            "--data",
+            p(dataset()),
+            "--out",
+            p(&model),
+            "--epochs",
+            "40",
+            "--seed",
+            "0",
+            "--format",
+            "json",
+        ],
         &[],
     ));
     let report: serde_json::Value = serde_json::from_str(&report).unwrap();
     assert_eq!(report["epochs"], 40);
-    for f in ["config.json", "model.safetensors", "tokenizer.json", "train-log.jsonl"] {
+    for f in [
+        "config.json",
+        "model.safetensors",
+        "tokenizer.json",
+        "train-log.jsonl",
+    ] {
         assert!(model.join(f).is_file(), "{f}");
     }
     let log = std::fs::read_to_string(model.join("train-log.jsonl")).unwrap();
     let losses: Vec<f64> = log
         .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["train_loss"].as_f64().unwrap())
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["train_loss"]
+                .as_f64()
+                .unwrap()
+        })
         .collect();
     assert_eq!(losses.len(), 40);
     assert!(losses[39] < 0.5 * losses[0], "loss did not fall: {losses:?}");
@@ -194,7 +311,14 @@ fn trained_captioner_beats_template_and_retrieval_on_held_out_train_task_steps()
         for split in ["val", "test"] {
             let out = dir.join(format!("{backend}-{split}.jsonl"));
             let m = (backend == "nrvlm").then_some(model.as_path());
-            ok(caption(backend, m, "video", split, &out, &["--max-new-tokens", "40", "--template", "prompts/video-step.txt"]));
+            ok(caption(
+                backend,
+                m,
+                "video",
+                split,
+                &out,
+                &["--max-new-tokens", "40", "--template", "prompts/video-step.txt"],
+            ));
             all.extend(records(&out));
         }
         let merged = dir.join(format!("{backend}.jsonl"));
@@ -213,7 +337,13 @@ fn trained_captioner_beats_template_and_retrieval_on_held_out_train_task_steps()
     let (template, retrieval, nrvlm) = (train_row("template"), train_row("retrieval"), train_row("nrvlm"));
     assert!(nrvlm.steps >= 40, "{} held-out steps", nrvlm.steps);
     for other in [template, retrieval] {
-        assert!(nrvlm.bleu.score > other.bleu.score, "BLEU {} vs {} {}", nrvlm.bleu.score, other.source, other.bleu.score);
+        assert!(
+            nrvlm.bleu.score > other.bleu.score,
+            "BLEU {} vs {} {}",
+            nrvlm.bleu.score,
+            other.source,
+            other.bleu.score
+        );
         assert!(
             nrvlm.rouge_l.score > other.rouge_l.score,
             "ROUGE-L {} vs {} {}",
@@ -229,7 +359,24 @@ fn trained_captioner_beats_template_and_retrieval_on_held_out_train_task_steps()
 fn same_seed_same_checkpoint_bytes_and_captions_and_resume_matches() {
     let dir = scratch().join("determinism");
     let train = |out: &Path, epochs: &str| {
-        ok(gen(&["train", "--data", p(dataset()), "--out", p(out), "--epochs", epochs, "--seed", "5", "--hidden", "32", "--layers", "1"], &[]));
+        ok(gen(
+            &[
+                "train",
+                "--data",
+                p(dataset()),
+                "--out",
+                p(out),
+                "--epochs",
+                epochs,
+                "--seed",
+                "5",
+                "--hidden",
+                "32",
+                "--layers",
+                "1",
+            ],
+            &[],
+        ));
     };
     let (a, b, c) = (dir.join("a"), dir.join("b"), dir.join("c"));
     train(&a, "2");
@@ -241,14 +388,32 @@ fn same_seed_same_checkpoint_bytes_and_captions_and_resume_matches() {
     assert_ne!(bytes(&c), bytes(&a));
     train(&c, "2");
     assert_eq!(bytes(&c), bytes(&a), "resumed training differs");
-    assert_eq!(std::fs::read(c.join("train-log.jsonl")).unwrap().iter().filter(|&&b| b == b'\n').count(), 2);
+    assert_eq!(
+        std::fs::read(c.join("train-log.jsonl"))
+            .unwrap()
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count(),
+        2
+    );
 
     // Sampled captions with a seed: the same bytes twice, other bytes with another seed.
     let cap = |out: &Path, seed: &str| {
-        ok(caption("nrvlm", Some(&a), "video", "test", out, &["--temperature", "0.8", "--seed", seed]));
+        ok(caption(
+            "nrvlm",
+            Some(&a),
+            "video",
+            "test",
+            out,
+            &["--temperature", "0.8", "--seed", seed],
+        ));
         std::fs::read(out).unwrap()
     };
-    let (x, y, z) = (cap(&dir.join("x.jsonl"), "3"), cap(&dir.join("y.jsonl"), "3"), cap(&dir.join("z.jsonl"), "4"));
+    let (x, y, z) = (
+        cap(&dir.join("x.jsonl"), "3"),
+        cap(&dir.join("y.jsonl"), "3"),
+        cap(&dir.join("z.jsonl"), "4"),
+    );
     assert_eq!(x, y);
     assert_ne!(x, z);
 }
@@ -266,8 +431,12 @@ fn caption_resumes_skipping_finished_episodes() {
     nrvlm_metrics::records::write_records(&out, &kept).unwrap();
     ok(caption("retrieval", None, "video", "test", &out, &[]));
     assert_eq!(std::fs::read(&out).unwrap(), full);
-    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("gen.meta.json")).unwrap()).unwrap();
-    assert_eq!(meta["resumed_episodes"].as_u64().unwrap() as usize, meta["episodes"].as_u64().unwrap() as usize - 1);
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("gen.meta.json")).unwrap()).unwrap();
+    assert_eq!(
+        meta["resumed_episodes"].as_u64().unwrap() as usize,
+        meta["episodes"].as_u64().unwrap() as usize - 1
+    );
     // Another backend writing into the same file is refused.
     fails(caption("template", None, "video", "test", &out, &[]), "made by");
 }
@@ -279,7 +448,8 @@ fn image_mode_answers_are_split_into_steps() {
     let out = dir.join("template.jsonl");
     ok(caption("template", None, "image", "test", &out, &[]));
     let recs = records(&out);
-    let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("template.meta.json")).unwrap()).unwrap();
+    let meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("template.meta.json")).unwrap()).unwrap();
     assert_eq!(meta["steps"].as_u64().unwrap() as usize, recs.len());
     assert_eq!(meta["missing_steps"], 0);
     assert_eq!(recs[0].text, nrvlm_gen::backend::template::SENTENCES[0]);
@@ -290,19 +460,68 @@ fn bad_input_is_one_line_exit_2_and_no_output() {
     let dir = scratch().join("bad");
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("x.jsonl");
-    fails(caption("gpt5", None, "video", "test", &out, &[]), "unknown backend 'gpt5'");
+    fails(
+        caption("gpt5", None, "video", "test", &out, &[]),
+        "unknown backend 'gpt5'",
+    );
     let empty_model = dir.join("empty-model");
     std::fs::create_dir_all(&empty_model).unwrap();
     std::fs::write(empty_model.join("config.json"), "{}").unwrap();
-    fails(caption("llava", Some(&empty_model), "image", "test", &out, &[]), "missing tokenizer.json");
-    fails(caption("nrvlm", Some(&dir.join("no-such-dir")), "video", "test", &out, &[]), "no such folder");
+    fails(
+        caption("llava", Some(&empty_model), "image", "test", &out, &[]),
+        "missing tokenizer.json",
+    );
+    fails(
+        caption(
+            "nrvlm",
+            Some(&dir.join("no-such-dir")),
+            "video",
+            "test",
+            &out,
+            &[],
+        ),
+        "no such folder",
+    );
     let bad_template = dir.join("bad.txt");
     std::fs::write(&bad_template, "Describe {colour} in {steps_length} steps").unwrap();
-    fails(caption("template", None, "image", "test", &out, &["--template", p(&bad_template)]), "{colour}");
+    fails(
+        caption(
+            "template",
+            None,
+            "image",
+            "test",
+            &out,
+            &["--template", p(&bad_template)],
+        ),
+        "{colour}",
+    );
     // An image-mode template in video mode, and a per-step template in image mode.
-    fails(caption("template", None, "video", "test", &out, &["--template", TEMPLATE_IMAGE]), "{step_index}");
-    fails(caption("template", None, "image", "test", &out, &["--template", TEMPLATE_VIDEO]), "has no value here");
-    fails(caption("template", None, "video", "test", &out, &["--tasks", "fly_away"]), "unknown task 'fly_away'");
+    fails(
+        caption(
+            "template",
+            None,
+            "video",
+            "test",
+            &out,
+            &["--template", TEMPLATE_IMAGE],
+        ),
+        "{step_index}",
+    );
+    fails(
+        caption(
+            "template",
+            None,
+            "image",
+            "test",
+            &out,
+            &["--template", TEMPLATE_VIDEO],
+        ),
+        "has no value here",
+    );
+    fails(
+        caption("template", None, "video", "test", &out, &["--tasks", "fly_away"]),
+        "unknown task 'fly_away'",
+    );
     assert!(!out.exists(), "a failed run left output");
 
     // An episode folder recorded without frames.
@@ -313,12 +532,24 @@ fn bad_input_is_one_line_exit_2_and_no_output() {
     for f in ["episode.json", "low_dim.jsonl"] {
         std::fs::copy(src.join(f), dst.join(f)).unwrap();
     }
-    let mut meta: serde_json::Value = serde_json::from_slice(&std::fs::read(dst.join("episode.json")).unwrap()).unwrap();
+    let mut meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dst.join("episode.json")).unwrap()).unwrap();
     meta["image_frames"] = serde_json::json!({});
     std::fs::write(dst.join("episode.json"), serde_json::to_vec(&meta).unwrap()).unwrap();
     let args = [
-        "caption", "--data", p(&ds), "--split", "test", "--backend", "template", "--mode", "video", "--template",
-        TEMPLATE_VIDEO, "--out", p(&out),
+        "caption",
+        "--data",
+        p(&ds),
+        "--split",
+        "test",
+        "--backend",
+        "template",
+        "--mode",
+        "video",
+        "--template",
+        TEMPLATE_VIDEO,
+        "--out",
+        p(&out),
     ];
     fails(gen(&args, &[]), "no front frames recorded");
     assert!(!out.exists());
@@ -329,6 +560,7 @@ fn prompts_lists_templates_and_placeholders() {
     let text = ok(gen(&["prompts"], &[]));
     assert!(text.contains("prompts/image-steps.txt") && text.contains("{steps_length}"));
     assert!(text.contains("Question: {question}"), "{text}");
-    let json: serde_json::Value = serde_json::from_str(&ok(gen(&["prompts", "--format", "json"], &[]))).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&ok(gen(&["prompts", "--format", "json"], &[]))).unwrap();
     assert!(json["templates"].as_array().unwrap().len() >= 3);
 }

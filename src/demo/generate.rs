@@ -12,22 +12,38 @@ use nrvlm_metrics::records::write_records;
 
 /// The bundled captioner (video mode), written out and loaded like any model folder.
 const MODEL_FILES: &[(&str, &[u8])] = &[
-    ("config.json", include_bytes!("../../data/models/nrvlm-video/config.json")),
-    ("tokenizer.json", include_bytes!("../../data/models/nrvlm-video/tokenizer.json")),
-    ("model.safetensors", include_bytes!("../../data/models/nrvlm-video/model.safetensors")),
+    (
+        "config.json",
+        include_bytes!("../../data/models/nrvlm-video/config.json"),
+    ),
+    (
+        "tokenizer.json",
+        include_bytes!("../../data/models/nrvlm-video/tokenizer.json"),
+    ),
+    (
+        "model.safetensors",
+        include_bytes!("../../data/models/nrvlm-video/model.safetensors"),
+    ),
 ];
 
-const TEMPLATE: &str = "The {frames} frames show step {step_index} of {steps_length} of a robot arm doing the task \
+const TEMPLATE: &str =
+    "The {frames} frames show step {step_index} of {steps_length} of a robot arm doing the task \
                         \"{high_level_sentence}\". Write one short imperative instruction for this step.";
 
 /// Captions every simulated episode under `episodes` (split folders `train` and `novel`) into
 /// `out`, and scores the sources. Returns the table and the files written.
-pub fn generate_and_score(episodes: &Path, out: &Path, seed: u64, confidence_n: usize) -> Result<SourceTable> {
+pub fn generate_and_score(
+    episodes: &Path,
+    out: &Path,
+    seed: u64,
+    confidence_n: usize,
+) -> Result<SourceTable> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let model_dir = out.join("nrvlm-video-model");
     std::fs::create_dir_all(&model_dir)?;
     for (name, bytes) in MODEL_FILES {
-        std::fs::write(model_dir.join(name), bytes).with_context(|| format!("writing {}", model_dir.join(name).display()))?;
+        std::fs::write(model_dir.join(name), bytes)
+            .with_context(|| format!("writing {}", model_dir.join(name).display()))?;
     }
     let template = out.join("question.txt");
     std::fs::write(&template, TEMPLATE)?;
@@ -71,7 +87,11 @@ pub fn generate_and_score(episodes: &Path, out: &Path, seed: u64, confidence_n: 
                 b.as_mut(),
                 &|_, _| {},
             )?;
-            all.extend(nrvlm_metrics::records::read_records(&part)?.into_iter().map(|(_, r)| r));
+            all.extend(
+                nrvlm_metrics::records::read_records(&part)?
+                    .into_iter()
+                    .map(|(_, r)| r),
+            );
         }
         let path = out.join(format!("{name}.jsonl"));
         write_records(&path, &all)?;

@@ -206,7 +206,9 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
     out.push_str(&sim_table.render());
     let mut gen_table = Table::new(["source", "tasks", "steps", "BLEU", "BLEU (nltk)", "ROUGE-L F"]);
     for r in &generated.rows {
-        let cell = |s: &nrvlm_metrics::cli::source_table::Score| format!("{:.2} ± {:.2}", s.score, s.confidence.half_width);
+        let cell = |s: &nrvlm_metrics::cli::source_table::Score| {
+            format!("{:.2} ± {:.2}", s.score, s.confidence.half_width)
+        };
         gen_table.row([
             r.source.split('#').next().unwrap_or(&r.source).to_string(),
             r.group.clone(),

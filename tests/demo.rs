@@ -103,7 +103,7 @@ fn demo_simulates_one_expert_episode_per_task_and_writes_them_with_out() {
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["stages"], serde_json::json!(["simulate", "score"]));
+    assert_eq!(v["stages"], serde_json::json!(["simulate", "generate", "score"]));
     let episodes = v["episodes"].as_array().unwrap();
     assert_eq!(episodes.len(), nrvlm_sim::tasks::ALL.len());
     for (i, e) in episodes.iter().enumerate() {
@@ -113,7 +113,7 @@ fn demo_simulates_one_expert_episode_per_task_and_writes_them_with_out() {
         assert!(episode_dir.starts_with(dir.path().join("episodes")));
         assert!(episode_dir.join("episode.json").exists() && episode_dir.join("front.gif").exists());
     }
-    // Without --out nothing is written and the same episodes come out.
+    // Without --out nothing is written and the same episodes and generated scores come out.
     let plain = nrvlm(&["demo", "--json", "--seed", "7"]);
     let p: serde_json::Value = serde_json::from_slice(&plain.stdout).unwrap();
     for (a, b) in p["episodes"].as_array().unwrap().iter().zip(episodes) {
@@ -121,7 +121,9 @@ fn demo_simulates_one_expert_episode_per_task_and_writes_them_with_out() {
             (&a["frames"], &a["success"], &a["keyframes"]),
             (&b["frames"], &b["success"], &b["keyframes"])
         );
+        assert!(a["episode_dir"].is_null());
     }
+    assert_eq!(p["generated"], v["generated"]);
 }
 
 #[test]

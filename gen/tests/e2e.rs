@@ -484,40 +484,12 @@ fn bad_input_is_one_line_exit_2_and_no_output() {
     );
     let bad_template = dir.join("bad.txt");
     std::fs::write(&bad_template, "Describe {colour} in {steps_length} steps").unwrap();
-    fails(
-        caption(
-            "template",
-            None,
-            "image",
-            "test",
-            &out,
-            &["--template", p(&bad_template)],
-        ),
-        "{colour}",
-    );
+    let with_template =
+        |mode: &str, template: &str| caption("template", None, mode, "test", &out, &["--template", template]);
+    fails(with_template("image", p(&bad_template)), "{colour}");
     // An image-mode template in video mode, and a per-step template in image mode.
-    fails(
-        caption(
-            "template",
-            None,
-            "video",
-            "test",
-            &out,
-            &["--template", TEMPLATE_IMAGE],
-        ),
-        "{step_index}",
-    );
-    fails(
-        caption(
-            "template",
-            None,
-            "image",
-            "test",
-            &out,
-            &["--template", TEMPLATE_VIDEO],
-        ),
-        "has no value here",
-    );
+    fails(with_template("video", TEMPLATE_IMAGE), "{step_index}");
+    fails(with_template("image", TEMPLATE_VIDEO), "has no value here");
     fails(
         caption("template", None, "video", "test", &out, &["--tasks", "fly_away"]),
         "unknown task 'fly_away'",
@@ -563,4 +535,26 @@ fn prompts_lists_templates_and_placeholders() {
     let json: serde_json::Value =
         serde_json::from_str(&ok(gen(&["prompts", "--format", "json"], &[]))).unwrap();
     assert!(json["templates"].as_array().unwrap().len() >= 3);
+}
+
+#[test]
+fn bench_prints_instructions_per_second_per_backend() {
+    let text = ok(gen(
+        &[
+            "bench",
+            "--data",
+            p(dataset()),
+            "--backend",
+            "template,retrieval",
+            "--template",
+            TEMPLATE_VIDEO,
+            "--tasks",
+            "push_button",
+        ],
+        &[],
+    ));
+    assert!(
+        text.contains("instructions/s") && text.contains("template") && text.contains("retrieval"),
+        "{text}"
+    );
 }

@@ -109,13 +109,17 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
             scratch.path()
         }
     };
-    let simulated = simulate(a.seed, root)?;
+    let mut simulated = simulate(a.seed, root)?;
     let generated = generate::generate_and_score(
         &root.join("episodes"),
         &root.join("generated"),
         a.seed,
         if a.confidence { 1000 } else { 200 },
     )?;
+    if a.out.is_none() {
+        // The temporary folder is gone when the command returns: name no paths in it.
+        simulated.iter_mut().for_each(|e| e.episode_dir = None);
+    }
     let refs = records(REFERENCES, "data/demo/references.jsonl")?;
     let (a1, a2): (Vec<_>, Vec<_>) = refs
         .into_iter()

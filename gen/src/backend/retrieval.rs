@@ -1,7 +1,7 @@
 //! The `retrieval` baseline: the reference of the training step (image mode: training episode)
-//! whose frames look most alike, by cosine similarity of [`features::retrieval_key`]. The index
-//! is the train split of the training tasks, built on the first query with that query's camera
-//! and frame count.
+//! whose frames look most alike, by cosine similarity of [`crate::features::retrieval_key`]. The
+//! index is the train split of the training tasks, built for the front camera, 8 frames and video
+//! mode when the backend opens, and rebuilt on the first query that asks for another setting.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -41,12 +41,16 @@ impl Retrieval {
         for (_, r) in nrvlm_metrics::records::read_records(&refs_path)? {
             references.entry((r.episode, r.step)).or_insert(r.text);
         }
-        Ok(Retrieval {
+        let mut r = Retrieval {
             data: data.to_path_buf(),
             episodes,
             references,
             index: None,
-        })
+        };
+        // Built for the default camera, frame count and video mode now, so that query timings
+        // measure search only; another setting rebuilds it on its first query.
+        r.index = Some(r.build_index("front", 8, Mode::Video)?);
+        Ok(r)
     }
 
     fn reference(&self, ep: &EpisodeRef, step: usize) -> Result<String> {

@@ -68,8 +68,9 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
         ]);
     }
     let _ = std::fs::remove_dir_all(&dir);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     Ok(format!(
-        "{}(one thread per query, {} mode, frame loading excluded, max {} new tokens)\n",
+        "{}({} mode, greedy, at most {} new tokens, {threads} CPU threads; model loading and frame reading excluded)\n",
         table.render(),
         a.mode.name(),
         a.max_new_tokens

@@ -20,13 +20,30 @@ pub enum GenError {
     Model { model: String, message: String },
     #[error("{0}")]
     Invalid(String),
+    /// A candle error, as its message only (candle attaches a backtrace when RUST_BACKTRACE
+    /// is set, which must not end up in a one-line error).
     #[error("candle: {0}")]
-    Candle(#[from] candle_core::Error),
+    Candle(String),
     #[error(transparent)]
     Metrics(#[from] nrvlm_metrics::MetricsError),
 }
 
 pub type Result<T> = std::result::Result<T, GenError>;
+
+impl From<candle_core::Error> for GenError {
+    fn from(e: candle_core::Error) -> Self {
+        GenError::Candle(candle_message(&e))
+    }
+}
+
+/// A candle error's message without the backtrace candle may have attached.
+pub fn candle_message(e: &candle_core::Error) -> String {
+    match e {
+        candle_core::Error::WithBacktrace { inner, .. } => candle_message(inner),
+        candle_core::Error::Context { inner, context } => format!("{context}: {}", candle_message(inner)),
+        other => other.to_string().replace('\n', " "),
+    }
+}
 
 /// Maps an I/O error to one that names the path.
 pub fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> GenError {
@@ -47,4 +64,18 @@ pub fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Resu
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
     nrvlm_metrics::records::write_atomic(path, bytes)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn candle_errors_lose_their_backtrace() {
+        let e = candle_core::Error::Msg("the KV cache is full".into());
+        let wrapped = candle_core::Error::WithBacktrace {
+            inner: Box::new(e),
+            backtrace: Box::new(std::backtrace::Backtrace::force_capture()),
+        };
+        let g: super::GenError = wrapped.into();
+        assert_eq!(g.to_string(), "candle: the KV cache is full");
+    }
 }

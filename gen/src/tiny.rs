@@ -161,7 +161,7 @@ fn qwen3_vl(out: &Path, seed: u64) -> Result<()> {
         "text_config": {
             "head_dim": 8, "vocab_size": vocab, "hidden_size": 32, "intermediate_size": 64,
             "num_hidden_layers": 2, "num_attention_heads": 4, "num_key_value_heads": 2, "hidden_act": "silu",
-            "max_position_embeddings": 1024, "rms_norm_eps": 1e-6, "tie_word_embeddings": true,
+            "max_position_embeddings": 8192, "rms_norm_eps": 1e-6, "tie_word_embeddings": true,
             "rope_theta": 5000000.0,
             "rope_scaling": {"mrope_interleaved": true, "mrope_section": [2, 1, 1], "rope_type": "default"}
         },

@@ -482,6 +482,17 @@ fn bad_input_is_one_line_exit_2_and_no_output() {
         ),
         "no such folder",
     );
+    // Weights that do not fit the config: the tensor and both shapes are named.
+    let wrong = dir.join("wrong-shapes");
+    ok(gen(&["tiny-model", "--arch", "llava", "--out", p(&wrong)], &[]));
+    let cfg_path = wrong.join("config.json");
+    let mut cfg: serde_json::Value = serde_json::from_slice(&std::fs::read(&cfg_path).unwrap()).unwrap();
+    cfg["text_config"]["hidden_size"] = serde_json::json!(48);
+    std::fs::write(&cfg_path, serde_json::to_vec(&cfg).unwrap()).unwrap();
+    fails(
+        caption("llava", Some(&wrong), "image", "test", &out, &[]),
+        "shape mismatch",
+    );
     let bad_template = dir.join("bad.txt");
     std::fs::write(&bad_template, "Describe {colour} in {steps_length} steps").unwrap();
     let with_template =

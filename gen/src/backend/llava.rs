@@ -71,8 +71,8 @@ impl LlavaBackend {
         // SAFETY: the weight files are not modified while mapped.
         let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
         let image_size = clip.image_size;
-        let llava =
-            LLaVA::load(vb, &config, Some(clip)).map_err(|e| model_err(format!("loading weights: {e}")))?;
+        let llava = LLaVA::load(vb, &config, Some(clip))
+            .map_err(|e| model_err(format!("loading weights: {}", crate::error::candle_message(&e))))?;
         let llama_config = config.to_llama_config();
         let source = format!("llava:{}", files.source_id(&weights[0])?);
         Ok(LlavaBackend {

@@ -63,7 +63,7 @@ impl MoondreamBackend {
         let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
         let model = Model::new(&config, vb).map_err(|e| GenError::Model {
             model: spec.display(),
-            message: format!("loading weights: {e}"),
+            message: format!("loading weights: {}", crate::error::candle_message(&e)),
         })?;
         let source = format!("moondream:{}", files.source_id(&weights[0])?);
         Ok(MoondreamBackend {

@@ -103,7 +103,7 @@ impl Qwen3VlBackend {
         let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
         let err = |e: candle_core::Error| GenError::Model {
             model: spec.display(),
-            message: format!("loading weights: {e}"),
+            message: format!("loading weights: {}", crate::error::candle_message(&e)),
         };
         let vision = VisionModel::new(&config.vision_config, vb.pp("model.visual")).map_err(err)?;
         let text = TextModel::new(&config, vb.clone()).map_err(err)?;

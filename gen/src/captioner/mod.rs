@@ -39,7 +39,7 @@ pub fn load(files: &ModelFiles, dev: &Device) -> Result<Loaded> {
         unsafe { VarBuilder::from_mmaped_safetensors(&[files.path("model.safetensors")], DType::F32, dev)? };
     let model = Captioner::new(&config, vb).map_err(|e| GenError::Model {
         model: model_name,
-        message: format!("model.safetensors: {e}"),
+        message: format!("model.safetensors: {}", crate::error::candle_message(&e)),
     })?;
     Ok(Loaded {
         model,

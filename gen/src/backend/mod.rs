@@ -77,10 +77,6 @@ pub trait Backend {
     fn wants_depth(&self) -> bool {
         false
     }
-    /// Frames per step the backend needs in video mode, if it insists on a number.
-    fn frames_per_step(&self) -> Option<usize> {
-        None
-    }
     fn generate(&mut self, query: &Query, decoding: &Decoding) -> Result<String>;
 }
 

@@ -37,10 +37,6 @@ impl Backend for NrvlmBackend {
         self.loaded.config.use_depth
     }
 
-    fn frames_per_step(&self) -> Option<usize> {
-        Some(self.loaded.config.frames)
-    }
-
     fn generate(&mut self, q: &Query, d: &Decoding) -> Result<String> {
         let cfg = &self.loaded.config;
         if cfg.mode != q.mode {

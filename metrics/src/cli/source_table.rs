@@ -231,6 +231,21 @@ pub fn build(a: &TableArgs) -> Result<SourceTable> {
     signatures.insert("BLEU", with_bs(&Bleu::default()));
     signatures.insert("BLEU (nltk)", with_bs(&NltkCorpusBleu));
     signatures.insert("ROUGE-L F", with_bs(&rouge_l));
+    // Two files from the same source (say, two modes) are told apart by their file names.
+    let shared: BTreeSet<String> = rows
+        .iter()
+        .filter(|r| rows.iter().any(|o| o.source == r.source && o.file != r.file))
+        .map(|r| r.source.clone())
+        .collect();
+    for r in &mut rows {
+        if shared.contains(&r.source) {
+            let stem = Path::new(&r.file)
+                .file_stem()
+                .map(|s| s.to_string_lossy().to_string())
+                .unwrap_or_default();
+            r.source = format!("{} [{stem}]", r.source);
+        }
+    }
     Ok(SourceTable {
         rows,
         signatures,

@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use crate::answer::parse_numbered;
 use crate::backend::{Backend, Decoding, Mode, Query};
-use crate::captioner::data::{frame_numbers, load_frames};
+use crate::captioner::data::load_frames;
 use crate::episodes::{self, EpisodeRef};
 use crate::error::{write_atomic, GenError, Result};
 use crate::init::derive_seed;
@@ -81,15 +81,6 @@ pub fn meta_path(out: &Path) -> PathBuf {
     out.with_file_name(format!("{stem}.meta.json"))
 }
 
-fn write_records(out: &Path, records: &[InstructionRecord]) -> Result<()> {
-    let mut buf = Vec::new();
-    for r in records {
-        serde_json::to_writer(&mut buf, r).expect("record");
-        buf.push(b'\n');
-    }
-    write_atomic(out, &buf)
-}
-
 /// Records of an earlier run, grouped by episode; a different source is an error.
 fn previous(out: &Path, source: &str) -> Result<HashMap<String, Vec<InstructionRecord>>> {
     let mut map: HashMap<String, Vec<InstructionRecord>> = HashMap::new();
@@ -107,11 +98,6 @@ fn previous(out: &Path, source: &str) -> Result<HashMap<String, Vec<InstructionR
         map.entry(r.episode.clone()).or_default().push(r);
     }
     Ok(map)
-}
-
-/// Seconds from the episode start of each frame number.
-fn seconds(ep: &EpisodeRef, frames: &[usize]) -> Vec<f64> {
-    frames.iter().map(|&f| f as f64 * ep.meta.control_dt).collect()
 }
 
 pub fn caption(
@@ -158,29 +144,43 @@ pub fn caption(
             task: ep.meta.task.clone(),
             frames: 1,
         };
+        // One query: load its frames, time the backend's answer.
+        let mut ask = |step: Option<usize>, question: &str, seed: u64| -> Result<String> {
+            let frames = load_frames(
+                ep,
+                &opts.camera,
+                opts.mode,
+                step.unwrap_or(0),
+                opts.frames,
+                backend.wants_depth(),
+            )?;
+            let times: Vec<f64> = frames
+                .numbers
+                .iter()
+                .map(|&f| f as f64 * ep.meta.control_dt)
+                .collect();
+            let t = Instant::now();
+            let answer = backend.generate(
+                &Query {
+                    episode: ep,
+                    mode: opts.mode,
+                    step,
+                    question,
+                    frames: &frames.rgb,
+                    camera: &opts.camera,
+                    times: &times,
+                    depth: frames.depth.as_deref(),
+                    seed,
+                },
+                &opts.decoding,
+            )?;
+            query_seconds += t.elapsed().as_secs_f64();
+            queries += 1;
+            Ok(answer)
+        };
         let texts: Vec<String> = match opts.mode {
             Mode::Image => {
-                let question = template.fill(&values)?;
-                let (frames, depth) =
-                    load_frames(ep, &opts.camera, Mode::Image, 0, 1, backend.wants_depth())?;
-                let times = seconds(ep, &frame_numbers(ep, &opts.camera, Mode::Image, 0, 1)?);
-                let t = Instant::now();
-                let answer = backend.generate(
-                    &Query {
-                        episode: ep,
-                        mode: Mode::Image,
-                        step: None,
-                        question: &question,
-                        frames: &frames,
-                        camera: &opts.camera,
-                        times: &times,
-                        depth: depth.as_deref(),
-                        seed: derive_seed(opts.seed, &ep.id),
-                    },
-                    &opts.decoding,
-                )?;
-                query_seconds += t.elapsed().as_secs_f64();
-                queries += 1;
+                let answer = ask(None, &template.fill(&values)?, derive_seed(opts.seed, &ep.id))?;
                 let parsed = parse_numbered(&answer, ep.steps());
                 missing += parsed.missing;
                 extra += parsed.extra;
@@ -192,36 +192,8 @@ pub fn caption(
                     values.step_index = Some(step);
                     values.previous_instructions = Some(so_far.clone());
                     values.frames = opts.frames;
-                    let question = template.fill(&values)?;
-                    let (frames, depth) = load_frames(
-                        ep,
-                        &opts.camera,
-                        Mode::Video,
-                        step,
-                        opts.frames,
-                        backend.wants_depth(),
-                    )?;
-                    let times = seconds(
-                        ep,
-                        &frame_numbers(ep, &opts.camera, Mode::Video, step, opts.frames)?,
-                    );
-                    let t = Instant::now();
-                    let answer = backend.generate(
-                        &Query {
-                            episode: ep,
-                            mode: Mode::Video,
-                            step: Some(step),
-                            question: &question,
-                            frames: &frames,
-                            camera: &opts.camera,
-                            times: &times,
-                            depth: depth.as_deref(),
-                            seed: derive_seed(opts.seed, &format!("{}/{step}", ep.id)),
-                        },
-                        &opts.decoding,
-                    )?;
-                    query_seconds += t.elapsed().as_secs_f64();
-                    queries += 1;
+                    let seed = derive_seed(opts.seed, &format!("{}/{step}", ep.id));
+                    let answer = ask(Some(step), &template.fill(&values)?, seed)?;
                     so_far.push(answer.split_whitespace().collect::<Vec<_>>().join(" "));
                 }
                 so_far
@@ -237,10 +209,10 @@ pub fn caption(
                 annotator: None,
             });
         }
-        write_records(&opts.out, &records)?;
+        nrvlm_metrics::records::write_records(&opts.out, &records)?;
         progress(i as u64 + 1, eps.len() as u64);
     }
-    write_records(&opts.out, &records)?;
+    nrvlm_metrics::records::write_records(&opts.out, &records)?;
     let seconds = started.elapsed().as_secs_f64();
     let meta = CaptionMeta {
         format: "nrvlm-gen-meta/1",

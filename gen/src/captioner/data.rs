@@ -62,6 +62,13 @@ pub fn frame_numbers(
     })
 }
 
+/// The frames a query shows: their numbers, RGB images and (when asked) depth maps.
+pub struct LoadedFrames {
+    pub numbers: Vec<usize>,
+    pub rgb: Vec<RgbImage>,
+    pub depth: Option<Vec<DepthMap>>,
+}
+
 /// Loads the frames a query of `mode` shows for `step` (with depth when asked).
 pub fn load_frames(
     ep: &EpisodeRef,
@@ -70,7 +77,7 @@ pub fn load_frames(
     step: usize,
     frames: usize,
     with_depth: bool,
-) -> Result<(Vec<RgbImage>, Option<Vec<DepthMap>>)> {
+) -> Result<LoadedFrames> {
     let numbers = frame_numbers(ep, camera, mode, step, frames)?;
     let rgb = numbers
         .iter()
@@ -93,7 +100,7 @@ pub fn load_frames(
     } else {
         None
     };
-    Ok((rgb, depth))
+    Ok(LoadedFrames { numbers, rgb, depth })
 }
 
 pub fn instruction_ids(cfg: &Config, tok: &Tokenizer, text: &str) -> Result<Vec<u32>> {
@@ -127,7 +134,8 @@ pub fn load_examples(
             let instruction = instruction_ids(cfg, tok, &ep.meta.description)?;
             let mut out = Vec::new();
             for step in 0..ep.steps() {
-                let (rgb, depth) = load_frames(ep, &cfg.camera, cfg.mode, step, cfg.frames, cfg.use_depth)?;
+                let LoadedFrames { rgb, depth, .. } =
+                    load_frames(ep, &cfg.camera, cfg.mode, step, cfg.frames, cfg.use_depth)?;
                 out.push(StepExample {
                     episode: ep.id.clone(),
                     task: ep.meta.task.clone(),

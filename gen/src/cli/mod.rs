@@ -63,6 +63,7 @@ pub struct CaptionArgs {
     /// Dataset folder (made by `nrvlm-sim dataset`).
     #[arg(long, value_name = "DS")]
     pub data: PathBuf,
+    /// Split to caption: train, val or test.
     #[arg(long, default_value = "test")]
     pub split: String,
     /// Comma-separated task names (default: every task in the split).
@@ -85,36 +86,47 @@ pub struct CaptionArgs {
     /// Frames per step in video mode.
     #[arg(long, default_value_t = 8)]
     pub frames: usize,
+    /// Camera whose RGB frames are shown: front, left_shoulder, right_shoulder or wrist.
     #[arg(long, default_value = "front")]
     pub camera: String,
+    /// Most tokens generated per query.
     #[arg(long, default_value_t = 64)]
     pub max_new_tokens: usize,
-    /// 0 decodes greedily.
+    /// Sampling temperature; 0 decodes greedily.
     #[arg(long, default_value_t = 0.0)]
     pub temperature: f64,
+    /// Nucleus sampling threshold (with a temperature above 0).
     #[arg(long)]
     pub top_p: Option<f64>,
+    /// Seed of the sampling (each query's seed derives from it, the episode and the step).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// text: a summary line; json: the meta file's contents.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
 }
 
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
+    /// Dataset folder; training uses the train split of the training tasks (val for the val loss).
     #[arg(long, value_name = "DS")]
     pub data: PathBuf,
     /// Model folder: config.json, model.safetensors, tokenizer.json, train-log.jsonl, checkpoint/.
     #[arg(long, value_name = "MODEL_DIR")]
     pub out: PathBuf,
+    /// What the model reads: each step's frames (video) or the first frame (image).
     #[arg(long, value_enum, default_value_t = Mode::Video)]
     pub mode: Mode,
+    /// Total epochs (a resumed run continues up to this many).
     #[arg(long, default_value_t = 20)]
     pub epochs: usize,
+    /// Seed of the initial weights and of every epoch's shuffle and reference draw.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Samples per optimizer step.
     #[arg(long, default_value_t = 64)]
     pub batch: usize,
+    /// AdamW learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
     /// Frames per step (video mode).
@@ -126,12 +138,16 @@ pub struct TrainArgs {
     /// Add the depth image as a fourth channel.
     #[arg(long)]
     pub depth: bool,
+    /// Transformer width (the MLP is 4x).
     #[arg(long, default_value_t = 128)]
     pub hidden: usize,
+    /// Transformer layers.
     #[arg(long, default_value_t = 2)]
     pub layers: usize,
+    /// Camera whose frames the model reads.
     #[arg(long, default_value = "front")]
     pub camera: String,
+    /// text: a summary; json: the training report.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
 }

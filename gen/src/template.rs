@@ -37,6 +37,7 @@ pub struct Template {
     pub text: String,
     /// Placeholders in order of first use.
     pub placeholders: Vec<String>,
+    pieces: Vec<Piece>,
 }
 
 /// The values a template is filled with; `None` where the mode has none.
@@ -50,6 +51,7 @@ pub struct PromptValues {
     pub frames: usize,
 }
 
+#[derive(Clone, Debug)]
 enum Piece {
     Text(String),
     Placeholder(String),
@@ -123,11 +125,12 @@ impl Template {
                 message: "the template is empty".into(),
             });
         }
+        let pieces = parse(&text, path)?;
         let mut placeholders = Vec::new();
-        for piece in parse(&text, path)? {
+        for piece in &pieces {
             if let Piece::Placeholder(name) = piece {
-                if !placeholders.contains(&name) {
-                    placeholders.push(name);
+                if !placeholders.contains(name) {
+                    placeholders.push(name.clone());
                 }
             }
         }
@@ -135,6 +138,7 @@ impl Template {
             path: path.to_path_buf(),
             text,
             placeholders,
+            pieces,
         })
     }
 
@@ -146,9 +150,9 @@ impl Template {
     /// Fills every placeholder; one without a value is an error naming the file.
     pub fn fill(&self, v: &PromptValues) -> Result<String> {
         let mut out = String::new();
-        for piece in parse(&self.text, &self.path)? {
+        for piece in &self.pieces {
             match piece {
-                Piece::Text(t) => out.push_str(&t),
+                Piece::Text(t) => out.push_str(t),
                 Piece::Placeholder(name) => {
                     let value = match name.as_str() {
                         "high_level_sentence" => Some(v.high_level_sentence.clone()),

@@ -179,6 +179,7 @@ fn qwen3_vl(out: &Path, seed: u64) -> Result<()> {
     });
     write_json(&out.join("config.json"), &config)?;
     write_json(&out.join("preprocessor_config.json"), &preprocessor)?;
+    write_json(&out.join("video_preprocessor_config.json"), &preprocessor)?;
     tokenizer::save(&tok, &out.join("tokenizer.json"))?;
     let cfg: crate::models::qwen3_vl::Config = serde_json::from_value(config).expect("tiny qwen3-vl config");
     let varmap = VarMap::new();

@@ -2,7 +2,9 @@
 //!
 //! The prompt is Qwen's chat template; an image is one `<|vision_start|><|image_pad|>...
 //! <|vision_end|>` span, a video one span per temporal patch (two frames), each after its
-//! timestamp (`<1.5 seconds>`), as Qwen3-VL's processor writes them. Position ids follow
+//! timestamp (`<1.5 seconds>`), as Qwen3-VL's processor writes them; frames are sized by the
+//! image processor (`preprocessor_config.json`) or the video processor
+//! (`video_preprocessor_config.json`, one pixel budget for the whole clip). Position ids follow
 //! upstream `get_rope_index`: text tokens advance (t, h, w) together; a visual span's tokens get
 //! t = 0 and their merged-grid row and column, offset by the position where the span starts.
 
@@ -16,7 +18,7 @@ use crate::conversation::{Family, IMAGE_SLOT};
 use crate::error::{read_json, GenError, Result};
 use crate::hub::{self, ModelSpec};
 use crate::models::qwen3_vl::processor::{patches, ProcessorConfig};
-use crate::models::qwen3_vl::text::{DeepStack, TextModel};
+use crate::models::qwen3_vl::text::{DeepStack, KvCache, TextModel};
 use crate::models::qwen3_vl::vision::VisionModel;
 use crate::models::qwen3_vl::Config;
 
@@ -29,6 +31,7 @@ pub struct Qwen3VlBackend {
     text: TextModel,
     tokenizer: Tokenizer,
     processor: ProcessorConfig,
+    video_processor: ProcessorConfig,
     eos: Vec<u32>,
     cache_cap: usize,
     source: String,
@@ -89,10 +92,15 @@ impl Qwen3VlBackend {
         let files = hub::resolve(&spec, &["config.json", "tokenizer.json"])?;
         let weights = hub::weight_files(&files)?;
         let config: Config = read_json(&files.path("config.json"))?;
-        let processor = match hub::resolve(&spec, &["preprocessor_config.json"]) {
-            Ok(f) => ProcessorConfig::from_json(&read_json(&f.path("preprocessor_config.json"))?),
-            Err(_) => ProcessorConfig::default(),
+        let processor_config = |file: &str, default: ProcessorConfig| -> Result<ProcessorConfig> {
+            Ok(match hub::resolve(&spec, &[file]) {
+                Ok(f) => ProcessorConfig::from_json(&read_json(&f.path(file))?, default),
+                Err(_) => default,
+            })
         };
+        let processor = processor_config("preprocessor_config.json", ProcessorConfig::default())?;
+        let video_processor =
+            processor_config("video_preprocessor_config.json", ProcessorConfig::video_default())?;
         let tokenizer = crate::tokenizer::load(&files.path("tokenizer.json"))?;
         let eos: Vec<u32> = ["<|im_end|>", "<|endoftext|>"]
             .iter()
@@ -115,15 +123,108 @@ impl Qwen3VlBackend {
             text,
             tokenizer,
             processor,
+            video_processor,
             eos,
             cache_cap,
             source,
         })
     }
 
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
     fn encode(&self, s: &str) -> Result<Vec<u32>> {
         crate::tokenizer::encode(&self.tokenizer, s)
     }
+
+    /// Runs the prompt: `patches` (rows, C*tp*p*p) on `grid` through the vision tower, the
+    /// token layout `before | spans | after` (one span for an image; one per temporal patch,
+    /// each after its timestamp `stamps[t]`, for a video), the visual tokens in place of the
+    /// pads, and the text model with DeepStack. Returns the hidden states of every position.
+    pub fn prefill(
+        &self,
+        patches: &Tensor,
+        grid: [usize; 3],
+        before: &[u32],
+        stamps: &[Vec<u32>],
+        after: &[u32],
+    ) -> Result<Prefill> {
+        let dev = Device::Cpu;
+        let video = !stamps.is_empty();
+        let (embeds, deep) = self.vision.forward(patches, grid)?;
+        let m = self.config.vision_config.spatial_merge_size;
+        let [gt, gh, gw] = grid;
+        let span_grid = [gh / m, gw / m];
+        let spans: Vec<(Vec<u32>, [usize; 2])> = if video {
+            stamps.iter().map(|s| (s.clone(), span_grid)).collect()
+        } else {
+            vec![(Vec::new(), span_grid)]
+        };
+        let pad = if video {
+            self.config.video_token_id
+        } else {
+            self.config.image_token_id
+        };
+        let l = layout(
+            before,
+            &spans,
+            after,
+            self.config.vision_start_token_id,
+            self.config.vision_end_token_id,
+            pad,
+        );
+        let n_visual = l.visual.len();
+        if embeds.dim(0)? != n_visual || (video && stamps.len() != gt) {
+            return Err(GenError::Invalid(format!(
+                "{} visual embeddings ({gt} temporal patches) for {n_visual} placeholder tokens",
+                embeds.dim(0)?
+            )));
+        }
+        let ids = Tensor::new(l.ids.as_slice(), &dev)?;
+        let x = self.text.embed(&ids)?;
+        let vis_idx = Tensor::new(l.visual.as_slice(), &dev)?;
+        // Replace the pads' embeddings with the visual tokens.
+        let pads = x.index_select(&vis_idx, 0)?;
+        let x = x.index_add(&vis_idx, &(embeds.to_dtype(x.dtype())? - pads)?, 0)?;
+        let mut cache = self.text.new_cache(self.cache_cap);
+        let hidden = self.text.forward(
+            &x.unsqueeze(0)?,
+            &l.positions,
+            &mut cache,
+            Some(&DeepStack {
+                positions: &l.visual,
+                features: &deep,
+            }),
+        )?;
+        let next_position = l
+            .positions
+            .iter()
+            .map(|p| p[0].max(p[1]).max(p[2]))
+            .max()
+            .unwrap_or(-1)
+            + 1;
+        Ok(Prefill {
+            hidden,
+            cache,
+            next_position,
+            layout: l,
+        })
+    }
+
+    /// Logits (1, L, vocab) of hidden states.
+    pub fn logits(&self, hidden: &Tensor) -> Result<Tensor> {
+        Ok(self.text.logits(hidden)?)
+    }
+}
+
+/// The prompt's pass: hidden states of every position, the cache after it, the position the
+/// first generated token takes, and the token layout.
+pub struct Prefill {
+    pub hidden: Tensor,
+    pub cache: KvCache,
+    pub next_position: i64,
+    pub layout: PromptLayout,
 }
 
 impl Backend for Qwen3VlBackend {
@@ -143,87 +244,41 @@ impl Backend for Qwen3VlBackend {
         let dev = Device::Cpu;
         let video = q.mode == Mode::Video;
         let vc = &self.config.vision_config;
-        let (pixels, grid) = patches(q.frames, vc, &self.processor);
-        let [gt, gh, gw] = grid;
-        let row = pixels.len() / (gt * gh * gw);
-        let pixels = Tensor::from_vec(pixels, (gt * gh * gw, row), &dev)?;
-        let (embeds, deep) = self.vision.forward(&pixels, grid)?;
-        let m = vc.spatial_merge_size;
-        let (mh, mw) = (gh / m, gw / m);
+        let pc = if video {
+            &self.video_processor
+        } else {
+            &self.processor
+        };
+        let (pixels, grid) = patches(q.frames, vc, pc, video);
+        let rows = grid.iter().product::<usize>();
+        let pixels = Tensor::from_vec(pixels.clone(), (rows, pixels.len() / rows), &dev)?;
         let prompt = Family::Qwen.wrap(q.question, video);
         let (before, after) = prompt.split_once(IMAGE_SLOT).unwrap_or((prompt.as_str(), ""));
         let before = before.strip_suffix("<|vision_start|>").unwrap_or(before);
         let after = after.strip_prefix("<|vision_end|>").unwrap_or(after);
-        let spans: Vec<(Vec<u32>, [usize; 2])> = (0..gt)
-            .map(|t| {
-                let stamp = if video {
-                    // Temporal patch t covers frames 2t and 2t + 1: its time is their mean.
+        // A video's temporal patch t covers frames 2t and 2t + 1: its timestamp is their mean.
+        let stamps: Vec<Vec<u32>> = if video {
+            (0..grid[0])
+                .map(|t| {
                     let times: Vec<f64> = (0..vc.temporal_patch_size)
                         .filter_map(|k| q.times.get(t * vc.temporal_patch_size + k).copied())
                         .collect();
                     let mean = times.iter().sum::<f64>() / times.len().max(1) as f64;
-                    self.encode(&format!("<{mean:.1} seconds>"))?
-                } else {
-                    Vec::new()
-                };
-                Ok((stamp, [mh, mw]))
-            })
-            .collect::<Result<_>>()?;
-        let pad = if video {
-            self.config.video_token_id
+                    self.encode(&format!("<{mean:.1} seconds>"))
+                })
+                .collect::<Result<_>>()?
         } else {
-            self.config.image_token_id
+            Vec::new()
         };
-        let l = layout(
+        let mut pre = self.prefill(
+            &pixels,
+            grid,
             &self.encode(before)?,
-            if video { &spans } else { &spans[..1] },
+            &stamps,
             &self.encode(after)?,
-            self.config.vision_start_token_id,
-            self.config.vision_end_token_id,
-            pad,
-        );
-        // An image is one temporal patch; a video has one span per temporal patch.
-        let n_visual = l.visual.len();
-        let embeds = if video {
-            embeds
-        } else {
-            embeds.narrow(0, 0, n_visual)?
-        };
-        if embeds.dim(0)? != n_visual {
-            return Err(GenError::Invalid(format!(
-                "{} visual embeddings for {n_visual} placeholder tokens",
-                embeds.dim(0)?
-            )));
-        }
-        let deep: Vec<Tensor> = deep
-            .into_iter()
-            .map(|t| t.narrow(0, 0, n_visual))
-            .collect::<candle_core::Result<_>>()?;
-        let ids = Tensor::new(l.ids.as_slice(), &dev)?;
-        let mut x = self.text.embed(&ids)?;
-        let vis_idx = Tensor::new(l.visual.as_slice(), &dev)?;
-        // Replace the pads' embeddings with the visual tokens.
-        let pads = x.index_select(&vis_idx, 0)?;
-        x = x.index_add(&vis_idx, &(embeds.to_dtype(x.dtype())? - pads)?, 0)?;
-        let mut cache = self.text.new_cache(self.cache_cap);
-        let hidden = self.text.forward(
-            &x.unsqueeze(0)?,
-            &l.positions,
-            &mut cache,
-            Some(&DeepStack {
-                positions: &l.visual,
-                features: &deep,
-            }),
         )?;
-        let first = self.text.last_logits(&hidden)?;
-        let next_pos = l
-            .positions
-            .iter()
-            .map(|p| p[0].max(p[1]).max(p[2]))
-            .max()
-            .unwrap_or(-1)
-            + 1;
-        let text = &self.text;
+        let first = self.text.last_logits(&pre.hidden)?;
+        let (text, next_pos, cache) = (&self.text, pre.next_position, &mut pre.cache);
         Sampler {
             tokenizer: &self.tokenizer,
             family: Family::Qwen,
@@ -234,7 +289,7 @@ impl Backend for Qwen3VlBackend {
         .run(first, 0, |id, i| {
             let e = text.embed(&Tensor::new(&[id], &dev)?)?.unsqueeze(0)?;
             let p = next_pos + i as i64;
-            let h = text.forward(&e, &[[p; 3]], &mut cache, None)?;
+            let h = text.forward(&e, &[[p; 3]], cache, None)?;
             Ok(text.last_logits(&h)?)
         })
     }

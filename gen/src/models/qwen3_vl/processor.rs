@@ -28,10 +28,19 @@ impl Default for ProcessorConfig {
 }
 
 impl ProcessorConfig {
+    /// Qwen3-VL's `video_preprocessor_config.json` defaults: shortest_edge 131,072 and
+    /// longest_edge 786,432 pixels over all frames, mean and std 0.5.
+    pub fn video_default() -> ProcessorConfig {
+        ProcessorConfig {
+            min_pixels: 131_072,
+            max_pixels: 786_432,
+            ..Default::default()
+        }
+    }
+
     /// Reads `size.shortest_edge` / `size.longest_edge` (or `min_pixels` / `max_pixels`),
-    /// `image_mean`, `image_std` from a `preprocessor_config.json` value.
-    pub fn from_json(v: &serde_json::Value) -> ProcessorConfig {
-        let d = ProcessorConfig::default();
+    /// `image_mean`, `image_std` from a (video) preprocessor config, `d` filling what is absent.
+    pub fn from_json(v: &serde_json::Value, d: ProcessorConfig) -> ProcessorConfig {
         let get = |a: &str, b: &str| {
             v["size"][a]
                 .as_u64()
@@ -78,12 +87,64 @@ pub fn smart_resize(
     (hb as usize, wb as usize)
 }
 
+/// The video processor's `smart_resize`: the pixel budget covers all frames
+/// (`t_bar * h * w`, `t_bar` the frame count rounded up to temporal patches).
+pub fn smart_resize_video(
+    frames: usize,
+    height: usize,
+    width: usize,
+    temporal: usize,
+    factor: usize,
+    min_pixels: usize,
+    max_pixels: usize,
+) -> (usize, usize) {
+    let (mut h, mut w) = (height as f64, width as f64);
+    let f = factor as f64;
+    if h < f || w < f {
+        let scale = (f / h).max(f / w);
+        h = (h * scale).floor();
+        w = (w * scale).floor();
+    }
+    let t = (frames.div_ceil(temporal) * temporal) as f64;
+    let mut hb = (h / f).round() * f;
+    let mut wb = (w / f).round() * f;
+    if t * hb * wb > max_pixels as f64 {
+        let beta = (t * h * w / max_pixels as f64).sqrt();
+        hb = ((h / beta / f).floor() * f).max(f);
+        wb = ((w / beta / f).floor() * f).max(f);
+    } else if t * hb * wb < min_pixels as f64 {
+        let beta = (min_pixels as f64 / (t * h * w)).sqrt();
+        hb = (h * beta / f).ceil() * f;
+        wb = (w * beta / f).ceil() * f;
+    }
+    (hb as usize, wb as usize)
+}
+
 /// Flattened patches `(grid_t * grid_h * grid_w, C * tp * p * p)` and the grid `[t, h, w]`.
 /// An odd number of frames repeats the last one (one image becomes two identical frames).
-pub fn patches(frames: &[RgbImage], vc: &VisionConfig, pc: &ProcessorConfig) -> (Vec<f32>, [usize; 3]) {
+/// `video` sizes the frames as the video processor does (one budget for all frames), else as
+/// the image processor does.
+pub fn patches(
+    frames: &[RgbImage],
+    vc: &VisionConfig,
+    pc: &ProcessorConfig,
+    video: bool,
+) -> (Vec<f32>, [usize; 3]) {
     let (p, m, tp, c) = (vc.patch_size, vc.spatial_merge_size, vc.temporal_patch_size, 3);
     let (w0, h0) = frames[0].dimensions();
-    let (h, w) = smart_resize(h0 as usize, w0 as usize, p * m, pc.min_pixels, pc.max_pixels);
+    let (h, w) = if video {
+        smart_resize_video(
+            frames.len(),
+            h0 as usize,
+            w0 as usize,
+            tp,
+            p * m,
+            pc.min_pixels,
+            pc.max_pixels,
+        )
+    } else {
+        smart_resize(h0 as usize, w0 as usize, p * m, pc.min_pixels, pc.max_pixels)
+    };
     let mut planes: Vec<Vec<f32>> = frames
         .iter()
         .map(|f| {
@@ -139,5 +200,12 @@ mod tests {
         let (h, w) = smart_resize(480, 640, 28, 3136, 1_003_520);
         assert_eq!((h % 28, w % 28), (0, 0));
         assert_eq!((h, w), (476, 644));
+        // Four 32x32 frames with a 1,024-pixel budget for the clip: 16x16 each.
+        assert_eq!(smart_resize_video(4, 32, 32, 2, 8, 256, 1024), (16, 16));
+        assert_eq!(
+            smart_resize_video(8, 128, 128, 2, 32, 131_072, 786_432),
+            (128, 128)
+        );
+        assert_eq!(smart_resize_video(8, 64, 64, 2, 32, 131_072, 786_432), (128, 128));
     }
 }

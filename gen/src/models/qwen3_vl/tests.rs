@@ -144,7 +144,7 @@ fn vision_tower_merges_patches_and_emits_deepstack_features() {
         max_pixels: 256,
         ..Default::default()
     };
-    let (px, grid) = super::processor::patches(&frames, vc, &pc);
+    let (px, grid) = super::processor::patches(&frames, vc, &pc, false);
     assert_eq!(grid, [2, 4, 4]);
     assert_eq!(px.len(), 32 * 96);
     let t = Tensor::from_vec(px, (32, 96), &Device::Cpu).unwrap();

@@ -39,6 +39,32 @@ fn ints(v: &Value) -> Vec<u32> {
         .collect()
 }
 
+/// Runs transformers' patches through our prefill and returns the worst logit difference.
+fn worst_logit_difference(
+    backend: &Qwen3VlBackend,
+    fx: &Value,
+    grid: [usize; 3],
+    pixels: &[f32],
+    stamps: &[Vec<u32>],
+    ids_key: &str,
+    logits_key: &str,
+) -> f32 {
+    let rows = grid.iter().product::<usize>();
+    let px = Tensor::from_vec(pixels.to_vec(), (rows, pixels.len() / rows), &Device::Cpu).unwrap();
+    let pre = backend
+        .prefill(&px, grid, &ints(&fx["before"]), stamps, &ints(&fx["after"]))
+        .unwrap();
+    assert_eq!(pre.layout.ids, ints(&fx[ids_key]));
+    let logits: Vec<Vec<f32>> = backend
+        .logits(&pre.hidden)
+        .unwrap()
+        .squeeze(0)
+        .unwrap()
+        .to_vec2()
+        .unwrap();
+    max_diff(&logits, &fx[logits_key])
+}
+
 #[test]
 fn tiny_qwen3_vl_matches_transformers() {
     let fx = fixture();
@@ -82,20 +108,7 @@ fn tiny_qwen3_vl_matches_transformers() {
     assert!(worst < 1e-5, "patches differ by {worst}");
 
     // The model: logits at every prompt position.
-    let rows = grid.iter().product::<usize>();
-    let px = Tensor::from_vec(theirs.clone(), (rows, theirs.len() / rows), &Device::Cpu).unwrap();
-    let pre = backend
-        .prefill(&px, grid, &ints(&fx["before"]), &[], &ints(&fx["after"]))
-        .unwrap();
-    assert_eq!(pre.layout.ids, ints(&fx["input_ids"]));
-    let logits: Vec<Vec<f32>> = backend
-        .logits(&pre.hidden)
-        .unwrap()
-        .squeeze(0)
-        .unwrap()
-        .to_vec2()
-        .unwrap();
-    let worst = max_diff(&logits, &fx["logits"]);
+    let worst = worst_logit_difference(&backend, &fx, grid, &theirs, &[], "input_ids", "logits");
     eprintln!("image prompt: worst logit difference from transformers {worst:e}");
     assert!(
         worst < 1e-4,
@@ -134,21 +147,16 @@ fn tiny_qwen3_vl_matches_transformers() {
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f32::max);
     assert!(worst < 0.1, "video patches differ by {worst}");
-    let rows = grid.iter().product::<usize>();
-    let px = Tensor::from_vec(theirs.clone(), (rows, theirs.len() / rows), &Device::Cpu).unwrap();
     let stamps: Vec<Vec<u32>> = fx["video_stamps"].as_array().unwrap().iter().map(ints).collect();
-    let pre = backend
-        .prefill(&px, grid, &ints(&fx["before"]), &stamps, &ints(&fx["after"]))
-        .unwrap();
-    assert_eq!(pre.layout.ids, ints(&fx["video_input_ids"]));
-    let logits: Vec<Vec<f32>> = backend
-        .logits(&pre.hidden)
-        .unwrap()
-        .squeeze(0)
-        .unwrap()
-        .to_vec2()
-        .unwrap();
-    let worst = max_diff(&logits, &fx["video_logits"]);
+    let worst = worst_logit_difference(
+        &backend,
+        &fx,
+        grid,
+        &theirs,
+        &stamps,
+        "video_input_ids",
+        "video_logits",
+    );
     eprintln!("video prompt: worst logit difference from transformers {worst:e}");
     assert!(
         worst < 1e-4,

@@ -133,6 +133,21 @@ pub fn reachable_in_order(
     })
 }
 
+/// The first of `plans` the arm can follow in order from home with its first waypoint (the
+/// approach, taken with collisions checked) clear of the scene; `plans[fallback]` if none is.
+pub fn first_reachable(
+    plans: &[Vec<Waypoint>],
+    scene: &crate::scene::Scene,
+    fallback: usize,
+) -> Vec<Waypoint> {
+    let checker = crate::planner::CollisionChecker::new(scene);
+    plans
+        .iter()
+        .find(|w| reachable_in_order(w, |i, _, q| i > 0 || !checker.collides(q)))
+        .unwrap_or(&plans[fallback])
+        .clone()
+}
+
 /// How far the finger tips reach beyond the TCP along the approach (m).
 pub const FINGER_TIP_BEYOND_TCP: f64 = 0.026;
 

@@ -4,9 +4,8 @@
 use nalgebra::Vector3;
 
 use crate::objects::hinged_door::HingedDoor;
-use crate::planner::CollisionChecker;
 use crate::scene::Scene;
-use crate::task::{gripper_pose, reachable_in_order, waypoint, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
+use crate::task::{first_reachable, gripper_pose, waypoint, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
 
 /// Downward tilts of the approach tried in order (rad).
 const TILTS: [f64; 6] = [0.2, 0.4, 0.6, 0.8, 1.0, 1.2];
@@ -93,12 +92,7 @@ impl DoorPushEpisode {
 
 impl TaskEpisode for DoorPushEpisode {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
-        let plans = TILTS.map(|t| self.plan(t));
-        let checker = CollisionChecker::new(scene);
-        let feasible = plans
-            .iter()
-            .find(|w| reachable_in_order(w, |i, _, q| i > 0 || !checker.collides(q)));
-        feasible.unwrap_or(&plans[0]).clone()
+        first_reachable(&TILTS.map(|t| self.plan(t)), scene, 0)
     }
 
     fn success(&self, scene: &Scene) -> bool {

@@ -6,10 +6,9 @@
 use nalgebra::Vector3;
 
 use crate::objects::lidded_box::LiddedBox;
-use crate::planner::CollisionChecker;
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, reachable_in_order, waypoint, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
+use crate::task::{first_reachable, gripper_pose, waypoint, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
 
 /// Largest lid angle counted as shut (rad).
 pub const SHUT: f64 = 0.15;
@@ -98,14 +97,9 @@ impl LidEpisode {
 
 impl TaskEpisode for LidEpisode {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
-        let plans = TILTS.map(|t| self.plan(t));
-        let checker = CollisionChecker::new(scene);
         // The first tilt whose every waypoint solves IK in order from home, with the
         // approach (taken with collisions on) clear of the object.
-        let feasible = plans
-            .iter()
-            .find(|w| reachable_in_order(w, |i, _, q| i > 0 || !checker.collides(q)));
-        feasible.unwrap_or(&plans[0]).clone()
+        first_reachable(&TILTS.map(|t| self.plan(t)), scene, 0)
     }
 
     fn success(&self, scene: &Scene) -> bool {

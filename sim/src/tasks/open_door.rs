@@ -8,10 +8,9 @@ use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 use crate::objects::hinged_door::{
     build_hinged_door, handle_pivot, DoorSpec, HingedDoor, Housing, LEVER_STANDOFF,
 };
-use crate::planner::CollisionChecker;
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, reachable_in_order, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{first_reachable, gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const WIDTHS: [(&str, f64); 2] = [("narrow", 0.28), ("wide", 0.34)];
 const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
@@ -154,15 +153,11 @@ impl Episode {
 
 impl TaskEpisode for Episode {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
-        let checker = CollisionChecker::new(scene);
         let plans: Vec<Vec<Waypoint>> = TILTS
             .iter()
             .flat_map(|&t| [self.plan(t, 1.0), self.plan(t, -1.0)])
             .collect();
-        let feasible = plans
-            .iter()
-            .find(|w| reachable_in_order(w, |i, _, q| i > 0 || !checker.collides(q)));
-        feasible.unwrap_or(&plans[4]).clone()
+        first_reachable(&plans, scene, 4)
     }
 
     /// The lock opens (and stays open) once the handle is turned far enough.

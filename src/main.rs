@@ -1,6 +1,7 @@
 //! `nrvlm`: the umbrella command. `nrvlm demo` runs the pipeline on embedded
 //! defaults; `nrvlm metrics ...` is `nrvlm-metrics ...`, `nrvlm sim ...` is
-//! `nrvlm-sim ...`, `nrvlm gen ...` is `nrvlm-gen ...`.
+//! `nrvlm-sim ...`, `nrvlm gen ...` is `nrvlm-gen ...`, `nrvlm policy ...` is
+//! `nrvlm-policy ...`.
 
 mod demo;
 
@@ -11,6 +12,7 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use clap::{Parser, Subcommand};
 use nrvlm_gen::cli::{GenCli, GenCommand};
 use nrvlm_metrics::cli::{exit_for_clap_error, finish, MetricsCli, MetricsCommand};
+use nrvlm_policy::cli::{PolicyCli, PolicyCommand};
 use nrvlm_sim::cli::{SimCli, SimCommand};
 
 #[derive(Debug, Parser)]
@@ -43,6 +45,11 @@ enum Command {
         #[command(subcommand)]
         command: GenCommand,
     },
+    /// Train and evaluate the NaturalVLM policy by rollouts (same as `nrvlm-policy`).
+    Policy {
+        #[command(subcommand)]
+        command: PolicyCommand,
+    },
 }
 
 fn main() {
@@ -52,6 +59,7 @@ fn main() {
             Command::Metrics { command } => finish(nrvlm_metrics::cli::run(&MetricsCli { command })),
             Command::Sim { command } => finish(nrvlm_sim::cli::run(&SimCli { command })),
             Command::Gen { command } => finish(nrvlm_gen::cli::run(&GenCli { command })),
+            Command::Policy { command } => finish(nrvlm_policy::cli::run(&PolicyCli { command })),
         },
         Err(e) => exit_for_clap_error(e),
     };

@@ -48,10 +48,31 @@ fn demo_json_and_out_agree_with_the_library() {
         assert!(r["steps"].as_u64().unwrap() > 0);
         assert!(dir.path().join(r["file"].as_str().unwrap()).is_file(), "{r}");
     }
-    assert_eq!(
-        printed["stages"],
-        serde_json::json!(["simulate", "generate", "score"])
-    );
+    // The policy stage runs when the MiniLM text encoder is there (CI sets
+    // NRVLM_MINILM_DIR), and says why it was skipped otherwise.
+    let encoder = std::env::var("NRVLM_MINILM_DIR")
+        .ok()
+        .filter(|d| std::path::Path::new(d).join("model.safetensors").is_file());
+    if encoder.is_some() {
+        assert_eq!(
+            printed["stages"],
+            serde_json::json!(["simulate", "generate", "policy", "score"])
+        );
+        let reports = printed["policy"]["reports"].as_array().unwrap();
+        assert_eq!(reports.len(), 3);
+        for r in reports {
+            assert_eq!(r["tasks"].as_array().unwrap().len(), 15, "{r}");
+            let following = r["average"]["instruction_following"].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&following));
+        }
+    } else {
+        eprintln!("policy stage skipped: NRVLM_MINILM_DIR is not set to the MiniLM folder");
+        assert_eq!(
+            printed["stages"],
+            serde_json::json!(["simulate", "generate", "score"])
+        );
+        assert!(printed["policy"]["skipped"].is_string());
+    }
     // The terse captioner's BLEU, recomputed here from the bundled files (annotator a1 only).
     let refs_dir = tempfile::TempDir::new().unwrap();
     let a1: String = include_str!("../data/demo/references.jsonl")

@@ -131,10 +131,29 @@ pub fn execute(
     execute_with(
         episode,
         actions.len(),
-        &mut |i, _, _| actions[i].clone(),
+        &mut |i, _, _, _| Some(actions[i].clone()),
         executor,
         stop_on_success,
         on_tick,
+    )
+}
+
+/// Runs a closed-loop policy: before each action `next(i, scene, last_frame)` sees the
+/// world and gives the action, or None to stop. Stops on success, on an invalid action,
+/// or after `max_actions` (RLBench's evaluation loop).
+pub fn execute_policy(
+    episode: &mut Episode,
+    max_actions: usize,
+    executor: &Executor,
+    next: &mut dyn FnMut(usize, &Scene, &Frame) -> Option<Action>,
+) -> Outcome {
+    execute_with(
+        episode,
+        max_actions,
+        &mut |i, scene, _, frame| next(i, scene, frame),
+        executor,
+        true,
+        &mut |_, _| {},
     )
 }
 
@@ -151,11 +170,11 @@ pub fn execute_expert(
     let outcome = execute_with(
         episode,
         planned.len(),
-        &mut |i, scene, state| {
+        &mut |i, scene, state, _| {
             let w = state.refine(scene, i, &planned[i]);
             let action = w.action.clone();
             executed.push(w);
-            action
+            Some(action)
         },
         executor,
         false,
@@ -167,12 +186,15 @@ pub fn execute_expert(
     (executed, outcome)
 }
 
-/// The loop behind [`execute`] and [`execute_expert`]: `next(i, scene, task)` gives
-/// action i.
+/// Gives action i from the scene, the task state and the last frame, or None to stop.
+type NextAction<'a> = dyn FnMut(usize, &Scene, &dyn TaskEpisode, &Frame) -> Option<Action> + 'a;
+
+/// The loop behind [`execute`], [`execute_expert`] and [`execute_policy`]:
+/// `next(i, scene, task, last frame)` gives action i, or None to stop.
 fn execute_with(
     episode: &mut Episode,
     count: usize,
-    next: &mut dyn FnMut(usize, &Scene, &dyn TaskEpisode) -> Action,
+    next: &mut NextAction<'_>,
     executor: &Executor,
     stop_on_success: bool,
     on_tick: &mut dyn FnMut(&Scene, &crate::motion::Frame),
@@ -186,7 +208,10 @@ fn execute_with(
     let mut action_ends = Vec::new();
     let mut failure = None;
     for i in 0..count {
-        let action = next(i, scene, state.as_ref());
+        let last = run.frames.last().expect("the run records its start").clone();
+        let Some(action) = next(i, scene, state.as_ref(), &last) else {
+            break;
+        };
         let action = &action;
         let mut hook = |s: &mut Scene, f: &Frame| {
             state.update(s);

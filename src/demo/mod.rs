@@ -1,14 +1,16 @@
 //! `nrvlm demo`: the whole pipeline on small embedded defaults.
 //!
-//! Stages present so far: simulate, generate, score. One expert episode per
-//! simulator task is recorded with images (kept under `--out`, with a GIF); the
-//! `template` baseline and the bundled `nrvlm` captioner write step instructions for
-//! them, scored against synthetic references (train and novel tasks apart); and a
-//! bundled corpus of fine-grained step instructions (two human annotators per step,
-//! two illustrative captioner styles) is scored with every metric. The policy
-//! stage extends this command when it lands.
+//! Stages: simulate, generate, policy, score. One expert episode per simulator task
+//! is recorded with images (kept under `--out`, with a GIF); the `template` baseline
+//! and the bundled `nrvlm` captioner write step instructions for them, scored against
+//! synthetic references (train and novel tasks apart); the bundled NaturalVLM policy
+//! is rolled out on the same scenes with each instruction source (when the MiniLM
+//! text encoder is available); and a bundled corpus of fine-grained step instructions
+//! (two human annotators per step, two illustrative captioner styles) is scored with
+//! every metric.
 
 mod generate;
+mod policy;
 
 use std::path::{Path, PathBuf};
 
@@ -116,6 +118,7 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         a.seed,
         if a.confidence { 1000 } else { 200 },
     )?;
+    let policy_stage = policy::run_policy(&root.join("episodes"), &root.join("generated"), a.seed)?;
     if a.out.is_none() {
         // The temporary folder is gone when the command returns: name no paths in it.
         simulated.iter_mut().for_each(|e| e.episode_dir = None);
@@ -154,10 +157,21 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         });
     }
 
+    let (stages, policy_json) = match &policy_stage {
+        policy::PolicyStage::Ran(reports) => (
+            json!(["simulate", "generate", "policy", "score"]),
+            json!({ "reports": reports }),
+        ),
+        policy::PolicyStage::Skipped(why) => (
+            json!(["simulate", "generate", "score"]),
+            json!({ "skipped": why }),
+        ),
+    };
     let value = json!({
-        "stages": ["simulate", "generate", "score"],
+        "stages": stages,
         "episodes": simulated,
         "generated": generated,
+        "policy": policy_json,
         "reference": "annotator a1",
         "sources": scored.iter().map(|s| json!({
             "source": s.source, "segments": s.segments, "metrics": s.rows,
@@ -204,7 +218,7 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         table.row(cells);
     }
     let mut out = String::from(
-        "nrvlm demo (stages so far: simulate, generate, score; the policy arrives with its issue)\n\n\
+        "nrvlm demo (stages: simulate, generate, policy, score)\n\n\
          simulate: one expert episode per task (rapier3d, Franka Panda, success read from the physics)\n\n",
     );
     out.push_str(&sim_table.render());
@@ -227,6 +241,35 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
          captioner,\nscored against 3 synthetic references per step (95% bootstrap intervals)\n\n",
     );
     out.push_str(&gen_table.render());
+    match &policy_stage {
+        policy::PolicyStage::Ran(reports) => {
+            out.push_str(
+                "\npolicy: the bundled NaturalVLM policy rolled out on those scenes (at most 25 actions), one run per\n\
+                 instruction source; success rate / instruction-following accuracy (Instruction Selection on the\n\
+                 recorded steps)\n\n",
+            );
+            let mut t = Table::new(["instructions", "train tasks", "novel tasks", "all tasks"]);
+            let cell = |a: &nrvlm_policy::eval::Average| {
+                format!(
+                    "{:.2} / {:.2}",
+                    a.success_rate.unwrap_or(f64::NAN),
+                    a.instruction_following.unwrap_or(f64::NAN)
+                )
+            };
+            for r in reports {
+                t.row([
+                    r.label.clone(),
+                    cell(&r.train_tasks),
+                    cell(&r.novel_tasks),
+                    cell(&r.average),
+                ]);
+            }
+            out.push_str(&t.render());
+        }
+        policy::PolicyStage::Skipped(why) => {
+            out.push_str(&format!("\npolicy: skipped ({why})\n"));
+        }
+    }
     out.push_str(&format!(
         "\nscore: {} step instructions from {} episodes of the bundled corpus, against annotator a1\n\n",
         scored[0].segments,

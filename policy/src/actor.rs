@@ -1,0 +1,58 @@
+//! The actor net: from the contact point's feature and the context (global feature, state,
+//! instructions, and with the prompt module the action prompt) to the action: position
+//! offset from the contact point, rotation quaternion, gripper open, collision flag.
+
+use candle_core::Tensor;
+use candle_nn::{linear, Linear, Module, VarBuilder};
+
+use crate::error::Result;
+use crate::pointnet::Mlp;
+
+pub struct ActorConfig {
+    pub input: usize,
+    pub hidden: usize,
+}
+
+pub struct ActorNet {
+    encoder: Mlp,
+    offset: Linear,
+    rotation: Linear,
+    gripper: Linear,
+    collision: Linear,
+}
+
+pub struct ActorOutput {
+    /// (B, hidden): the encoded action feature (aligned with the verb by InfoNCE).
+    pub features: Tensor,
+    /// (B, 3) metres from the contact point.
+    pub offset: Tensor,
+    /// (B, 4) unnormalised quaternion `[x, y, z, w]`.
+    pub rotation: Tensor,
+    /// (B, 2) logits: closed, open.
+    pub gripper: Tensor,
+    /// (B, 2) logits: collisions checked, ignored.
+    pub collision: Tensor,
+}
+
+impl ActorNet {
+    pub fn new(cfg: &ActorConfig, vb: VarBuilder) -> Result<Self> {
+        Ok(ActorNet {
+            encoder: Mlp::new(cfg.input, &[cfg.hidden, cfg.hidden], vb.pp("encoder"))?,
+            offset: linear(cfg.hidden, 3, vb.pp("offset"))?,
+            rotation: linear(cfg.hidden, 4, vb.pp("rotation"))?,
+            gripper: linear(cfg.hidden, 2, vb.pp("gripper"))?,
+            collision: linear(cfg.hidden, 2, vb.pp("collision"))?,
+        })
+    }
+
+    pub fn forward(&self, input: &Tensor) -> Result<ActorOutput> {
+        let features = self.encoder.forward(input)?;
+        Ok(ActorOutput {
+            offset: self.offset.forward(&features)?,
+            rotation: self.rotation.forward(&features)?,
+            gripper: self.gripper.forward(&features)?,
+            collision: self.collision.forward(&features)?,
+            features,
+        })
+    }
+}

@@ -1,0 +1,225 @@
+//! Training and evaluation data: a dataset split's episodes as step samples
+//! (observation at the step's first frame, the demo's action and contact point, the
+//! step's verb and object), and instruction sources (the dataset's references or any
+//! instruction JSONL).
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use nrvlm_gen::episodes::{list_split, EpisodeRef};
+use nrvlm_gen::init::{derive_seed, SplitMix64};
+use nrvlm_metrics::records::read_records;
+use nrvlm_sim::episode::{read_episode, StepRecord};
+use rayon::prelude::*;
+
+use crate::error::{PolicyError, Result};
+use crate::model::Observation;
+use crate::observe::observe_recorded;
+
+/// One step of a recorded episode, ready for training or offline scoring.
+#[derive(Clone, Debug)]
+pub struct StepSample {
+    /// Index into the episode list it was loaded with.
+    pub episode: usize,
+    pub step: usize,
+    pub observation: Observation,
+    /// Where the affordance should peak and the offset is measured from.
+    pub contact: [f32; 3],
+    pub position: [f32; 3],
+    /// `[x, y, z, w]`, `w >= 0`.
+    pub quaternion: [f32; 4],
+    pub gripper_open: bool,
+    pub ignore_collisions: bool,
+    pub verb: String,
+    pub noun: String,
+}
+
+/// The step's contact point; for a step that touches nothing (an approach), the next
+/// step's contact point, else the previous one's, else the action's own position.
+pub fn contact_target(steps: &[StepRecord], k: usize) -> [f32; 3] {
+    let to32 = |p: [f64; 3]| [p[0] as f32, p[1] as f32, p[2] as f32];
+    if let Some(c) = steps[k].contact_point {
+        return to32(c);
+    }
+    if let Some(c) = steps[k + 1..].iter().find_map(|s| s.contact_point) {
+        return to32(c);
+    }
+    if let Some(c) = steps[..k].iter().rev().find_map(|s| s.contact_point) {
+        return to32(c);
+    }
+    to32(steps[k].action.pose.position)
+}
+
+/// The frame a step is observed at: 0 for the first step, else the previous keyframe.
+pub fn observation_frame(steps: &[StepRecord], k: usize) -> usize {
+    if k == 0 {
+        0
+    } else {
+        steps[k - 1].keyframe
+    }
+}
+
+/// The seed of a sample's point subset.
+pub fn cloud_seed(seed: u64, episode_id: &str, step: usize) -> u64 {
+    derive_seed(seed, &format!("{episode_id}#{step}"))
+}
+
+/// Loads every step of `episodes` (in parallel; order kept).
+pub fn load_samples(
+    episodes: &[EpisodeRef],
+    points: usize,
+    min_height: f32,
+    seed: u64,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<StepSample>> {
+    let per: Vec<Result<Vec<StepSample>>> = episodes
+        .par_iter()
+        .enumerate()
+        .map(|(e, ep)| {
+            let (_, low_dim) = read_episode(&ep.dir).map_err(|err| PolicyError::File {
+                path: ep.dir.clone(),
+                message: err.to_string(),
+            })?;
+            let steps = &ep.meta.steps;
+            let mut out = Vec::with_capacity(steps.len());
+            for k in 0..steps.len() {
+                let frame = observation_frame(steps, k);
+                let observation = observe_recorded(
+                    ep,
+                    &low_dim,
+                    frame,
+                    points,
+                    min_height,
+                    cloud_seed(seed, &ep.id, k),
+                )?;
+                let a = &steps[k].action;
+                let q = a.pose.quaternion;
+                let p = a.pose.position;
+                out.push(StepSample {
+                    episode: e,
+                    step: k,
+                    observation,
+                    contact: contact_target(steps, k),
+                    position: [p[0] as f32, p[1] as f32, p[2] as f32],
+                    quaternion: [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32],
+                    gripper_open: a.gripper_open,
+                    ignore_collisions: a.ignore_collisions,
+                    verb: steps[k].verb.clone(),
+                    noun: steps[k].object.clone(),
+                });
+            }
+            progress();
+            Ok(out)
+        })
+        .collect();
+    let mut all = Vec::new();
+    for p in per {
+        all.extend(p?);
+    }
+    Ok(all)
+}
+
+/// The episodes of a split whose task is in `tasks` (empty: every task).
+pub fn episodes(data: &Path, split: &str, tasks: &[String]) -> Result<Vec<EpisodeRef>> {
+    let eps = list_split(data, split, tasks)?;
+    if eps.is_empty() {
+        return Err(PolicyError::Invalid(format!(
+            "{}: no {split} episodes{}",
+            data.display(),
+            if tasks.is_empty() {
+                String::new()
+            } else {
+                format!(" of {}", tasks.join(", "))
+            }
+        )));
+    }
+    Ok(eps)
+}
+
+/// Instructions per (episode, step), several when a file holds several references.
+#[derive(Clone, Debug, Default)]
+pub struct InstructionSource {
+    pub name: String,
+    /// (episode id, step) -> texts, sorted by annotator then text.
+    pub texts: HashMap<(String, u32), Vec<String>>,
+}
+
+impl InstructionSource {
+    /// Reads an instruction JSONL (records of `nrvlm_metrics::InstructionRecord`).
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let records = read_records(path)?;
+        let mut grouped: BTreeMap<(String, u32), Vec<(String, String)>> = BTreeMap::new();
+        let mut sources: Vec<String> = Vec::new();
+        for (_, r) in records {
+            if !sources.contains(&r.source) {
+                sources.push(r.source.clone());
+            }
+            grouped
+                .entry((r.episode.clone(), r.step))
+                .or_default()
+                .push((r.annotator.clone().unwrap_or_default(), r.text.clone()));
+        }
+        let texts = grouped
+            .into_iter()
+            .map(|(k, mut v)| {
+                v.sort();
+                (k, v.into_iter().map(|(_, t)| t).collect())
+            })
+            .collect();
+        Ok(InstructionSource {
+            name: sources.join("+"),
+            texts,
+        })
+    }
+
+    /// The references of a split: every episode's `references.jsonl`.
+    pub fn references(episodes: &[EpisodeRef]) -> Result<Self> {
+        let mut all = InstructionSource {
+            name: "reference".into(),
+            texts: HashMap::new(),
+        };
+        for ep in episodes {
+            let one = Self::from_file(&ep.dir.join("references.jsonl"))?;
+            all.texts.extend(one.texts);
+        }
+        Ok(all)
+    }
+
+    /// The fine-grained instructions fed for an episode, one per step: with several
+    /// texts for a step, the one at a position fixed per episode (`seed` and the id),
+    /// so an episode reads one annotator's hand where the file has them in order.
+    /// A missing step is an error unless `allow_missing` (then an empty string).
+    pub fn for_episode(
+        &self,
+        ep: &EpisodeRef,
+        seed: u64,
+        allow_missing: bool,
+        file: &str,
+    ) -> Result<Vec<String>> {
+        let pick = derive_seed(seed, &ep.id) as usize;
+        (0..ep.steps())
+            .map(|k| match self.texts.get(&(ep.id.clone(), k as u32)) {
+                Some(v) if !v.is_empty() => Ok(v[pick % v.len()].clone()),
+                _ if allow_missing => Ok(String::new()),
+                _ => Err(PolicyError::Invalid(format!(
+                    "{file}: no instruction for {} step {k} (pass --allow-missing to use an empty one)",
+                    ep.id
+                ))),
+            })
+            .collect()
+    }
+
+    /// Every text of a step (training draws one per batch).
+    pub fn all(&self, ep: &EpisodeRef, k: usize) -> Result<&[String]> {
+        self.texts
+            .get(&(ep.id.clone(), k as u32))
+            .map(Vec::as_slice)
+            .filter(|v| !v.is_empty())
+            .ok_or_else(|| PolicyError::Invalid(format!("{}: no reference for step {k}", ep.dir.display())))
+    }
+}
+
+/// Draws one of `n` from a stream.
+pub fn draw(rng: &mut SplitMix64, n: usize) -> usize {
+    rng.below(n)
+}

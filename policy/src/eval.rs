@@ -1,0 +1,494 @@
+//! Evaluation, the RLBench/PerAct protocol: each test episode's scene is rebuilt from
+//! its seed, the policy acts from rendered observations until the task succeeds, an
+//! action is invalid, or `max_steps` actions pass. Instruction-following accuracy is
+//! Instruction Selection's accuracy over every recorded step of the same episodes (the
+//! observation at the step's first frame, the fed instructions, the true step).
+//! The `expert` method replays the recorded keyframe actions through the same harness.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::{Device, Tensor};
+use candle_nn::VarMap;
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nrvlm_gen::episodes::EpisodeRef;
+use nrvlm_sim::episode::read_episode;
+use nrvlm_sim::motion::{Action, Executor};
+use nrvlm_sim::rollout::{execute_policy, Episode};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::config::PolicyConfig;
+use crate::data::{cloud_seed, episodes, observation_frame, InstructionSource};
+use crate::error::{read_json, PolicyError, Result};
+use crate::model::{BatchInput, Observation, Policy, TextTable};
+use crate::observe::{observe_recorded, observe_scene};
+use crate::prompt::Lexicon;
+use crate::train::build_policy;
+
+pub const FORMAT: &str = "nrvlm-policy-eval/1";
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    Policy,
+    Expert,
+}
+
+#[derive(Clone, Debug)]
+pub struct EvalOptions {
+    pub method: Method,
+    /// The trained run (policy method).
+    pub run: Option<PathBuf>,
+    pub data: PathBuf,
+    pub split: String,
+    pub tasks: Vec<String>,
+    pub episodes_per_task: usize,
+    pub max_steps: usize,
+    pub instructions: Option<PathBuf>,
+    pub allow_missing: bool,
+    pub seed: u64,
+    pub text_encoder: Option<PathBuf>,
+    /// Only the offline instruction-following accuracy (no rollouts).
+    pub no_rollouts: bool,
+    pub label: Option<String>,
+}
+
+/// One executed action of an episode.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ActionLog {
+    pub position: [f64; 3],
+    pub quaternion: [f64; 4],
+    pub gripper_open: bool,
+    pub ignore_collisions: bool,
+    /// The instruction Selection picked (policy).
+    pub selected_step: Option<usize>,
+    pub contact: Option<[f32; 3]>,
+}
+
+/// One line of the per-episode JSONL.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EpisodeResult {
+    pub episode: String,
+    pub task: String,
+    pub variation: usize,
+    pub seed: u64,
+    pub success: bool,
+    pub failure: Option<String>,
+    pub actions: Vec<ActionLog>,
+    /// Offline Instruction Selection over the recorded steps.
+    pub selection_steps: usize,
+    pub selection_correct: usize,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TaskResult {
+    pub task: String,
+    pub split: String,
+    pub episodes: usize,
+    pub successes: usize,
+    pub success_rate: Option<f64>,
+    pub selection_steps: usize,
+    pub selection_correct: usize,
+    pub instruction_following: Option<f64>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Average {
+    pub tasks: usize,
+    pub success_rate: Option<f64>,
+    pub instruction_following: Option<f64>,
+}
+
+/// `eval --format json` / `--out`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EvalReport {
+    pub format: String,
+    pub label: String,
+    pub method: Method,
+    pub run: Option<String>,
+    pub prompt_module: Option<bool>,
+    pub instructions: String,
+    pub data: String,
+    pub split: String,
+    pub episodes_per_task: usize,
+    pub max_steps: usize,
+    pub seed: u64,
+    pub rollouts: bool,
+    pub tasks: Vec<TaskResult>,
+    pub average: Average,
+    pub train_tasks: Average,
+    pub novel_tasks: Average,
+    pub seconds: f64,
+}
+
+/// Loads a trained run (`config.json`, `lexicon.json`, `model.safetensors`).
+pub fn load_run(run: &Path, text_encoder: Option<&Path>) -> Result<Policy> {
+    let config: PolicyConfig = read_json(&run.join("config.json"))?;
+    if config.format != crate::config::FORMAT {
+        return Err(PolicyError::File {
+            path: run.join("config.json"),
+            message: format!("format {:?}, expected {:?}", config.format, crate::config::FORMAT),
+        });
+    }
+    let lexicon: Lexicon = read_json(&run.join("lexicon.json"))?;
+    let encoder = crate::text_encoder::locate(text_encoder)?;
+    let mut varmap = VarMap::new();
+    let mut policy = build_policy(&config, &encoder, lexicon, &varmap, &Device::Cpu)?;
+    let weights = run.join("model.safetensors");
+    if !weights.is_file() {
+        return Err(PolicyError::File {
+            path: weights,
+            message: "no such file (train the run first)".into(),
+        });
+    }
+    varmap.load(&weights).map_err(|e| PolicyError::File {
+        path: weights.clone(),
+        message: nrvlm_gen::error::candle_message(&e),
+    })?;
+    policy.refresh_label_features()?;
+    Ok(policy)
+}
+
+/// An episode's texts encoded once: the goal and the step instructions.
+pub struct EpisodeTexts {
+    pub table: TextTable,
+    pub goal: usize,
+    pub instructions: Vec<usize>,
+    pub encoded: Tensor,
+}
+
+pub fn encode_episode(policy: &Policy, goal: &str, instructions: &[String]) -> Result<EpisodeTexts> {
+    let mut table = TextTable::default();
+    let goal = table.add(goal);
+    let instructions: Vec<usize> = instructions.iter().map(|t| table.add(t)).collect();
+    let encoded = policy.text.encode(&table.texts)?.detach();
+    Ok(EpisodeTexts {
+        table,
+        goal,
+        instructions,
+        encoded,
+    })
+}
+
+/// The policy's decision for each observation (one episode's texts).
+pub struct Decision {
+    pub action: Action,
+    pub selected: usize,
+    pub contact: [f32; 3],
+}
+
+pub fn decide(policy: &Policy, texts: &EpisodeTexts, observations: &[&Observation]) -> Result<Vec<Decision>> {
+    let b = observations.len();
+    let goal = vec![texts.goal; b];
+    let instructions = vec![texts.instructions.clone(); b];
+    let fwd = policy.forward(&BatchInput {
+        observations,
+        texts: &texts.table.texts,
+        goal: &goal,
+        instructions: &instructions,
+        encoded: Some(&texts.encoded),
+        teacher: None,
+    })?;
+    let offset = fwd.actor.offset.to_vec2::<f32>()?;
+    let rotation = crate::losses::normalize_rows(&fwd.actor.rotation)?.to_vec2::<f32>()?;
+    let gripper = fwd.actor.gripper.argmax(1)?.to_vec1::<u32>()?;
+    let collision = fwd.actor.collision.argmax(1)?.to_vec1::<u32>()?;
+    Ok((0..b)
+        .map(|i| {
+            let c = fwd.contact_xyz[i];
+            let p = [
+                f64::from(c[0] + offset[i][0]),
+                f64::from(c[1] + offset[i][1]),
+                f64::from(c[2] + offset[i][2]),
+            ];
+            let q = &rotation[i];
+            let rot = UnitQuaternion::from_quaternion(Quaternion::new(
+                f64::from(q[3]),
+                f64::from(q[0]),
+                f64::from(q[1]),
+                f64::from(q[2]),
+            ));
+            Decision {
+                action: Action {
+                    pose: Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), rot),
+                    gripper_open: gripper[i] == 1,
+                    ignore_collisions: collision[i] == 1,
+                },
+                selected: fwd.labelled_instruction[i],
+                contact: c,
+            }
+        })
+        .collect())
+}
+
+fn log_action(a: &Action, selected: Option<usize>, contact: Option<[f32; 3]>) -> ActionLog {
+    let pose = nrvlm_sim::episode::Pose::from(&a.pose);
+    ActionLog {
+        position: pose.position,
+        quaternion: pose.quaternion,
+        gripper_open: a.gripper_open,
+        ignore_collisions: a.ignore_collisions,
+        selected_step: selected,
+        contact,
+    }
+}
+
+/// Offline Instruction Selection over an episode's recorded steps: (steps, correct).
+pub fn selection_accuracy(
+    policy: &Policy,
+    ep: &EpisodeRef,
+    texts: &EpisodeTexts,
+    seed: u64,
+) -> Result<(usize, usize)> {
+    let (_, low_dim) = read_episode(&ep.dir).map_err(|e| PolicyError::File {
+        path: ep.dir.clone(),
+        message: e.to_string(),
+    })?;
+    let cfg = &policy.config;
+    let steps = &ep.meta.steps;
+    let obs: Vec<Observation> = (0..steps.len())
+        .map(|k| {
+            observe_recorded(
+                ep,
+                &low_dim,
+                observation_frame(steps, k),
+                cfg.pointnet.points,
+                cfg.min_height,
+                cloud_seed(seed, &ep.id, k),
+            )
+        })
+        .collect::<Result<_>>()?;
+    let refs: Vec<&Observation> = obs.iter().collect();
+    let decisions = decide(policy, texts, &refs)?;
+    let correct = decisions
+        .iter()
+        .enumerate()
+        .filter(|(k, d)| d.selected == *k)
+        .count();
+    Ok((steps.len(), correct))
+}
+
+fn run_episode(
+    opts: &EvalOptions,
+    policy: Option<&Policy>,
+    source: &InstructionSource,
+    source_file: &str,
+    ep: &EpisodeRef,
+) -> Result<EpisodeResult> {
+    let meta = &ep.meta;
+    let mut result = EpisodeResult {
+        episode: ep.id.clone(),
+        task: meta.task.clone(),
+        variation: meta.variation,
+        seed: meta.seed,
+        success: false,
+        failure: None,
+        actions: Vec::new(),
+        selection_steps: 0,
+        selection_correct: 0,
+    };
+    let texts = match policy {
+        Some(p) => {
+            let instructions = source.for_episode(ep, opts.seed, opts.allow_missing, source_file)?;
+            Some(encode_episode(p, &meta.description, &instructions)?)
+        }
+        None => None,
+    };
+    if let (Some(p), Some(t)) = (policy, &texts) {
+        let (n, c) = selection_accuracy(p, ep, t, opts.seed)?;
+        result.selection_steps = n;
+        result.selection_correct = c;
+    }
+    if opts.no_rollouts {
+        return Ok(result);
+    }
+    let mut sim = Episode::spawn(&meta.task, meta.variation, meta.seed)
+        .map_err(|e| PolicyError::Invalid(format!("{}: {e}", ep.id)))?;
+    let executor = Executor::default();
+    let mut logs = Vec::new();
+    let mut error = None;
+    let outcome = match (policy, &texts) {
+        (Some(p), Some(t)) => execute_policy(&mut sim, opts.max_steps, &executor, &mut |i, scene, frame| {
+            let seed = cloud_seed(opts.seed, &format!("{}#rollout", ep.id), i);
+            let obs = match observe_scene(
+                scene,
+                frame.gripper_open,
+                p.config.pointnet.points,
+                p.config.min_height,
+                seed,
+            ) {
+                Ok(o) => o,
+                Err(e) => {
+                    error = Some(e);
+                    return None;
+                }
+            };
+            match decide(p, t, &[&obs]) {
+                Ok(mut d) => {
+                    let d = d.remove(0);
+                    logs.push(log_action(&d.action, Some(d.selected), Some(d.contact)));
+                    Some(d.action)
+                }
+                Err(e) => {
+                    error = Some(e);
+                    None
+                }
+            }
+        }),
+        _ => {
+            let recorded: Vec<Action> = meta
+                .steps
+                .iter()
+                .map(|s| Action {
+                    pose: (&s.action.pose).into(),
+                    gripper_open: s.action.gripper_open,
+                    ignore_collisions: s.action.ignore_collisions,
+                })
+                .collect();
+            execute_policy(&mut sim, opts.max_steps, &executor, &mut |i, _, _| {
+                let a = recorded.get(i)?.clone();
+                logs.push(log_action(&a, None, None));
+                Some(a)
+            })
+        }
+    };
+    if let Some(e) = error {
+        return Err(e);
+    }
+    result.success = outcome.success;
+    result.failure = outcome.failure;
+    result.actions = logs;
+    Ok(result)
+}
+
+/// Runs the evaluation; `progress(done, total)` after each episode.
+pub fn evaluate(
+    opts: &EvalOptions,
+    progress: &(dyn Fn(u64, u64) + Sync),
+) -> Result<(EvalReport, Vec<EpisodeResult>)> {
+    let policy = match opts.method {
+        Method::Policy => {
+            let run = opts
+                .run
+                .as_ref()
+                .ok_or_else(|| PolicyError::Invalid("--run is required for the policy method".into()))?;
+            Some(load_run(run, opts.text_encoder.as_deref())?)
+        }
+        Method::Expert => None,
+    };
+    let all = episodes(&opts.data, &opts.split, &opts.tasks)?;
+    // The first `episodes_per_task` episodes of each task, in id order.
+    let mut chosen: Vec<EpisodeRef> = Vec::new();
+    for task in nrvlm_sim::tasks::ALL {
+        chosen.extend(
+            all.iter()
+                .filter(|e| e.meta.task == task.name())
+                .take(opts.episodes_per_task)
+                .cloned(),
+        );
+    }
+    evaluate_episodes(opts, policy.as_ref(), &chosen, progress)
+}
+
+/// Evaluates `policy` (None: the expert replay) on the given episodes.
+pub fn evaluate_episodes(
+    opts: &EvalOptions,
+    policy: Option<&Policy>,
+    chosen: &[EpisodeRef],
+    progress: &(dyn Fn(u64, u64) + Sync),
+) -> Result<(EvalReport, Vec<EpisodeResult>)> {
+    let start = Instant::now();
+    let (source, source_file) = match &opts.instructions {
+        Some(f) => (InstructionSource::from_file(f)?, f.display().to_string()),
+        None => (
+            InstructionSource::references(chosen)?,
+            format!("{}/{}/*/references.jsonl", opts.data.display(), opts.split),
+        ),
+    };
+    // Every instruction must be there before any rollout starts.
+    if policy.is_some() {
+        for ep in chosen {
+            source.for_episode(ep, opts.seed, opts.allow_missing, &source_file)?;
+        }
+    }
+    let total = chosen.len() as u64;
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let results: Vec<Result<EpisodeResult>> = chosen
+        .par_iter()
+        .map(|ep| {
+            let r = run_episode(opts, policy, &source, &source_file, ep);
+            let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            progress(d, total);
+            r
+        })
+        .collect();
+    let results: Vec<EpisodeResult> = results.into_iter().collect::<Result<_>>()?;
+    let mut tasks = Vec::new();
+    for task in nrvlm_sim::tasks::ALL {
+        let rs: Vec<&EpisodeResult> = results.iter().filter(|r| r.task == task.name()).collect();
+        if rs.is_empty() {
+            continue;
+        }
+        let successes = rs.iter().filter(|r| r.success).count();
+        let steps: usize = rs.iter().map(|r| r.selection_steps).sum();
+        let correct: usize = rs.iter().map(|r| r.selection_correct).sum();
+        tasks.push(TaskResult {
+            task: task.name().to_string(),
+            split: if task.split() == nrvlm_sim::task::Split::Train {
+                "train"
+            } else {
+                "novel"
+            }
+            .into(),
+            episodes: rs.len(),
+            successes,
+            success_rate: (!opts.no_rollouts).then(|| successes as f64 / rs.len() as f64),
+            selection_steps: steps,
+            selection_correct: correct,
+            instruction_following: (steps > 0).then(|| correct as f64 / steps as f64),
+        });
+    }
+    let avg = |filter: &dyn Fn(&TaskResult) -> bool| {
+        let ts: Vec<&TaskResult> = tasks.iter().filter(|t| filter(t)).collect();
+        let mean = |v: Vec<f64>| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+        Average {
+            tasks: ts.len(),
+            success_rate: mean(ts.iter().filter_map(|t| t.success_rate).collect()),
+            instruction_following: mean(ts.iter().filter_map(|t| t.instruction_following).collect()),
+        }
+    };
+    let label = opts
+        .label
+        .clone()
+        .unwrap_or_else(|| match (&opts.method, &opts.run) {
+            (Method::Expert, _) => "expert".to_string(),
+            (_, Some(r)) => r
+                .file_name()
+                .map_or("policy".into(), |n| n.to_string_lossy().into_owned()),
+            _ => "policy".into(),
+        });
+    let report = EvalReport {
+        format: FORMAT.into(),
+        label,
+        method: opts.method,
+        run: opts.run.as_ref().map(|r| r.display().to_string()),
+        prompt_module: policy.map(|p| p.config.prompt_module),
+        instructions: match &opts.instructions {
+            Some(f) => format!("{} ({})", f.display(), source.name),
+            None => "reference (one annotator per episode)".into(),
+        },
+        data: opts.data.display().to_string(),
+        split: opts.split.clone(),
+        episodes_per_task: opts.episodes_per_task,
+        max_steps: opts.max_steps,
+        seed: opts.seed,
+        rollouts: !opts.no_rollouts,
+        average: avg(&|_| true),
+        train_tasks: avg(&|t| t.split == "train"),
+        novel_tasks: avg(&|t| t.split == "novel"),
+        tasks,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    Ok((report, results))
+}

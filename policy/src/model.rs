@@ -1,0 +1,353 @@
+//! The NaturalVLM policy: the text encoder, PointNet++, Instruction Selection, the
+//! affordance net, the actor net and (optionally) the prompt module, wired together.
+//! One forward serves training (teacher-forced contact point and labels) and inference
+//! (the affordance's best point, the labels of the selected instruction).
+
+use std::collections::HashMap;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{linear, Linear, Module, VarBuilder};
+
+use crate::actor::{ActorConfig, ActorNet, ActorOutput};
+use crate::affordance::{best_point, Affordance, AffordanceConfig, AffordanceNet};
+use crate::config::PolicyConfig;
+use crate::error::{PolicyError, Result};
+use crate::pointnet::{Cloud, Mlp, PointNet2};
+use crate::prompt::{Found, Lexicon, PromptBases, PromptConfig};
+use crate::selection::{InstructionSelection, Selection, SelectionConfig};
+use crate::text_encoder::TextEncoder;
+
+/// Points `[x, y, z, r, g, b]` (colour in -0.5..0.5) and the 4-d agent state
+/// `[gripper open, x, y, z]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Observation {
+    pub cloud: Vec<[f32; 6]>,
+    pub state: [f32; 4],
+}
+
+/// A batch: observations, the distinct texts, and per sample which texts are its
+/// high-level instruction and its episode's fine-grained instructions (in step order).
+pub struct BatchInput<'a> {
+    pub observations: &'a [&'a Observation],
+    pub texts: &'a [String],
+    pub goal: &'a [usize],
+    pub instructions: &'a [Vec<usize>],
+    /// The texts' features `(U, hidden)` when already encoded (inference reuses an
+    /// episode's); None encodes them (training, so the soft prompt gets gradients).
+    pub encoded: Option<&'a Tensor>,
+    /// Training: the true step per sample (its instruction labels the prompts) and the
+    /// demo's contact point (the actor reads the feature there).
+    pub teacher: Option<Teacher<'a>>,
+}
+
+pub struct Teacher<'a> {
+    pub step: &'a [usize],
+    pub contact: &'a [[f32; 3]],
+}
+
+/// A sample's verb and noun (index into the lexicon's labels) and how each was found.
+pub type Labels = ((usize, Found), (usize, Found));
+
+pub struct Forward {
+    pub selection: Selection,
+    pub affordance: Affordance,
+    pub actor: ActorOutput,
+    pub global: Tensor,
+    /// (B, language): the weighted instruction feature.
+    pub weighted: Tensor,
+    /// Per sample: the point the actor read, and its coordinates.
+    pub contact_index: Vec<usize>,
+    pub contact_xyz: Vec<[f32; 3]>,
+    /// Per sample: the verb and noun that keyed the prompts (None without the module).
+    pub labels: Option<Vec<Labels>>,
+    /// Per sample: the instruction index the labels came from.
+    pub labelled_instruction: Vec<usize>,
+}
+
+pub struct Policy {
+    pub config: PolicyConfig,
+    pub text: TextEncoder,
+    pub pointnet: PointNet2,
+    state_mlp: Mlp,
+    instruction_proj: Linear,
+    goal_proj: Linear,
+    selection: InstructionSelection,
+    affordance: AffordanceNet,
+    actor: ActorNet,
+    pub prompt: Option<PromptBases>,
+    pub lexicon: Lexicon,
+    /// Unit text features of the label names (fallback lookup, alignment targets).
+    pub verb_features: Vec<Vec<f32>>,
+    pub noun_features: Vec<Vec<f32>>,
+    device: Device,
+}
+
+impl Policy {
+    /// Builds the trainable parts from `vb` around an already loaded text encoder.
+    pub fn new(config: &PolicyConfig, text: TextEncoder, lexicon: Lexicon, vb: VarBuilder) -> Result<Self> {
+        let device = vb.device().clone();
+        let t = text.hidden_size();
+        let pointnet = PointNet2::new(&config.pointnet, vb.pp("pointnet"))?;
+        let (g, p) = (
+            config.pointnet.global_feature_size(),
+            config.pointnet.point_feature_size(),
+        );
+        let l = config.language;
+        let s = config.state;
+        let prompt = if config.prompt_module {
+            if lexicon.verbs.labels.is_empty() || lexicon.nouns.labels.is_empty() {
+                return Err(PolicyError::Invalid(
+                    "the prompt module needs a lexicon with verbs and nouns".into(),
+                ));
+            }
+            Some(PromptBases::new(
+                &PromptConfig {
+                    verbs: lexicon.verbs.labels.len(),
+                    nouns: lexicon.nouns.labels.len(),
+                    size: config.prompt_size,
+                    text: t,
+                    action: config.actor_hidden,
+                    global: g,
+                    temperature: config.temperature,
+                },
+                vb.pp("prompt"),
+            )?)
+        } else {
+            None
+        };
+        let ps = if prompt.is_some() { config.prompt_size } else { 0 };
+        let selection = InstructionSelection::new(
+            &SelectionConfig {
+                global: g,
+                language: l,
+                state: s,
+                hidden: config.selection_hidden,
+            },
+            vb.pp("selection"),
+        )?;
+        let affordance = AffordanceNet::new(
+            &AffordanceConfig {
+                point: p,
+                context: s + 2 * l + ps,
+                hidden: config.affordance_hidden,
+            },
+            vb.pp("affordance"),
+        )?;
+        let actor = ActorNet::new(
+            &ActorConfig {
+                input: p + g + s + 2 * l + 2 * ps,
+                hidden: config.actor_hidden,
+            },
+            vb.pp("actor"),
+        )?;
+        let mut policy = Policy {
+            config: config.clone(),
+            state_mlp: Mlp::new(4, &[s, s], vb.pp("state"))?,
+            instruction_proj: linear(t, l, vb.pp("instruction_proj"))?,
+            goal_proj: linear(t, l, vb.pp("goal_proj"))?,
+            text,
+            pointnet,
+            selection,
+            affordance,
+            actor,
+            prompt,
+            lexicon,
+            verb_features: Vec::new(),
+            noun_features: Vec::new(),
+            device,
+        };
+        policy.refresh_label_features()?;
+        Ok(policy)
+    }
+
+    /// Re-encodes the label names with the current soft prompt.
+    pub fn refresh_label_features(&mut self) -> Result<()> {
+        if self.prompt.is_none() {
+            return Ok(());
+        }
+        let enc = |labels: &[String]| -> Result<Vec<Vec<f32>>> {
+            Ok(self.text.encode(labels)?.detach().to_vec2::<f32>()?)
+        };
+        self.verb_features = enc(&self.lexicon.verbs.labels)?;
+        self.noun_features = enc(&self.lexicon.nouns.labels)?;
+        Ok(())
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    fn state_tensor(&self, obs: &[&Observation]) -> Result<Tensor> {
+        let flat: Vec<f32> = obs.iter().flat_map(|o| o.state).collect();
+        Ok(Tensor::from_vec(flat, (obs.len(), 4), &self.device)?)
+    }
+
+    pub fn forward(&self, batch: &BatchInput<'_>) -> Result<Forward> {
+        let b = batch.observations.len();
+        let clouds: Vec<Vec<[f32; 6]>> = batch.observations.iter().map(|o| o.cloud.clone()).collect();
+        let cloud = Cloud::new(&clouds, &self.device)?;
+        let points = self.pointnet.forward(&cloud)?;
+        let state = self.state_mlp.forward(&self.state_tensor(batch.observations)?)?;
+
+        let text = match batch.encoded {
+            Some(t) => t.clone(),
+            None => self.text.encode(batch.texts)?, // (U, T)
+        };
+        let instr_all = self.instruction_proj.forward(&text)?; // (U, L)
+        let goal_all = self.goal_proj.forward(&text)?;
+        let goal_idx = Tensor::from_vec(
+            batch.goal.iter().map(|&i| i as u32).collect::<Vec<_>>(),
+            b,
+            &self.device,
+        )?;
+        let goal = goal_all.index_select(&goal_idx, 0)?;
+        let smax = batch.instructions.iter().map(Vec::len).max().unwrap_or(0);
+        if smax == 0 {
+            return Err(PolicyError::Invalid(
+                "a sample has no fine-grained instructions".into(),
+            ));
+        }
+        let mut idx = Vec::with_capacity(b * smax);
+        let mut pad = Vec::with_capacity(b * smax);
+        for ins in batch.instructions {
+            if ins.is_empty() {
+                return Err(PolicyError::Invalid(
+                    "a sample has no fine-grained instructions".into(),
+                ));
+            }
+            for j in 0..smax {
+                idx.push(ins.get(j).copied().unwrap_or(ins[0]) as u32);
+                pad.push(if j < ins.len() { 0f32 } else { -1e4 });
+            }
+        }
+        let idx_t = Tensor::from_vec(idx, b * smax, &self.device)?;
+        let instructions = instr_all
+            .index_select(&idx_t, 0)?
+            .reshape((b, smax, self.config.language))?;
+        let pad_t = Tensor::from_vec(pad, (b, smax), &self.device)?;
+        let selection = self
+            .selection
+            .forward(&points.global, &goal, &state, &instructions, &pad_t)?;
+        let weighted = selection.weighted.clone();
+
+        // Which instruction keys the prompts: the true one in training, else the selected.
+        let labelled_instruction: Vec<usize> = match &batch.teacher {
+            Some(t) => t.step.to_vec(),
+            None => {
+                let w = selection.weights.to_vec2::<f32>()?;
+                w.iter()
+                    .zip(batch.instructions)
+                    .map(|(row, ins)| best_point(&row[..ins.len()]))
+                    .collect()
+            }
+        };
+        let mut labels = None;
+        let mut afford_ctx = vec![state.clone(), weighted.clone(), goal.clone()];
+        let mut actor_extra = Vec::new();
+        if let Some(prompt) = &self.prompt {
+            let text_host = text.detach().to_vec2::<f32>()?;
+            let parsed: Vec<Labels> = (0..b)
+                .map(|i| {
+                    let u = batch.instructions[i][labelled_instruction[i]];
+                    self.lexicon.parse(
+                        &batch.texts[u],
+                        &text_host[u],
+                        &self.verb_features,
+                        &self.noun_features,
+                    )
+                })
+                .collect();
+            let verbs: Vec<u32> = parsed.iter().map(|((v, _), _)| *v as u32).collect();
+            let nouns: Vec<u32> = parsed.iter().map(|(_, (n, _))| *n as u32).collect();
+            let verbs_t = Tensor::from_vec(verbs, b, &self.device)?;
+            let nouns_t = Tensor::from_vec(nouns, b, &self.device)?;
+            afford_ctx.push(prompt.perception_prompt(&nouns_t)?);
+            actor_extra.push(prompt.action_prompt(&verbs_t)?);
+            labels = Some(parsed);
+        }
+        let affordance = self
+            .affordance
+            .forward(&points.per_point, &Tensor::cat(&afford_ctx, 1)?)?;
+
+        let (contact_index, contact_xyz): (Vec<usize>, Vec<[f32; 3]>) = match &batch.teacher {
+            Some(t) => (0..b)
+                .map(|i| {
+                    let k = nearest_point(&cloud.xyz[i], &t.contact[i]);
+                    (k, cloud.xyz[i][k])
+                })
+                .unzip(),
+            None => {
+                let logits = affordance.logits.to_vec2::<f32>()?;
+                (0..b)
+                    .map(|i| {
+                        let k = best_point(&logits[i]);
+                        (k, cloud.xyz[i][k])
+                    })
+                    .unzip()
+            }
+        };
+        let contact_feat = crate::pointnet::gather_rows(
+            &points.per_point,
+            &contact_index.iter().map(|&k| k as u32).collect::<Vec<_>>(),
+            1,
+        )?
+        .squeeze(1)?;
+        let mut actor_in = vec![contact_feat, points.global.clone(), state, weighted.clone(), goal];
+        actor_in.extend(actor_extra);
+        let actor = self.actor.forward(&Tensor::cat(&actor_in, 1)?)?;
+        Ok(Forward {
+            selection,
+            affordance,
+            actor,
+            global: points.global,
+            weighted,
+            contact_index,
+            contact_xyz,
+            labels,
+            labelled_instruction,
+        })
+    }
+
+    /// The label features as a tensor (alignment targets).
+    pub fn verb_feature_tensor(&self) -> Result<Tensor> {
+        let rows = self.verb_features.len();
+        let cols = self.text.hidden_size();
+        let flat: Vec<f32> = self.verb_features.iter().flatten().copied().collect();
+        Ok(Tensor::from_vec(flat, (rows, cols), &self.device)?)
+    }
+}
+
+/// The index of the cloud point nearest to `p`.
+pub fn nearest_point(cloud: &[[f32; 3]], p: &[f32; 3]) -> usize {
+    let mut best = (0, f32::INFINITY);
+    for (i, q) in cloud.iter().enumerate() {
+        let d = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2);
+        if d < best.1 {
+            best = (i, d);
+        }
+    }
+    best.0
+}
+
+/// Distinct texts of a batch and each one's index.
+#[derive(Default)]
+pub struct TextTable {
+    pub texts: Vec<String>,
+    index: HashMap<String, usize>,
+}
+
+impl TextTable {
+    pub fn add(&mut self, text: &str) -> usize {
+        if let Some(&i) = self.index.get(text) {
+            return i;
+        }
+        self.texts.push(text.to_string());
+        self.index.insert(text.to_string(), self.texts.len() - 1);
+        self.texts.len() - 1
+    }
+}
+
+/// Zeros of a dtype, for losses that do not apply.
+pub fn zero(device: &Device) -> Result<Tensor> {
+    Ok(Tensor::zeros((), DType::F32, device)?)
+}

@@ -1,0 +1,155 @@
+//! Observations: the four cameras' depth fused into one point cloud (table top dropped,
+//! a seeded subset of the configured size) plus the agent state. The same code reads a
+//! recorded episode's PNGs (training, offline accuracy) and renders a live scene
+//! (rollouts); live depth is rounded to the millimetre as the PNGs store it.
+
+use nalgebra::Isometry3;
+use nrvlm_gen::episodes::{read_depth, read_rgb, EpisodeRef};
+use nrvlm_gen::init::SplitMix64;
+use nrvlm_sim::camera::{fuse_point_cloud, Camera, Image, PointCloud, View};
+use nrvlm_sim::episode::LowDimRecord;
+use nrvlm_sim::scene::{Scene, TABLETOP_BOUNDS};
+
+use crate::error::{PolicyError, Result};
+use crate::model::Observation;
+
+/// Keeps points above `min_height` and draws `n` of them from `seed` (without
+/// replacement when there are enough, else with).
+pub fn sample_cloud(cloud: &PointCloud, min_height: f32, n: usize, seed: u64) -> Result<Vec<[f32; 6]>> {
+    let kept: Vec<usize> = (0..cloud.len())
+        .filter(|&i| cloud.points[i][2] > min_height)
+        .collect();
+    if kept.is_empty() {
+        return Err(PolicyError::Invalid(
+            "the cameras see no point above the table".into(),
+        ));
+    }
+    let mut rng = SplitMix64::new(seed);
+    let chosen: Vec<usize> = if kept.len() >= n {
+        let mut pool = kept;
+        for i in 0..n {
+            let j = i + rng.below(pool.len() - i);
+            pool.swap(i, j);
+        }
+        pool.truncate(n);
+        pool
+    } else {
+        (0..n).map(|_| kept[rng.below(kept.len())]).collect()
+    };
+    Ok(chosen
+        .into_iter()
+        .map(|i| {
+            let p = cloud.points[i];
+            let c = cloud.colors[i];
+            let col = |v: u8| f32::from(v) / 255.0 - 0.5;
+            [p[0], p[1], p[2], col(c[0]), col(c[1]), col(c[2])]
+        })
+        .collect())
+}
+
+fn state(open: bool, tcp: &Isometry3<f64>) -> [f32; 4] {
+    let t = tcp.translation.vector;
+    [if open { 1.0 } else { 0.0 }, t.x as f32, t.y as f32, t.z as f32]
+}
+
+/// Renders the scene's four cameras and fuses them.
+pub fn observe_scene(
+    scene: &Scene,
+    gripper_open: bool,
+    points: usize,
+    min_height: f32,
+    seed: u64,
+) -> Result<Observation> {
+    let cameras = scene.cameras();
+    let mut frames: Vec<_> = cameras.iter().map(|c| scene.render(c)).collect();
+    for f in &mut frames {
+        for d in &mut f.depth.data {
+            *d = (f64::from(*d) * 1000.0).round().clamp(0.0, 65535.0) as f32 / 1000.0;
+        }
+    }
+    let views: Vec<View> = cameras
+        .iter()
+        .zip(&frames)
+        .map(|(camera, f)| View {
+            camera,
+            depth: &f.depth,
+            rgb: &f.rgb,
+            labels: &f.labels,
+        })
+        .collect();
+    let cloud = fuse_point_cloud(&views, &TABLETOP_BOUNDS);
+    let tcp = scene.robot.tcp(&scene.world);
+    Ok(Observation {
+        cloud: sample_cloud(&cloud, min_height, points, seed)?,
+        state: state(gripper_open, &tcp),
+    })
+}
+
+/// The observation recorded at `frame` of an episode (the four cameras must have images
+/// there: frame 0 and every keyframe do).
+pub fn observe_recorded(
+    ep: &EpisodeRef,
+    low_dim: &[LowDimRecord],
+    frame: usize,
+    points: usize,
+    min_height: f32,
+    seed: u64,
+) -> Result<Observation> {
+    let rec = low_dim.get(frame).ok_or_else(|| PolicyError::File {
+        path: ep.dir.join("low_dim.jsonl"),
+        message: format!("no line for frame {frame}"),
+    })?;
+    let gripper: Isometry3<f64> = (&rec.gripper_pose).into();
+    let mut cams = Vec::new();
+    let mut depths = Vec::new();
+    let mut rgbs = Vec::new();
+    for c in &ep.meta.cameras {
+        let pose: Isometry3<f64> = (&c.pose).into();
+        let pose = if c.mount.as_deref() == Some("gripper") {
+            gripper * pose
+        } else {
+            pose
+        };
+        let (w, h, depth) = read_depth(ep, &c.name, frame)?;
+        let rgb = read_rgb(ep, &c.name, frame)?;
+        if (rgb.width(), rgb.height()) != (w, h) {
+            return Err(PolicyError::File {
+                path: ep.dir.join(format!("{}_rgb", c.name)),
+                message: format!("frame {frame}: rgb and depth sizes differ"),
+            });
+        }
+        let colours: Vec<[u8; 3]> = rgb.as_raw().chunks(3).map(|p| [p[0], p[1], p[2]]).collect();
+        depths.push(Image {
+            width: w,
+            height: h,
+            data: depth,
+        });
+        rgbs.push(Image {
+            width: w,
+            height: h,
+            data: colours,
+        });
+        cams.push(Camera {
+            name: c.name.clone(),
+            intrinsics: c.intrinsics,
+            pose,
+        });
+    }
+    let labels: Vec<Image<u16>> = depths
+        .iter()
+        .map(|d| Image::filled(d.width, d.height, 0u16))
+        .collect();
+    let views: Vec<View> = (0..cams.len())
+        .map(|i| View {
+            camera: &cams[i],
+            depth: &depths[i],
+            rgb: &rgbs[i],
+            labels: &labels[i],
+        })
+        .collect();
+    let cloud = fuse_point_cloud(&views, &TABLETOP_BOUNDS);
+    Ok(Observation {
+        cloud: sample_cloud(&cloud, min_height, points, seed)?,
+        state: state(rec.gripper_open, &gripper),
+    })
+}

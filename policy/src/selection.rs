@@ -1,0 +1,68 @@
+//! Instruction Selection: which of the episode's fine-grained instructions applies now.
+//! Each instruction feature is scored against a scene query built from the global point
+//! feature, the high-level instruction and the agent state; a softmax over the
+//! episode's instructions gives the weights, trained with NLL against the true step.
+
+use candle_core::Tensor;
+use candle_nn::{linear, Linear, Module, VarBuilder};
+
+use crate::error::Result;
+use crate::pointnet::Mlp;
+
+pub struct SelectionConfig {
+    pub global: usize,
+    pub language: usize,
+    pub state: usize,
+    pub hidden: usize,
+}
+
+pub struct InstructionSelection {
+    query: Mlp,
+    query_out: Linear,
+    scale: f64,
+}
+
+pub struct Selection {
+    /// (B, S) logits, padding already masked.
+    pub logits: Tensor,
+    /// (B, S) softmax weights.
+    pub weights: Tensor,
+    /// (B, language): the weighted instruction feature.
+    pub weighted: Tensor,
+}
+
+impl InstructionSelection {
+    pub fn new(cfg: &SelectionConfig, vb: VarBuilder) -> Result<Self> {
+        let input = cfg.global + cfg.language + cfg.state;
+        Ok(InstructionSelection {
+            query: Mlp::new(input, &[cfg.hidden], vb.pp("query"))?,
+            query_out: linear(cfg.hidden, cfg.language, vb.pp("query_out"))?,
+            scale: 1.0 / (cfg.language as f64).sqrt(),
+        })
+    }
+
+    /// `instructions`: (B, S, language) projected features, `pad`: (B, S) with 0 for real
+    /// instructions and -1e4 for padding.
+    pub fn forward(
+        &self,
+        global: &Tensor,
+        goal: &Tensor,
+        state: &Tensor,
+        instructions: &Tensor,
+        pad: &Tensor,
+    ) -> Result<Selection> {
+        let q = self
+            .query_out
+            .forward(&self.query.forward(&Tensor::cat(&[global, goal, state], 1)?)?)?;
+        let logits = (instructions.matmul(&q.unsqueeze(2)?)?.squeeze(2)? * self.scale)?;
+        let logits = (logits + pad)?;
+        // candle-nn's fused softmax_last_dim has no backward; this one does.
+        let weights = candle_nn::ops::softmax(&logits, candle_core::D::Minus1)?;
+        let weighted = weights.unsqueeze(1)?.matmul(instructions)?.squeeze(1)?;
+        Ok(Selection {
+            logits,
+            weights,
+            weighted,
+        })
+    }
+}

@@ -1,0 +1,357 @@
+//! The frozen sentence encoder with a learnable soft prompt (P-tuning).
+//!
+//! all-MiniLM-L6-v2 is a BERT (its `config.json` is candle-transformers' BERT `Config`).
+//! The embedding layer is rebuilt from the checkpoint's `embeddings.*` tensors and the
+//! encoder ([`crate::bert`]) runs on `[CLS] prompt_1..prompt_P tokens.. [SEP]`; candle's
+//! own `BertEncoder` cannot be used because its LayerNorm passes no gradient. Every
+//! checkpoint tensor is a plain `Tensor` (frozen); only the prompt is a `Var`. The
+//! sentence feature is the mean of the last hidden states over the sentence's own
+//! tokens (`[CLS]`, words, `[SEP]`; the prompt positions are left out), L2-normalised, as
+//! sentence-transformers pools: with no prompt it is that library's embedding.
+
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor, D};
+use candle_nn::{Embedding, Module, VarBuilder};
+use candle_transformers::models::bert::Config as BertConfig;
+use tokenizers::Tokenizer;
+
+use crate::bert::{Encoder, Norm};
+use crate::error::{PolicyError, Result};
+
+/// The hub id of the encoder that stands in for the paper's CLIP text encoder.
+pub const MINILM_HUB: &str = "hub:sentence-transformers/all-MiniLM-L6-v2";
+/// The environment variable naming a local copy of it.
+pub const MINILM_ENV: &str = "NRVLM_MINILM_DIR";
+/// Words beyond this are cut (sentence-transformers uses 256; our instructions are short).
+pub const MAX_WORD_TOKENS: usize = 48;
+
+/// The files of an encoder folder.
+pub const ENCODER_FILES: [&str; 3] = ["config.json", "tokenizer.json", "model.safetensors"];
+
+/// Where the text encoder comes from: `--text-encoder`, else `NRVLM_MINILM_DIR`, else the
+/// HF cache / hub. Returns the folder holding [`ENCODER_FILES`].
+pub fn locate(explicit: Option<&Path>) -> Result<PathBuf> {
+    let spec = match explicit {
+        Some(p) => p.display().to_string(),
+        None => match std::env::var(MINILM_ENV) {
+            Ok(dir) if !dir.is_empty() => dir,
+            _ => MINILM_HUB.to_string(),
+        },
+    };
+    let parsed = nrvlm_gen::hub::ModelSpec::parse(&spec)?;
+    let files = nrvlm_gen::hub::resolve(&parsed, &ENCODER_FILES).map_err(|e| {
+        PolicyError::Invalid(format!(
+            "text encoder: {e} (pass --text-encoder DIR, set {MINILM_ENV}, or run \
+             scripts/fetch-minilm.sh)"
+        ))
+    })?;
+    Ok(files.dir)
+}
+
+/// The encoder's token embeddings, rebuilt from `embeddings.*`.
+struct Embeddings {
+    word: Embedding,
+    position: Embedding,
+    token_type: Embedding,
+    norm: Norm,
+}
+
+impl Embeddings {
+    fn new(cfg: &BertConfig, vb: VarBuilder) -> Result<Self> {
+        let emb = |name: &str, n: usize| -> Result<Embedding> {
+            Ok(Embedding::new(
+                vb.pp(name).get((n, cfg.hidden_size), "weight")?,
+                cfg.hidden_size,
+            ))
+        };
+        Ok(Embeddings {
+            word: emb("word_embeddings", cfg.vocab_size)?,
+            position: emb("position_embeddings", cfg.max_position_embeddings)?,
+            token_type: emb("token_type_embeddings", cfg.type_vocab_size)?,
+            norm: Norm::new(cfg.hidden_size, cfg.layer_norm_eps, vb.pp("LayerNorm"))?,
+        })
+    }
+}
+
+/// MiniLM (or any BERT checkpoint of the same layout) plus a soft prompt.
+pub struct TextEncoder {
+    pub config: BertConfig,
+    embeddings: Embeddings,
+    encoder: Encoder,
+    tokenizer: Tokenizer,
+    /// `(P, hidden)`, the only trainable tensor; `None` when P = 0.
+    prompt: Option<Tensor>,
+    device: Device,
+}
+
+impl TextEncoder {
+    /// Loads the frozen encoder from `dir` and takes the prompt (`prompt_len` x hidden) from
+    /// `trainable` (a VarMap-backed builder, so it trains).
+    pub fn load(dir: &Path, prompt_len: usize, trainable: VarBuilder) -> Result<Self> {
+        let config: BertConfig = crate::error::read_json(&dir.join("config.json"))?;
+        let weights = dir.join("model.safetensors");
+        // Safe: the file is only read; a concurrent writer would be a user error.
+        let frozen =
+            unsafe { VarBuilder::from_mmaped_safetensors(&[&weights], DType::F32, trainable.device())? };
+        let frozen = if frozen.contains_tensor("bert.embeddings.word_embeddings.weight") {
+            frozen.pp("bert")
+        } else {
+            frozen
+        };
+        let mut tokenizer =
+            Tokenizer::from_file(dir.join("tokenizer.json")).map_err(|e| PolicyError::File {
+                path: dir.join("tokenizer.json"),
+                message: e.to_string(),
+            })?;
+        // The checkpoint's file pads every sentence to 128; batches are padded here.
+        tokenizer.with_padding(None);
+        tokenizer
+            .with_truncation(None)
+            .map_err(|e| PolicyError::Invalid(format!("tokenizer: {e}")))?;
+        Self::from_parts(config, frozen, tokenizer, prompt_len, trainable)
+    }
+
+    pub fn from_parts(
+        config: BertConfig,
+        frozen: VarBuilder,
+        tokenizer: Tokenizer,
+        prompt_len: usize,
+        trainable: VarBuilder,
+    ) -> Result<Self> {
+        let embeddings = Embeddings::new(&config, frozen.pp("embeddings"))
+            .map_err(|e| PolicyError::Invalid(format!("text encoder embeddings: {e}")))?;
+        let encoder = Encoder::new(&config, frozen.pp("encoder"))?;
+        let prompt = if prompt_len > 0 {
+            let init = candle_nn::Init::Randn {
+                mean: 0.0,
+                stdev: 0.02,
+            };
+            Some(trainable.get_with_hints((prompt_len, config.hidden_size), "soft_prompt", init)?)
+        } else {
+            None
+        };
+        Ok(TextEncoder {
+            config,
+            embeddings,
+            encoder,
+            tokenizer,
+            prompt,
+            device: trainable.device().clone(),
+        })
+    }
+
+    pub fn hidden_size(&self) -> usize {
+        self.config.hidden_size
+    }
+
+    pub fn prompt_len(&self) -> usize {
+        self.prompt.as_ref().map_or(0, |p| p.dims()[0])
+    }
+
+    /// Token ids of a sentence: `[CLS] words.. [SEP]`, words cut at [`MAX_WORD_TOKENS`].
+    pub fn tokenize(&self, text: &str) -> Result<Vec<u32>> {
+        let enc = self
+            .tokenizer
+            .encode(text, true)
+            .map_err(|e| PolicyError::Invalid(format!("tokenizing {text:?}: {e}")))?;
+        let mut ids = enc.get_ids().to_vec();
+        if ids.len() > MAX_WORD_TOKENS + 2 {
+            let sep = *ids.last().expect("non-empty");
+            ids.truncate(MAX_WORD_TOKENS + 1);
+            ids.push(sep);
+        }
+        if ids.len() < 2 {
+            return Err(PolicyError::Invalid(format!(
+                "the text encoder's tokenizer adds no [CLS]/[SEP] to {text:?}"
+            )));
+        }
+        Ok(ids)
+    }
+
+    /// Sentence features `(N, hidden)`, L2-normalised.
+    pub fn encode(&self, texts: &[String]) -> Result<Tensor> {
+        let ids: Vec<Vec<u32>> = texts.iter().map(|t| self.tokenize(t)).collect::<Result<_>>()?;
+        self.encode_ids(&ids)
+    }
+
+    pub fn encode_ids(&self, ids: &[Vec<u32>]) -> Result<Tensor> {
+        let n = ids.len();
+        if n == 0 {
+            return Ok(Tensor::zeros((0, self.hidden_size()), DType::F32, &self.device)?);
+        }
+        let p = self.prompt_len();
+        let words = ids.iter().map(Vec::len).max().unwrap_or(2);
+        let len = words + p;
+        if len > self.config.max_position_embeddings {
+            return Err(PolicyError::Invalid(format!(
+                "{len} tokens exceed the text encoder's {} positions",
+                self.config.max_position_embeddings
+            )));
+        }
+        // Sequence layout: [CLS] prompt.. rest.. padding; `pool` marks the sentence tokens.
+        let mut flat = vec![0u32; n * words];
+        let mut mask = vec![0f32; n * len];
+        let mut pool = vec![0f32; n * len];
+        for (i, s) in ids.iter().enumerate() {
+            flat[i * words..i * words + s.len()].copy_from_slice(s);
+            for j in 0..len {
+                let in_prompt = j >= 1 && j <= p;
+                let word = if j == 0 {
+                    Some(0)
+                } else if in_prompt {
+                    None
+                } else {
+                    Some(j - p)
+                };
+                let real = word.is_none_or(|w| w < s.len());
+                if real {
+                    mask[i * len + j] = 1.0;
+                    if !in_prompt {
+                        pool[i * len + j] = 1.0;
+                    }
+                }
+            }
+        }
+        let ids_t = Tensor::from_vec(flat, (n, words), &self.device)?;
+        let word_emb = self.embeddings.word.forward(&ids_t)?;
+        let tokens = match &self.prompt {
+            Some(prompt) => {
+                let cls = word_emb.narrow(1, 0, 1)?;
+                let rest = word_emb.narrow(1, 1, words - 1)?;
+                let prompt = prompt.unsqueeze(0)?.broadcast_as((n, p, self.hidden_size()))?;
+                Tensor::cat(&[&cls, &prompt, &rest], 1)?
+            }
+            None => word_emb,
+        };
+        let positions = Tensor::arange(0u32, len as u32, &self.device)?;
+        let pos = self.embeddings.position.forward(&positions)?.unsqueeze(0)?;
+        let types = Tensor::zeros(len, DType::U32, &self.device)?;
+        let typ = self.embeddings.token_type.forward(&types)?.unsqueeze(0)?;
+        let hidden = tokens.broadcast_add(&pos)?.broadcast_add(&typ)?;
+        let hidden = self.embeddings.norm.forward(&hidden)?;
+        let mask_t = Tensor::from_vec(mask, (n, len), &self.device)?;
+        // (B, 1, 1, L) additive mask, as BertModel builds it: (1 - m) * f32::MIN.
+        let additive = ((1.0 - mask_t)? * f64::from(f32::MIN))?
+            .unsqueeze(1)?
+            .unsqueeze(1)?;
+        let out = self.encoder.forward(&hidden, &additive)?;
+        let pool_t = Tensor::from_vec(pool, (n, len, 1), &self.device)?;
+        let summed = out.broadcast_mul(&pool_t)?.sum(1)?;
+        let counts = pool_t.sum(1)?;
+        let mean = summed.broadcast_div(&counts)?;
+        let norm = mean
+            .sqr()?
+            .sum_keepdim(D::Minus1)?
+            .sqrt()?
+            .clamp(1e-12, f64::MAX)?;
+        Ok(mean.broadcast_div(&norm)?)
+    }
+}
+
+impl TextEncoder {
+    /// The frozen word-embedding table (tests check that no gradient reaches it).
+    pub fn word_embeddings(&self) -> &Tensor {
+        self.embeddings.word.embeddings()
+    }
+
+    /// The soft prompt, if any.
+    pub fn soft_prompt(&self) -> Option<&Tensor> {
+        self.prompt.as_ref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_nn::VarMap;
+
+    fn tiny(dir: &Path) {
+        crate::tiny::write_tiny_bert(dir, &["grasp", "the", "handle", "pull", "drawer", "open"], 3).unwrap();
+    }
+
+    fn encoder(dir: &Path, prompt: usize, varmap: &VarMap) -> TextEncoder {
+        let vb = VarBuilder::from_varmap(varmap, DType::F32, &Device::Cpu);
+        TextEncoder::load(dir, prompt, vb.pp("text")).unwrap()
+    }
+
+    #[test]
+    fn features_are_unit_rows_and_padding_does_not_change_them() {
+        let dir = tempfile::tempdir().unwrap();
+        tiny(dir.path());
+        let varmap = VarMap::new();
+        let enc = encoder(dir.path(), 4, &varmap);
+        let short = "grasp the handle".to_string();
+        let long = "pull the drawer open the drawer the handle".to_string();
+        let both = enc.encode(&[short.clone(), long]).unwrap();
+        assert_eq!(both.dims(), &[2, crate::tiny::HIDDEN]);
+        let norms = both.sqr().unwrap().sum(1).unwrap().to_vec1::<f32>().unwrap();
+        assert!(norms.iter().all(|n| (n - 1.0).abs() < 1e-5));
+        // A sentence's feature does not depend on what it is batched with (padding is masked).
+        let alone = enc.encode(&[short]).unwrap();
+        let diff = (both.get(0).unwrap() - alone.get(0).unwrap())
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(diff < 1e-5, "{diff}");
+        assert_eq!(enc.tokenize("grasp the handle").unwrap(), vec![2, 4, 5, 6, 3]);
+    }
+
+    #[test]
+    fn gradients_reach_the_soft_prompt_and_not_the_frozen_encoder() {
+        let dir = tempfile::tempdir().unwrap();
+        tiny(dir.path());
+        let varmap = VarMap::new();
+        let enc = encoder(dir.path(), 4, &varmap);
+        // The only trainable tensor of the text encoder is the prompt.
+        let names: Vec<String> = varmap.data().lock().unwrap().keys().cloned().collect();
+        assert_eq!(names, vec!["text.soft_prompt".to_string()]);
+        let out = enc
+            .encode(&["grasp the handle".to_string(), "pull".to_string()])
+            .unwrap();
+        let target = Tensor::ones(out.dims(), DType::F32, &Device::Cpu).unwrap();
+        let loss = (out * target).unwrap().sum_all().unwrap();
+        let grads = loss.backward().unwrap();
+        let g = grads
+            .get(enc.soft_prompt().unwrap())
+            .expect("the prompt gets a gradient");
+        assert!(g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0);
+        assert!(grads.get(enc.word_embeddings()).is_none());
+        // Changing the prompt changes the features.
+        let before = enc.encode(&["grasp".to_string()]).unwrap();
+        let var = varmap.data().lock().unwrap()["text.soft_prompt"].clone();
+        // Not a constant shift: LayerNorm removes those.
+        let (p, h) = var.as_tensor().dims2().unwrap();
+        let ramp = Tensor::arange(0f32, (p * h) as f32, &Device::Cpu)
+            .unwrap()
+            .reshape((p, h))
+            .unwrap();
+        var.set(&(ramp * 0.1).unwrap().sin().unwrap()).unwrap();
+        let after = enc.encode(&["grasp".to_string()]).unwrap();
+        let d = (before - after)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(d > 1e-3);
+    }
+
+    #[test]
+    fn a_missing_encoder_folder_is_a_clear_error() {
+        let err = locate(Some(Path::new("/nonexistent/minilm")))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("/nonexistent/minilm") && err.contains("--text-encoder"),
+            "{err}"
+        );
+    }
+}

@@ -1,0 +1,472 @@
+//! Training: step samples of the train split, batches drawn from `(seed, step)` (so a
+//! resumed run sees the same batches), AdamW with saveable moments, a JSONL loss log,
+//! safetensors checkpoints and resume that continues exactly where the run stopped.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use nrvlm_gen::captioner::optim::AdamW;
+use nrvlm_gen::episodes::EpisodeRef;
+use nrvlm_gen::init::{derive_seed, init_varmap, SplitMix64};
+use serde::{Deserialize, Serialize};
+
+use crate::config::PolicyConfig;
+use crate::data::{episodes, load_samples, InstructionSource, StepSample};
+use crate::error::{io, read_json, write_atomic, PolicyError, Result};
+use crate::losses::{bce_with_logits, cross_entropy, l1, pairwise_l1, quaternion_distance};
+use crate::model::{BatchInput, Forward, Policy, Teacher, TextTable};
+use crate::prompt::Lexicon;
+use crate::text_encoder::TextEncoder;
+
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    pub data: PathBuf,
+    pub out: PathBuf,
+    pub config: PolicyConfig,
+    pub steps: u64,
+    pub batch: usize,
+    pub seed: u64,
+    pub learning_rate: f64,
+    pub text_encoder: PathBuf,
+    pub tasks: Vec<String>,
+    pub checkpoint_every: u64,
+    pub log_every: u64,
+}
+
+/// `checkpoint/state.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainState {
+    pub steps_done: u64,
+    pub seed: u64,
+    pub batch: usize,
+    pub learning_rate: f64,
+    pub data: String,
+    pub tasks: Vec<String>,
+}
+
+/// One line of `train-log.jsonl`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LogLine {
+    pub step: u64,
+    pub loss: f64,
+    pub selection: f64,
+    pub affordance: f64,
+    pub offset: f64,
+    pub rotation: f64,
+    pub gripper: f64,
+    pub collision: f64,
+    pub alignment: f64,
+    pub consistency: f64,
+    pub selection_accuracy: f64,
+    pub samples_per_s: f64,
+}
+
+/// `train.json`, written when training ends.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainReport {
+    pub data: String,
+    pub tasks: Vec<String>,
+    pub episodes: usize,
+    pub samples: usize,
+    pub steps: u64,
+    pub batch: usize,
+    pub seed: u64,
+    pub prompt_module: bool,
+    pub text_encoder: String,
+    pub trainable_parameters: usize,
+    pub load_seconds: f64,
+    pub train_seconds: f64,
+    pub samples_per_s: f64,
+}
+
+/// The training tasks: `--tasks` or every task of the registry's train split.
+pub fn train_tasks(tasks: &[String]) -> Vec<String> {
+    if !tasks.is_empty() {
+        return tasks.to_vec();
+    }
+    nrvlm_sim::tasks::ALL
+        .iter()
+        .filter(|t| t.split() == nrvlm_sim::task::Split::Train)
+        .map(|t| t.name().to_string())
+        .collect()
+}
+
+/// The losses of one forward, weighted, and their values.
+pub struct Losses {
+    pub total: Tensor,
+    pub line: LogLine,
+}
+
+/// Computes every loss of a teacher-forced forward.
+pub fn losses(policy: &Policy, fwd: &Forward, samples: &[&StepSample]) -> Result<Losses> {
+    let w = &policy.config.weights;
+    let device = policy.device();
+    let b = samples.len();
+    let steps: Vec<u32> = samples.iter().map(|s| s.step as u32).collect();
+    let selection = cross_entropy(&fwd.selection.logits, &steps, None)?;
+    let sigma = policy.config.affordance_sigma;
+    let n = samples[0].observation.cloud.len();
+    let mut targets = Vec::with_capacity(b * n);
+    for s in samples {
+        let xyz: Vec<[f32; 3]> = s.observation.cloud.iter().map(|p| [p[0], p[1], p[2]]).collect();
+        targets.extend(crate::affordance::gaussian_targets(&xyz, &s.contact, sigma));
+    }
+    let targets = Tensor::from_vec(targets, (b, n), device)?;
+    let affordance = bce_with_logits(&fwd.affordance.logits, &targets)?;
+    let offset_target: Vec<f32> = samples
+        .iter()
+        .zip(&fwd.contact_xyz)
+        .flat_map(|(s, c)| [s.position[0] - c[0], s.position[1] - c[1], s.position[2] - c[2]])
+        .collect();
+    let offset = l1(
+        &fwd.actor.offset,
+        &Tensor::from_vec(offset_target, (b, 3), device)?,
+    )?;
+    let quats: Vec<f32> = samples.iter().flat_map(|s| s.quaternion).collect();
+    let rotation = quaternion_distance(&fwd.actor.rotation, &Tensor::from_vec(quats, (b, 4), device)?)?;
+    let open: Vec<u32> = samples.iter().map(|s| u32::from(s.gripper_open)).collect();
+    let gripper = cross_entropy(&fwd.actor.gripper, &open, None)?;
+    let ignore: Vec<u32> = samples.iter().map(|s| u32::from(s.ignore_collisions)).collect();
+    let collision = cross_entropy(&fwd.actor.collision, &ignore, None)?;
+
+    let mut total = ((selection.clone() * w.selection)? + (affordance.clone() * w.affordance)?)?;
+    total = (total + (offset.clone() * w.offset)?)?;
+    total = (total + (rotation.clone() * w.rotation)?)?;
+    total = (total + (gripper.clone() * w.gripper)?)?;
+    total = (total + (collision.clone() * w.collision)?)?;
+    let (mut alignment_v, mut consistency_v) = (0.0, 0.0);
+    if let (Some(prompt), Some(labels)) = (&policy.prompt, &fwd.labels) {
+        let verbs: Vec<u32> = labels.iter().map(|((v, _), _)| *v as u32).collect();
+        let nouns: Vec<usize> = labels.iter().map(|(_, (n, _))| *n).collect();
+        let alignment = prompt.alignment_loss(
+            &fwd.actor.features,
+            &fwd.global,
+            &policy.verb_feature_tensor()?,
+            &verbs,
+        )?;
+        let same_verb: Vec<Vec<bool>> = verbs
+            .iter()
+            .map(|a| verbs.iter().map(|b| a == b).collect())
+            .collect();
+        let same_noun: Vec<Vec<bool>> = nouns
+            .iter()
+            .map(|a| nouns.iter().map(|b| a == b).collect())
+            .collect();
+        let idx: Vec<u32> = fwd.contact_index.iter().map(|&k| k as u32).collect();
+        let afford_at = crate::pointnet::gather_rows(&fwd.affordance.features, &idx, 1)?.squeeze(1)?;
+        let consistency = ((pairwise_l1(&fwd.actor.features, &same_verb)?
+            + pairwise_l1(&fwd.weighted, &same_noun)?)?
+            + pairwise_l1(&afford_at, &same_noun)?)?;
+        alignment_v = f64::from(alignment.to_scalar::<f32>()?);
+        consistency_v = f64::from(consistency.to_scalar::<f32>()?);
+        total = (total + (alignment * w.alignment)?)?;
+        total = (total + (consistency * w.consistency)?)?;
+    }
+    let chosen = fwd.selection.logits.argmax(1)?.to_vec1::<u32>()?;
+    let correct = chosen.iter().zip(&steps).filter(|(a, b)| a == b).count();
+    let v = |t: &Tensor| -> Result<f64> { Ok(f64::from(t.to_scalar::<f32>()?)) };
+    let line = LogLine {
+        step: 0,
+        loss: v(&total)?,
+        selection: v(&selection)?,
+        affordance: v(&affordance)?,
+        offset: v(&offset)?,
+        rotation: v(&rotation)?,
+        gripper: v(&gripper)?,
+        collision: v(&collision)?,
+        alignment: alignment_v,
+        consistency: consistency_v,
+        selection_accuracy: correct as f64 / b as f64,
+        samples_per_s: 0.0,
+    };
+    Ok(Losses { total, line })
+}
+
+/// A batch's texts: each sample's episode instructions (one reference per step, drawn
+/// from `rng`, the same for every sample of the episode) and its high-level instruction.
+pub fn batch_texts(
+    samples: &[&StepSample],
+    episodes: &[EpisodeRef],
+    refs: &InstructionSource,
+    rng: &mut SplitMix64,
+) -> Result<(TextTable, Vec<usize>, Vec<Vec<usize>>)> {
+    let mut table = TextTable::default();
+    let mut per_episode: std::collections::HashMap<usize, Vec<usize>> = Default::default();
+    let mut goal = Vec::with_capacity(samples.len());
+    let mut instructions = Vec::with_capacity(samples.len());
+    for s in samples {
+        let ep = &episodes[s.episode];
+        if let std::collections::hash_map::Entry::Vacant(slot) = per_episode.entry(s.episode) {
+            let mut ids = Vec::with_capacity(ep.steps());
+            for k in 0..ep.steps() {
+                let all = refs.all(ep, k)?;
+                ids.push(table.add(&all[rng.below(all.len())]));
+            }
+            slot.insert(ids);
+        }
+        goal.push(table.add(&ep.meta.description));
+        instructions.push(per_episode[&s.episode].clone());
+    }
+    Ok((table, goal, instructions))
+}
+
+/// The batch of optimizer step `step`: whole episodes drawn from `(seed, step)` until
+/// `batch` samples (the last episode cut to fit).
+pub fn draw_batch(by_episode: &[Vec<usize>], batch: usize, seed: u64, step: u64) -> (Vec<usize>, SplitMix64) {
+    let mut rng = SplitMix64::new(derive_seed(seed, &format!("batch{step}")));
+    let mut chosen = Vec::with_capacity(batch);
+    while chosen.len() < batch {
+        let e = rng.below(by_episode.len());
+        for &i in &by_episode[e] {
+            if chosen.len() < batch {
+                chosen.push(i);
+            }
+        }
+    }
+    (chosen, rng)
+}
+
+/// Builds a policy: text encoder from `encoder_dir`, the rest from `varmap` (fresh, or
+/// to be overwritten by loaded weights).
+pub fn build_policy(
+    config: &PolicyConfig,
+    encoder_dir: &Path,
+    lexicon: Lexicon,
+    varmap: &VarMap,
+    device: &Device,
+) -> Result<Policy> {
+    let vb = VarBuilder::from_varmap(varmap, DType::F32, device);
+    let text = TextEncoder::load(encoder_dir, config.soft_prompt, vb.pp("text"))?;
+    Policy::new(config, text, lexicon, vb)
+}
+
+pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) -> Result<TrainReport> {
+    let start = Instant::now();
+    let device = Device::Cpu;
+    let tasks = train_tasks(&opts.tasks);
+    let eps = episodes(&opts.data, "train", &tasks)?;
+    let refs = InstructionSource::references(&eps)?;
+    let cfg = &opts.config;
+    let total_eps = eps.len() as u64;
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let samples = load_samples(&eps, cfg.pointnet.points, cfg.min_height, opts.seed, &|| {
+        let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        progress("loading", d, total_eps);
+    })?;
+    let load_seconds = start.elapsed().as_secs_f64();
+    let mut by_episode: Vec<Vec<usize>> = vec![Vec::new(); eps.len()];
+    for (i, s) in samples.iter().enumerate() {
+        by_episode[s.episode].push(i);
+    }
+
+    // The lexicon: every training reference with its step's verb and object.
+    let mut examples = Vec::new();
+    for s in &samples {
+        for t in refs.all(&eps[s.episode], s.step)? {
+            examples.push((t.clone(), s.verb.clone(), s.noun.clone()));
+        }
+    }
+    let lexicon = Lexicon::learn(&examples);
+
+    std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
+    let ckpt_dir = opts.out.join("checkpoint");
+    let state_path = ckpt_dir.join("state.json");
+    let mut varmap = VarMap::new();
+    let mut policy = build_policy(cfg, &opts.text_encoder, lexicon.clone(), &varmap, &device)?;
+    init_varmap(&varmap, opts.seed)?;
+    // The soft prompt starts small (init_varmap treats it as a weight matrix).
+    {
+        let data = varmap.data().lock().expect("varmap lock");
+        if let Some(p) = data.get("text.soft_prompt") {
+            p.set(&(p.as_tensor() * 0.02)?)?;
+        }
+    }
+    policy.refresh_label_features()?;
+    let mut optim = AdamW::new(&varmap, opts.learning_rate)?;
+    let state = TrainState {
+        steps_done: 0,
+        seed: opts.seed,
+        batch: opts.batch,
+        learning_rate: opts.learning_rate,
+        data: opts.data.display().to_string(),
+        tasks: tasks.clone(),
+    };
+    let mut steps_done = 0;
+    let log_path = opts.out.join("train-log.jsonl");
+    if state_path.is_file() {
+        let saved: TrainState = read_json(&state_path)?;
+        let mut cmp = saved.clone();
+        cmp.steps_done = 0;
+        if cmp != state {
+            return Err(PolicyError::Invalid(format!(
+                "{}: the checkpoint was made with other options (seed, batch, learning rate, data or \
+                 tasks); use another --out or the same options",
+                state_path.display()
+            )));
+        }
+        let saved_cfg: PolicyConfig = read_json(&opts.out.join("config.json"))?;
+        if &saved_cfg != cfg {
+            return Err(PolicyError::Invalid(format!(
+                "{}: the run was made with another model configuration",
+                opts.out.join("config.json").display()
+            )));
+        }
+        varmap.load(ckpt_dir.join("model.safetensors"))?;
+        policy.refresh_label_features()?;
+        optim.load(&ckpt_dir.join("optimizer.safetensors"), saved.steps_done)?;
+        steps_done = saved.steps_done;
+        // Log lines past the checkpoint are dropped: they will be made again.
+        if log_path.is_file() {
+            let text = std::fs::read_to_string(&log_path).map_err(io(&log_path))?;
+            let kept: String = text
+                .lines()
+                .filter(|l| serde_json::from_str::<LogLine>(l).is_ok_and(|x| x.step <= steps_done))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            write_atomic(&log_path, kept.as_bytes())?;
+        }
+    } else {
+        write_atomic(&log_path, b"")?;
+    }
+    write_atomic(&opts.out.join("config.json"), &to_json(cfg)?)?;
+    write_atomic(&opts.out.join("lexicon.json"), &to_json(&lexicon)?)?;
+
+    let train_start = Instant::now();
+    let mut trained = 0usize;
+    let mut window = (Instant::now(), 0usize);
+    let mut sums: Option<LogLine> = None;
+    let mut in_window = 0u64;
+    for step in steps_done..opts.steps {
+        let (chosen, mut rng) = draw_batch(&by_episode, opts.batch, opts.seed, step);
+        let batch: Vec<&StepSample> = chosen.iter().map(|&i| &samples[i]).collect();
+        let (table, goal, instructions) = batch_texts(&batch, &eps, &refs, &mut rng)?;
+        let observations: Vec<&crate::model::Observation> = batch.iter().map(|s| &s.observation).collect();
+        let steps: Vec<usize> = batch.iter().map(|s| s.step).collect();
+        let contacts: Vec<[f32; 3]> = batch.iter().map(|s| s.contact).collect();
+        let fwd = policy.forward(&BatchInput {
+            observations: &observations,
+            texts: &table.texts,
+            goal: &goal,
+            instructions: &instructions,
+            encoded: None,
+            teacher: Some(Teacher {
+                step: &steps,
+                contact: &contacts,
+            }),
+        })?;
+        let l = losses(&policy, &fwd, &batch)?;
+        if !l.line.loss.is_finite() {
+            return Err(PolicyError::Invalid(format!(
+                "step {step}: the loss is not finite"
+            )));
+        }
+        optim.backward_step(&l.total)?;
+        trained += batch.len();
+        window.1 += batch.len();
+        in_window += 1;
+        sums = Some(match sums {
+            None => l.line,
+            Some(s) => add_lines(&s, &l.line),
+        });
+        let now = step + 1;
+        if now % opts.log_every == 0 || now == opts.steps {
+            let mut line = scale_line(sums.take().expect("summed"), in_window);
+            line.step = now;
+            line.samples_per_s = window.1 as f64 / window.0.elapsed().as_secs_f64().max(1e-9);
+            append_line(&log_path, &line)?;
+            window = (Instant::now(), 0);
+            in_window = 0;
+        }
+        if now % opts.checkpoint_every == 0 || now == opts.steps {
+            std::fs::create_dir_all(&ckpt_dir).map_err(io(&ckpt_dir))?;
+            save_varmap(&varmap, &ckpt_dir.join("model.safetensors"))?;
+            optim.save(&ckpt_dir.join("optimizer.safetensors"))?;
+            let mut st = state.clone();
+            st.steps_done = now;
+            write_atomic(&state_path, &to_json(&st)?)?;
+            save_varmap(&varmap, &opts.out.join("model.safetensors"))?;
+        }
+        progress("training", now, opts.steps);
+    }
+    let train_seconds = train_start.elapsed().as_secs_f64();
+    let trainable_parameters = varmap.all_vars().iter().map(|v| v.elem_count()).sum();
+    let report = TrainReport {
+        data: opts.data.display().to_string(),
+        tasks,
+        episodes: eps.len(),
+        samples: samples.len(),
+        steps: opts.steps,
+        batch: opts.batch,
+        seed: opts.seed,
+        prompt_module: cfg.prompt_module,
+        text_encoder: opts.text_encoder.display().to_string(),
+        trainable_parameters,
+        load_seconds,
+        train_seconds,
+        samples_per_s: trained as f64 / train_seconds.max(1e-9),
+    };
+    write_atomic(&opts.out.join("train.json"), &to_json(&report)?)?;
+    Ok(report)
+}
+
+fn add_lines(a: &LogLine, b: &LogLine) -> LogLine {
+    LogLine {
+        step: 0,
+        loss: a.loss + b.loss,
+        selection: a.selection + b.selection,
+        affordance: a.affordance + b.affordance,
+        offset: a.offset + b.offset,
+        rotation: a.rotation + b.rotation,
+        gripper: a.gripper + b.gripper,
+        collision: a.collision + b.collision,
+        alignment: a.alignment + b.alignment,
+        consistency: a.consistency + b.consistency,
+        selection_accuracy: a.selection_accuracy + b.selection_accuracy,
+        samples_per_s: 0.0,
+    }
+}
+
+fn scale_line(a: LogLine, n: u64) -> LogLine {
+    let k = 1.0 / n.max(1) as f64;
+    LogLine {
+        step: 0,
+        loss: a.loss * k,
+        selection: a.selection * k,
+        affordance: a.affordance * k,
+        offset: a.offset * k,
+        rotation: a.rotation * k,
+        gripper: a.gripper * k,
+        collision: a.collision * k,
+        alignment: a.alignment * k,
+        consistency: a.consistency * k,
+        selection_accuracy: a.selection_accuracy * k,
+        samples_per_s: 0.0,
+    }
+}
+
+fn append_line(path: &Path, line: &LogLine) -> Result<()> {
+    let mut text = if path.is_file() {
+        std::fs::read_to_string(path).map_err(io(path))?
+    } else {
+        String::new()
+    };
+    text.push_str(&serde_json::to_string(line).expect("a log line serialises"));
+    text.push('\n');
+    write_atomic(path, text.as_bytes())
+}
+
+pub fn to_json<T: Serialize>(v: &T) -> Result<Vec<u8>> {
+    let mut s = serde_json::to_string_pretty(v).map_err(|e| PolicyError::Invalid(e.to_string()))?;
+    s.push('\n');
+    Ok(s.into_bytes())
+}
+
+/// Saves every variable, through a temporary file.
+pub fn save_varmap(varmap: &VarMap, path: &Path) -> Result<()> {
+    let tmp = path.with_extension("safetensors.tmp");
+    varmap.save(&tmp)?;
+    std::fs::rename(&tmp, path).map_err(io(path))?;
+    Ok(())
+}

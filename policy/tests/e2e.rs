@@ -1,0 +1,405 @@
+//! End to end: a tiny dataset (one train task, one novel task), a tiny random BERT, a
+//! short training run, evaluation with the references, with a generated instruction
+//! file and with the expert replay; determinism, resume, and bad input.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use nrvlm_policy::cli::main_with_args;
+use nrvlm_policy::config::PolicyConfig;
+use nrvlm_policy::eval::{evaluate, EvalOptions, EvalReport, Method};
+use nrvlm_policy::train::{train, TrainOptions};
+use nrvlm_sim::dataset::DatasetConfig;
+use nrvlm_sim::record::RecordMode;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+fn scratch() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| tempfile::tempdir().unwrap().keep())
+}
+
+/// open_drawer (train) and close_drawer (novel), 12 episodes each (10 / 1 / 1).
+fn dataset() -> &'static Path {
+    static DATA: OnceLock<PathBuf> = OnceLock::new();
+    DATA.get_or_init(|| {
+        let out = scratch().join("ds");
+        let tasks = ["open_drawer", "close_drawer"]
+            .iter()
+            .map(|t| nrvlm_sim::tasks::by_name(t).unwrap())
+            .collect();
+        let cfg = DatasetConfig {
+            out: out.clone(),
+            tasks,
+            episodes_per_task: 12,
+            seed: 0,
+            refs_per_step: 3,
+            record: RecordMode::Keyframes,
+            shard: None,
+            command: "policy e2e test".into(),
+        };
+        nrvlm_sim::dataset::build(&cfg, &|| {}).unwrap();
+        out
+    })
+}
+
+fn encoder() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = scratch().join("tiny-bert");
+        assert_eq!(
+            run(&["tiny-encoder", "--data", p(dataset()), "--out", p(&dir)]),
+            0
+        );
+        dir
+    })
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+fn run(args: &[&str]) -> i32 {
+    let mut all = vec!["nrvlm-policy"];
+    all.extend_from_slice(args);
+    main_with_args(all)
+}
+
+fn small_config(prompt: bool) -> PolicyConfig {
+    let mut cfg = PolicyConfig {
+        prompt_module: prompt,
+        soft_prompt: 4,
+        ..PolicyConfig::default()
+    };
+    cfg.pointnet.points = 256;
+    let centroids = [64, 32, 8];
+    for (l, c) in cfg.pointnet.levels.iter_mut().zip(centroids) {
+        l.centroids = c;
+    }
+    cfg
+}
+
+fn train_opts(out: &Path, prompt: bool, steps: u64) -> TrainOptions {
+    TrainOptions {
+        data: dataset().to_path_buf(),
+        out: out.to_path_buf(),
+        config: small_config(prompt),
+        steps,
+        batch: 4,
+        seed: 7,
+        learning_rate: 1e-3,
+        text_encoder: encoder().to_path_buf(),
+        tasks: vec!["open_drawer".into()],
+        checkpoint_every: 4,
+        log_every: 2,
+    }
+}
+
+/// A trained run with the prompt module (shared by the tests).
+fn trained() -> &'static Path {
+    static RUN: OnceLock<PathBuf> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let out = scratch().join("run");
+        let report = train(&train_opts(&out, true, 12), &|_, _, _| {}).unwrap();
+        assert_eq!(report.episodes, 10);
+        assert!(report.samples >= 30, "{}", report.samples);
+        out
+    })
+}
+
+fn eval_opts(run: &Path) -> EvalOptions {
+    EvalOptions {
+        method: Method::Policy,
+        run: Some(run.to_path_buf()),
+        data: dataset().to_path_buf(),
+        split: "test".into(),
+        tasks: vec![],
+        episodes_per_task: 25,
+        max_steps: 3,
+        instructions: None,
+        allow_missing: false,
+        seed: 0,
+        text_encoder: Some(encoder().to_path_buf()),
+        no_rollouts: false,
+        label: None,
+    }
+}
+
+#[test]
+fn training_writes_a_run_whose_losses_fall() {
+    let run = trained();
+    for f in [
+        "config.json",
+        "lexicon.json",
+        "model.safetensors",
+        "train.json",
+        "train-log.jsonl",
+    ] {
+        assert!(run.join(f).is_file(), "{f}");
+    }
+    let log = std::fs::read_to_string(run.join("train-log.jsonl")).unwrap();
+    let lines: Vec<serde_json::Value> = log.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 6);
+    let first = lines[0]["loss"].as_f64().unwrap();
+    let last = lines[5]["loss"].as_f64().unwrap();
+    assert!(last < first, "loss {first} -> {last}");
+    // The lexicon knows the demos' verbs.
+    let lexicon: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("lexicon.json")).unwrap()).unwrap();
+    let verbs: Vec<&str> = lexicon["verbs"]["labels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert!(verbs.contains(&"grasp") && verbs.contains(&"pull"), "{verbs:?}");
+}
+
+#[test]
+fn eval_with_references_reports_every_task_and_episode() {
+    let (report, episodes) = evaluate(&eval_opts(trained()), &|_, _| {}).unwrap();
+    assert_eq!(report.tasks.len(), 2);
+    assert_eq!(episodes.len(), 2);
+    for e in &episodes {
+        assert!(!e.actions.is_empty() && e.actions.len() <= 3);
+        assert!(e.success || e.failure.is_some());
+        assert!(e.selection_steps > 0);
+        assert!(e
+            .actions
+            .iter()
+            .all(|a| a.selected_step.is_some_and(|s| s < e.selection_steps)));
+    }
+    let novel = report.tasks.iter().find(|t| t.task == "close_drawer").unwrap();
+    assert_eq!(novel.split, "novel");
+    assert!(novel.instruction_following.is_some());
+    assert!(report.average.success_rate.is_some());
+    // The same evaluation again gives the same actions.
+    let (_, again) = evaluate(&eval_opts(trained()), &|_, _| {}).unwrap();
+    assert_eq!(
+        serde_json::to_string(&episodes).unwrap(),
+        serde_json::to_string(&again).unwrap()
+    );
+}
+
+#[test]
+fn a_generated_instruction_file_replaces_the_references() {
+    let dir = scratch().join("generated");
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("template.jsonl");
+    let template = root().join("prompts/video-step.txt");
+    let code = nrvlm_gen::cli::main_with_args([
+        "nrvlm-gen",
+        "caption",
+        "--data",
+        p(dataset()),
+        "--split",
+        "test",
+        "--backend",
+        "template",
+        "--mode",
+        "video",
+        "--template",
+        p(&template),
+        "--out",
+        p(&out),
+    ]);
+    assert_eq!(code, 0);
+    let mut opts = eval_opts(trained());
+    opts.instructions = Some(out.clone());
+    opts.no_rollouts = true;
+    let (report, _) = evaluate(&opts, &|_, _| {}).unwrap();
+    assert!(
+        report.instructions.contains("template"),
+        "{}",
+        report.instructions
+    );
+    assert!(!report.rollouts && report.average.success_rate.is_none());
+    assert!(report.average.instruction_following.is_some());
+
+    // A file that lacks a step is an error naming it, unless --allow-missing.
+    let text = std::fs::read_to_string(&out).unwrap();
+    let cut: String = text.lines().skip(1).map(|l| format!("{l}\n")).collect();
+    let partial = dir.join("partial.jsonl");
+    std::fs::write(&partial, cut).unwrap();
+    opts.instructions = Some(partial.clone());
+    let err = evaluate(&opts, &|_, _| {}).err().unwrap().to_string();
+    assert!(err.contains("partial.jsonl") && err.contains("step 0"), "{err}");
+    opts.allow_missing = true;
+    assert!(evaluate(&opts, &|_, _| {}).is_ok());
+}
+
+#[test]
+fn selection_follows_the_instructions_not_their_positions() {
+    // Reordering an episode's instructions moves the selection with them: the net reads
+    // the language, so a shuffled instruction file changes what it does.
+    use nrvlm_policy::data::{episodes, InstructionSource};
+    use nrvlm_policy::eval::{decide, encode_episode, load_run};
+    let policy = load_run(trained(), Some(encoder())).unwrap();
+    let eps = episodes(dataset(), "test", &["open_drawer".to_string()]).unwrap();
+    let ep = &eps[0];
+    let refs = InstructionSource::references(std::slice::from_ref(ep)).unwrap();
+    let ins = refs.for_episode(ep, 0, false, "refs").unwrap();
+    let mut reversed = ins.clone();
+    reversed.reverse();
+    let samples = nrvlm_policy::data::load_samples(std::slice::from_ref(ep), 256, 0.005, 0, &|| {}).unwrap();
+    let obs: Vec<_> = samples.iter().map(|s| &s.observation).collect();
+    let a = decide(
+        &policy,
+        &encode_episode(&policy, &ep.meta.description, &ins).unwrap(),
+        &obs,
+    )
+    .unwrap();
+    let b = decide(
+        &policy,
+        &encode_episode(&policy, &ep.meta.description, &reversed).unwrap(),
+        &obs,
+    )
+    .unwrap();
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(ins[x.selected], reversed[y.selected]);
+    }
+}
+
+#[test]
+fn the_expert_replay_solves_every_episode() {
+    let mut opts = eval_opts(trained());
+    opts.method = Method::Expert;
+    opts.run = None;
+    opts.max_steps = 25;
+    let (report, episodes) = evaluate(&opts, &|_, _| {}).unwrap();
+    assert_eq!(report.average.success_rate, Some(1.0), "{episodes:?}");
+}
+
+#[test]
+fn training_is_deterministic_and_resume_matches_an_uninterrupted_run() {
+    let a = scratch().join("det-a");
+    let b = scratch().join("det-b");
+    train(&train_opts(&a, false, 8), &|_, _, _| {}).unwrap();
+    // b stops after its checkpoint at step 4, then resumes to 8.
+    train(&train_opts(&b, false, 4), &|_, _, _| {}).unwrap();
+    train(&train_opts(&b, false, 8), &|_, _, _| {}).unwrap();
+    let bytes = |d: &Path, f: &str| std::fs::read(d.join(f)).unwrap();
+    assert_eq!(bytes(&a, "model.safetensors"), bytes(&b, "model.safetensors"));
+    // The logs agree but for the timings.
+    let log = |d: &Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(d.join("train-log.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                v.as_object_mut().unwrap().remove("samples_per_s");
+                v
+            })
+            .collect()
+    };
+    assert_eq!(log(&a), log(&b));
+    assert_eq!(log(&a).len(), 4);
+    // Other options on the same folder are refused.
+    let mut other = train_opts(&b, false, 10);
+    other.seed = 8;
+    let err = train(&other, &|_, _, _| {}).err().unwrap().to_string();
+    assert!(err.contains("other options"), "{err}");
+}
+
+#[test]
+fn table_and_controls_through_the_command_line() {
+    let dir = scratch().join("cli");
+    std::fs::create_dir_all(&dir).unwrap();
+    let report = dir.join("eval.json");
+    let code = run(&[
+        "eval",
+        "--run",
+        p(trained()),
+        "--data",
+        p(dataset()),
+        "--max-steps",
+        "2",
+        "--text-encoder",
+        p(encoder()),
+        "--out",
+        p(&report),
+        "--label",
+        "ours",
+    ]);
+    assert_eq!(code, 0);
+    assert!(dir.join("eval.episodes.jsonl").is_file());
+    let parsed: EvalReport = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(parsed.label, "ours");
+    assert_eq!(run(&["table", p(&report), p(&report), "--format", "markdown"]), 0);
+    for mode in ["shuffle", "wrong-task"] {
+        let out = dir.join(format!("{mode}.jsonl"));
+        assert_eq!(
+            run(&[
+                "perturb",
+                "--data",
+                p(dataset()),
+                "--mode",
+                mode,
+                "--out",
+                p(&out)
+            ]),
+            0
+        );
+        let mut opts = eval_opts(trained());
+        opts.instructions = Some(out);
+        opts.no_rollouts = true;
+        evaluate(&opts, &|_, _| {}).unwrap();
+    }
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let dir = scratch().join("bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    // Unknown task, missing run, malformed instruction file: exit 2, no panic.
+    assert_eq!(
+        run(&[
+            "eval",
+            "--method",
+            "expert",
+            "--data",
+            p(dataset()),
+            "--tasks",
+            "fly_to_the_moon"
+        ]),
+        2
+    );
+    assert_eq!(
+        run(&["eval", "--run", p(&dir.join("nope")), "--data", p(dataset())]),
+        2
+    );
+    let bad = dir.join("bad.jsonl");
+    std::fs::write(&bad, "{\"episode\": 3}\n").unwrap();
+    assert_eq!(
+        run(&[
+            "eval",
+            "--run",
+            p(trained()),
+            "--data",
+            p(dataset()),
+            "--instructions",
+            p(&bad),
+            "--text-encoder",
+            p(encoder()),
+        ]),
+        2
+    );
+    assert_eq!(run(&["table", p(&bad)]), 2);
+    assert_eq!(
+        run(&[
+            "train",
+            "--data",
+            p(&dir.join("nothing")),
+            "--out",
+            p(&dir.join("r")),
+            "--text-encoder",
+            p(encoder())
+        ]),
+        2
+    );
+}

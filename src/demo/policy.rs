@@ -1,0 +1,81 @@
+//! The demo's policy stage: the bundled NaturalVLM policy (trained on the full dataset's
+//! train split; see the README) rolled out on the simulated episodes' scenes, once per
+//! instruction source (the synthetic references, the template baseline, the bundled
+//! captioner), so the table shows what the instruction source does to task success.
+//! It needs the MiniLM text encoder; without one the stage is skipped with a note.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use nrvlm_policy::eval::{evaluate_episodes, load_run, EvalOptions, EvalReport, Method};
+
+/// The bundled policy, written out and loaded like any run folder.
+const RUN_FILES: &[(&str, &[u8])] = &[
+    (
+        "config.json",
+        include_bytes!("../../data/models/nrvlm-policy/config.json"),
+    ),
+    (
+        "lexicon.json",
+        include_bytes!("../../data/models/nrvlm-policy/lexicon.json"),
+    ),
+    (
+        "model.safetensors",
+        include_bytes!("../../data/models/nrvlm-policy/model.safetensors"),
+    ),
+];
+
+/// What the stage did: a report per instruction source, or why it was skipped.
+pub enum PolicyStage {
+    Ran(Vec<EvalReport>),
+    Skipped(String),
+}
+
+/// Rolls the bundled policy out on every episode under `episodes` with each of the
+/// instruction files in `generated` (`references.jsonl`, `template.jsonl`, `nrvlm.jsonl`).
+pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<PolicyStage> {
+    let encoder = match nrvlm_policy::text_encoder::locate(None) {
+        Ok(dir) => dir,
+        Err(e) => return Ok(PolicyStage::Skipped(e.to_string())),
+    };
+    let run = generated.join("nrvlm-policy");
+    std::fs::create_dir_all(&run).with_context(|| format!("creating {}", run.display()))?;
+    for (name, bytes) in RUN_FILES {
+        std::fs::write(run.join(name), bytes)
+            .with_context(|| format!("writing {}", run.join(name).display()))?;
+    }
+    let policy = load_run(&run, Some(&encoder))?;
+    let mut chosen = Vec::new();
+    for split in ["train", "novel"] {
+        chosen.extend(nrvlm_gen::episodes::list_split(episodes, split, &[])?);
+    }
+    let mut reports = Vec::new();
+    for (label, file) in [
+        ("references", "references.jsonl"),
+        ("template", "template.jsonl"),
+        ("nrvlm captioner", "nrvlm.jsonl"),
+    ] {
+        let opts = EvalOptions {
+            method: Method::Policy,
+            run: Some(run.clone()),
+            data: episodes.to_path_buf(),
+            split: "train+novel".into(),
+            tasks: Vec::new(),
+            episodes_per_task: 1,
+            max_steps: nrvlm_sim::rollout::MAX_ACTIONS,
+            instructions: Some(generated.join(file)),
+            allow_missing: false,
+            seed,
+            text_encoder: Some(encoder.clone()),
+            no_rollouts: false,
+            label: Some(label.to_string()),
+        };
+        let (mut report, _) = evaluate_episodes(&opts, Some(&policy), &chosen, &|_, _| {})?;
+        // Name files the same way whatever folder the run used.
+        report.run = Some("data/models/nrvlm-policy".into());
+        report.data = "episodes".into();
+        report.instructions = format!("generated/{file}");
+        reports.push(report);
+    }
+    Ok(PolicyStage::Ran(reports))
+}

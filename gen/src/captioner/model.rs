@@ -3,11 +3,36 @@
 //! with causal attention (padding slots masked as keys).
 
 use candle_core::{DType, Device, Module, Tensor, D};
-use candle_nn::{embedding, layer_norm, linear, Embedding, LayerNorm, Linear, VarBuilder};
+use candle_nn::{embedding, linear, Embedding, Linear, VarBuilder};
 
 use super::config::Config;
 
 type CResult<T> = candle_core::Result<T>;
+
+/// LayerNorm with a backward pass. candle-nn's `LayerNorm` (and `softmax_last_dim`) run
+/// fused kernels applied with `apply_op*_no_bwd`: gradients stop there silently, so a
+/// model trained through them never updates what lies below.
+struct LayerNorm {
+    weight: Tensor,
+    bias: Tensor,
+    eps: f32,
+}
+
+impl LayerNorm {
+    fn forward(&self, x: &Tensor) -> CResult<Tensor> {
+        candle_nn::ops::layer_norm_slow(x, &self.weight, &self.bias, self.eps)
+    }
+}
+
+fn layer_norm(size: usize, eps: f64, vb: VarBuilder) -> CResult<LayerNorm> {
+    let ones = candle_nn::Init::Const(1.0);
+    let zeros = candle_nn::Init::Const(0.0);
+    Ok(LayerNorm {
+        weight: vb.get_with_hints(size, "weight", ones)?,
+        bias: vb.get_with_hints(size, "bias", zeros)?,
+        eps: eps as f32,
+    })
+}
 
 /// Side of a frame patch in pixels and features per patch.
 pub const PATCH: usize = 4;
@@ -47,7 +72,7 @@ impl Block {
         let k = qkv.narrow(2, 1, 1)?.squeeze(2)?.transpose(1, 2)?.contiguous()?;
         let v = qkv.narrow(2, 2, 1)?.squeeze(2)?.transpose(1, 2)?.contiguous()?;
         let scores = (q.matmul(&k.t()?)? * (1.0 / (hd as f64).sqrt()))?.broadcast_add(bias)?;
-        let attn = candle_nn::ops::softmax_last_dim(&scores)?.matmul(&v)?;
+        let attn = candle_nn::ops::softmax(&scores, D::Minus1)?.matmul(&v)?;
         let attn = attn.transpose(1, 2)?.reshape((b, t, d))?;
         let x = (x + self.proj.forward(&attn)?)?;
         let h = self
@@ -178,4 +203,44 @@ pub fn masked_cross_entropy(logits: &Tensor, targets: &Tensor, mask: &Tensor) ->
     let total = (picked * mask)?.sum_all()?;
     let count = mask.sum_all()?.clamp(1.0, f64::INFINITY)?;
     total.neg()?.div(&count)
+}
+
+#[cfg(test)]
+mod gradient_tests {
+    use super::*;
+    use crate::backend::Mode;
+    use candle_nn::VarMap;
+
+    #[test]
+    fn gradients_pass_layer_norm_and_attention() {
+        // With candle-nn's fused LayerNorm and softmax_last_dim no gradient reached the
+        // queries and keys, nor anything below a LayerNorm but through the residual.
+        let cfg = Config::small(Mode::Video, 20);
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        let block = Block::new(&cfg, vb.pp("b")).unwrap();
+        crate::init::init_varmap(&varmap, 1).unwrap();
+        let d = cfg.hidden_size;
+        let x = candle_core::Var::from_tensor(
+            &Tensor::arange(0f32, (2 * 5 * d) as f32, &Device::Cpu)
+                .unwrap()
+                .reshape((2, 5, d))
+                .unwrap()
+                .affine(0.01, 0.0)
+                .unwrap()
+                .sin()
+                .unwrap(),
+        )
+        .unwrap();
+        let bias = Tensor::zeros((2, 1, 5, 5), DType::F32, &Device::Cpu).unwrap();
+        let y = block.forward(x.as_tensor(), &bias).unwrap();
+        let loss = y.sqr().unwrap().sum_all().unwrap();
+        let grads = loss.backward().unwrap();
+        let data = varmap.data().lock().unwrap();
+        let qkv = grads.get(data["b.qkv.weight"].as_tensor()).unwrap();
+        // The query rows (the first d) get a gradient only through the softmax.
+        let q_grad = qkv.narrow(0, 0, d).unwrap().abs().unwrap().sum_all().unwrap();
+        assert!(q_grad.to_scalar::<f32>().unwrap() > 0.0);
+        assert!(grads.get(data["b.ln1.weight"].as_tensor()).is_some());
+    }
 }

@@ -114,9 +114,11 @@ fn metrics_passthrough_and_clean_errors() {
 #[test]
 fn demo_simulates_one_expert_episode_per_task_and_writes_them_with_out() {
     let dir = tempfile::TempDir::new().unwrap();
+    // The policy stage is checked above; --no-policy keeps this test short.
     let out = nrvlm(&[
         "demo",
         "--json",
+        "--no-policy",
         "--seed",
         "7",
         "--out",
@@ -125,6 +127,7 @@ fn demo_simulates_one_expert_episode_per_task_and_writes_them_with_out() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["stages"], serde_json::json!(["simulate", "generate", "score"]));
+    assert_eq!(v["policy"]["skipped"], "--no-policy");
     let episodes = v["episodes"].as_array().unwrap();
     assert_eq!(episodes.len(), nrvlm_sim::tasks::ALL.len());
     for (i, e) in episodes.iter().enumerate() {
@@ -135,7 +138,7 @@ fn demo_simulates_one_expert_episode_per_task_and_writes_them_with_out() {
         assert!(episode_dir.join("episode.json").exists() && episode_dir.join("front.gif").exists());
     }
     // Without --out nothing is written and the same episodes and generated scores come out.
-    let plain = nrvlm(&["demo", "--json", "--seed", "7"]);
+    let plain = nrvlm(&["demo", "--json", "--no-policy", "--seed", "7"]);
     let p: serde_json::Value = serde_json::from_slice(&plain.stdout).unwrap();
     for (a, b) in p["episodes"].as_array().unwrap().iter().zip(episodes) {
         assert_eq!(

@@ -42,6 +42,9 @@ pub struct DemoArgs {
     /// Print JSON instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Skip the policy stage (the rollouts take most of the demo's time).
+    #[arg(long)]
+    pub no_policy: bool,
 }
 
 fn records(bytes: &[u8], name: &str) -> Result<Vec<(usize, InstructionRecord)>> {
@@ -118,7 +121,11 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         a.seed,
         if a.confidence { 1000 } else { 200 },
     )?;
-    let policy_stage = policy::run_policy(&root.join("episodes"), &root.join("generated"), a.seed)?;
+    let policy_stage = if a.no_policy {
+        policy::PolicyStage::Skipped("--no-policy".into())
+    } else {
+        policy::run_policy(&root.join("episodes"), &root.join("generated"), a.seed)?
+    };
     if a.out.is_none() {
         // The temporary folder is gone when the command returns: name no paths in it.
         simulated.iter_mut().for_each(|e| e.episode_dir = None);

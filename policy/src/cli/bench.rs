@@ -10,7 +10,7 @@ use candle_core::Device;
 use candle_nn::VarMap;
 use clap::Args;
 use nrvlm_gen::captioner::optim::AdamW;
-use nrvlm_gen::init::{init_varmap, SplitMix64};
+use nrvlm_gen::init::init_varmap;
 use serde::Serialize;
 
 use crate::config::PolicyConfig;
@@ -19,7 +19,7 @@ use crate::eval::{decide, encode_episode, load_run};
 use crate::model::{BatchInput, Teacher};
 use crate::observe::observe_scene;
 use crate::prompt::Lexicon;
-use crate::train::{batch_texts, build_policy, losses, to_json};
+use crate::train::{batch_texts, build_policy, draw_batch, losses, to_json};
 
 #[derive(Debug, Clone, Args)]
 pub struct BenchArgs {
@@ -171,11 +171,15 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     };
     let samples = load_samples(&train_eps, cfg.pointnet.points, cfg.min_height, 0, &|| {})?;
     let mut optim = AdamW::new(&train_varmap, 5e-4)?;
-    let mut rng = SplitMix64::new(0);
+    let mut by_episode: Vec<Vec<usize>> = vec![Vec::new(); train_eps.len()];
+    for (i, s) in samples.iter().enumerate() {
+        by_episode[s.episode].push(i);
+    }
     let mut seconds = 0.0;
     let mut trained = 0usize;
     for step in 0..a.train_steps + 1 {
-        let chosen: Vec<usize> = (0..a.batch).map(|_| rng.below(samples.len())).collect();
+        // Batches as training draws them: whole episodes.
+        let (chosen, mut rng) = draw_batch(&by_episode, a.batch, 0, step as u64);
         let batch: Vec<&crate::data::StepSample> = chosen.iter().map(|&i| &samples[i]).collect();
         let t = Instant::now();
         let (table, goal, ins) = batch_texts(&batch, &train_eps, &refs, &mut rng)?;

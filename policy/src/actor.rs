@@ -56,3 +56,25 @@ impl ActorNet {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    #[test]
+    fn heads_have_the_action_shapes() {
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        let net = ActorNet::new(&ActorConfig { input: 6, hidden: 16 }, vb).unwrap();
+        let out = net
+            .forward(&Tensor::ones((3, 6), DType::F32, &Device::Cpu).unwrap())
+            .unwrap();
+        assert_eq!(out.features.dims(), &[3, 16]);
+        assert_eq!(out.offset.dims(), &[3, 3]);
+        assert_eq!(out.rotation.dims(), &[3, 4]);
+        assert_eq!(out.gripper.dims(), &[3, 2]);
+        assert_eq!(out.collision.dims(), &[3, 2]);
+    }
+}

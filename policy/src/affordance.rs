@@ -73,3 +73,39 @@ pub fn best_point(logits: &[f32]) -> usize {
     }
     best
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    #[test]
+    fn scores_every_point_and_targets_peak_at_the_contact() {
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        let net = AffordanceNet::new(
+            &AffordanceConfig {
+                point: 5,
+                context: 3,
+                hidden: 8,
+            },
+            vb,
+        )
+        .unwrap();
+        let points = Tensor::ones((2, 7, 5), DType::F32, &Device::Cpu).unwrap();
+        let ctx = Tensor::ones((2, 3), DType::F32, &Device::Cpu).unwrap();
+        let out = net.forward(&points, &ctx).unwrap();
+        assert_eq!(out.logits.dims(), &[2, 7]);
+        assert_eq!(out.features.dims(), &[2, 7, 4]);
+        let t = gaussian_targets(
+            &[[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [1.0, 0.0, 0.0]],
+            &[0.0, 0.0, 0.0],
+            0.05,
+        );
+        assert!((t[0] - 1.0).abs() < 1e-6);
+        assert!((t[1] - (-0.5f32).exp()).abs() < 1e-5);
+        assert!(t[2] < 1e-6);
+        assert_eq!(best_point(&[0.1, 3.0, -2.0, 3.0]), 1);
+    }
+}

@@ -7,7 +7,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use nrvlm_gen::episodes::{list_split, EpisodeRef};
-use nrvlm_gen::init::{derive_seed, SplitMix64};
+use nrvlm_gen::init::derive_seed;
 use nrvlm_metrics::records::read_records;
 use nrvlm_sim::episode::{read_episode, StepRecord};
 use rayon::prelude::*;
@@ -217,9 +217,4 @@ impl InstructionSource {
             .filter(|v| !v.is_empty())
             .ok_or_else(|| PolicyError::Invalid(format!("{}: no reference for step {k}", ep.dir.display())))
     }
-}
-
-/// Draws one of `n` from a stream.
-pub fn draw(rng: &mut SplitMix64, n: usize) -> usize {
-    rng.below(n)
 }

@@ -5,7 +5,7 @@
 
 use std::collections::HashMap;
 
-use candle_core::{DType, Device, Tensor};
+use candle_core::{Device, Tensor};
 use candle_nn::{linear, Linear, Module, VarBuilder};
 
 use crate::actor::{ActorConfig, ActorNet, ActorOutput};
@@ -345,9 +345,4 @@ impl TextTable {
         self.index.insert(text.to_string(), self.texts.len() - 1);
         self.texts.len() - 1
     }
-}
-
-/// Zeros of a dtype, for losses that do not apply.
-pub fn zero(device: &Device) -> Result<Tensor> {
-    Ok(Tensor::zeros((), DType::F32, device)?)
 }

@@ -66,3 +66,45 @@ impl InstructionSelection {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device};
+    use candle_nn::VarMap;
+
+    #[test]
+    fn padding_gets_no_weight_and_the_weighted_feature_mixes_real_rows() {
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        let cfg = SelectionConfig {
+            global: 6,
+            language: 4,
+            state: 2,
+            hidden: 8,
+        };
+        let net = InstructionSelection::new(&cfg, vb).unwrap();
+        let dev = Device::Cpu;
+        let global = Tensor::ones((2, 6), DType::F32, &dev).unwrap();
+        let goal = Tensor::ones((2, 4), DType::F32, &dev).unwrap();
+        let state = Tensor::ones((2, 2), DType::F32, &dev).unwrap();
+        let ins = Tensor::arange(0f32, 24.0, &dev)
+            .unwrap()
+            .reshape((2, 3, 4))
+            .unwrap()
+            .affine(0.1, 0.0)
+            .unwrap();
+        // Sample 1 has two instructions; its third slot is padding.
+        let pad = Tensor::from_vec(vec![0f32, 0.0, 0.0, 0.0, 0.0, -1e4], (2, 3), &dev).unwrap();
+        let sel = net.forward(&global, &goal, &state, &ins, &pad).unwrap();
+        let w = sel.weights.to_vec2::<f32>().unwrap();
+        assert!(w[1][2] < 1e-6);
+        for row in &w {
+            assert!((row.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        }
+        assert_eq!(sel.weighted.dims(), &[2, 4]);
+        // The weighted feature of sample 1 lies between its two real rows.
+        let x = sel.weighted.to_vec2::<f32>().unwrap()[1][0];
+        assert!((1.2 - 1e-4..=1.6 + 1e-4).contains(&x), "{x}");
+    }
+}

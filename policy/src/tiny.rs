@@ -2,7 +2,7 @@
 //! word-level `tokenizer.json` with `[CLS]`/`[SEP]`), for tests and for users without the
 //! real weights; it goes through exactly the code path the real encoder does.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use candle_core::{DType, Device, Tensor};
@@ -38,7 +38,8 @@ pub fn write_tiny_bert(dir: &Path, words: &[&str], seed: u64) -> Result<()> {
         &dir.join("config.json"),
         serde_json::to_string_pretty(&config).expect("json").as_bytes(),
     )?;
-    let v: HashMap<&str, usize> = vocab.iter().enumerate().map(|(i, w)| (w.as_str(), i)).collect();
+    // Ordered, so the same words give the same file bytes.
+    let v: BTreeMap<&str, usize> = vocab.iter().enumerate().map(|(i, w)| (w.as_str(), i)).collect();
     let tokenizer = json!({
         "version": "1.0", "truncation": null, "padding": null, "added_tokens": [],
         "normalizer": {"type": "Lowercase"},

@@ -184,7 +184,7 @@ impl Policy {
 
     pub fn forward(&self, batch: &BatchInput<'_>) -> Result<Forward> {
         let b = batch.observations.len();
-        let clouds: Vec<Vec<[f32; 6]>> = batch.observations.iter().map(|o| o.cloud.clone()).collect();
+        let clouds: Vec<&[[f32; 6]]> = batch.observations.iter().map(|o| o.cloud.as_slice()).collect();
         let cloud = Cloud::new(&clouds, &self.device)?;
         let points = self.pointnet.forward(&cloud)?;
         let state = self.state_mlp.forward(&self.state_tensor(batch.observations)?)?;

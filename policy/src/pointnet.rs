@@ -228,16 +228,16 @@ pub struct Cloud {
 
 impl Cloud {
     /// From per-point rows `[x, y, z, f..]`, every cloud with the same number of points.
-    pub fn new(points: &[Vec<[f32; 6]>], device: &Device) -> Result<Cloud> {
+    pub fn new(points: &[&[[f32; 6]]], device: &Device) -> Result<Cloud> {
         let b = points.len();
-        let n = points.first().map_or(0, Vec::len);
+        let n = points.first().map_or(0, |c| c.len());
         let mut xyz_flat = Vec::with_capacity(b * n * 3);
         let mut feat_flat = Vec::with_capacity(b * n * 3);
         let mut xyz = Vec::with_capacity(b);
         for cloud in points {
             assert_eq!(cloud.len(), n, "clouds of one batch have the same size");
             let mut host = Vec::with_capacity(n);
-            for p in cloud {
+            for p in cloud.iter() {
                 xyz_flat.extend_from_slice(&p[..3]);
                 feat_flat.extend_from_slice(&p[3..]);
                 host.push([p[0], p[1], p[2]]);
@@ -474,7 +474,8 @@ mod tests {
                     .collect()
             })
             .collect();
-        let cloud = Cloud::new(&clouds, &Device::Cpu).unwrap();
+        let refs: Vec<&[[f32; 6]]> = clouds.iter().map(Vec::as_slice).collect();
+        let cloud = Cloud::new(&refs, &Device::Cpu).unwrap();
         let out = net.forward(&cloud).unwrap();
         assert_eq!(out.per_point.dims(), &[2, 256, 64]);
         assert_eq!(out.global.dims(), &[2, 256]);

@@ -95,14 +95,18 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     let train_eps = episodes(&a.data, "train", &[])?;
     let train_eps: Vec<_> = train_eps.into_iter().take(8).collect();
     let refs = InstructionSource::references(&train_eps)?;
+    // The configuration first (the run's, or the default), so the samples load once.
+    let config: PolicyConfig = match &a.run {
+        Some(run) => crate::error::read_json(&run.join("config.json"))?,
+        None => PolicyConfig {
+            prompt_module: !a.no_prompt,
+            ..PolicyConfig::default()
+        },
+    };
+    let samples = load_samples(&train_eps, config.pointnet.points, config.min_height, 0, &|| {})?;
     let (policy, varmap) = match &a.run {
         Some(run) => (load_run(run, a.text_encoder.as_deref())?, None),
         None => {
-            let config = PolicyConfig {
-                prompt_module: !a.no_prompt,
-                ..PolicyConfig::default()
-            };
-            let samples = load_samples(&train_eps, config.pointnet.points, config.min_height, 0, &|| {})?;
             let mut examples = Vec::new();
             for s in &samples {
                 for t in refs.all(&train_eps[s.episode], s.step)? {
@@ -169,7 +173,6 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     } else {
         policy
     };
-    let samples = load_samples(&train_eps, cfg.pointnet.points, cfg.min_height, 0, &|| {})?;
     let mut optim = AdamW::new(&train_varmap, 5e-4)?;
     let mut by_episode: Vec<Vec<usize>> = vec![Vec::new(); train_eps.len()];
     for (i, s) in samples.iter().enumerate() {

@@ -52,6 +52,9 @@ pub struct EvalOptions {
     /// Only the offline instruction-following accuracy (no rollouts).
     pub no_rollouts: bool,
     pub label: Option<String>,
+    /// A collision-checked action with no collision-free path is retried ignoring
+    /// collisions (what `nrvlm-sim replay` does, after PerAct's evaluation).
+    pub retry_ignoring_collisions: bool,
 }
 
 /// One executed action of an episode.
@@ -115,6 +118,8 @@ pub struct EvalReport {
     pub max_steps: usize,
     pub seed: u64,
     pub rollouts: bool,
+    #[serde(default)]
+    pub retry_ignoring_collisions: bool,
     pub tasks: Vec<TaskResult>,
     pub average: Average,
     pub train_tasks: Average,
@@ -305,7 +310,10 @@ fn run_episode(
     }
     let mut sim = Episode::spawn(&meta.task, meta.variation, meta.seed)
         .map_err(|e| PolicyError::Invalid(format!("{}: {e}", ep.id)))?;
-    let executor = Executor::default();
+    let executor = Executor {
+        retry_ignoring_collisions: opts.retry_ignoring_collisions,
+        ..Executor::default()
+    };
     let mut logs = Vec::new();
     let mut error = None;
     let outcome = match (policy, &texts) {
@@ -484,6 +492,7 @@ pub fn evaluate_episodes(
         max_steps: opts.max_steps,
         seed: opts.seed,
         rollouts: !opts.no_rollouts,
+        retry_ignoring_collisions: opts.retry_ignoring_collisions,
         average: avg(&|_| true),
         train_tasks: avg(&|t| t.split == "train"),
         novel_tasks: avg(&|t| t.split == "novel"),

@@ -127,6 +127,7 @@ fn eval_opts(run: &Path) -> EvalOptions {
         text_encoder: Some(encoder().to_path_buf()),
         no_rollouts: false,
         label: None,
+        retry_ignoring_collisions: false,
     }
 }
 

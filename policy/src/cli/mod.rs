@@ -114,6 +114,10 @@ pub struct EvalArgs {
     /// Only the instruction-following accuracy on the recorded steps.
     #[arg(long)]
     pub no_rollouts: bool,
+    /// Retry a collision-checked action that has no collision-free path with collisions
+    /// ignored (as `nrvlm-sim replay` does, after PerAct's evaluation).
+    #[arg(long)]
+    pub retry_ignoring_collisions: bool,
     /// The column name in `table` (default: the run folder's name).
     #[arg(long)]
     pub label: Option<String>,
@@ -271,6 +275,7 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
         text_encoder: a.text_encoder.clone(),
         no_rollouts: a.no_rollouts,
         label: a.label.clone(),
+        retry_ignoring_collisions: a.retry_ignoring_collisions,
     };
     if opts.method == Method::Policy && opts.run.is_none() {
         bail!("--run is required unless --method expert");

@@ -345,15 +345,7 @@ fn run_episode(
             }
         }),
         _ => {
-            let recorded: Vec<Action> = meta
-                .steps
-                .iter()
-                .map(|s| Action {
-                    pose: (&s.action.pose).into(),
-                    gripper_open: s.action.gripper_open,
-                    ignore_collisions: s.action.ignore_collisions,
-                })
-                .collect();
+            let recorded: Vec<Action> = meta.steps.iter().map(|s| Action::from(&s.action)).collect();
             execute_policy(&mut sim, opts.max_steps, &executor, &mut |i, _, _| {
                 let a = recorded.get(i)?.clone();
                 logs.push(log_action(&a, None, None));

@@ -89,6 +89,16 @@ pub struct ActionRecord {
     pub ignore_collisions: bool,
 }
 
+impl From<&ActionRecord> for crate::motion::Action {
+    fn from(a: &ActionRecord) -> Self {
+        crate::motion::Action {
+            pose: (&a.pose).into(),
+            gripper_open: a.gripper_open,
+            ignore_collisions: a.ignore_collisions,
+        }
+    }
+}
+
 /// One step: the frames between two keyframes, the action and what it means.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepRecord {

@@ -267,14 +267,7 @@ pub fn replay_steps(
     recorded_success: bool,
 ) -> Result<ReplayReport, RecordError> {
     let mut episode = Episode::spawn(task, variation, seed)?;
-    let actions: Vec<Action> = steps
-        .iter()
-        .map(|s| Action {
-            pose: (&s.action.pose).into(),
-            gripper_open: s.action.gripper_open,
-            ignore_collisions: s.action.ignore_collisions,
-        })
-        .collect();
+    let actions: Vec<Action> = steps.iter().map(|s| Action::from(&s.action)).collect();
     // As PerAct evaluates: a collision-checked action that cannot be planned is retried
     // ignoring collisions (the recorded pose may be reached with another arm posture).
     let executor = Executor {

@@ -166,7 +166,8 @@ pub struct TinyArgs {
     pub mode: Mode,
 }
 
-pub(crate) fn progress_bar(len: u64, what: &str) -> ProgressBar {
+/// A progress bar on a TTY, hidden in pipes (also used by `nrvlm-policy`).
+pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
     if std::io::stderr().is_terminal() {
         let bar = ProgressBar::new(len);
         bar.set_style(

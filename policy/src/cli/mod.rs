@@ -2,12 +2,11 @@
 //! the same subcommands (`nrvlm policy ...`). Output is printed only on success; errors
 //! are one line on stderr with exit code 2.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
+use nrvlm_gen::cli::progress_bar;
 use nrvlm_metrics::cli::{exit_for_clap_error, finish};
 use nrvlm_metrics::records::{write_records, InstructionRecord};
 
@@ -195,21 +194,6 @@ pub fn run(cli: &PolicyCli) -> Result<String> {
         PolicyCommand::Perturb(a) => perturb_cmd(a),
         PolicyCommand::TinyEncoder(a) => tiny_cmd(a),
         PolicyCommand::Bench(a) => bench::run(a),
-    }
-}
-
-pub(crate) fn progress_bar(len: u64, what: &str) -> ProgressBar {
-    if std::io::stderr().is_terminal() {
-        let bar = ProgressBar::new(len);
-        bar.set_style(
-            ProgressStyle::with_template(&format!(
-                "{{bar:40}} {{pos}}/{{len}} {what} [{{elapsed_precise}} < {{eta_precise}}]"
-            ))
-            .expect("a valid template"),
-        );
-        bar
-    } else {
-        ProgressBar::hidden()
     }
 }
 

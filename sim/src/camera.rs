@@ -76,12 +76,13 @@ impl Camera {
 
     /// The ray through the centre of pixel (u, v): origin and unit direction, world frame.
     pub fn pixel_ray(&self, u: u32, v: u32) -> (Point3<f64>, Vector3<f64>) {
+        self.image_ray(f64::from(u) + 0.5, f64::from(v) + 0.5)
+    }
+
+    /// The ray through continuous image coordinates (x, y) (pixel centres at +0.5).
+    pub fn image_ray(&self, x: f64, y: f64) -> (Point3<f64>, Vector3<f64>) {
         let k = &self.intrinsics;
-        let d_cam = Vector3::new(
-            (f64::from(u) + 0.5 - k.cx) / k.fx,
-            (f64::from(v) + 0.5 - k.cy) / k.fy,
-            1.0,
-        );
+        let d_cam = Vector3::new((x - k.cx) / k.fx, (y - k.cy) / k.fy, 1.0);
         (
             Point3::from(self.pose.translation.vector),
             (self.pose.rotation * d_cam).normalize(),

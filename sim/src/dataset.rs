@@ -327,6 +327,9 @@ pub struct Stats {
     /// sacrebleu BLEU of each reference against the other references of its step.
     pub self_bleu: f64,
     pub synthetic_references: bool,
+    /// Task -> camera -> what the camera sees of the steps' target parts at their
+    /// keyframes (empty for datasets recorded without images).
+    pub visibility: BTreeMap<String, BTreeMap<String, crate::visibility::CameraVisibility>>,
 }
 
 #[derive(Clone, Copy, Debug, Serialize, PartialEq)]
@@ -453,6 +456,7 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
         annotators: annotators.len(),
         self_bleu,
         synthetic_references: manifest["synthetic_references"].as_bool().unwrap_or(false),
+        visibility: crate::visibility::visibility(dir)?,
     })
 }
 

@@ -382,8 +382,8 @@ pub fn read_episode(dir: &Path) -> Result<(EpisodeMeta, Vec<LowDimRecord>), Epis
     Ok((meta, records))
 }
 
-/// Reads a 16-bit depth PNG back into metres (for checks and loaders).
-pub fn read_depth_png(path: &Path) -> Result<Image<f32>, EpisodeIoError> {
+/// Reads a 16-bit grayscale PNG (depth in mm, or part labels).
+fn read_u16_png(path: &Path, what: &str) -> Result<Image<u16>, EpisodeIoError> {
     let file = fs::File::open(path).map_err(io(path))?;
     let invalid = |message: String| EpisodeIoError::Invalid {
         path: path.to_path_buf(),
@@ -400,15 +400,30 @@ pub fn read_depth_png(path: &Path) -> Result<Image<f32>, EpisodeIoError> {
     ];
     let info = reader.next_frame(&mut buf).map_err(|e| invalid(e.to_string()))?;
     if info.bit_depth != png::BitDepth::Sixteen || info.color_type != png::ColorType::Grayscale {
-        return Err(invalid("not a 16-bit grayscale depth image".into()));
+        return Err(invalid(format!("not a 16-bit grayscale {what} image")));
     }
     let data = buf[..info.buffer_size()]
         .chunks(2)
-        .map(|b| f32::from(u16::from_be_bytes([b[0], b[1]])) / 1000.0)
+        .map(|b| u16::from_be_bytes([b[0], b[1]]))
         .collect();
     Ok(Image {
         width: info.width,
         height: info.height,
         data,
     })
+}
+
+/// Reads a 16-bit depth PNG back into metres (for checks and loaders).
+pub fn read_depth_png(path: &Path) -> Result<Image<f32>, EpisodeIoError> {
+    let mm = read_u16_png(path, "depth")?;
+    Ok(Image {
+        width: mm.width,
+        height: mm.height,
+        data: mm.data.into_iter().map(|d| f32::from(d) / 1000.0).collect(),
+    })
+}
+
+/// Reads a part-label PNG (value `i + 1` is `parts[i]` of the episode, 0 background).
+pub fn read_mask_png(path: &Path) -> Result<Image<u16>, EpisodeIoError> {
+    read_u16_png(path, "mask")
 }

@@ -33,3 +33,4 @@ pub mod sanity;
 pub mod scene;
 pub mod task;
 pub mod tasks;
+pub mod visibility;

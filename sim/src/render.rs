@@ -1,9 +1,13 @@
 //! A ray-cast renderer over the physics scene: depth (camera z, metres), RGB with
 //! Lambert shading, ambient light and shadows, and a per-pixel part label, for any
-//! [`Camera`]. Rows are rendered in parallel with rayon; every pixel is a pure
-//! function of the scene, so the images do not depend on the thread count.
+//! [`Camera`]. Around the physics scene stands an optional room (a tiled floor and
+//! plaster walls, analytic planes, label 0), large surfaces may carry a mild procedural
+//! texture, and pixels on an edge (a label change or a depth jump to a neighbour) are
+//! supersampled 2 x 2 for their colour (depth and labels stay the centre ray's, so masks
+//! and point clouds are exact). Rows are rendered in parallel with rayon; every pixel is
+//! a pure function of the scene, so the images do not depend on the thread count.
 
-use nalgebra::Vector3;
+use nalgebra::{Point3, Vector3};
 use rapier3d::prelude::*;
 use rayon::prelude::*;
 use rustc_hash::FxHashMap;
@@ -11,15 +15,60 @@ use rustc_hash::FxHashMap;
 use crate::camera::{Camera, Image};
 use crate::convert::{from_vector, to_vector};
 
-/// Colour and part label of each collider; unlisted colliders are grey, label 0.
+/// A procedural surface pattern, a colour multiplier from the hit point.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Texture {
+    /// Wood grain running along y.
+    Wood,
+    /// 0.5 m tiles with darker grout.
+    Tiles,
+    /// Faint blotches.
+    Plaster,
+}
+
+impl Texture {
+    fn factor(self, p: &Vector3<f64>) -> f64 {
+        match self {
+            Texture::Wood => {
+                let grain = (140.0 * p.x + 1.5 * (9.0 * p.y).sin() + 0.6 * (31.0 * p.y).sin()).sin();
+                let board = ((p.x / 0.2).floor() * 1.7).sin();
+                0.96 + 0.025 * grain + 0.015 * board
+            }
+            Texture::Tiles => {
+                let (fx, fy) = ((p.x / 0.5).rem_euclid(1.0), (p.y / 0.5).rem_euclid(1.0));
+                if fx < 0.02 || fy < 0.02 {
+                    0.7
+                } else if ((p.x / 0.5).floor() + (p.y / 0.5).floor()).rem_euclid(2.0) < 1.0 {
+                    1.0
+                } else {
+                    0.92
+                }
+            }
+            Texture::Plaster => {
+                let blotch = (7.0 * p.x + 3.0 * p.z).sin() * (5.0 * p.y - 4.0 * p.z).sin();
+                0.97 + 0.03 * blotch
+            }
+        }
+    }
+}
+
+/// Colour, part label and texture of each collider; unlisted colliders are grey, label 0.
 #[derive(Clone, Debug, Default)]
 pub struct Appearance {
     parts: FxHashMap<ColliderHandle, ([u8; 3], u16)>,
+    textures: FxHashMap<ColliderHandle, Texture>,
+    /// The room around the scene (none: a black void).
+    pub room: Option<Room>,
 }
 
 impl Appearance {
     pub fn set(&mut self, collider: ColliderHandle, color: [u8; 3], label: u16) {
         self.parts.insert(collider, (color, label));
+    }
+
+    /// Gives `collider`'s surface a texture.
+    pub fn set_texture(&mut self, collider: ColliderHandle, texture: Texture) {
+        self.textures.insert(collider, texture);
     }
 
     /// The part label of `collider` (0 when it has none).
@@ -29,6 +78,68 @@ impl Appearance {
 
     fn of(&self, collider: ColliderHandle) -> ([u8; 3], u16) {
         self.parts.get(&collider).copied().unwrap_or(([150, 150, 150], 0))
+    }
+}
+
+/// A box-shaped room without a ceiling: a floor plane and four walls (world frame, m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Room {
+    pub floor_z: f64,
+    /// Walls at x = min, x = max, y = -half_width, y = +half_width.
+    pub x: [f64; 2],
+    pub half_width: f64,
+    pub floor_color: [u8; 3],
+    pub wall_color: [u8; 3],
+}
+
+impl Default for Room {
+    fn default() -> Self {
+        Room {
+            floor_z: -0.76,
+            x: [-1.2, 2.0],
+            half_width: 1.8,
+            floor_color: [118, 108, 98],
+            wall_color: [196, 192, 182],
+        }
+    }
+}
+
+impl Room {
+    /// The nearest room surface along a ray: distance, normal, colour, texture.
+    fn hit(
+        &self,
+        origin: &Vector3<f64>,
+        dir: &Vector3<f64>,
+    ) -> Option<(f64, Vector3<f64>, [u8; 3], Texture)> {
+        let mut best: Option<(f64, Vector3<f64>, [u8; 3], Texture)> = None;
+        let mut consider = |t: f64, normal: Vector3<f64>, color: [u8; 3], texture: Texture| {
+            if t > 0.0 && best.is_none_or(|b| t < b.0) {
+                best = Some((t, normal, color, texture));
+            }
+        };
+        if dir.z < 0.0 {
+            consider(
+                (self.floor_z - origin.z) / dir.z,
+                Vector3::z(),
+                self.floor_color,
+                Texture::Tiles,
+            );
+        }
+        for (axis, plane, normal) in [
+            (0, self.x[0], Vector3::x()),
+            (0, self.x[1], -Vector3::x()),
+            (1, -self.half_width, Vector3::y()),
+            (1, self.half_width, -Vector3::y()),
+        ] {
+            if dir[axis].abs() > 1e-9 {
+                let t = (plane - origin[axis]) / dir[axis];
+                let z = origin.z + dir.z * t;
+                if z > self.floor_z {
+                    consider(t, normal, self.wall_color, Texture::Plaster);
+                }
+            }
+        }
+        best
     }
 }
 
@@ -51,7 +162,7 @@ impl Default for Light {
     }
 }
 
-/// One camera's images. Background pixels have depth 0, black colour and label 0.
+/// One camera's images. Pixels that see nothing have depth 0, black colour and label 0.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderedFrame {
     pub depth: Image<f32>,
@@ -61,6 +172,71 @@ pub struct RenderedFrame {
 
 /// Farthest distance a camera ray looks (m).
 const MAX_DISTANCE: f32 = 10.0;
+/// A depth jump to a neighbour beyond this share of the depth marks an edge pixel.
+const EDGE_DEPTH_JUMP: f32 = 0.04;
+/// Subpixel offsets of the supersampled colour (a 2 x 2 ordered grid).
+const SUBSAMPLES: [(f64, f64); 4] = [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0.75, 0.75)];
+
+/// What one ray sees: distance along it (0: nothing), linear colour, label.
+struct Sample {
+    t: f64,
+    rgb: [f64; 3],
+    label: u16,
+}
+
+fn trace(
+    query: &QueryPipeline<'_>,
+    appearance: &Appearance,
+    light: &Light,
+    origin: &Point3<f64>,
+    dir: &Vector3<f64>,
+) -> Sample {
+    let to_light = -light.direction.normalize();
+    let ray = Ray::new(to_vector(&origin.coords), to_vector(dir));
+    let hit = query.cast_ray_and_get_normal(&ray, MAX_DISTANCE, true);
+    let room = appearance.room.and_then(|r| r.hit(&origin.coords, dir));
+    let (t, normal, color, label, texture, cast_shadow) = match (hit, room) {
+        (Some((collider, hit)), room) if room.is_none_or(|r| f64::from(hit.time_of_impact) < r.0) => {
+            let (color, label) = appearance.of(collider);
+            (
+                f64::from(hit.time_of_impact),
+                from_vector(hit.normal).normalize(),
+                color,
+                label,
+                appearance.textures.get(&collider).copied(),
+                true,
+            )
+        }
+        // The room takes no shadows: it is far from what casts them.
+        (_, Some((t, normal, color, texture))) => (t, normal, color, 0, Some(texture), false),
+        _ => {
+            return Sample {
+                t: 0.0,
+                rgb: [0.0; 3],
+                label: 0,
+            }
+        }
+    };
+    let point = origin.coords + dir * t;
+    let mut diffuse = normal.dot(&to_light).max(0.0);
+    if light.shadows && cast_shadow && diffuse > 0.0 {
+        let from = point + normal * 1e-3;
+        let shadow = Ray::new(to_vector(&from), to_vector(&to_light));
+        if query.cast_ray(&shadow, MAX_DISTANCE, true).is_some() {
+            diffuse = 0.0;
+        }
+    }
+    let shade = (light.ambient + (1.0 - light.ambient) * diffuse) * texture.map_or(1.0, |x| x.factor(&point));
+    Sample {
+        t,
+        rgb: color.map(|c| f64::from(c) * shade),
+        label,
+    }
+}
+
+fn to_u8(rgb: [f64; 3]) -> [u8; 3] {
+    rgb.map(|c| c.round().clamp(0.0, 255.0) as u8)
+}
 
 /// Renders `camera`'s view of the world.
 pub fn render(
@@ -70,39 +246,29 @@ pub fn render(
     light: &Light,
 ) -> RenderedFrame {
     let (w, h) = (camera.intrinsics.width, camera.intrinsics.height);
-    let to_light = -light.direction.normalize();
+    // The query pipeline holds a non-Sync filter: one per row (it only borrows).
+    let query = || {
+        world.broad_phase.as_query_pipeline(
+            world.narrow_phase.query_dispatcher(),
+            &world.bodies,
+            &world.colliders,
+            QueryFilter::default(),
+        )
+    };
     let rows: Vec<Vec<(f32, [u8; 3], u16)>> = (0..h)
         .into_par_iter()
         .map(|v| {
-            // The query pipeline holds a non-Sync filter: one per row (it only borrows).
-            let query = world.broad_phase.as_query_pipeline(
-                world.narrow_phase.query_dispatcher(),
-                &world.bodies,
-                &world.colliders,
-                QueryFilter::default(),
-            );
+            let query = query();
             (0..w)
                 .map(|u| {
                     let (origin, dir) = camera.pixel_ray(u, v);
-                    let ray = Ray::new(to_vector(&origin.coords), to_vector(&dir));
-                    let Some((collider, hit)) = query.cast_ray_and_get_normal(&ray, MAX_DISTANCE, true)
-                    else {
-                        return (0.0, [0, 0, 0], 0);
+                    let s = trace(&query, appearance, light, &origin, &dir);
+                    let depth = if s.t > 0.0 {
+                        camera.depth_of_hit(u, v, s.t) as f32
+                    } else {
+                        0.0
                     };
-                    let t = f64::from(hit.time_of_impact);
-                    let normal = from_vector(hit.normal).normalize();
-                    let (color, label) = appearance.of(collider);
-                    let mut diffuse = normal.dot(&to_light).max(0.0);
-                    if light.shadows && diffuse > 0.0 {
-                        let point = origin.coords + dir * t + normal * 1e-3;
-                        let shadow = Ray::new(to_vector(&point), to_vector(&to_light));
-                        if query.cast_ray(&shadow, MAX_DISTANCE, true).is_some() {
-                            diffuse = 0.0;
-                        }
-                    }
-                    let shade = light.ambient + (1.0 - light.ambient) * diffuse;
-                    let rgb = color.map(|c| (f64::from(c) * shade).round().clamp(0.0, 255.0) as u8);
-                    (camera.depth_of_hit(u, v, t) as f32, rgb, label)
+                    (depth, to_u8(s.rgb), s.label)
                 })
                 .collect()
         })
@@ -117,6 +283,46 @@ pub fn render(
             frame.depth.set(u as u32, v as u32, d);
             frame.rgb.set(u as u32, v as u32, c);
             frame.labels.set(u as u32, v as u32, l);
+        }
+    }
+    // Anti-aliasing: edge pixels get the mean colour of four subpixel rays.
+    let edge = |u: u32, v: u32| {
+        let (d, l) = (*frame.depth.get(u, v), *frame.labels.get(u, v));
+        [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)].iter().any(|&(du, dv)| {
+            let (nu, nv) = (i64::from(u) + du, i64::from(v) + dv);
+            if nu < 0 || nv < 0 || nu >= i64::from(w) || nv >= i64::from(h) {
+                return false;
+            }
+            let (nd, nl) = (
+                *frame.depth.get(nu as u32, nv as u32),
+                *frame.labels.get(nu as u32, nv as u32),
+            );
+            nl != l || (nd - d).abs() > EDGE_DEPTH_JUMP * d.max(nd)
+        })
+    };
+    let smoothed: Vec<Vec<(u32, [u8; 3])>> = (0..h)
+        .into_par_iter()
+        .map(|v| {
+            let query = query();
+            (0..w)
+                .filter(|&u| edge(u, v))
+                .map(|u| {
+                    let mut sum = [0.0; 3];
+                    for (dx, dy) in SUBSAMPLES {
+                        let (origin, dir) = camera.image_ray(f64::from(u) + dx, f64::from(v) + dy);
+                        let s = trace(&query, appearance, light, &origin, &dir);
+                        for k in 0..3 {
+                            sum[k] += s.rgb[k] / SUBSAMPLES.len() as f64;
+                        }
+                    }
+                    (u, to_u8(sum))
+                })
+                .collect()
+        })
+        .collect();
+    for (v, row) in smoothed.into_iter().enumerate() {
+        for (u, c) in row {
+            frame.rgb.set(u, v as u32, c);
         }
     }
     frame

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use crate::camera::{Camera, Intrinsics, SceneBounds};
 use crate::convert::{from_pose, to_pose};
 use crate::panda::{self, FINGER_TRAVEL};
-use crate::render::{render, Appearance, Light, RenderedFrame};
+use crate::render::{render, Appearance, Light, RenderedFrame, Room, Texture};
 use crate::robot::Robot;
 
 /// Camera names, in recording order.
@@ -96,6 +96,8 @@ impl Scene {
             &mut scene.world.bodies,
         );
         scene.label(top, "table", "top", [176, 140, 104]);
+        scene.appearance.set_texture(top, Texture::Wood);
+        scene.appearance.room = Some(Room::default());
         let r = scene.robot.clone();
         let pedestal = scene.world.bodies[r.base].colliders().to_vec();
         for c in pedestal {

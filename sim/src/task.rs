@@ -49,6 +49,12 @@ pub trait Task: Sync {
     fn variations(&self) -> usize;
     /// Ways to say the variation's goal; the first is the canonical one.
     fn descriptions(&self, variation: usize) -> Vec<String>;
+    /// The camera that shows the parts this task manipulates (the captioning view of
+    /// `nrvlm-gen caption --camera auto`), chosen from `nrvlm-sim stats`'s visibility
+    /// figures.
+    fn view(&self) -> &'static str {
+        "front"
+    }
     /// Adds the task's objects to `scene` for `variation`, placed with `rng`
     /// (`variation < self.variations()`).
     fn spawn(&self, scene: &mut Scene, variation: usize, rng: &mut Rng) -> Box<dyn TaskEpisode>;

@@ -9,7 +9,7 @@ use std::path::Path;
 
 use common::all_files;
 use nrvlm_sim::camera::{fuse_point_cloud, Camera, Image, View};
-use nrvlm_sim::episode::{read_depth_png, read_episode, EpisodeIoError};
+use nrvlm_sim::episode::{read_depth_png, read_episode, read_mask_png, EpisodeIoError};
 use nrvlm_sim::record::{record_demo, replay, Destination, RecordMode};
 use nrvlm_sim::scene::{CAMERAS, IMAGE_SIZE, TABLETOP_BOUNDS};
 
@@ -22,18 +22,6 @@ fn record(root: &Path, task: &str, variation: usize, seed: u64) -> std::path::Pa
     record_demo(task, variation, seed, RecordMode::Keyframes, &dest)
         .unwrap()
         .dir
-}
-
-fn read_png_u16(path: &Path) -> Vec<u16> {
-    let mut reader = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()))
-        .read_info()
-        .unwrap();
-    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
-    let info = reader.next_frame(&mut buf).unwrap();
-    buf[..info.buffer_size()]
-        .chunks(2)
-        .map(|b| u16::from_be_bytes([b[0], b[1]]))
-        .collect()
 }
 
 fn read_png_rgb(path: &Path) -> Vec<[u8; 3]> {
@@ -110,7 +98,9 @@ fn recorded_images_decode_to_depth_and_labels_that_fuse_into_the_scene() {
         let depth = read_depth_png(&dir.join(format!("{}_depth/0000.png", rec.name))).unwrap();
         assert_eq!((depth.width, depth.height), (IMAGE_SIZE, IMAGE_SIZE));
         assert!(depth.data.iter().any(|&d| d > 0.3 && d < 3.0));
-        let mask = read_png_u16(&dir.join(format!("{}_mask/0000.png", rec.name)));
+        let mask = read_mask_png(&dir.join(format!("{}_mask/0000.png", rec.name)))
+            .unwrap()
+            .data;
         assert!(mask.iter().all(|&l| usize::from(l) <= meta.parts.len()));
         let rgb = read_png_rgb(&dir.join(format!("{}_rgb/0000.png", rec.name)));
         depths.push(depth);
@@ -134,7 +124,7 @@ fn recorded_images_decode_to_depth_and_labels_that_fuse_into_the_scene() {
     let cap = meta
         .parts
         .iter()
-        .position(|p| p.object == "blue button" && p.part == "cap")
+        .position(|p| p.object.ends_with(" button") && p.part == "cap")
         .unwrap() as u16
         + 1;
     assert!(labels.iter().any(|l| l.data.contains(&cap)));

@@ -191,6 +191,29 @@ pub fn stats_command(a: &StatsArgs) -> Result<String> {
                 s.distinct_bigrams,
                 s.self_bleu
             ));
+            if !s.visibility.is_empty() {
+                let cameras: Vec<String> = crate::scene::CAMERAS.iter().map(|c| c.to_string()).collect();
+                let mut rows = Vec::new();
+                for (task, per_camera) in &s.visibility {
+                    let mut row = vec![task.clone()];
+                    for c in &cameras {
+                        row.push(per_camera.get(c).map_or("-".to_string(), |v| {
+                            format!("{:.0} px, {:.0}%", v.mean_pixels, 100.0 * v.visible_share)
+                        }));
+                    }
+                    let view = crate::tasks::by_name(task).map_or("-", |t| t.view());
+                    row.push(view.to_string());
+                    rows.push(row);
+                }
+                let mut header: Vec<&str> = vec!["target part seen at keyframes"];
+                header.extend(cameras.iter().map(String::as_str));
+                header.push("view");
+                out.push_str(&format!(
+                    "\n{}(mean target-part pixels per step of 128x128, share of steps with >= {} px; view: the task's captioning camera)\n",
+                    table::render(&header, &rows),
+                    crate::visibility::VISIBLE_PIXELS
+                ));
+            }
             out
         }
     })

@@ -1,9 +1,14 @@
-//! Twelve synthetic annotator styles. Each has its own habits: a sentence shape, how
-//! much detail it gives (gripper state, direction, distance), how it names objects and
-//! parts, which words it prefers, punctuation, and whether it chains a motion with
-//! the gripper action of the same step. A style picks its preferred wording most of
-//! the time and another synonym now and then (from the seeded rng it is given).
+//! Twenty synthetic annotator styles. Each has habits (a sentence shape, how much detail
+//! it gives, how it names objects and parts, its favourite words and how loyal it is to
+//! them, whether it chains a motion with the grasp that ends it) and tendencies drawn
+//! per reference from the seeded rng: a pronoun for the object in hand, leaving out an
+//! obvious part or adjective, a spatial reference relative to the robot ("the handle on
+//! the left"), an adverb, and the slips of a careless annotator ([`super::noise`]).
+//! Whatever the style, the verb phrase comes from the step's verb
+//! ([`super::lexicon::verb_phrases`]), so every reference says what the step does.
 
+use super::lexicon::{adverbs, gripper_clause, pick, say_word, synonyms, verb_phrases};
+use super::noise;
 use super::StepFacts;
 use crate::rng::Rng;
 
@@ -24,6 +29,8 @@ pub enum Shape {
     Sequential,
     /// "To open the drawer, grasp the handle."
     GoalFirst,
+    /// "You need to grasp the handle." / "The next step is to grasp the handle."
+    Need,
 }
 
 /// How an object's part is named.
@@ -49,26 +56,223 @@ pub struct Annotator {
     /// Which synonym the annotator prefers.
     pub vocabulary: usize,
     pub naming: Naming,
-    /// Chains a step's motion with its gripper action ("move to X and grasp it").
+    /// Chains a grasp with the motion that ends at it ("move to X and grasp it").
     pub chains: bool,
+    /// Tendencies, each a probability per reference: [pronoun for the object in hand,
+    /// leave out the part or an adjective, spatial reference, adverb, careless slip].
+    pub tendencies: [f64; 5],
+    /// How often the favourite word is used rather than any synonym.
+    pub loyalty: f64,
 }
+
+use Naming::{Compound, PartOfObject, Possessive};
+use Shape::{Descriptive, FirstPerson, GoalFirst, Imperative, Need, Polite, Sequential, Terse};
 
 /// The annotators, in id order.
 pub static ANNOTATORS: &[Annotator] = &[
-    a("synth-a01", Shape::Imperative, 0, 0, Naming::PartOfObject, false),
-    a("synth-a02", Shape::Polite, 1, 1, Naming::Possessive, true),
-    a("synth-a03", Shape::FirstPerson, 2, 2, Naming::Compound, false),
-    a("synth-a04", Shape::Descriptive, 1, 3, Naming::PartOfObject, true),
-    a("synth-a05", Shape::Terse, 0, 4, Naming::Compound, false),
-    a("synth-a06", Shape::Sequential, 2, 5, Naming::Possessive, true),
-    a("synth-a07", Shape::GoalFirst, 1, 6, Naming::PartOfObject, false),
-    a("synth-a08", Shape::Imperative, 3, 7, Naming::Compound, true),
-    a("synth-a09", Shape::Polite, 2, 8, Naming::PartOfObject, false),
-    a("synth-a10", Shape::Descriptive, 3, 9, Naming::Possessive, false),
-    a("synth-a11", Shape::FirstPerson, 0, 10, Naming::PartOfObject, true),
-    a("synth-a12", Shape::Sequential, 1, 11, Naming::Compound, false),
+    a(
+        "synth-a01",
+        Imperative,
+        0,
+        0,
+        PartOfObject,
+        false,
+        [0.3, 0.2, 0.2, 0.1, 0.05],
+        0.5,
+    ),
+    a(
+        "synth-a02",
+        Polite,
+        1,
+        1,
+        Possessive,
+        true,
+        [0.5, 0.3, 0.1, 0.3, 0.02],
+        0.4,
+    ),
+    a(
+        "synth-a03",
+        FirstPerson,
+        2,
+        2,
+        Compound,
+        false,
+        [0.4, 0.4, 0.3, 0.1, 0.1],
+        0.5,
+    ),
+    a(
+        "synth-a04",
+        Descriptive,
+        1,
+        3,
+        PartOfObject,
+        true,
+        [0.2, 0.1, 0.4, 0.2, 0.03],
+        0.6,
+    ),
+    a(
+        "synth-a05",
+        Terse,
+        0,
+        4,
+        Compound,
+        false,
+        [0.6, 0.5, 0.1, 0.0, 0.15],
+        0.6,
+    ),
+    a(
+        "synth-a06",
+        Sequential,
+        2,
+        5,
+        Possessive,
+        true,
+        [0.5, 0.2, 0.3, 0.2, 0.05],
+        0.4,
+    ),
+    a(
+        "synth-a07",
+        GoalFirst,
+        1,
+        6,
+        PartOfObject,
+        false,
+        [0.3, 0.3, 0.2, 0.4, 0.04],
+        0.5,
+    ),
+    a(
+        "synth-a08",
+        Imperative,
+        3,
+        7,
+        Compound,
+        true,
+        [0.2, 0.1, 0.5, 0.1, 0.08],
+        0.5,
+    ),
+    a(
+        "synth-a09",
+        Polite,
+        2,
+        8,
+        PartOfObject,
+        false,
+        [0.4, 0.2, 0.2, 0.3, 0.03],
+        0.4,
+    ),
+    a(
+        "synth-a10",
+        Descriptive,
+        3,
+        9,
+        Possessive,
+        false,
+        [0.3, 0.2, 0.3, 0.2, 0.06],
+        0.5,
+    ),
+    a(
+        "synth-a11",
+        FirstPerson,
+        0,
+        10,
+        PartOfObject,
+        true,
+        [0.6, 0.4, 0.1, 0.2, 0.12],
+        0.4,
+    ),
+    a(
+        "synth-a12",
+        Sequential,
+        1,
+        11,
+        Compound,
+        false,
+        [0.3, 0.3, 0.2, 0.1, 0.05],
+        0.5,
+    ),
+    a(
+        "synth-a13",
+        Need,
+        1,
+        12,
+        PartOfObject,
+        true,
+        [0.4, 0.3, 0.3, 0.2, 0.05],
+        0.4,
+    ),
+    a(
+        "synth-a14",
+        Imperative,
+        2,
+        13,
+        Possessive,
+        false,
+        [0.5, 0.5, 0.2, 0.3, 0.2],
+        0.3,
+    ),
+    a(
+        "synth-a15",
+        Terse,
+        1,
+        14,
+        Compound,
+        true,
+        [0.7, 0.6, 0.2, 0.0, 0.1],
+        0.5,
+    ),
+    a(
+        "synth-a16",
+        Need,
+        0,
+        15,
+        Possessive,
+        false,
+        [0.3, 0.2, 0.4, 0.1, 0.04],
+        0.6,
+    ),
+    a(
+        "synth-a17",
+        Polite,
+        0,
+        16,
+        Compound,
+        false,
+        [0.5, 0.4, 0.2, 0.2, 0.08],
+        0.5,
+    ),
+    a(
+        "synth-a18",
+        Descriptive,
+        2,
+        17,
+        PartOfObject,
+        true,
+        [0.4, 0.2, 0.2, 0.3, 0.05],
+        0.4,
+    ),
+    a(
+        "synth-a19",
+        GoalFirst,
+        3,
+        18,
+        Possessive,
+        false,
+        [0.2, 0.1, 0.3, 0.2, 0.1],
+        0.5,
+    ),
+    a(
+        "synth-a20",
+        Imperative,
+        1,
+        19,
+        PartOfObject,
+        false,
+        [0.4, 0.3, 0.3, 0.4, 0.25],
+        0.3,
+    ),
 ];
 
+#[allow(clippy::too_many_arguments)]
 const fn a(
     id: &'static str,
     shape: Shape,
@@ -76,6 +280,8 @@ const fn a(
     vocabulary: usize,
     naming: Naming,
     chains: bool,
+    tendencies: [f64; 5],
+    loyalty: f64,
 ) -> Annotator {
     Annotator {
         id,
@@ -85,47 +291,22 @@ const fn a(
         vocabulary,
         naming,
         chains,
+        tendencies,
+        loyalty,
     }
 }
 
-/// Word choices: the annotator's preferred entry, or now and then another one.
-fn pick<'a>(options: &[&'a str], vocabulary: usize, rng: &mut Rng) -> &'a str {
-    if rng.unit() < 0.2 {
-        options[rng.below(options.len())]
-    } else {
-        options[vocabulary % options.len()]
-    }
-}
-
-/// An annotator's word for a word of an object's name.
-fn synonym(word: &str, vocabulary: usize) -> &str {
-    let options: &[&str] = match word {
-        "top" => &["top", "top", "uppermost", "highest"],
-        "bottom" => &["bottom", "lowest", "bottom", "lower"],
-        "middle" => &["middle", "middle", "centre", "central"],
-        "left" => &["left", "left-hand"],
-        "right" => &["right", "right-hand"],
-        "handle" => &["handle", "handle", "bar", "handle bar"],
-        "button" => &["button", "button", "switch", "push button"],
-        "box" => &["box", "box", "container", "case"],
-        "lid" => &["lid", "lid", "cover", "lid"],
-        "tap" => &["tap", "faucet", "tap", "valve"],
-        "gripper" => &["gripper", "hand", "gripper", "claw"],
-        _ => return word,
-    };
-    options[vocabulary % options.len()]
-}
-
-fn name_object(object: &str, vocabulary: usize) -> String {
-    object
-        .split(' ')
-        .map(|w| synonym(w, vocabulary))
-        .collect::<Vec<_>>()
-        .join(" ")
-}
+const PRONOUN: usize = 0;
+const OMIT: usize = 1;
+const SPATIAL: usize = 2;
+const ADVERB: usize = 3;
+const CARELESS: usize = 4;
 
 /// Third person singular of a verb phrase's first word ("push the" -> "pushes the").
 fn third_person(phrase: &str) -> String {
+    if let Some(rest) = phrase.strip_prefix("then ") {
+        return format!("then {}", third_person(rest));
+    }
     let (first, rest) = phrase.split_once(' ').unwrap_or((phrase, ""));
     let conjugated = match first {
         "have" => "has".to_string(),
@@ -152,7 +333,7 @@ fn third_person(phrase: &str) -> String {
 }
 
 /// Where the gripper goes, from the robot's point of view (x forward, y left, z up).
-fn direction(f: &StepFacts, vocabulary: usize) -> Option<&'static str> {
+fn direction(f: &StepFacts, habit: usize, rng: &mut Rng) -> Option<&'static str> {
     let m = f.motion;
     if m.norm() < 0.02 {
         return None;
@@ -161,275 +342,224 @@ fn direction(f: &StepFacts, vocabulary: usize) -> Option<&'static str> {
         .max_by(|&a, &b| m[a].abs().total_cmp(&m[b].abs()))
         .expect("three axes");
     let options: &[&str] = match (axis, m[axis] > 0.0) {
-        (0, true) => &["forward", "away from the robot", "forward, away from you"],
-        (0, false) => &["back toward the robot", "backward toward you", "back"],
-        (1, true) => &["to the left", "leftward", "over to the left"],
-        (1, false) => &["to the right", "rightward", "over to the right"],
-        (2, true) => &["up", "upward", "upwards"],
-        _ => &["down", "downward", "downwards"],
+        (0, true) => &[
+            "forward",
+            "away from the robot",
+            "forward, away from you",
+            "outward",
+        ],
+        (0, false) => &[
+            "back toward the robot",
+            "backward toward you",
+            "back",
+            "toward the base",
+        ],
+        (1, true) => &["to the left", "leftward", "over to the left", "left"],
+        (1, false) => &["to the right", "rightward", "over to the right", "right"],
+        (2, true) => &["up", "upward", "upwards", "higher"],
+        _ => &["down", "downward", "downwards", "lower"],
     };
-    Some(options[vocabulary % options.len()])
+    Some(pick(options, habit, 0.6, rng))
+}
+
+/// Where a target is, relative to the robot, as a phrase after its noun.
+fn spatial(f: &StepFacts, habit: usize, rng: &mut Rng) -> Option<&'static str> {
+    let p = f.target?;
+    let options: &[&str] = if p.y > 0.1 {
+        &[
+            "on the left",
+            "to your left",
+            "on the left side",
+            "over on the left",
+            "at the left",
+        ]
+    } else if p.y < -0.1 {
+        &[
+            "on the right",
+            "to your right",
+            "on the right side",
+            "over on the right",
+            "at the right",
+        ]
+    } else if p.x < 0.4 {
+        &[
+            "close to you",
+            "nearest the robot",
+            "right in front of you",
+            "just ahead",
+        ]
+    } else {
+        &[
+            "in front of you",
+            "straight ahead",
+            "in the middle",
+            "ahead of the robot",
+        ]
+    };
+    Some(pick(options, habit, 0.5, rng))
+}
+
+/// The noun phrases of a step: the part it acts on and its object.
+struct Nouns {
+    target: String,
+    object: String,
+    /// Words the annotator must not misspell.
+    protected: Vec<String>,
 }
 
 impl Annotator {
-    /// The noun phrase for the step's part of its object.
-    fn part_phrase(&self, f: &StepFacts) -> String {
-        let object = name_object(&f.object, self.vocabulary);
-        if f.object == "gripper" {
-            return format!("the {}", synonym("gripper", self.vocabulary));
-        }
-        // A button is named by its cap's owner ("the red button"); an item by itself.
-        if (f.part == "cap" && f.object.ends_with("button")) || f.part == "body" {
-            return format!("the {object}");
-        }
-        let part = synonym(&f.part, self.vocabulary);
-        match self.naming {
-            Naming::PartOfObject => format!("the {part} of the {object}"),
-            Naming::Possessive => format!("the {object}'s {part}"),
-            Naming::Compound => format!("the {object} {part}"),
-        }
+    fn chance(&self, which: usize, rng: &mut Rng) -> bool {
+        rng.unit() < self.tendencies[which]
     }
 
-    fn object_phrase(&self, f: &StepFacts) -> String {
-        format!("the {}", name_object(&f.object, self.vocabulary))
-    }
-
-    /// The gripper action of a step whose gripper closes.
-    fn close_phrase(&self, f: &StepFacts, rng: &mut Rng) -> String {
-        if f.verb == "grasp" {
-            let target = self.part_phrase(f);
-            let verb = pick(
-                &[
-                    "grasp",
-                    "grab",
-                    "grip",
-                    "take hold of",
-                    "close the gripper on",
-                    "clamp",
-                    "seize",
-                    "pinch",
-                ],
-                self.vocabulary,
-                rng,
-            );
-            format!("{verb} {target}")
+    fn nouns(&self, f: &StepFacts, rng: &mut Rng) -> Nouns {
+        let mut protected = Vec::new();
+        let words: Vec<&str> = f.object.split(' ').collect();
+        let (head, adjectives) = words.split_last().expect("an object has a name");
+        let head_said = say_word(head, self.vocabulary, self.loyalty, rng);
+        let mut said: Vec<String> = adjectives
+            .iter()
+            .map(|w| say_word(w, self.vocabulary, self.loyalty, rng))
+            .collect();
+        // Leaving out an adjective: "the drawer" for "the top drawer".
+        if !said.is_empty() && self.chance(OMIT, rng) && rng.unit() < 0.5 {
+            said.clear();
+        }
+        protected.extend(head_said.split(' ').map(str::to_string));
+        said.push(head_said.clone());
+        let object_core = said.join(" ");
+        let mut object = format!("the {object_core}");
+        let part_is_object = f.part == "body"
+            || (f.part == "cap" && f.object.ends_with("button"))
+            || f.part == *head
+            || synonyms(head).contains(&f.part.as_str());
+        let target = if part_is_object {
+            object.clone()
         } else {
-            pick(
-                &[
-                    "close the gripper",
-                    "close the fingers",
-                    "shut the gripper",
-                    "close the hand",
-                ],
-                self.vocabulary,
-                rng,
-            )
-            .to_string()
-        }
-    }
-
-    fn open_phrase(&self, f: &StepFacts, rng: &mut Rng) -> String {
-        if f.object == "gripper" {
-            return pick(
-                &["open the gripper", "open the fingers", "open the hand"],
-                self.vocabulary,
-                rng,
-            )
-            .to_string();
-        }
-        let target = self.part_phrase(f);
-        let verb = pick(
-            &["release", "let go of", "open the gripper and release", "drop"],
-            self.vocabulary,
-            rng,
-        );
-        format!("{verb} {target}")
-    }
-
-    /// The motion of a step, by its verb.
-    fn move_phrase(&self, f: &StepFacts, rng: &mut Rng) -> String {
-        let part = self.part_phrase(f);
-        let object = self.object_phrase(f);
-        match f.verb.as_str() {
-            "approach" | "grasp" => {
-                let verb = pick(
-                    &[
-                        "move to",
-                        "go to",
-                        "approach",
-                        "bring the gripper to",
-                        "reach toward",
-                        "position the gripper at",
-                        "head to",
-                        "move the hand to",
-                    ],
-                    self.vocabulary,
-                    rng,
-                );
-                format!("{verb} {part}")
-            }
-            "reach" => {
-                let verb = pick(
-                    &["touch", "make contact with", "put the fingers against", "reach"],
-                    self.vocabulary,
-                    rng,
-                );
-                format!("{verb} {part}")
-            }
-            "pull" => {
-                let v = pick(
-                    &["pull", "pull out", "draw out", "drag", "slide out", "pull open"],
-                    self.vocabulary,
-                    rng,
-                );
-                format!("{v} {object}")
-            }
-            "push" => {
-                let v = pick(
-                    &[
-                        "push",
-                        "push shut",
-                        "shove",
-                        "press against",
-                        "slide closed",
-                        "push in",
-                    ],
-                    self.vocabulary,
-                    rng,
-                );
-                if v.contains(' ') && !v.starts_with("press") {
-                    let (verb, particle) = v.split_once(' ').expect("two words");
-                    format!("{verb} {object} {particle}")
+            let part = say_word(&f.part, self.vocabulary, self.loyalty, rng);
+            protected.extend(part.split(' ').map(str::to_string));
+            // A part named like its object ("the door of the left door") is the object.
+            if part == head_said || part.ends_with(&head_said) || head_said.ends_with(&part) {
+                object.clone()
+            } else if self.chance(OMIT, rng) {
+                // An obvious part left out ("grab the drawer"), or the part alone.
+                if rng.unit() < 0.5 {
+                    object.clone()
                 } else {
-                    format!("{v} {object}")
+                    format!("the {part}")
+                }
+            } else {
+                match self.naming {
+                    Naming::PartOfObject => format!("the {part} of {object}"),
+                    Naming::Possessive => format!("the {object_core}'s {part}"),
+                    Naming::Compound => format!("the {object_core} {part}"),
                 }
             }
-            "press" => {
-                let v = pick(
-                    &["press", "push down", "press down on", "hit", "push"],
-                    self.vocabulary,
-                    rng,
-                );
-                format!("{v} {object}")
-            }
-            "turn" | "twist" => {
-                let v = pick(&["turn", "rotate", "twist"], self.vocabulary, rng);
-                format!("{v} {part}")
-            }
-            "slide" => {
-                let v = pick(
-                    &["slide", "slide open", "push aside", "slide sideways"],
-                    self.vocabulary,
-                    rng,
-                );
-                match v.split_once(' ') {
-                    Some((verb, rest)) => format!("{verb} {object} {rest}"),
-                    None => format!("{v} {object}"),
+        };
+        let mut target = target;
+        if self.chance(SPATIAL, rng) {
+            if let Some(place) = spatial(f, self.vocabulary, rng) {
+                if target == object {
+                    object = format!("{object} {place}");
+                    target = object.clone();
+                } else {
+                    target = format!("{target} {place}");
                 }
             }
-            "lift" => {
-                let v = pick(&["lift", "raise", "pick up", "lift up"], self.vocabulary, rng);
-                format!("{v} {part}")
-            }
-            "place" => {
-                let v = pick(&["put down", "set down", "place", "lower"], self.vocabulary, rng);
-                match v.split_once(' ') {
-                    Some((verb, rest)) => format!("{verb} {part} {rest}"),
-                    None => format!("{v} {part}"),
-                }
-            }
-            "retreat" => {
-                let v = pick(
-                    &[
-                        "move back",
-                        "pull the gripper away",
-                        "back off",
-                        "withdraw the hand",
-                        "move away",
-                    ],
-                    self.vocabulary,
-                    rng,
-                );
-                v.to_string()
-            }
-            other => format!("{other} {part}"),
+        }
+        // The object in hand is "it" for annotators who say so.
+        if f.holding && self.chance(PRONOUN, rng) {
+            target = "it".to_string();
+            object = "it".to_string();
+        }
+        Nouns {
+            target,
+            object,
+            protected,
         }
     }
 
-    /// The verb phrase of a whole step (base form, no punctuation).
-    fn verb_phrase(&self, f: &StepFacts, rng: &mut Rng) -> String {
+    /// The verb phrase of a whole step (base form, no punctuation) and its protected words.
+    fn verb_phrase(&self, f: &StepFacts, rng: &mut Rng) -> (String, Vec<String>) {
         let moved = f.motion.norm() >= 0.02;
         let closes = f.open_before && !f.open_after;
         let opens = !f.open_before && f.open_after;
-        let mut phrase = if closes {
-            let close = self.close_phrase(f, rng);
-            if self.chains && moved {
-                format!("{} and {close}", self.move_phrase(f, rng))
-            } else {
-                close
-            }
-        } else if opens {
-            // The arm moves first, then the gripper opens.
-            let open = self.open_phrase(f, rng);
-            if self.chains && moved {
-                format!("{} and {open}", self.move_phrase(f, rng))
-            } else {
-                open
-            }
-        } else if moved {
-            self.move_phrase(f, rng)
-        } else if !f.open_after {
-            format!(
-                "{} {}",
-                pick(
-                    &["keep holding", "hold on to", "keep a grip on"],
-                    self.vocabulary,
-                    rng
-                ),
-                self.part_phrase(f)
-            )
+        let moving_to_grasp = f.verb == "grasp" && !closes;
+        let nouns = self.nouns(f, rng);
+        let phrases = verb_phrases(&f.verb, moving_to_grasp);
+        let options = if f.repeat > 0 && rng.unit() < 0.7 {
+            phrases.again
         } else {
-            format!(
-                "{} {}",
-                pick(&["wait at", "pause at", "stay in front of"], self.vocabulary, rng),
-                self.part_phrase(f)
-            )
+            phrases.main
         };
-        // Every instruction names the end effector: terse annotators just say which.
-        if self.detail == 0 && !closes && !opens {
-            let tool = pick(
-                &["with the gripper", "using the hand", "with the robot hand"],
+        let template = pick(options, self.vocabulary, self.loyalty, rng);
+        let mut protected = nouns.protected.clone();
+        protected.extend(
+            template
+                .split(' ')
+                .filter(|w| !w.starts_with('{'))
+                .map(str::to_string),
+        );
+        let fill = |t: &str, target: &str, object: &str| {
+            t.replace("{t}", target)
+                .replace("{o}", object)
+                .replace("{verb}", &f.verb)
+        };
+        let mut phrase = fill(template, &nouns.target, &nouns.object);
+        // "Move to the handle and grab it".
+        if self.chains && closes && moved && f.verb == "grasp" && !nouns.target.starts_with("it") {
+            let approach = pick(
+                verb_phrases("approach", false).main,
                 self.vocabulary,
+                self.loyalty,
                 rng,
             );
-            phrase = format!("{phrase} {tool}");
+            protected.extend(
+                approach
+                    .split(' ')
+                    .filter(|w| !w.starts_with('{'))
+                    .map(str::to_string),
+            );
+            phrase = format!(
+                "{} and {}",
+                fill(approach, &nouns.target, &nouns.object),
+                fill(template, "it", "it")
+            );
         }
-        if self.detail >= 1 && !closes && !opens {
+        // A gripper change that the verb does not say.
+        if closes && f.verb != "grasp" {
+            phrase = format!(
+                "{phrase} {}",
+                pick(gripper_clause(true), self.vocabulary, self.loyalty, rng)
+            );
+        } else if opens && f.verb != "release" {
+            phrase = format!(
+                "{phrase} {}",
+                pick(gripper_clause(false), self.vocabulary, self.loyalty, rng)
+            );
+        }
+        if self.chance(ADVERB, rng) {
+            let adverb = pick(adverbs(&f.verb), self.vocabulary, self.loyalty, rng);
+            phrase = format!("{phrase} {adverb}");
+        }
+        if self.detail >= 1 && !closes && !opens && rng.unit() < 0.6 {
             let state = if f.open_after {
-                pick(
-                    &[
-                        "with the gripper open",
-                        "keeping the fingers open",
-                        "with an open hand",
-                    ],
-                    self.vocabulary,
-                    rng,
-                )
+                [
+                    "with the gripper open",
+                    "keeping the fingers open",
+                    "with an open hand",
+                ]
             } else {
-                pick(
-                    &[
-                        "with the gripper closed",
-                        "keeping the fingers closed",
-                        "with a closed hand",
-                    ],
-                    self.vocabulary,
-                    rng,
-                )
+                [
+                    "with the gripper closed",
+                    "keeping the fingers closed",
+                    "with a closed hand",
+                ]
             };
-            phrase = format!("{phrase} {state}");
+            phrase = format!("{phrase} {}", pick(&state, self.vocabulary, self.loyalty, rng));
         }
-        if self.detail >= 2 {
-            if let Some(dir) = direction(f, self.vocabulary) {
+        if self.detail >= 2 && rng.unit() < 0.7 {
+            if let Some(dir) = direction(f, self.vocabulary, rng) {
                 phrase = format!("{phrase}, moving {dir}");
                 if self.detail >= 3 {
                     let cm = (f.motion.norm() * 100.0 / 5.0).round().max(1.0) * 5.0;
@@ -437,57 +567,86 @@ impl Annotator {
                 }
             }
         }
-        phrase
+        (phrase, protected)
     }
 
     /// The annotator's instruction for one step.
     pub fn describe(&self, f: &StepFacts, rng: &mut Rng) -> String {
-        let vp = self.verb_phrase(f, rng);
+        let (vp, protected) = self.verb_phrase(f, rng);
+        let last = f.index + 1 == f.count;
         let sentence = match self.shape {
-            Shape::Imperative => format!("{}.", capitalise(&vp)),
-            Shape::Polite => {
-                if self.vocabulary.is_multiple_of(2) {
-                    format!("Please {vp}.")
-                } else {
-                    format!("Could you {vp}?")
-                }
-            }
-            Shape::FirstPerson => {
-                if rng.unit() < 0.5 {
-                    format!("I {vp}.")
-                } else {
-                    format!("Now I will {vp}.")
-                }
-            }
+            Shape::Imperative => match rng.below(5) {
+                0 => format!("Now {vp}."),
+                _ => format!("{}.", capitalise(&vp)),
+            },
+            Shape::Polite => match (self.vocabulary + rng.below(3)) % 4 {
+                0 => format!("Please {vp}."),
+                1 => format!("Could you {vp}?"),
+                2 => format!("Can you {vp}, please?"),
+                _ => format!("{}, please.", capitalise(&vp)),
+            },
+            Shape::FirstPerson => match rng.below(4) {
+                0 => format!("I {vp}."),
+                1 => format!("Now I will {vp}."),
+                2 => format!("I'm going to {vp}."),
+                _ => format!("Let me {vp}."),
+            },
             Shape::Descriptive => {
-                let subject = ["The robot", "The arm", "The robot arm"][self.vocabulary % 3];
+                let subject = pick(
+                    &["The robot", "The arm", "The robot arm", "Next the robot"],
+                    self.vocabulary,
+                    0.5,
+                    rng,
+                );
                 let parts: Vec<String> = vp.split(" and ").map(third_person).collect();
                 format!("{subject} {}.", parts.join(" and "))
             }
             Shape::Terse => vp.replace("the ", "").replace(", ", " "),
             Shape::Sequential => {
                 let lead = if f.index == 0 {
-                    "First,"
-                } else if f.index + 1 == f.count {
-                    "Finally,"
+                    pick(&["First,", "To start,", "First"], self.vocabulary, 0.6, rng)
+                } else if last {
+                    pick(&["Finally,", "Lastly,", "Last,"], self.vocabulary, 0.6, rng)
                 } else {
-                    ["Next,", "Then,", "After that,"][rng.below(3)]
+                    pick(
+                        &["Next,", "Then", "After that,", "Now", "Once that's done,"],
+                        self.vocabulary,
+                        0.3,
+                        rng,
+                    )
                 };
                 format!("{lead} {vp}.")
             }
             Shape::GoalFirst => {
                 if f.index == 0 {
                     format!("To {}, {vp}.", f.goal)
+                } else if last && rng.unit() < 0.5 {
+                    format!("{} to finish.", capitalise(&vp))
                 } else {
                     format!("{}.", capitalise(&vp))
                 }
             }
+            Shape::Need => match rng.below(4) {
+                0 => format!("You need to {vp}."),
+                1 => format!("The next step is to {vp}."),
+                2 => format!("We have to {vp}."),
+                _ => format!("Now you should {vp}."),
+            },
         };
-        sentence
+        if self.chance(CARELESS, rng) {
+            match rng.below(4) {
+                0 => noise::typo(&sentence, &protected, rng),
+                1 => noise::drop_article(&sentence, rng),
+                2 if sentence.contains("left") || sentence.contains("right") => noise::swap_sides(&sentence),
+                _ => sentence.trim_end_matches(['.', '?']).to_lowercase(),
+            }
+        } else {
+            sentence
+        }
     }
 }
 
-fn capitalise(s: &str) -> String {
+pub(super) fn capitalise(s: &str) -> String {
     let mut chars = s.chars();
     match chars.next() {
         Some(c) => c.to_uppercase().collect::<String>() + chars.as_str(),
@@ -506,6 +665,7 @@ mod tests {
         assert_eq!(third_person("reach toward"), "reaches toward");
         assert_eq!(third_person("go to"), "goes to");
         assert_eq!(third_person("carry"), "carries");
+        assert_eq!(third_person("then open the gripper"), "then opens the gripper");
     }
 
     #[test]

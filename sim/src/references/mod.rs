@@ -9,13 +9,19 @@
 //! sentence per task. Twelve annotator styles ([`annotators::ANNOTATORS`]) phrase it
 //! independently: their own verbs and nouns, sentence shapes (imperative, polite,
 //! first person, descriptive, terse, sequential, goal-first), levels of detail and
-//! habits such as chaining two sub-actions. Every step gets references from a few
-//! distinct annotators chosen deterministically from the episode seed.
+//! habits such as chaining two sub-actions, and tendencies the way people vary
+//! (pronouns for the object in hand, obvious parts left out, places relative to the
+//! robot, the slips of a careless annotator). Whatever the style, the verb phrase comes
+//! from the step's verb, so every reference names what the step does. Every step gets
+//! references from a few distinct annotators chosen deterministically from the episode
+//! seed.
 //!
 //! Real annotations drop in as instruction JSONL with the same `(episode, step)` keys
 //! and `source: "reference"`, each record with its annotator's id.
 
 pub mod annotators;
+pub mod lexicon;
+mod noise;
 
 use nalgebra::Vector3;
 use nrvlm_metrics::records::InstructionRecord;
@@ -39,6 +45,12 @@ pub struct StepFacts {
     pub open_after: bool,
     /// Gripper displacement over the step (world frame: x forward, y left, z up; m).
     pub motion: Vector3<f64>,
+    /// Where the step acts: its contact point, else the gripper at the keyframe.
+    pub target: Option<Vector3<f64>>,
+    /// How many steps right before this one have the same verb (the third of five twists: 2).
+    pub repeat: usize,
+    /// Whether the gripper holds what an earlier grasp step closed on.
+    pub holding: bool,
     /// The episode's goal ("open the top drawer") and the step's place in it.
     pub goal: String,
     pub index: usize,
@@ -47,20 +59,39 @@ pub struct StepFacts {
 
 /// The facts of every step of an episode.
 pub fn step_facts(meta: &EpisodeMeta, low_dim: &[LowDimRecord]) -> Vec<StepFacts> {
+    let mut repeat = 0;
+    let mut grasped = false;
     meta.steps
         .iter()
-        .map(|s| {
+        .enumerate()
+        .map(|(i, s)| {
             let at = |f: usize| {
                 let p = low_dim[f.min(low_dim.len() - 1)].gripper_pose.position;
                 Vector3::new(p[0], p[1], p[2])
             };
+            repeat = if i > 0 && meta.steps[i - 1].verb == s.verb {
+                repeat + 1
+            } else {
+                0
+            };
+            let open_before = low_dim[s.start_frame.min(low_dim.len() - 1)].gripper_open;
+            if open_before {
+                grasped = false;
+            }
+            let holding = grasped && !open_before;
+            if s.verb == "grasp" && !s.action.gripper_open {
+                grasped = true;
+            }
             StepFacts {
                 verb: s.verb.clone(),
                 object: s.object.clone(),
                 part: s.part.clone(),
-                open_before: low_dim[s.start_frame.min(low_dim.len() - 1)].gripper_open,
+                open_before,
                 open_after: s.action.gripper_open,
                 motion: at(s.keyframe) - at(s.start_frame),
+                target: Some(s.contact_point.map_or_else(|| at(s.keyframe), Vector3::from)),
+                repeat,
+                holding,
                 goal: meta.description.clone(),
                 index: s.index as usize,
                 count: meta.steps.len(),
@@ -125,6 +156,9 @@ mod tests {
             open_before: before,
             open_after: after,
             motion: Vector3::from(motion),
+            target: Some(Vector3::new(0.5, 0.2, 0.1)),
+            repeat: 0,
+            holding: !before,
             goal: "open the top drawer".into(),
             index: 1,
             count: 3,
@@ -140,6 +174,7 @@ mod tests {
             b.iter().map(|x| x.id).collect::<Vec<_>>()
         );
         let mut ids: Vec<_> = a.iter().map(|x| x.id).collect();
+        ids.sort();
         ids.dedup();
         assert_eq!(ids.len(), 3);
         assert_eq!(choose_annotators(5, 2, 50).len(), ANNOTATORS.len());
@@ -150,43 +185,64 @@ mod tests {
         let grasp = facts("grasp", "top drawer", "handle", true, false, [0.08, 0.0, -0.02]);
         let mut texts = Vec::new();
         for a in ANNOTATORS {
-            let t = a.describe(&grasp, &mut Rng::new(1));
-            let lower = t.to_lowercase();
-            assert!(
-                ["grasp", "grab", "grip", "hold", "close", "clamp", "seize", "pinch", "take"]
-                    .iter()
-                    .any(|v| lower.contains(v)),
-                "{}: {t}",
-                a.id
-            );
-            assert!(
-                lower.contains("drawer") || lower.contains("handle"),
-                "{}: {t}",
-                a.id
-            );
-            texts.push(t);
+            for seed in 0..20 {
+                let t = a.describe(&grasp, &mut Rng::new(seed));
+                let lower = t.to_lowercase();
+                assert!(
+                    ["grasp", "grab", "grip", "hold", "close", "clamp", "seize", "pinch"]
+                        .iter()
+                        .any(|v| lower.contains(v)),
+                    "{}: {t}",
+                    a.id
+                );
+                assert!(
+                    ["drawer", "handle", "grip", "bar", "knob", "pull"]
+                        .iter()
+                        .any(|n| lower.contains(n)),
+                    "{}: {t}",
+                    a.id
+                );
+                texts.push(t);
+            }
         }
         texts.sort();
         texts.dedup();
-        assert!(texts.len() >= 10, "annotators write alike: {texts:#?}");
+        assert!(
+            texts.len() >= 100,
+            "annotators write alike: {} distinct",
+            texts.len()
+        );
     }
 
     #[test]
-    fn every_instruction_names_the_end_effector() {
-        let steps = [
-            facts("approach", "red button", "cap", false, false, [0.1, 0.0, -0.2]),
-            facts("pull", "top drawer", "handle", false, false, [-0.2, 0.0, 0.0]),
-            facts("grasp", "top drawer", "handle", true, false, [0.0, 0.0, 0.0]),
-            facts("retreat", "box", "lid", false, true, [0.0, 0.05, 0.05]),
-        ];
-        let effector = [
-            "gripper", "hand", "finger", "claw", "grasp", "grab", "grip", "hold", "clamp", "seize", "pinch",
-            "take", "release", "let go", "lets go", "drop",
-        ];
+    fn a_part_named_like_its_object_is_not_said_twice() {
+        let pull = facts("pull", "grey door", "door", false, false, [-0.2, 0.0, 0.0]);
         for a in ANNOTATORS {
-            for f in &steps {
-                let t = a.describe(f, &mut Rng::new(9)).to_lowercase();
-                assert!(effector.iter().any(|e| t.contains(e)), "{}: {t}", a.id);
+            for seed in 0..20 {
+                let t = a.describe(&pull, &mut Rng::new(seed)).to_lowercase();
+                assert!(
+                    !t.contains("door of the") && !t.contains("door door") && !t.contains("door's door"),
+                    "{t}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_step_without_motion_still_says_its_action() {
+        // A twist turns the hand in place: no displacement, the gripper stays closed.
+        let twist = facts("twist", "green bottle", "cap", false, false, [0.0, 0.0, 0.0]);
+        for a in ANNOTATORS {
+            for seed in 0..20 {
+                let t = a.describe(&twist, &mut Rng::new(seed)).to_lowercase();
+                assert!(
+                    ["twist", "turn", "rotate", "unscrew", "screw"]
+                        .iter()
+                        .any(|v| t.contains(v)),
+                    "{}: {t}",
+                    a.id
+                );
+                assert!(!t.contains("keep holding"), "{t}");
             }
         }
     }
@@ -194,17 +250,12 @@ mod tests {
     #[test]
     fn moves_describe_their_direction_for_detailed_annotators() {
         let pull = facts("pull", "top drawer", "handle", false, false, [-0.2, 0.0, 0.0]);
-        let detailed: Vec<String> = ANNOTATORS
-            .iter()
-            .filter(|a| a.detail >= 2)
-            .map(|a| a.describe(&pull, &mut Rng::new(3)).to_lowercase())
-            .collect();
-        assert!(!detailed.is_empty());
-        for t in &detailed {
-            assert!(
-                t.contains("back") || t.contains("toward") || t.contains("you") || t.contains("robot"),
-                "{t}"
-            );
+        for a in ANNOTATORS.iter().filter(|a| a.detail >= 2) {
+            let with_direction = (0..20)
+                .map(|seed| a.describe(&pull, &mut Rng::new(seed)).to_lowercase())
+                .filter(|t| t.contains("back") || t.contains("toward") || t.contains("you"))
+                .count();
+            assert!(with_direction >= 8, "{}: {with_direction} of 20", a.id);
         }
     }
 }

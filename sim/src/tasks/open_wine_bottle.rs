@@ -19,9 +19,11 @@ const BOTTLES: [(&str, [u8; 3]); 5] = [
 ];
 /// The cap comes free after this much turning (rad), RLBench's 150 degrees.
 const FREED_AFTER: f64 = 150.0 * std::f64::consts::PI / 180.0;
-/// The expert turns the cap this far (rad), in this many steps.
-const TWIST: f64 = 2.85;
-const TWIST_STEPS: u32 = 5;
+/// The expert turns the cap this far (rad), in this many steps: past the 150 degrees, since
+/// the fingers slip on the cap by up to ~0.25 rad over the twist (2.85 rad left some caps at
+/// 2.61, short of 2.618).
+const TWIST: f64 = 3.1;
+const TWIST_STEPS: u32 = 6;
 const LIFT: f64 = 0.1;
 /// Clearance of the cap above the neck that counts as off (m).
 const OFF: f64 = 0.04;
@@ -129,17 +131,27 @@ impl TaskEpisode for Episode {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
         let cap = self.bottle.cap_position(&scene.world);
         // Start the hand turned so joint 7 has room for the whole twist.
-        let plans: Vec<Vec<Waypoint>> = (0..16)
+        let plans: Vec<Vec<Waypoint>> = (0..32)
             .map(|k| {
                 self.plan(
                     cap,
-                    -std::f64::consts::PI + f64::from(k) * std::f64::consts::PI / 8.0,
+                    -std::f64::consts::PI + f64::from(k) * std::f64::consts::PI / 16.0,
                 )
             })
             .collect();
-        let feasible = plans
-            .iter()
-            .find(|w| reachable_in_order(w, |_, previous, q| (q - previous).amax() < 1.2));
+        // Each twist must be a turn of the wrist (joint 7 moving by the twist, the rest
+        // nearly still), so the straight path turns the cap rather than swinging the arm
+        // through another IK branch, which can turn it backwards.
+        let step = TWIST / f64::from(TWIST_STEPS);
+        let twists = 2..2 + TWIST_STEPS as usize;
+        let feasible = plans.iter().find(|w| {
+            reachable_in_order(w, |i, previous, q| {
+                let d = q - previous;
+                d.amax() < 1.2
+                    && (!twists.contains(&i)
+                        || ((d[6].abs() - step).abs() < 0.2 && d.rows(0, 6).amax() < 0.3))
+            })
+        });
         feasible.unwrap_or(&plans[0]).clone()
     }
 

@@ -6,7 +6,7 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use rapier3d::prelude::*;
 
-use super::drawer_common::{approach, facing, feasible_tilt, handle_position, spawn_cabinet};
+use super::drawer_common::{approach, facing, feasible_tilt, handle_position, spawn_cabinet, DRAWERS};
 use crate::convert::from_pose;
 use crate::objects::Cabinet;
 use crate::rng::Rng;
@@ -22,8 +22,13 @@ const ITEMS: [(&str, [f32; 3], [u8; 3]); 5] = [
     ("yellow box", [0.025, 0.025, 0.03], [230, 200, 40]),
     ("purple brick", [0.04, 0.02, 0.025], [130, 50, 150]),
 ];
-/// The drawer holding the item: the middle one, whose open front a top-down grasp reaches.
-const DRAWER: usize = 1;
+/// The drawer holding each variation's item (0 bottom, 1 middle, 2 top). RLBench varies
+/// the drawer among all three; here the items alternate between the middle and bottom
+/// drawers: the top drawer, pulled out, puts the item ~0.8 m ahead of the base and
+/// 0.6 m up, where the top-down pre-grasp has no IK solution (`nrvlm-sim check --task
+/// take_item_out_of_drawer --episodes 10 --seed 91370` with the top drawer: 0/10, IK
+/// position error 7-12 cm at the pre-grasp).
+const DRAWER_OF: [usize; 5] = [1, 0, 1, 0, 1];
 const PULL: f64 = 0.28;
 const PRE_GRASP: f64 = 0.12;
 /// Indices of the item waypoints (after approach, grasp, pull, release and retreat).
@@ -49,16 +54,18 @@ impl Task for TakeItemOutOfDrawer {
     }
     fn descriptions(&self, v: usize) -> Vec<String> {
         let item = ITEMS[v].0;
+        let drawer = DRAWERS[DRAWER_OF[v]];
         vec![
             "take item out of the drawer".to_string(),
-            format!("open the middle drawer and take the {item} out"),
-            format!("get the {item} from the middle drawer"),
+            format!("open the {drawer} drawer and take the {item} out"),
+            format!("get the {item} from the {drawer} drawer"),
         ]
     }
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
         // The wooden cabinet with bar handles (variation 2 of the drawer tasks).
         let cabinet = spawn_cabinet(scene, rng, [0.0; 3], 2);
-        let drawer = &cabinet.drawers[DRAWER];
+        let drawer_index = DRAWER_OF[v];
+        let drawer = &cabinet.drawers[drawer_index];
         let (name, half, color) = ITEMS[v];
         // In the front part of the tray, so it comes out with the drawer, but far enough
         // behind the front panel for the hand to reach down past the panel.
@@ -90,6 +97,7 @@ impl Task for TakeItemOutOfDrawer {
         scene.graspable.push(body);
         Box::new(Episode {
             cabinet,
+            drawer: drawer_index,
             item: body,
             name,
         })
@@ -98,6 +106,8 @@ impl Task for TakeItemOutOfDrawer {
 
 struct Episode {
     cabinet: Cabinet,
+    /// Which of the cabinet's drawers holds the item.
+    drawer: usize,
     item: RigidBodyHandle,
     name: &'static str,
 }
@@ -107,9 +117,9 @@ impl Episode {
         from_pose(scene.world.bodies[self.item].position())
     }
 
-    /// Whether the item's centre lies inside the top drawer's tray box.
+    /// Whether the item's centre lies inside its drawer's tray box.
     fn in_drawer(&self, scene: &Scene) -> bool {
-        let drawer = &self.cabinet.drawers[DRAWER];
+        let drawer = &self.cabinet.drawers[self.drawer];
         let local = from_pose(scene.world.bodies[drawer.body].position()).inverse()
             * Point3::from(self.item_pose(scene).translation.vector);
         local.x < 0.01 && local.x > -0.36 && local.y.abs() < 0.18 && local.z > -0.08 && local.z < 0.07
@@ -139,7 +149,7 @@ impl TaskEpisode for Episode {
     fn refine(&self, scene: &Scene, index: usize, planned: &Waypoint) -> Waypoint {
         let tcp = scene.robot.tcp(&scene.world);
         let item = self.item_pose(scene);
-        let axis = self.cabinet.drawers[DRAWER].axis();
+        let axis = self.cabinet.drawers[self.drawer].axis();
         let mut w = planned.clone();
         match index {
             APPROACH_ITEM | GRASP_ITEM => {
@@ -172,7 +182,7 @@ impl TaskEpisode for Episode {
     }
 
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
-        let drawer = &self.cabinet.drawers[DRAWER];
+        let drawer = &self.cabinet.drawers[self.drawer];
         let handle = handle_position(scene, drawer);
         let axis = drawer.axis();
         let pull = handle + axis * PULL;

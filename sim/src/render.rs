@@ -311,8 +311,8 @@ pub fn render(
                     for (dx, dy) in SUBSAMPLES {
                         let (origin, dir) = camera.image_ray(f64::from(u) + dx, f64::from(v) + dy);
                         let s = trace(&query, appearance, light, &origin, &dir);
-                        for k in 0..3 {
-                            sum[k] += s.rgb[k] / SUBSAMPLES.len() as f64;
+                        for (acc, c) in sum.iter_mut().zip(s.rgb) {
+                            *acc += c / SUBSAMPLES.len() as f64;
                         }
                     }
                     (u, to_u8(sum))

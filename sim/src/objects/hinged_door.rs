@@ -5,7 +5,8 @@
 //!
 //! Object frame: the closed door lies in the plane x = 0 with its outer face towards
 //! -x, spanning y in [-w/2, w/2]; the hinge is the vertical line at y = +w/2. Opening
-//! swings the free edge towards -x (towards a robot that the object faces).
+//! swings the free edge towards -x (towards a robot that the object faces), or, for a
+//! door that `opens_away` (RLBench's door in a frame), towards +x.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
@@ -37,6 +38,8 @@ pub struct DoorSpec {
     pub housing: Housing,
     /// A lever handle near the free edge, on a sprung revolute joint.
     pub handle: bool,
+    /// Opening swings the free edge away from the outer face (+x) rather than toward it.
+    pub opens_away: bool,
 }
 
 /// A lever handle on the door.
@@ -51,7 +54,7 @@ pub struct DoorHandle {
 /// Lever handle geometry (door frame): pivot height above the door's bottom as a
 /// fraction of its height, distance of the pivot from the free edge, the lever's length
 /// towards the hinge and its standoff from the door's outer face (m).
-pub const HANDLE_HEIGHT: f64 = 0.5;
+pub const HANDLE_HEIGHT: f64 = 0.42;
 pub const HANDLE_FROM_EDGE: f64 = 0.05;
 pub const LEVER_LENGTH: f64 = 0.1;
 pub const LEVER_STANDOFF: f64 = 0.085;
@@ -86,14 +89,28 @@ impl HingedDoor {
             .map_or(0.0, |h| joint_coordinate(world, h.joint, 3))
     }
 
+    /// +1 when opening swings the free edge toward -x, -1 when away.
+    fn swing(&self) -> f64 {
+        if self.spec.opens_away {
+            -1.0
+        } else {
+            1.0
+        }
+    }
+
+    /// The world axis about which a positive opening turns the door.
+    pub fn hinge_axis(&self) -> Vector3<f64> {
+        self.hinge.rotation * (-Vector3::z() * self.swing())
+    }
+
     /// World direction from the hinge to the free edge at opening `angle`.
     pub fn edge_direction(&self, angle: f64) -> Vector3<f64> {
-        self.hinge.rotation * Vector3::new(-angle.sin(), -angle.cos(), 0.0)
+        self.hinge.rotation * Vector3::new(-self.swing() * angle.sin(), -angle.cos(), 0.0)
     }
 
     /// World normal of the door's outer face at opening `angle`.
     pub fn outer_normal(&self, angle: f64) -> Vector3<f64> {
-        self.hinge.rotation * Vector3::new(-angle.cos(), angle.sin(), 0.0)
+        self.hinge.rotation * Vector3::new(-angle.cos(), self.swing() * angle.sin(), 0.0)
     }
 
     /// A point on the outer face `along` m from the hinge, `up` m above the door's bottom.
@@ -216,7 +233,8 @@ pub fn build_hinged_door(world: &mut PhysicsWorld, pose: &Isometry3<f64>, spec: 
         door,
         &mut world.bodies,
     );
-    let joint = RevoluteJointBuilder::new(Vector::NEG_Z)
+    let axis = if spec.opens_away { Vector::Z } else { Vector::NEG_Z };
+    let joint = RevoluteJointBuilder::new(axis)
         .local_anchor1(to_vector(&hinge_local))
         .local_anchor2(Vector::ZERO)
         .limits([0.0, spec.max_angle as f32])
@@ -314,6 +332,7 @@ mod tests {
             friction: 0.5,
             housing: Housing::Cabinet { depth: 0.3 },
             handle: false,
+            opens_away: false,
         }
     }
 
@@ -334,6 +353,28 @@ mod tests {
         assert!((panel - expected).norm() < 0.01, "{panel} vs {expected}");
         // Opening swings the free edge towards -x.
         assert!(d.edge_direction(0.7).x < 0.0);
+    }
+
+    #[test]
+    fn a_door_that_opens_away_swings_its_free_edge_to_plus_x() {
+        let mut w = PhysicsWorld::new();
+        w.gravity = Vector::new(0.0, 0.0, -9.81);
+        let spec = DoorSpec {
+            opens_away: true,
+            housing: Housing::Frame,
+            ..microwave()
+        };
+        let d = build_hinged_door(&mut w, &Isometry3::translation(0.6, 0.0, 0.0), spec);
+        for _ in 0..30 {
+            w.step();
+        }
+        assert!((d.angle(&w) - 0.7).abs() < 0.01, "door at {}", d.angle(&w));
+        assert!(d.edge_direction(0.7).x > 0.0);
+        let panel = crate::convert::from_pose(w.colliders[d.panel].position())
+            .translation
+            .vector;
+        let expected = d.face_point(0.7, 0.14, 0.1) - d.outer_normal(0.7) * 0.01;
+        assert!((panel - expected).norm() < 0.01, "{panel} vs {expected}");
     }
 
     #[test]

@@ -50,7 +50,11 @@ impl Task for CloseBox {
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
         let (_, half) = SIZES[v / COLORS.len()];
         let (color, body, lid) = COLORS[v % COLORS.len()];
-        let b = build_lidded_box(&mut scene.world, &spawn_pose(rng), LidSpec::open_box(half));
+        let b = build_lidded_box(
+            &mut scene.world,
+            &spawn_pose(rng, std::f64::consts::FRAC_PI_8),
+            LidSpec::open_box(half),
+        );
         let object = format!("{color} box");
         for &w in &b.walls {
             scene.label(w, &object, "body", body);

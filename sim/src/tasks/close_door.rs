@@ -1,12 +1,16 @@
-//! close_door (RLBench): a door in its frame stands 30 degrees open (hinge 0..30
-//! degrees with friction); push it shut with the closed gripper. Variations: two widths
-//! times two colours. Success: it turned more than 25 degrees (RLBench's threshold).
+//! close_door (RLBench): a door in its frame stands 30 degrees open, away from the robot
+//! (hinge 0..30 degrees with friction, as RLBench's door that opens away); grip its
+//! lever handle and pull the door shut along its arc, then let go and back off.
+//! Variations: two widths times two colours. Success: it turned more than 25 degrees
+//! (RLBench's threshold).
 
-use super::door_common::DoorPushEpisode;
-use crate::objects::hinged_door::{build_hinged_door, DoorSpec, Housing};
+use nalgebra::Vector3;
+
+use super::door_common::{backed_off, lever_grasp, turned};
+use crate::objects::hinged_door::{build_hinged_door, DoorSpec, HingedDoor, Housing};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{Split, Task, TaskEpisode};
+use crate::task::{first_reachable, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const WIDTHS: [(&str, f64); 2] = [("narrow", 0.26), ("wide", 0.32)];
 /// (name, frame colour, door colour).
@@ -16,6 +20,11 @@ const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
 ];
 const START: f64 = 30.0 * std::f64::consts::PI / 180.0;
 const TURNED: f64 = 25.0 * std::f64::consts::PI / 180.0;
+/// Downward tilts of the approach to the handle tried in order (rad).
+const TILTS: [f64; 6] = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0];
+/// Door angles the held handle passes through on the way shut (rad), a little past the
+/// stop so the force-limited arm keeps it there.
+const ARC: [f64; 5] = [0.4, 0.28, 0.16, 0.04, -0.08];
 
 pub struct CloseDoor;
 
@@ -35,15 +44,15 @@ impl Task for CloseDoor {
         vec![
             "close the door".to_string(),
             format!("shut the {width} {color} door"),
-            format!("push the {color} door closed"),
+            format!("grip the handle of the {color} door and pull it closed"),
         ]
     }
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
         let (_, width) = WIDTHS[v / COLORS.len()];
         let (color, frame, panel) = COLORS[v % COLORS.len()];
         let x = rng.uniform(0.6, 0.68);
-        let y = rng.uniform(-0.12, 0.08);
-        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_8, std::f64::consts::FRAC_PI_8);
+        let y = rng.uniform(-0.15, 0.12);
+        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_4);
         let spec = DoorSpec {
             width,
             height: 0.42,
@@ -53,7 +62,8 @@ impl Task for CloseDoor {
             start_angle: START,
             friction: 1.0,
             housing: Housing::Frame,
-            handle: false,
+            handle: true,
+            opens_away: true,
         };
         let door = build_hinged_door(&mut scene.world, &placed(x, y, 0.0, yaw), spec);
         let object = format!("{color} door");
@@ -61,14 +71,96 @@ impl Task for CloseDoor {
             scene.label(c, &object, "frame", frame);
         }
         scene.label(door.panel, &object, "door", panel);
-        Box::new(DoorPushEpisode {
-            door,
-            object,
-            part: "door",
-            along: 0.8,
-            up: 0.45,
-            arc: vec![0.3, 0.12, -0.05],
-            shut: START - TURNED,
-        })
+        if let Some(h) = &door.handle {
+            scene.label(h.lever, &object, "handle", [200, 200, 205]);
+            scene.label(h.stem, &object, "handle", [200, 200, 205]);
+        }
+        Box::new(Episode { door, object })
+    }
+}
+
+struct Episode {
+    door: HingedDoor,
+    object: String,
+}
+
+impl Episode {
+    fn plan(&self, tilt: f64, up: f64) -> Vec<Waypoint> {
+        let (closed_grasp, _) = lever_grasp(&self.door, tilt, up, 0.065);
+        let hinge = self.door.hinge.translation.vector;
+        let axis = self.door.hinge_axis();
+        let at = |angle: f64| turned(&closed_grasp, &hinge, &axis, angle);
+        let grasp = at(self.door.spec.start_angle);
+        let o = self.object.as_str();
+        let mut w = vec![
+            waypoint(
+                backed_off(&grasp, 0.12),
+                true,
+                false,
+                "approach",
+                o,
+                "handle",
+                None,
+            ),
+            waypoint(
+                grasp,
+                false,
+                true,
+                "grasp",
+                o,
+                "handle",
+                Some(grasp.translation.vector),
+            ),
+        ];
+        for angle in ARC {
+            let p = at(angle);
+            w.push(waypoint(
+                p,
+                false,
+                true,
+                "pull",
+                o,
+                "door",
+                Some(p.translation.vector),
+            ));
+        }
+        let shut = at(*ARC.last().expect("the arc has points"));
+        w.push(waypoint(shut, true, true, "release", o, "handle", None));
+        let back = backed_off(&shut, 0.1);
+        w.push(waypoint(
+            nalgebra::Isometry3::from_parts(
+                (back.translation.vector + Vector3::z() * 0.03).into(),
+                back.rotation,
+            ),
+            true,
+            true,
+            "retreat",
+            o,
+            "door",
+            None,
+        ));
+        w
+    }
+}
+
+impl TaskEpisode for Episode {
+    fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
+        let plans: Vec<Vec<Waypoint>> = TILTS
+            .iter()
+            .flat_map(|&t| [self.plan(t, 1.0), self.plan(t, -1.0)])
+            .collect();
+        first_reachable(&plans, scene, 0)
+    }
+
+    fn success(&self, scene: &Scene) -> bool {
+        self.door.angle(&scene.world) < START - TURNED
+    }
+
+    fn progress(&self, scene: &Scene) -> String {
+        format!(
+            "door open {:.3} rad (shut below {:.3})",
+            self.door.angle(&scene.world),
+            START - TURNED
+        )
     }
 }

@@ -11,7 +11,7 @@ use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint, FINGER_TIP_BEYON
 
 use super::drawer_common::{
     approach, facing, feasible_tilt, handle_part, handle_position, spawn_cabinet, style_words, variation,
-    DRAWERS, VARIATIONS,
+    CABINET_RANGE, DRAWERS, VARIATIONS,
 };
 
 const START_OPENING: f64 = 0.10;
@@ -49,7 +49,7 @@ impl Task for CloseDrawer {
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
         let mut openings = [0.0; 3];
         openings[variation(v).0] = START_OPENING;
-        let cabinet = spawn_cabinet(scene, rng, openings, v);
+        let cabinet = spawn_cabinet(scene, rng, openings, v, CABINET_RANGE);
         Box::new(Episode {
             cabinet,
             variation: v,

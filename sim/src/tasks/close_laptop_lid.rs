@@ -1,9 +1,12 @@
-//! close_laptop_lid (RLBench, a novel task): the laptop's screen stands open at 105
-//! degrees; push it over with the closed gripper until it falls shut. Variations: five
+//! close_laptop_lid (RLBench, a novel task): the laptop (a thin slab with a keyboard and
+//! a trackpad, its screen on a hinge at the back edge with the display inside) stands
+//! open at 105 degrees; push the screen over with the closed gripper until it falls shut. Variations: five
 //! laptop proportions and colours. Success: the screen is within 0.15 rad of shut
 //! (RLBench: moved more than 1.79 of its 1.83 rad).
 
 use super::lid_common::{spawn_pose, LidEpisode};
+use rapier3d::prelude::{ColliderBuilder, Vector};
+
 use crate::objects::lidded_box::{build_lidded_box, LidSpec};
 use crate::rng::Rng;
 use crate::scene::Scene;
@@ -42,6 +45,12 @@ const LAPTOPS: [Laptop; 5] = [
     laptop("blue", 0.14, 0.095, [60, 80, 150], [30, 30, 40]),
 ];
 
+/// How far the laptop turns either way from facing the robot (rad). RLBench turns it
+/// anywhere; past +-pi/4 the push from behind the screen leaves the Panda's reach for
+/// some placements (+-3pi/8: 87-100% expert success per variation, `nrvlm-sim check
+/// --task close_laptop_lid --episodes 30 --seed 777`; +-pi/4: 100%).
+const LAPTOP_YAW: f64 = std::f64::consts::FRAC_PI_4;
+
 pub struct CloseLaptopLid;
 
 impl Task for CloseLaptopLid {
@@ -72,7 +81,7 @@ impl Task for CloseLaptopLid {
         } = LAPTOPS[v];
         let b = build_lidded_box(
             &mut scene.world,
-            &spawn_pose(rng),
+            &spawn_pose(rng, LAPTOP_YAW),
             LidSpec::laptop(half_width, half_depth),
         );
         let object = format!("{name} laptop");
@@ -80,6 +89,23 @@ impl Task for CloseLaptopLid {
             scene.label(w, &object, "base", base);
         }
         scene.label(b.lid_collider, &object, "screen", screen);
+        // What makes it a laptop: a keyboard and a trackpad on the base, a display on the
+        // screen's inner face (thin plates; the lid and the base do not collide).
+        let [hx, hy, hz] = b.spec.half.map(|h| h as f32);
+        let plate = |scene: &mut Scene, body, centre: [f32; 3], half: [f32; 2]| {
+            scene.world.colliders.insert_with_parent(
+                ColliderBuilder::cuboid(half[0], half[1], 0.0006).translation(Vector::from(centre)),
+                body,
+                &mut scene.world.bodies,
+            )
+        };
+        let top = 2.0 * hz + 0.0006;
+        let keys = plate(scene, b.base, [-0.3 * hx, 0.0, top], [0.5 * hx, 0.85 * hy]);
+        scene.label(keys, &object, "keyboard", base.map(|c| c / 3));
+        let pad = plate(scene, b.base, [0.6 * hx, 0.0, top], [0.25 * hx, 0.28 * hy]);
+        scene.label(pad, &object, "base", base.map(|c| (u16::from(c) * 9 / 10) as u8));
+        let display = plate(scene, b.lid, [hx, 0.0, -0.0006], [0.85 * hx, 0.9 * hy]);
+        scene.label(display, &object, "screen", [35, 55, 95]);
         Box::new(LidEpisode {
             lid: b,
             object,

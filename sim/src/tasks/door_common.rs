@@ -1,9 +1,10 @@
-//! What close_microwave and close_door share: a door standing open on a vertical hinge,
-//! pushed shut along an arc with the closed gripper's finger tips on its outer face.
+//! Hinged doors' experts: a door standing open pushed shut along an arc with the closed
+//! gripper's finger tips on its outer face (close_microwave), and the grasp of a door's
+//! lever handle that close_door and open_door swing the door by.
 
-use nalgebra::Vector3;
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
 
-use crate::objects::hinged_door::HingedDoor;
+use crate::objects::hinged_door::{handle_pivot, HingedDoor, LEVER_STANDOFF};
 use crate::scene::Scene;
 use crate::task::{first_reachable, gripper_pose, waypoint, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
 
@@ -107,4 +108,39 @@ impl TaskEpisode for DoorPushEpisode {
             self.shut
         )
     }
+}
+
+/// `pose` turned by `angle` about the line through `point` along `axis`.
+pub fn turned(
+    pose: &Isometry3<f64>,
+    point: &Vector3<f64>,
+    axis: &Vector3<f64>,
+    angle: f64,
+) -> Isometry3<f64> {
+    let r = UnitQuaternion::from_axis_angle(&Unit::new_normalize(*axis), angle);
+    Translation3::from(*point) * r * Translation3::from(-point) * pose
+}
+
+/// The grasp of the lever handle of `door` as if the door were shut (angle 0): the TCP
+/// pose, approaching the door tilted down by `tilt`, with the finger axis as vertical as
+/// the tilt allows (`up` = 1 or -1: the hand is symmetric, and one of the two leaves
+/// joint 7 room to turn), and the lever's pivot (world frame). The fingers hold the
+/// lever `along` m from its pivot, toward the hinge.
+pub fn lever_grasp(door: &HingedDoor, tilt: f64, up: f64, along: f64) -> (Isometry3<f64>, Vector3<f64>) {
+    let pivot_local = handle_pivot(&door.spec);
+    let grip_local = pivot_local + Vector3::new(-LEVER_STANDOFF, along, 0.0);
+    let pivot = (door.hinge * pivot_local).coords;
+    let grip = (door.hinge * grip_local).coords;
+    let normal = door.outer_normal(0.0);
+    let approach = -normal * tilt.cos() - Vector3::z() * tilt.sin();
+    (gripper_pose(grip, approach, Vector3::z() * up), pivot)
+}
+
+/// `pose` moved `distance` back along its approach axis (the TCP's z).
+pub fn backed_off(pose: &Isometry3<f64>, distance: f64) -> Isometry3<f64> {
+    let approach = pose.rotation * Vector3::z();
+    Isometry3::from_parts(
+        Translation3::from(pose.translation.vector - approach * distance),
+        pose.rotation,
+    )
 }

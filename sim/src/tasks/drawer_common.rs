@@ -60,10 +60,21 @@ const TILTS: [f64; 7] = [0.0, 0.15, 0.3, 0.5, 0.7, 0.9, 1.1];
 
 /// Spawns the cabinet of variation `v` facing the robot (RLBench: rotation +-pi/8)
 /// with `openings`.
-pub fn spawn_cabinet(scene: &mut Scene, rng: &mut Rng, openings: [f64; 3], v: usize) -> Cabinet {
+/// Where the drawer tasks place the cabinet: x range and |y| bound (m). Wider than the
+/// earlier 0.92-1.0 / 0.10; the experts still solve every variation there (`nrvlm-sim
+/// check`); the cabinet farther out (x 1.1) leaves the top drawer's pull out of reach.
+pub const CABINET_RANGE: ([f64; 2], f64) = ([0.85, 1.05], 0.2);
+
+pub fn spawn_cabinet(
+    scene: &mut Scene,
+    rng: &mut Rng,
+    openings: [f64; 3],
+    v: usize,
+    range: ([f64; 2], f64),
+) -> Cabinet {
     let style = &STYLES[variation(v).1];
-    let x = rng.uniform(0.92, 1.0);
-    let y = rng.uniform(-0.10, 0.10);
+    let x = rng.uniform(range.0[0], range.0[1]);
+    let y = rng.uniform(-range.1, range.1);
     let yaw = std::f64::consts::PI + rng.uniform(-std::f64::consts::FRAC_PI_8, std::f64::consts::FRAC_PI_8);
     let cabinet = build_cabinet(
         &mut scene.world,

@@ -15,14 +15,14 @@ pub const SHUT: f64 = 0.15;
 /// Where along the lid the finger tips push, as a fraction of its length.
 const PUSH_AT: f64 = 0.7;
 /// Downward tilts of the approach from the hinge-to-lid axis tried in order (rad).
-const TILTS: [f64; 5] = [0.35, 0.6, 0.85, 1.1, 1.35];
+const TILTS: [f64; 6] = [0.35, 0.6, 0.85, 1.1, 1.35, 1.5];
 
-/// A placement for a lidded object: hinge facing +y (rotation +-pi/8 as RLBench).
-pub fn spawn_pose(rng: &mut Rng) -> nalgebra::Isometry3<f64> {
+/// A placement for a lidded object: hinge facing +y, turned by up to `yaw` either way
+/// (RLBench: +-pi/8 for the box).
+pub fn spawn_pose(rng: &mut Rng, yaw: f64) -> nalgebra::Isometry3<f64> {
     let x = rng.uniform(0.52, 0.64);
     let y = rng.uniform(-0.22, -0.12);
-    let yaw =
-        -std::f64::consts::FRAC_PI_2 + rng.uniform(-std::f64::consts::FRAC_PI_8, std::f64::consts::FRAC_PI_8);
+    let yaw = -std::f64::consts::FRAC_PI_2 + rng.uniform(-yaw, yaw);
     placed(x, y, 0.0, yaw)
 }
 

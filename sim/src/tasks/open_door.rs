@@ -1,16 +1,15 @@
 //! open_door (RLBench, a novel task): the door in its frame is locked until its lever
-//! handle is turned more than 25 degrees; grasp the lever, turn it down, and swing the
-//! door open towards the robot while holding it. Variations: two widths times two
+//! handle is turned more than 25 degrees; grasp the lever, turn it down, and push the
+//! door open, away from the robot, while holding it (as RLBench's door opens). Variations: two widths times two
 //! colours. Success: the door opened more than 25 degrees.
 
-use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 
-use crate::objects::hinged_door::{
-    build_hinged_door, handle_pivot, DoorSpec, HingedDoor, Housing, LEVER_STANDOFF,
-};
+use super::door_common::{backed_off, lever_grasp, turned};
+use crate::objects::hinged_door::{build_hinged_door, DoorSpec, HingedDoor, Housing};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{first_reachable, gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{first_reachable, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const WIDTHS: [(&str, f64); 2] = [("narrow", 0.28), ("wide", 0.34)];
 const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
@@ -23,9 +22,11 @@ const MAX_OPEN: f64 = std::f64::consts::FRAC_PI_2;
 /// A locked hinge: friction no arm can beat.
 const LOCKED: f64 = 500.0;
 const FRICTION: f64 = 0.8;
-/// Where the fingers hold the lever, from its pivot (m), and how far they turn it (rad).
-const GRIP_ALONG: f64 = 0.065;
+/// How far the fingers turn the lever (rad), and where they hold it (m from its pivot):
+/// near the lever's end by the hinge, so the hand clears the frame's post as the door
+/// swings away with it.
 const TURN: f64 = 0.65;
+const GRIP_ALONG: f64 = 0.09;
 const TILTS: [f64; 6] = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0];
 
 pub struct OpenDoor;
@@ -45,16 +46,17 @@ impl Task for OpenDoor {
         let (color, ..) = COLORS[v % 2];
         vec![
             "open the door".to_string(),
-            format!("turn the handle of the {width} {color} door and pull it open"),
+            format!("turn the handle of the {width} {color} door and push it open"),
             format!("open the {color} door by its handle"),
         ]
     }
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
         let (_, width) = WIDTHS[v / 2];
         let (color, frame, panel) = COLORS[v % 2];
-        let x = rng.uniform(0.62, 0.7);
-        let y = rng.uniform(-0.02, 0.12);
-        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_8, std::f64::consts::FRAC_PI_8);
+        // Nearer than close_door's: the handle swings away from the robot.
+        let x = rng.uniform(0.57, 0.65);
+        let y = rng.uniform(-0.08, 0.15);
+        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_4);
         let spec = DoorSpec {
             width,
             height: 0.42,
@@ -65,6 +67,7 @@ impl Task for OpenDoor {
             friction: LOCKED,
             housing: Housing::Frame,
             handle: true,
+            opens_away: true,
         };
         let door = build_hinged_door(&mut scene.world, &placed(x, y, 0.0, yaw), spec);
         let object = format!("{color} door");
@@ -90,26 +93,11 @@ struct Episode {
     unlocked: bool,
 }
 
-/// `pose` turned by `angle` about the line through `point` along `axis`.
-fn turned(pose: &Isometry3<f64>, point: &Vector3<f64>, axis: &Vector3<f64>, angle: f64) -> Isometry3<f64> {
-    let r = UnitQuaternion::from_axis_angle(&Unit::new_normalize(*axis), angle);
-    Translation3::from(*point) * r * Translation3::from(-point) * pose
-}
-
 impl Episode {
     fn plan(&self, tilt: f64, up: f64) -> Vec<Waypoint> {
-        let spec = &self.door.spec;
-        let pivot_local = handle_pivot(spec);
-        let grip_local = pivot_local + Vector3::new(-LEVER_STANDOFF, GRIP_ALONG, 0.0);
-        let pivot = (self.door.hinge * pivot_local).coords;
-        let grip = (self.door.hinge * grip_local).coords;
-        let normal = self.door.outer_normal(0.0);
-        let approach = -normal * tilt.cos() - Vector3::z() * tilt.sin();
-        // Fingers close across the horizontal lever: the finger axis is as vertical as
-        // the tilted approach allows (either way up: the hand is symmetric, and one of
-        // the two leaves joint 7 room for the turn).
-        let grasp = gripper_pose(grip, approach, Vector3::z() * up);
-        let pre = Isometry3::from_parts(Translation3::from(grip - approach * 0.12), grasp.rotation);
+        let (grasp, pivot) = lever_grasp(&self.door, tilt, up, GRIP_ALONG);
+        let pre = backed_off(&grasp, 0.12);
+        let grip = grasp.translation.vector;
         let o = self.object.as_str();
         let mut w = vec![
             waypoint(pre, true, false, "approach", o, "handle", None),
@@ -131,17 +119,22 @@ impl Episode {
             ));
         }
         let turned_grasp = turned(&grasp, &pivot, &handle_axis, TURN);
-        // Then the door swings open about its hinge, the hand holding the lever down.
+        // Then the door swings open about its hinge, away from the robot, the hand
+        // holding the lever down.
         let hinge_point = self.door.hinge.translation.vector;
-        let hinge_axis = self.door.hinge.rotation * -Vector3::z();
+        let hinge_axis = self.door.hinge_axis();
         // Well past the 25-degree threshold: a replay of the keyframe poses lags the demo.
+        // The hand keeps its orientation and only follows the arc: the fingers pinch the
+        // horizontal lever from above and below, so the lever may turn between them
+        // about the vertical, and the wrist need not turn with the door.
         for angle in [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7] {
-            let p = turned(&turned_grasp, &hinge_point, &hinge_axis, angle);
+            let mut p = turned(&turned_grasp, &hinge_point, &hinge_axis, angle);
+            p.rotation = turned_grasp.rotation;
             w.push(waypoint(
                 p,
                 false,
                 true,
-                "pull",
+                "push",
                 o,
                 "door",
                 Some(p.translation.vector),

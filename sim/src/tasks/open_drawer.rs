@@ -8,7 +8,7 @@ use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint};
 
 use super::drawer_common::{
     approach, facing, feasible_tilt, handle_part, handle_position, spawn_cabinet, style_words, variation,
-    DRAWERS, VARIATIONS,
+    CABINET_RANGE, DRAWERS, VARIATIONS,
 };
 
 /// RLBench's success threshold (m).
@@ -39,7 +39,7 @@ impl Task for OpenDrawer {
         ]
     }
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
-        let cabinet = spawn_cabinet(scene, rng, [0.0; 3], v);
+        let cabinet = spawn_cabinet(scene, rng, [0.0; 3], v, CABINET_RANGE);
         Box::new(Episode {
             cabinet,
             variation: v,

@@ -45,7 +45,7 @@ impl Task for OpenGrill {
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
         let x = rng.uniform(0.48, 0.56);
         let y = rng.uniform(-0.12, 0.12);
-        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_6, std::f64::consts::FRAC_PI_6);
+        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2);
         let grill = build_grill(&mut scene.world, &placed(x, y, 0.0, yaw), SIZES[v / 2].1);
         let (color, body, lid) = COLORS[v % 2];
         let object = format!("{color} grill");

@@ -44,8 +44,8 @@ impl Task for SlideCabinetOpen {
     }
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
         let x = rng.uniform(0.74, 0.82);
-        let y = rng.uniform(-0.1, 0.1);
-        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_8, std::f64::consts::FRAC_PI_8);
+        let y = rng.uniform(-0.15, 0.15);
+        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_4);
         let cabinet = build_sliding_cabinet(&mut scene.world, &placed(x, y, 0.0, yaw));
         let (_, body, door_color) = STYLES[v / 2];
         for &w in &cabinet.walls {

@@ -29,6 +29,10 @@ const ITEMS: [(&str, [f32; 3], [u8; 3]); 5] = [
 /// take_item_out_of_drawer --episodes 10 --seed 91370` with the top drawer: 0/10, IK
 /// position error 7-12 cm at the pre-grasp).
 const DRAWER_OF: [usize; 5] = [1, 0, 1, 0, 1];
+/// Where the cabinet stands (x range, |y| bound; m): nearer than for the drawer tasks,
+/// since the item is reached down into the pulled-out drawer (x up to 1.05 fails 10-20%
+/// of the episodes on IK at the lift or the pre-grasp).
+const ITEM_CABINET_RANGE: ([f64; 2], f64) = ([0.92, 1.0], 0.1);
 const PULL: f64 = 0.28;
 const PRE_GRASP: f64 = 0.12;
 /// Indices of the item waypoints (after approach, grasp, pull, release and retreat).
@@ -63,7 +67,7 @@ impl Task for TakeItemOutOfDrawer {
     }
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
         // The wooden cabinet with bar handles (variation 2 of the drawer tasks).
-        let cabinet = spawn_cabinet(scene, rng, [0.0; 3], 2);
+        let cabinet = spawn_cabinet(scene, rng, [0.0; 3], 2, ITEM_CABINET_RANGE);
         let drawer_index = DRAWER_OF[v];
         let drawer = &cabinet.drawers[drawer_index];
         let (name, half, color) = ITEMS[v];
@@ -202,7 +206,8 @@ impl TaskEpisode for Episode {
         let lifted = grasp_at + Vector3::new(0.0, 0.0, LIFT_BY);
         let out = lifted + axis * 0.2;
         let drop = out - Vector3::new(0.0, 0.0, 0.04);
-        let d = "middle drawer";
+        let object = format!("{} drawer", DRAWERS[self.drawer]);
+        let d = object.as_str();
         vec![
             waypoint(
                 facing(drawer, tilt, handle - approach(drawer, tilt) * PRE_GRASP),
@@ -244,7 +249,7 @@ impl TaskEpisode for Episode {
                 facing(
                     drawer,
                     tilt,
-                    pull - approach(drawer, tilt) * 0.08 + Vector3::z() * 0.06,
+                    pull - approach(drawer, tilt) * 0.04 + Vector3::z() * 0.1,
                 ),
                 true,
                 true,

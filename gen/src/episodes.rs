@@ -126,8 +126,22 @@ pub fn uniform_indices(n: usize, k: usize) -> Vec<usize> {
         .collect()
 }
 
+/// The camera name `auto` stands for each task's own view ([`nrvlm_sim::task::Task::view`],
+/// the fixed camera that sees the manipulated parts best); any other name is itself.
+pub const AUTO_CAMERA: &str = "auto";
+
+/// The camera `camera` means for episode `ep` (resolving [`AUTO_CAMERA`]).
+pub fn resolve_camera<'a>(ep: &EpisodeRef, camera: &'a str) -> &'a str {
+    if camera == AUTO_CAMERA {
+        nrvlm_sim::tasks::by_name(&ep.meta.task).map_or("front", |t| t.view())
+    } else {
+        camera
+    }
+}
+
 /// The recorded frames of `camera`, erroring if the episode has none.
 fn camera_frames<'a>(ep: &'a EpisodeRef, camera: &str) -> Result<&'a [usize]> {
+    let camera = resolve_camera(ep, camera);
     match ep.meta.image_frames.get(camera) {
         Some(f) if !f.is_empty() => Ok(f),
         _ => Err(GenError::Episode {
@@ -150,6 +164,7 @@ fn camera_frames<'a>(ep: &'a EpisodeRef, camera: &str) -> Result<&'a [usize]> {
 /// recorded frames of `camera` in `[start_frame, keyframe]`.
 pub fn step_frame_numbers(ep: &EpisodeRef, camera: &str, step: usize, k: usize) -> Result<Vec<usize>> {
     let recorded = camera_frames(ep, camera)?;
+    let camera = resolve_camera(ep, camera);
     let s = &ep.meta.steps[step];
     let inside: Vec<usize> = recorded
         .iter()
@@ -178,6 +193,7 @@ pub fn first_frame_number(ep: &EpisodeRef, camera: &str) -> Result<usize> {
 
 /// Reads `<camera>_rgb/NNNN.png`.
 pub fn read_rgb(ep: &EpisodeRef, camera: &str, frame: usize) -> Result<RgbImage> {
+    let camera = resolve_camera(ep, camera);
     let path = ep
         .dir
         .join(format!("{camera}_rgb"))
@@ -194,6 +210,7 @@ pub fn read_rgb(ep: &EpisodeRef, camera: &str, frame: usize) -> Result<RgbImage>
 
 /// Reads `<camera>_depth/NNNN.png` in metres.
 pub fn read_depth(ep: &EpisodeRef, camera: &str, frame: usize) -> Result<(u32, u32, Vec<f32>)> {
+    let camera = resolve_camera(ep, camera);
     let path = ep
         .dir
         .join(format!("{camera}_depth"))

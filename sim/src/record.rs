@@ -3,8 +3,9 @@
 //! keeps, pair every keyframe with its action and semantics, and write the episode.
 //!
 //! Default recording: all four cameras at frame 0 and at every keyframe, plus the front
-//! camera every other control tick (10 Hz video for the captioners); `All` renders every
-//! camera at every tick.
+//! camera and the task's own view ([`crate::task::Task::view`], when it is another
+//! camera) every other control tick (10 Hz video for the captioners); `All` renders
+//! every camera at every tick.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -61,14 +62,21 @@ pub struct Recorded {
     pub dir: PathBuf,
 }
 
-/// Which cameras to render at `frame`.
-fn cameras_at(mode: RecordMode, frame: usize, keyframes: &[usize]) -> &'static [&'static str] {
+/// Which cameras to render at `frame`: the video frames show the front camera and the
+/// task's own view (`view`, [`crate::task::Task::view`]).
+fn cameras_at(mode: RecordMode, frame: usize, keyframes: &[usize], view: &'static str) -> Vec<&'static str> {
     match mode {
-        RecordMode::None => &[],
-        RecordMode::All => &CAMERAS,
-        RecordMode::Keyframes if frame == 0 || keyframes.contains(&frame) => &CAMERAS,
-        RecordMode::Keyframes if frame.is_multiple_of(VIDEO_EVERY) => &CAMERAS[..1],
-        RecordMode::Keyframes => &[],
+        RecordMode::None => Vec::new(),
+        RecordMode::All => CAMERAS.to_vec(),
+        RecordMode::Keyframes if frame == 0 || keyframes.contains(&frame) => CAMERAS.to_vec(),
+        RecordMode::Keyframes if frame.is_multiple_of(VIDEO_EVERY) => {
+            if view == CAMERAS[0] {
+                vec![view]
+            } else {
+                vec![CAMERAS[0], view]
+            }
+        }
+        RecordMode::Keyframes => Vec::new(),
     }
 }
 
@@ -143,6 +151,7 @@ pub fn record_demo(
     let keyframes = outcome.keyframes();
 
     // The rendering pass.
+    let view = crate::tasks::by_name(task).map_or(CAMERAS[0], |t| t.view());
     let mut episode = Episode::spawn(task, variation, seed)?;
     let cameras0 = episode.scene.cameras();
     let wrist_offset = {
@@ -152,7 +161,7 @@ pub fn record_demo(
     let mut images: Vec<(usize, &'static str, RenderedFrame)> = Vec::new();
     let mut frame_index = 0usize;
     let mut render_pass = |scene: &crate::scene::Scene, _: &Frame| {
-        let wanted = cameras_at(mode, frame_index, &keyframes);
+        let wanted = cameras_at(mode, frame_index, &keyframes, view);
         if !wanted.is_empty() {
             let cams = scene.cameras();
             for name in wanted {

@@ -1,6 +1,6 @@
 //! The `retrieval` baseline: the reference of the training step (image mode: training episode)
 //! whose frames look most alike, by cosine similarity of [`crate::features::retrieval_key`]. The
-//! index is the train split of the training tasks, built for the front camera, 8 frames and video
+//! index is the train split of the training tasks, built for the `auto` camera, 8 frames and video
 //! mode when the backend opens, and rebuilt on the first query that asks for another setting.
 
 use std::collections::HashMap;
@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 
 use super::{Backend, Decoding, Mode, Query};
-use crate::episodes::{self, EpisodeRef};
+use crate::episodes::{self, EpisodeRef, AUTO_CAMERA};
 use crate::error::{GenError, Result};
 use crate::features::retrieval_key;
 
@@ -49,7 +49,7 @@ impl Retrieval {
         };
         // Built for the default camera, frame count and video mode now, so that query timings
         // measure search only; another setting rebuilds it on its first query.
-        r.index = Some(r.build_index("front", 8, Mode::Video)?);
+        r.index = Some(r.build_index(AUTO_CAMERA, 8, Mode::Video)?);
         Ok(r)
     }
 

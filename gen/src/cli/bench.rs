@@ -49,7 +49,7 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
                 template: a.template.clone(),
                 out: out.clone(),
                 frames: 8,
-                camera: "front".into(),
+                camera: crate::episodes::AUTO_CAMERA.into(),
                 decoding: Decoding {
                     max_new_tokens: a.max_new_tokens,
                     temperature: 0.0,

@@ -86,8 +86,11 @@ pub struct CaptionArgs {
     /// Frames per step in video mode.
     #[arg(long, default_value_t = 8)]
     pub frames: usize,
-    /// Camera whose RGB frames are shown: front, left_shoulder, right_shoulder or wrist.
-    #[arg(long, default_value = "front")]
+    /// Camera whose RGB frames are shown: front, left_shoulder, right_shoulder, wrist, or
+    /// auto (each task's own view, the fixed camera that sees its manipulated parts best;
+    /// `nrvlm-sim tasks` lists them). Give a trained `nrvlm` model the camera it was
+    /// trained on (its config.json `camera`).
+    #[arg(long, default_value = "auto")]
     pub camera: String,
     /// Most tokens generated per query.
     #[arg(long, default_value_t = 64)]
@@ -144,8 +147,8 @@ pub struct TrainArgs {
     /// Transformer layers.
     #[arg(long, default_value_t = 2)]
     pub layers: usize,
-    /// Camera whose frames the model reads.
-    #[arg(long, default_value = "front")]
+    /// Camera whose frames the model reads (auto: each task's own view, as for caption).
+    #[arg(long, default_value = "auto")]
     pub camera: String,
     /// text: a summary; json: the training report.
     #[arg(long, value_enum, default_value_t = Format::Text)]

@@ -25,6 +25,7 @@ pub fn tasks(a: &FormatArgs) -> Result<String> {
                 "name": t.name(),
                 "split": t.split().as_str(),
                 "variations": t.variations(),
+                "view": t.view(),
                 "descriptions": (0..t.variations()).map(|v| t.descriptions(v)[0].clone()).collect::<Vec<_>>(),
             })
         })
@@ -39,11 +40,15 @@ pub fn tasks(a: &FormatArgs) -> Result<String> {
                         t.name().to_string(),
                         t.split().as_str().to_string(),
                         t.variations().to_string(),
+                        t.view().to_string(),
                         t.descriptions(0)[0].clone(),
                     ]
                 })
                 .collect();
-            table::render(&["task", "split", "variations", "first description"], &rows)
+            table::render(
+                &["task", "split", "variations", "view", "first description"],
+                &rows,
+            )
         }
     })
 }

@@ -205,11 +205,11 @@ pub fn stats_command(a: &StatsArgs) -> Result<String> {
                     row.push(view.to_string());
                     rows.push(row);
                 }
-                let mut header: Vec<&str> = vec!["target part seen at keyframes"];
+                let mut header: Vec<&str> = vec!["target part seen"];
                 header.extend(cameras.iter().map(String::as_str));
                 header.push("view");
                 out.push_str(&format!(
-                    "\n{}(mean target-part pixels per step of 128x128, share of steps with >= {} px; view: the task's captioning camera)\n",
+                    "\n{}(mean target-part pixels per step of 128x128 at its first frame and keyframe, share of steps with >= {} px; view: the task's captioning camera)\n",
                     table::render(&header, &rows),
                     crate::visibility::VISIBLE_PIXELS
                 ));

@@ -24,7 +24,7 @@ const TURNED: f64 = 25.0 * std::f64::consts::PI / 180.0;
 const TILTS: [f64; 6] = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0];
 /// Door angles the held handle passes through on the way shut (rad), a little past the
 /// stop so the force-limited arm keeps it there.
-const ARC: [f64; 5] = [0.4, 0.28, 0.16, 0.04, -0.08];
+const ARC: [f64; 5] = [0.4, 0.28, 0.16, 0.04, -0.12];
 
 pub struct CloseDoor;
 
@@ -34,6 +34,11 @@ impl Task for CloseDoor {
     }
     fn split(&self) -> Split {
         Split::Train
+    }
+    /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
+    /// on `dataset --preset small --seed 4242`).
+    fn view(&self) -> &'static str {
+        "right_shoulder"
     }
     fn variations(&self) -> usize {
         WIDTHS.len() * COLORS.len()

@@ -34,6 +34,11 @@ impl Task for CloseDrawer {
     fn split(&self) -> Split {
         Split::Novel
     }
+    /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
+    /// on `dataset --preset small --seed 4242`).
+    fn view(&self) -> &'static str {
+        "left_shoulder"
+    }
     fn variations(&self) -> usize {
         VARIATIONS
     }

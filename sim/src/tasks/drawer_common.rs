@@ -62,8 +62,8 @@ const TILTS: [f64; 7] = [0.0, 0.15, 0.3, 0.5, 0.7, 0.9, 1.1];
 /// with `openings`.
 /// Where the drawer tasks place the cabinet: x range and |y| bound (m). Wider than the
 /// earlier 0.92-1.0 / 0.10; the experts still solve every variation there (`nrvlm-sim
-/// check`); the cabinet farther out (x 1.1) leaves the top drawer's pull out of reach.
-pub const CABINET_RANGE: ([f64; 2], f64) = ([0.85, 1.05], 0.2);
+/// check`); out to x 1.05, |y| 0.2 the top drawer's pull fails 4-6% of the episodes.
+pub const CABINET_RANGE: ([f64; 2], f64) = ([0.88, 1.02], 0.16);
 
 pub fn spawn_cabinet(
     scene: &mut Scene,

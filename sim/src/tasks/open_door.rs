@@ -38,6 +38,11 @@ impl Task for OpenDoor {
     fn split(&self) -> Split {
         Split::Novel
     }
+    /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
+    /// on `dataset --preset small --seed 4242`).
+    fn view(&self) -> &'static str {
+        "right_shoulder"
+    }
     fn variations(&self) -> usize {
         WIDTHS.len() * COLORS.len()
     }

@@ -26,6 +26,11 @@ impl Task for OpenDrawer {
     fn split(&self) -> Split {
         Split::Train
     }
+    /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
+    /// on `dataset --preset small --seed 4242`).
+    fn view(&self) -> &'static str {
+        "right_shoulder"
+    }
     fn variations(&self) -> usize {
         VARIATIONS
     }

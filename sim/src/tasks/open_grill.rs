@@ -25,6 +25,11 @@ impl Task for OpenGrill {
     fn split(&self) -> Split {
         Split::Novel
     }
+    /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
+    /// on `dataset --preset small --seed 4242`).
+    fn view(&self) -> &'static str {
+        "right_shoulder"
+    }
     fn variations(&self) -> usize {
         SIZES.len() * COLORS.len()
     }
@@ -45,7 +50,10 @@ impl Task for OpenGrill {
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
         let x = rng.uniform(0.48, 0.56);
         let y = rng.uniform(-0.12, 0.12);
-        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2);
+        // RLBench: +-pi/2; past +-pi/4 the lift along the lid's arc leaves the Panda's
+        // reach for some placements (+-pi/2: 86-96% expert success per variation over 50
+        // episodes at seeds 1000 and 2000).
+        let yaw = rng.uniform(-std::f64::consts::FRAC_PI_4, std::f64::consts::FRAC_PI_4);
         let grill = build_grill(&mut scene.world, &placed(x, y, 0.0, yaw), SIZES[v / 2].1);
         let (color, body, lid) = COLORS[v % 2];
         let object = format!("{color} grill");

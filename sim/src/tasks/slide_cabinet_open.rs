@@ -30,6 +30,11 @@ impl Task for SlideCabinetOpen {
     fn split(&self) -> Split {
         Split::Train
     }
+    /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
+    /// on `dataset --preset small --seed 4242`).
+    fn view(&self) -> &'static str {
+        "left_shoulder"
+    }
     fn variations(&self) -> usize {
         DOORS.len() * STYLES.len()
     }

@@ -141,13 +141,19 @@ pub fn resolve_camera<'a>(ep: &EpisodeRef, camera: &'a str) -> &'a str {
 
 /// The recorded frames of `camera`, erroring if the episode has none.
 fn camera_frames<'a>(ep: &'a EpisodeRef, camera: &str) -> Result<&'a [usize]> {
+    let asked = camera;
     let camera = resolve_camera(ep, camera);
+    let why = if asked == AUTO_CAMERA {
+        format!(", the view of {} that --camera {AUTO_CAMERA} reads", ep.meta.task)
+    } else {
+        String::new()
+    };
     match ep.meta.image_frames.get(camera) {
         Some(f) if !f.is_empty() => Ok(f),
         _ => Err(GenError::Episode {
             path: ep.dir.clone(),
             message: format!(
-                "no {camera} frames recorded (cameras with frames: {}); record the episode with images",
+                "no {camera} frames recorded{why} (cameras with frames: {}); record the episode with images",
                 ep.meta
                     .image_frames
                     .iter()

@@ -534,7 +534,11 @@ fn bad_input_is_one_line_exit_2_and_no_output() {
         "--out",
         p(&out),
     ];
-    fails(gen(&args, &[]), "no front frames recorded");
+    // The default camera is the task's own view, and the message says so.
+    fails(gen(&args, &[]), "that --camera auto reads");
+    let mut front = args.to_vec();
+    front.extend(["--camera", "front"]);
+    fails(gen(&front, &[]), "no front frames recorded (cameras");
     assert!(!out.exists());
 }
 

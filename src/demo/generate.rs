@@ -61,6 +61,12 @@ pub fn generate_and_score(
 
     let mut hyps: Vec<PathBuf> = Vec::new();
     let model = model_dir.display().to_string();
+    // The camera the bundled captioner was trained on (its config.json).
+    let config_path = model_dir.join("config.json");
+    let config: nrvlm_gen::captioner::Config = serde_json::from_str(
+        &std::fs::read_to_string(&config_path).with_context(|| format!("{}", config_path.display()))?,
+    )
+    .with_context(|| format!("{}: not a captioner config", config_path.display()))?;
     for (name, spec) in [("template", None), ("nrvlm", Some(model.as_str()))] {
         let mut b = backend::open(name, spec, episodes)?;
         let mut all = Vec::new();
@@ -76,7 +82,7 @@ pub fn generate_and_score(
                     template: template.clone(),
                     out: part.clone(),
                     frames: 8,
-                    camera: "front".into(),
+                    camera: config.camera.clone(),
                     decoding: Decoding {
                         max_new_tokens: 40,
                         temperature: 0.0,

@@ -6,11 +6,11 @@
 
 use nalgebra::Vector3;
 
-use super::door_common::{backed_off, lever_grasp, turned};
+use super::door_common::{backed_off, first_reachable_lever_plan, lever_grasp, turned};
 use crate::objects::hinged_door::{build_hinged_door, DoorSpec, HingedDoor, Housing};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{first_reachable, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const WIDTHS: [(&str, f64); 2] = [("narrow", 0.26), ("wide", 0.32)];
 /// (name, frame colour, door colour).
@@ -20,8 +20,6 @@ const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
 ];
 const START: f64 = 30.0 * std::f64::consts::PI / 180.0;
 const TURNED: f64 = 25.0 * std::f64::consts::PI / 180.0;
-/// Downward tilts of the approach to the handle tried in order (rad).
-const TILTS: [f64; 6] = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0];
 /// Door angles the held handle passes through on the way shut (rad), a little past the
 /// stop so the force-limited arm keeps it there.
 const ARC: [f64; 5] = [0.4, 0.28, 0.16, 0.04, -0.12];
@@ -150,11 +148,7 @@ impl Episode {
 
 impl TaskEpisode for Episode {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
-        let plans: Vec<Vec<Waypoint>> = TILTS
-            .iter()
-            .flat_map(|&t| [self.plan(t, 1.0), self.plan(t, -1.0)])
-            .collect();
-        first_reachable(&plans, scene, 0)
+        first_reachable_lever_plan(scene, 0, |tilt, up| self.plan(tilt, up))
     }
 
     fn success(&self, scene: &Scene) -> bool {

@@ -144,3 +144,21 @@ pub fn backed_off(pose: &Isometry3<f64>, distance: f64) -> Isometry3<f64> {
         pose.rotation,
     )
 }
+
+/// Downward tilts of the approach to a lever handle tried in order (rad).
+const LEVER_TILTS: [f64; 6] = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0];
+
+/// The first lever-handle plan the arm can follow (see [`first_reachable`]), over the
+/// approach tilts and both finger orientations: `plan(tilt, up)` builds one;
+/// `fallback` indexes the candidates (tilt-major, `up` = 1 before -1) when none is clear.
+pub fn first_reachable_lever_plan(
+    scene: &Scene,
+    fallback: usize,
+    plan: impl Fn(f64, f64) -> Vec<Waypoint>,
+) -> Vec<Waypoint> {
+    let plans: Vec<Vec<Waypoint>> = LEVER_TILTS
+        .iter()
+        .flat_map(|&t| [plan(t, 1.0), plan(t, -1.0)])
+        .collect();
+    first_reachable(&plans, scene, fallback)
+}

@@ -5,11 +5,11 @@
 
 use nalgebra::Vector3;
 
-use super::door_common::{backed_off, lever_grasp, turned};
+use super::door_common::{backed_off, first_reachable_lever_plan, lever_grasp, turned};
 use crate::objects::hinged_door::{build_hinged_door, DoorSpec, HingedDoor, Housing};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{first_reachable, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const WIDTHS: [(&str, f64); 2] = [("narrow", 0.28), ("wide", 0.34)];
 const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
@@ -27,7 +27,6 @@ const FRICTION: f64 = 0.8;
 /// swings away with it.
 const TURN: f64 = 0.65;
 const GRIP_ALONG: f64 = 0.09;
-const TILTS: [f64; 6] = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0];
 
 pub struct OpenDoor;
 
@@ -151,11 +150,7 @@ impl Episode {
 
 impl TaskEpisode for Episode {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
-        let plans: Vec<Vec<Waypoint>> = TILTS
-            .iter()
-            .flat_map(|&t| [self.plan(t, 1.0), self.plan(t, -1.0)])
-            .collect();
-        first_reachable(&plans, scene, 4)
+        first_reachable_lever_plan(scene, 4, |tilt, up| self.plan(tilt, up))
     }
 
     /// The lock opens (and stays open) once the handle is turned far enough.

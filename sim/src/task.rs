@@ -154,6 +154,23 @@ pub fn first_reachable(
         .clone()
 }
 
+/// Index of the first of `poses` the arm can take from where it stands now (for a
+/// refined waypoint, chosen as its turn comes): IK from the current joints, or from the
+/// executor's other seeds, with the solution clear of the scene when `collisions`
+/// count. 0 when none is.
+pub fn first_solvable_now(scene: &Scene, poses: &[Isometry3<f64>], collisions: bool) -> usize {
+    let q = scene.robot.joint_positions(&scene.world);
+    let checker = crate::planner::CollisionChecker::new(scene);
+    let ik = crate::motion::Executor::default().ik;
+    poses
+        .iter()
+        .position(|pose| {
+            panda::inverse_kinematics_where(pose, &q, &ik, |s| !collisions || !checker.collides(s))
+                .is_ok_and(|s| !collisions || !checker.collides(&s))
+        })
+        .unwrap_or(0)
+}
+
 /// How far the finger tips reach beyond the TCP along the approach (m).
 pub const FINGER_TIP_BEYOND_TCP: f64 = 0.026;
 

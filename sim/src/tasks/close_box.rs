@@ -10,11 +10,15 @@ use crate::rng::Rng;
 use crate::scene::Scene;
 use crate::task::{Split, Task, TaskEpisode};
 
-/// Variations: box size times colour.
-const SIZES: [(&str, [f64; 3]); 3] = [
-    ("small", [0.08, 0.08, 0.04]),
-    ("", [0.1, 0.1, 0.05]),
-    ("large", [0.12, 0.11, 0.06]),
+/// Variations: box size (name, half extents, farthest centre x) times colour. The
+/// large box's open lid stands out so far that, with its centre past x = 0.60, the
+/// push's approach lies beyond the Panda's reach for every approach the expert tries
+/// (`nrvlm-sim check --task close_box --variation 4` over seeds 1000, 2000, 3000: 3
+/// of 150 unreachable with 0.64).
+const SIZES: [(&str, [f64; 3], f64); 3] = [
+    ("small", [0.08, 0.08, 0.04], 0.64),
+    ("", [0.1, 0.1, 0.05], 0.64),
+    ("large", [0.12, 0.11, 0.06], 0.60),
 ];
 const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
     ("blue", [70, 110, 170], [110, 150, 210]),
@@ -39,7 +43,7 @@ impl Task for CloseBox {
         SIZES.len() * COLORS.len()
     }
     fn descriptions(&self, v: usize) -> Vec<String> {
-        let (size, _) = SIZES[v / COLORS.len()];
+        let (size, _, _) = SIZES[v / COLORS.len()];
         let (color, _, _) = COLORS[v % COLORS.len()];
         let name = if size.is_empty() {
             format!("{color} box")
@@ -53,11 +57,11 @@ impl Task for CloseBox {
         ]
     }
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
-        let (_, half) = SIZES[v / COLORS.len()];
+        let (_, half, far_x) = SIZES[v / COLORS.len()];
         let (color, body, lid) = COLORS[v % COLORS.len()];
         let b = build_lidded_box(
             &mut scene.world,
-            &spawn_pose(rng, std::f64::consts::FRAC_PI_8),
+            &spawn_pose(rng, std::f64::consts::FRAC_PI_8, far_x),
             LidSpec::open_box(half),
         );
         let object = format!("{color} box");

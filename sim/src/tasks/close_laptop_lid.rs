@@ -50,6 +50,8 @@ const LAPTOPS: [Laptop; 5] = [
 /// some placements (+-3pi/8: 87-100% expert success per variation, `nrvlm-sim check
 /// --task close_laptop_lid --episodes 30 --seed 777`; +-pi/4: 100%).
 const LAPTOP_YAW: f64 = std::f64::consts::FRAC_PI_4;
+/// The laptop's centre at most this far from the robot (m).
+const FAR_X: f64 = 0.64;
 
 pub struct CloseLaptopLid;
 
@@ -86,7 +88,7 @@ impl Task for CloseLaptopLid {
         } = LAPTOPS[v];
         let b = build_lidded_box(
             &mut scene.world,
-            &spawn_pose(rng, LAPTOP_YAW),
+            &spawn_pose(rng, LAPTOP_YAW, FAR_X),
             LidSpec::laptop(half_width, half_depth),
         );
         let object = format!("{name} laptop");

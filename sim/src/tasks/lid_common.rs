@@ -18,9 +18,9 @@ const PUSH_AT: f64 = 0.7;
 const TILTS: [f64; 6] = [0.35, 0.6, 0.85, 1.1, 1.35, 1.5];
 
 /// A placement for a lidded object: hinge facing +y, turned by up to `yaw` either way
-/// (RLBench: +-pi/8 for the box).
-pub fn spawn_pose(rng: &mut Rng, yaw: f64) -> nalgebra::Isometry3<f64> {
-    let x = rng.uniform(0.52, 0.64);
+/// (RLBench: +-pi/8 for the box), its centre at most `far_x` from the robot.
+pub fn spawn_pose(rng: &mut Rng, yaw: f64, far_x: f64) -> nalgebra::Isometry3<f64> {
+    let x = rng.uniform(0.52, far_x);
     let y = rng.uniform(-0.22, -0.12);
     let yaw = -std::f64::consts::FRAC_PI_2 + rng.uniform(-yaw, yaw);
     placed(x, y, 0.0, yaw)

@@ -11,7 +11,7 @@ use crate::convert::from_pose;
 use crate::objects::Cabinet;
 use crate::rng::Rng;
 use crate::scene::Scene;
-use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{first_solvable_now, gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 /// (name, half extents, colour): the items, narrow along their y, which the fingers
 /// close across (so the hand's long side stays parallel to the cabinet's front).
@@ -40,9 +40,17 @@ const APPROACH_ITEM: usize = 5;
 const GRASP_ITEM: usize = 6;
 const LIFT: usize = 7;
 const PLACE: usize = 8;
-/// Pre-grasp height above the item, and how high it is lifted (clear of the front panel), m.
-const ABOVE_ITEM: f64 = 0.13;
-const LIFT_BY: f64 = 0.17;
+/// Pre-grasp distance from the item along the reach down (m).
+const ABOVE_ITEM: f64 = 0.15;
+/// Tilts of the reach down to the item about the fingers' closing axis tried in order
+/// (rad): with the top drawer's handle above, a hand straight down can put the arm
+/// against it (`nrvlm-sim check --task take_item_out_of_drawer --seed 2000`: 8 of 250
+/// episodes had no collision-free pre-grasp straight down).
+const GRASP_TILTS: [f64; 3] = [0.0, 0.35, -0.35];
+/// Lifts of the held item tried in order (up, towards the robot; m), all clear of the
+/// front panel; the nearer ones where the straight lift leaves the Panda's reach
+/// (seed 2000: 3 of 250 episodes).
+const LIFTS: [(f64, f64); 3] = [(0.17, 0.0), (0.17, 0.03), (0.14, 0.0)];
 
 pub struct TakeItemOutOfDrawer;
 
@@ -135,6 +143,11 @@ impl Episode {
     }
 }
 
+/// Straight down tilted by `tilt` about `axis`.
+fn tilted_down(tilt: f64, axis: &Vector3<f64>) -> Vector3<f64> {
+    nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(*axis), tilt) * -Vector3::z()
+}
+
 impl Episode {
     /// The item's narrow axis, signed so the hand turns least from `now`.
     fn across(&self, item: &Isometry3<f64>, now: &Isometry3<f64>) -> Vector3<f64> {
@@ -161,21 +174,43 @@ impl TaskEpisode for Episode {
         let axis = self.cabinet.drawers[self.drawer].axis();
         let mut w = planned.clone();
         match index {
-            APPROACH_ITEM | GRASP_ITEM => {
+            APPROACH_ITEM => {
+                // The fingers close across the item's narrow side, the hand turned the
+                // nearer way round unless only the other one fits.
                 let across = self.across(&item, &tcp);
                 let grasp_at = item.translation.vector + Vector3::new(0.0, 0.0, 0.006);
-                let p = if index == APPROACH_ITEM {
-                    grasp_at + Vector3::new(0.0, 0.0, 0.15)
-                } else {
-                    grasp_at
-                };
-                w.action.pose = gripper_pose(p, -Vector3::z(), across);
-                if index == GRASP_ITEM {
-                    w.contact_point = Some(item.translation.vector);
-                }
+                let poses: Vec<Isometry3<f64>> = GRASP_TILTS
+                    .iter()
+                    .flat_map(|&t| {
+                        [across, -across].map(|a| {
+                            let down = tilted_down(t, &a);
+                            gripper_pose(grasp_at - down * ABOVE_ITEM, down, a)
+                        })
+                    })
+                    .collect();
+                w.action.pose = poses[first_solvable_now(scene, &poses, true)];
+            }
+            GRASP_ITEM => {
+                // Down along the approach the hand took.
+                let across = self.across(&item, &tcp);
+                let grasp_at = item.translation.vector + Vector3::new(0.0, 0.0, 0.006);
+                let now = tcp.rotation * Vector3::z();
+                let down = GRASP_TILTS
+                    .map(|t| tilted_down(t, &across))
+                    .into_iter()
+                    .max_by(|a, b| a.dot(&now).total_cmp(&b.dot(&now)))
+                    .expect("there are tilts");
+                w.action.pose = gripper_pose(grasp_at, down, across);
+                w.contact_point = Some(item.translation.vector);
             }
             LIFT => {
-                w.action.pose.translation.vector = tcp.translation.vector + Vector3::new(0.0, 0.0, LIFT_BY)
+                let poses = LIFTS.map(|(up, out)| {
+                    Isometry3::from_parts(
+                        (tcp.translation.vector + Vector3::z() * up + axis * out).into(),
+                        tcp.rotation,
+                    )
+                });
+                w.action.pose = poses[first_solvable_now(scene, &poses, false)];
             }
             PLACE => {
                 let drop = tcp.translation.vector + axis * 0.2 - Vector3::new(0.0, 0.0, 0.04);
@@ -208,7 +243,7 @@ impl TaskEpisode for Episode {
         let grasp_at = at + Vector3::new(0.0, 0.0, 0.006);
         // Lifted clear of the drawer's front panel before moving out over it.
         let above = grasp_at + Vector3::new(0.0, 0.0, ABOVE_ITEM);
-        let lifted = grasp_at + Vector3::new(0.0, 0.0, LIFT_BY);
+        let lifted = grasp_at + Vector3::new(0.0, 0.0, LIFTS[0].0);
         let out = lifted + axis * 0.2;
         let drop = out - Vector3::new(0.0, 0.0, 0.04);
         let object = format!("{} drawer", DRAWERS[self.drawer]);

@@ -7,7 +7,7 @@ use crate::objects::tap::lever_position;
 use crate::objects::{build_tap, Tap};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{gripper_pose, reachable_in_order, waypoint, Split, Task, TaskEpisode, Waypoint};
 
 const SIDES: [&str; 2] = ["left", "right"];
 /// A tap style: name, lever half length (m), body colour, left and right lever colours.
@@ -42,6 +42,8 @@ const STYLES: [TapStyle; 3] = [
 const TURNED: f64 = std::f64::consts::FRAC_PI_2;
 /// The expert turns a little past the threshold (rad).
 const TURN: f64 = 2.2;
+/// ...in this many equal steps.
+const TURN_STEPS: u32 = 2;
 
 pub struct TurnTap;
 
@@ -99,16 +101,12 @@ struct Episode {
     yaw: f64,
 }
 
-impl TaskEpisode for Episode {
-    fn expert(&self, _scene: &Scene) -> Vec<Waypoint> {
+impl Episode {
+    /// The expert's waypoints with the fingers closing along `across` (perpendicular to
+    /// the lever) and the hand turning by `direction * TURN`.
+    fn plan(&self, across: Vector3<f64>, direction: f64) -> Vec<Waypoint> {
         let object = format!("{} tap", SIDES[self.variation]);
         let down = -Vector3::z();
-        // Fingers close across the lever, which starts along the tap's local y. The left
-        // tap turns anticlockwise (seen from above), the right one clockwise; the hand is
-        // symmetric under a half turn, so for the right tap it starts turned by pi, which
-        // leaves joint 7 room to turn the other way.
-        let direction = if self.variation == 0 { 1.0 } else { -1.0 };
-        let across = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw) * Vector3::x() * direction;
         let turned = |angle: f64| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle) * across;
         let grasp = gripper_pose(self.lever, down, across);
         let above = gripper_pose(self.lever + Vector3::new(0.0, 0.0, 0.1), down, across);
@@ -116,8 +114,8 @@ impl TaskEpisode for Episode {
             waypoint(above, true, false, "approach", &object, "handle", None),
             waypoint(grasp, false, true, "grasp", &object, "handle", Some(self.lever)),
         ];
-        for k in 1..=2 {
-            let angle = direction * TURN * f64::from(k) / 2.0;
+        for k in 1..=TURN_STEPS {
+            let angle = direction * TURN * f64::from(k) / f64::from(TURN_STEPS);
             w.push(waypoint(
                 gripper_pose(self.lever, down, turned(angle)),
                 false,
@@ -129,6 +127,35 @@ impl TaskEpisode for Episode {
             ));
         }
         w
+    }
+}
+
+impl TaskEpisode for Episode {
+    fn expert(&self, _scene: &Scene) -> Vec<Waypoint> {
+        // Fingers close across the lever, which starts along the tap's local y. The left
+        // tap turns anticlockwise (seen from above), the right one clockwise. The hand is
+        // symmetric under a half turn, so it can start either way round; the right tap
+        // tries the hand turned by pi first, which usually leaves joint 7 room to turn.
+        let direction = if self.variation == 0 { 1.0 } else { -1.0 };
+        let across = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw) * Vector3::x();
+        let plans = [
+            self.plan(across * direction, direction),
+            self.plan(-across * direction, direction),
+        ];
+        // Each turn must be a turn of the wrist (joint 7 moving by the step, the rest
+        // nearly still): where joint 7 runs out of range the straight path fails and
+        // the arm swings through another IK branch, which lets go of the lever
+        // (`nrvlm-sim check --task turn_tap` over seeds 1000 and 2000 lost 5 of 150
+        // right-tap episodes that way).
+        let step = TURN / f64::from(TURN_STEPS);
+        let turns = 2..2 + TURN_STEPS as usize;
+        let feasible = plans.iter().find(|w| {
+            reachable_in_order(w, |i, previous, q| {
+                let d = q - previous;
+                !turns.contains(&i) || ((d[6].abs() - step).abs() < 0.2 && d.rows(0, 6).amax() < 0.3)
+            })
+        });
+        feasible.unwrap_or(&plans[0]).clone()
     }
 
     fn success(&self, scene: &Scene) -> bool {

@@ -10,8 +10,9 @@ mod demo;
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 use clap::{Parser, Subcommand};
+use nrvlm_core::cli::{exit_for_clap_error, finish};
 use nrvlm_gen::cli::{GenCli, GenCommand};
-use nrvlm_metrics::cli::{exit_for_clap_error, finish, MetricsCli, MetricsCommand};
+use nrvlm_metrics::cli::{MetricsCli, MetricsCommand};
 use nrvlm_policy::cli::{PolicyCli, PolicyCommand};
 use nrvlm_sim::cli::{SimCli, SimCommand};
 

@@ -9,16 +9,17 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use nrvlm_metrics::InstructionRecord;
+use nrvlm_core::InstructionRecord;
 use serde::Serialize;
 
 use crate::answer::parse_numbered;
 use crate::backend::{Backend, Decoding, Mode, Query};
 use crate::captioner::data::load_frames;
-use crate::episodes::{self, EpisodeRef};
-use crate::error::{write_atomic, GenError, Result};
-use crate::init::derive_seed;
+use crate::error::{GenError, Result};
 use crate::template::{PromptValues, Template};
+use nrvlm_core::fs::write_atomic;
+use nrvlm_core::rng::derive_seed;
+use nrvlm_sim::dataset::reader::{self as episodes, EpisodeRef};
 
 #[derive(Clone, Debug)]
 pub struct CaptionOptions {
@@ -87,7 +88,7 @@ fn previous(out: &Path, source: &str) -> Result<HashMap<String, Vec<InstructionR
     if !out.exists() {
         return Ok(map);
     }
-    for (line, r) in nrvlm_metrics::records::read_records(out)? {
+    for (line, r) in nrvlm_core::records::read_records(out)? {
         if r.source != source {
             return Err(GenError::Invalid(format!(
                 "{}:{line}: made by '{}', not '{source}'; write to another --out",
@@ -209,10 +210,10 @@ pub fn caption(
                 annotator: None,
             });
         }
-        nrvlm_metrics::records::write_records(&opts.out, &records)?;
+        nrvlm_core::records::write_records(&opts.out, &records)?;
         progress(i as u64 + 1, eps.len() as u64);
     }
-    nrvlm_metrics::records::write_records(&opts.out, &records)?;
+    nrvlm_core::records::write_records(&opts.out, &records)?;
     let seconds = started.elapsed().as_secs_f64();
     let meta = CaptionMeta {
         format: "nrvlm-gen-meta/1",

@@ -25,23 +25,18 @@ pub enum GenError {
     #[error("candle: {0}")]
     Candle(String),
     #[error(transparent)]
-    Metrics(#[from] nrvlm_metrics::MetricsError),
+    Core(#[from] nrvlm_core::CoreError),
+    #[error(transparent)]
+    Reader(#[from] nrvlm_sim::dataset::reader::ReadError),
+    #[error(transparent)]
+    Nn(#[from] nrvlm_nn::NnError),
 }
 
 pub type Result<T> = std::result::Result<T, GenError>;
 
 impl From<candle_core::Error> for GenError {
     fn from(e: candle_core::Error) -> Self {
-        GenError::Candle(candle_message(&e))
-    }
-}
-
-/// A candle error's message without the backtrace candle may have attached.
-pub fn candle_message(e: &candle_core::Error) -> String {
-    match e {
-        candle_core::Error::WithBacktrace { inner, .. } => candle_message(inner),
-        candle_core::Error::Context { inner, context } => format!("{context}: {}", candle_message(inner)),
-        other => other.to_string().replace('\n', " "),
+        GenError::Candle(nrvlm_nn::candle_message(&e))
     }
 }
 
@@ -58,24 +53,4 @@ pub fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Resu
         path: path.to_path_buf(),
         message: e.to_string(),
     })
-}
-
-/// Writes bytes through a temporary sibling and a rename (no half-written outputs).
-pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    nrvlm_metrics::records::write_atomic(path, bytes)?;
-    Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn candle_errors_lose_their_backtrace() {
-        let e = candle_core::Error::Msg("the KV cache is full".into());
-        let wrapped = candle_core::Error::WithBacktrace {
-            inner: Box::new(e),
-            backtrace: Box::new(std::backtrace::Backtrace::force_capture()),
-        };
-        let g: super::GenError = wrapped.into();
-        assert_eq!(g.to_string(), "candle: the KV cache is full");
-    }
 }

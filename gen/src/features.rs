@@ -72,6 +72,19 @@ pub fn retrieval_key(frames: &[RgbImage]) -> Vec<f32> {
     v
 }
 
+/// A recorded `camera` frame of `ep` as an `image` RGB image.
+pub fn read_rgb(
+    ep: &nrvlm_sim::dataset::reader::EpisodeRef,
+    camera: &str,
+    frame: usize,
+) -> crate::error::Result<image::RgbImage> {
+    let img = nrvlm_sim::dataset::reader::read_rgb(ep, camera, frame)?;
+    let bytes: Vec<u8> = img.data.into_iter().flatten().collect();
+    image::RgbImage::from_raw(img.width, img.height, bytes).ok_or_else(|| {
+        crate::error::GenError::Invalid(format!("{}: frame {frame} has a wrong size", ep.dir.display()))
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

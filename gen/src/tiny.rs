@@ -12,9 +12,10 @@ use tokenizers::Tokenizer;
 use crate::backend::Mode;
 use crate::captioner::{self, Captioner};
 use crate::conversation::Family;
-use crate::error::{io, write_atomic, GenError, Result};
-use crate::init::init_varmap;
+use crate::error::{io, GenError, Result};
 use crate::tokenizer::{self, BOS, EOS, PAD, UNK};
+use nrvlm_core::fs::write_atomic;
+use nrvlm_nn::init::init_varmap;
 
 pub const ARCHS: &[&str] = &["llava", "moondream", "qwen3-vl", "nrvlm"];
 
@@ -44,16 +45,18 @@ fn tiny_tokenizer(specials: &[&str]) -> Result<Tokenizer> {
 }
 
 fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
-    write_atomic(path, serde_json::to_string_pretty(v).expect("json").as_bytes())
+    Ok(write_atomic(
+        path,
+        serde_json::to_string_pretty(v).expect("json").as_bytes(),
+    )?)
 }
 
 fn save_varmap(varmap: &VarMap, seed: u64, out: &Path) -> Result<()> {
     init_varmap(varmap, seed)?;
-    let path = out.join("model.safetensors");
-    let tmp = path.with_extension("safetensors.tmp");
-    varmap.save(&tmp)?;
-    std::fs::rename(&tmp, &path).map_err(io(&path))?;
-    Ok(())
+    Ok(nrvlm_nn::run::save_weights(
+        varmap,
+        &out.join("model.safetensors"),
+    )?)
 }
 
 fn llava(out: &Path, seed: u64) -> Result<()> {

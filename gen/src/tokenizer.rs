@@ -60,7 +60,7 @@ pub fn save(tokenizer: &Tokenizer, path: &Path) -> Result<()> {
     let json = tokenizer
         .to_string(true)
         .map_err(|e| GenError::Invalid(format!("serialising tokenizer: {e}")))?;
-    crate::error::write_atomic(path, json.as_bytes())
+    Ok(nrvlm_core::fs::write_atomic(path, json.as_bytes())?)
 }
 
 pub fn token_id(tokenizer: &Tokenizer, token: &str) -> Result<u32> {

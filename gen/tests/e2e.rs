@@ -80,8 +80,8 @@ fn p(path: &Path) -> &str {
     path.to_str().unwrap()
 }
 
-fn records(path: &Path) -> Vec<nrvlm_metrics::InstructionRecord> {
-    nrvlm_metrics::records::read_records(path)
+fn records(path: &Path) -> Vec<nrvlm_core::InstructionRecord> {
+    nrvlm_core::records::read_records(path)
         .unwrap()
         .into_iter()
         .map(|(_, r)| r)
@@ -174,7 +174,7 @@ fn every_backend_runs_from_a_folder_and_from_an_offline_hub_cache() {
             .collect();
         let names: Vec<&str> = files.iter().map(String::as_str).collect();
         let repo = format!("tiny-random/{arch}");
-        nrvlm_gen::hub::install_into_cache(&cache, &repo, commit, &model, &names).unwrap();
+        nrvlm_nn::hub::install_into_cache(&cache, &repo, commit, &model, &names).unwrap();
         let out = dir.join(format!("{arch}-hub.jsonl"));
         let spec = format!("hub:{repo}");
         let mode = modes[0];
@@ -322,7 +322,7 @@ fn trained_captioner_beats_template_and_retrieval_on_held_out_train_task_steps()
             all.extend(records(&out));
         }
         let merged = dir.join(format!("{backend}.jsonl"));
-        nrvlm_metrics::records::write_records(&merged, &all).unwrap();
+        nrvlm_core::records::write_records(&merged, &all).unwrap();
         hyps.push(merged);
     }
     let refs = ["val", "test"].map(|s| dataset().join("references").join(format!("{s}.jsonl")));
@@ -428,7 +428,7 @@ fn caption_resumes_skipping_finished_episodes() {
     let recs = records(&out);
     let last = recs.last().unwrap().episode.clone();
     let kept: Vec<_> = recs.iter().filter(|r| r.episode != last).cloned().collect();
-    nrvlm_metrics::records::write_records(&out, &kept).unwrap();
+    nrvlm_core::records::write_records(&out, &kept).unwrap();
     ok(caption("retrieval", None, "video", "test", &out, &[]));
     assert_eq!(std::fs::read(&out).unwrap(), full);
     let meta: serde_json::Value =

@@ -70,7 +70,7 @@ fn tiny_qwen3_vl_matches_transformers() {
     let fx = fixture();
     let dir = tempfile::tempdir().unwrap();
     nrvlm_gen::tiny::write_tiny_model("qwen3-vl", dir.path(), 0, nrvlm_gen::backend::Mode::Video).unwrap();
-    let sha = nrvlm_gen::hub::sha256_file(&dir.path().join("model.safetensors")).unwrap();
+    let sha = nrvlm_nn::hub::sha256_file(&dir.path().join("model.safetensors")).unwrap();
     assert_eq!(
         sha,
         fx["weights_sha256"].as_str().unwrap(),

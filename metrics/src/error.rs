@@ -12,6 +12,8 @@ pub enum MetricsError {
         value: String,
         expected: &'static str,
     },
+    #[error(transparent)]
+    Core(#[from] nrvlm_core::CoreError),
     #[error("{}: {source}", path.display())]
     Io {
         path: PathBuf,

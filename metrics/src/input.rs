@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{MetricsError, Result};
 use crate::metric::Corpus;
-use crate::records::{read_records, split_lines, InstructionRecord};
+use nrvlm_core::records::{read_records, split_lines, InstructionRecord};
 
 fn is_jsonl(path: &Path) -> bool {
     path.extension().is_some_and(|e| e.eq_ignore_ascii_case("jsonl"))

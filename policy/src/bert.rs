@@ -9,33 +9,9 @@ use candle_core::{Tensor, D};
 use candle_nn::{Linear, Module, VarBuilder};
 use candle_transformers::models::bert::Config as BertConfig;
 
+use nrvlm_nn::layers::LayerNorm;
+
 use crate::error::{PolicyError, Result};
-
-/// LayerNorm from differentiable ops.
-pub struct Norm {
-    weight: Tensor,
-    bias: Tensor,
-    eps: f32,
-}
-
-impl Norm {
-    pub fn new(size: usize, eps: f64, vb: VarBuilder) -> Result<Norm> {
-        Ok(Norm {
-            weight: vb.get(size, "weight")?,
-            bias: vb.get(size, "bias")?,
-            eps: eps as f32,
-        })
-    }
-
-    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        Ok(candle_nn::ops::layer_norm_slow(
-            x,
-            &self.weight,
-            &self.bias,
-            self.eps,
-        )?)
-    }
-}
 
 fn dense(input: usize, output: usize, vb: VarBuilder) -> Result<Linear> {
     Ok(Linear::new(
@@ -49,10 +25,10 @@ struct Layer {
     key: Linear,
     value: Linear,
     attention_out: Linear,
-    attention_norm: Norm,
+    attention_norm: LayerNorm,
     intermediate: Linear,
     output: Linear,
-    output_norm: Norm,
+    output_norm: LayerNorm,
     heads: usize,
 }
 
@@ -65,10 +41,10 @@ impl Layer {
             key: dense(h, h, att.pp("self").pp("key"))?,
             value: dense(h, h, att.pp("self").pp("value"))?,
             attention_out: dense(h, h, att.pp("output").pp("dense"))?,
-            attention_norm: Norm::new(h, cfg.layer_norm_eps, att.pp("output").pp("LayerNorm"))?,
+            attention_norm: LayerNorm::new(h, cfg.layer_norm_eps, att.pp("output").pp("LayerNorm"))?,
             intermediate: dense(h, i, vb.pp("intermediate").pp("dense"))?,
             output: dense(i, h, vb.pp("output").pp("dense"))?,
-            output_norm: Norm::new(h, cfg.layer_norm_eps, vb.pp("output").pp("LayerNorm"))?,
+            output_norm: LayerNorm::new(h, cfg.layer_norm_eps, vb.pp("output").pp("LayerNorm"))?,
             heads: cfg.num_attention_heads,
         })
     }
@@ -89,8 +65,9 @@ impl Layer {
             .attention_norm
             .forward(&(self.attention_out.forward(&context)? + x)?)?;
         let inner = self.intermediate.forward(&attended)?.gelu_erf()?;
-        self.output_norm
-            .forward(&(self.output.forward(&inner)? + attended)?)
+        Ok(self
+            .output_norm
+            .forward(&(self.output.forward(&inner)? + attended)?)?)
     }
 }
 

@@ -6,9 +6,9 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-use nrvlm_gen::episodes::{list_split, EpisodeRef};
-use nrvlm_gen::init::derive_seed;
-use nrvlm_metrics::records::read_records;
+use nrvlm_core::records::read_records;
+use nrvlm_core::rng::derive_seed;
+use nrvlm_sim::dataset::reader::{list_split, EpisodeRef};
 use nrvlm_sim::episode::{read_episode, StepRecord};
 use rayon::prelude::*;
 
@@ -145,7 +145,7 @@ pub struct InstructionSource {
 }
 
 impl InstructionSource {
-    /// Reads an instruction JSONL (records of `nrvlm_metrics::InstructionRecord`).
+    /// Reads an instruction JSONL (records of `nrvlm_core::InstructionRecord`).
     pub fn from_file(path: &Path) -> Result<Self> {
         let records = read_records(path)?;
         let mut grouped: BTreeMap<(String, u32), Vec<(String, String)>> = BTreeMap::new();

@@ -18,16 +18,18 @@ pub enum PolicyError {
     #[error("candle: {0}")]
     Candle(String),
     #[error(transparent)]
-    Gen(#[from] nrvlm_gen::GenError),
+    Core(#[from] nrvlm_core::CoreError),
     #[error(transparent)]
-    Metrics(#[from] nrvlm_metrics::MetricsError),
+    Nn(#[from] nrvlm_nn::NnError),
+    #[error(transparent)]
+    Reader(#[from] nrvlm_sim::dataset::reader::ReadError),
 }
 
 pub type Result<T> = std::result::Result<T, PolicyError>;
 
 impl From<candle_core::Error> for PolicyError {
     fn from(e: candle_core::Error) -> Self {
-        PolicyError::Candle(nrvlm_gen::error::candle_message(&e))
+        PolicyError::Candle(nrvlm_nn::candle_message(&e))
     }
 }
 
@@ -44,10 +46,4 @@ pub fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Resu
         path: path.to_path_buf(),
         message: e.to_string(),
     })
-}
-
-/// Writes bytes through a temporary sibling and a rename (no half-written outputs).
-pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
-    nrvlm_metrics::records::write_atomic(path, bytes)?;
-    Ok(())
 }

@@ -11,7 +11,7 @@ use std::time::Instant;
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-use nrvlm_gen::episodes::EpisodeRef;
+use nrvlm_sim::dataset::reader::EpisodeRef;
 use nrvlm_sim::episode::read_episode;
 use nrvlm_sim::motion::{Action, Executor};
 use nrvlm_sim::rollout::{execute_policy, Episode};
@@ -149,7 +149,7 @@ pub fn load_run(run: &Path, text_encoder: Option<&Path>) -> Result<Policy> {
     }
     varmap.load(&weights).map_err(|e| PolicyError::File {
         path: weights.clone(),
-        message: nrvlm_gen::error::candle_message(&e),
+        message: nrvlm_nn::candle_message(&e),
     })?;
     policy.refresh_label_features()?;
     Ok(policy)

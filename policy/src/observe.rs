@@ -4,9 +4,9 @@
 //! (rollouts); live depth is rounded to the millimetre as the PNGs store it.
 
 use nalgebra::Isometry3;
-use nrvlm_gen::episodes::{read_depth, read_rgb, EpisodeRef};
-use nrvlm_gen::init::SplitMix64;
+use nrvlm_core::Rng;
 use nrvlm_sim::camera::{fuse_point_cloud, Camera, Image, PointCloud, View};
+use nrvlm_sim::dataset::reader::{read_depth, read_rgb, EpisodeRef};
 use nrvlm_sim::episode::LowDimRecord;
 use nrvlm_sim::scene::{Scene, TABLETOP_BOUNDS};
 
@@ -24,7 +24,7 @@ pub fn sample_cloud(cloud: &PointCloud, min_height: f32, n: usize, seed: u64) ->
             "the cameras see no point above the table".into(),
         ));
     }
-    let mut rng = SplitMix64::new(seed);
+    let mut rng = Rng::new(seed);
     let chosen: Vec<usize> = if kept.len() >= n {
         let mut pool = kept;
         for i in 0..n {
@@ -112,13 +112,12 @@ pub fn observe_recorded(
         };
         let (w, h, depth) = read_depth(ep, &c.name, frame)?;
         let rgb = read_rgb(ep, &c.name, frame)?;
-        if (rgb.width(), rgb.height()) != (w, h) {
+        if (rgb.width, rgb.height) != (w, h) {
             return Err(PolicyError::File {
                 path: ep.dir.join(format!("{}_rgb", c.name)),
                 message: format!("frame {frame}: rgb and depth sizes differ"),
             });
         }
-        let colours: Vec<[u8; 3]> = rgb.as_raw().chunks(3).map(|p| [p[0], p[1], p[2]]).collect();
         depths.push(Image {
             width: w,
             height: h,
@@ -127,7 +126,7 @@ pub fn observe_recorded(
         rgbs.push(Image {
             width: w,
             height: h,
-            data: colours,
+            data: rgb.data,
         });
         cams.push(Camera {
             name: c.name.clone(),

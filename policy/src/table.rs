@@ -90,31 +90,10 @@ pub fn markdown(reports: &[EvalReport]) -> String {
 
 pub fn text(reports: &[EvalReport]) -> String {
     let (header, rows) = rows(reports);
-    let mut all = vec![header];
-    all.extend(rows);
-    let widths: Vec<usize> = (0..all[0].len())
-        .map(|c| all.iter().map(|r| r[c].chars().count()).max().unwrap_or(0))
-        .collect();
-    let mut s = String::new();
-    for (i, r) in all.iter().enumerate() {
-        let line: Vec<String> = r
-            .iter()
-            .enumerate()
-            .map(|(c, v)| {
-                if c == 0 {
-                    format!("{v:<w$}", w = widths[c])
-                } else {
-                    format!("{v:>w$}", w = widths[c])
-                }
-            })
-            .collect();
-        s.push_str(line.join("  ").trim_end());
-        s.push('\n');
-        if i == 0 {
-            s.push_str(&"-".repeat(widths.iter().sum::<usize>() + 2 * (widths.len() - 1)));
-            s.push('\n');
-        }
-    }
+    let mut s = nrvlm_core::Table::new(header)
+        .right_aligned()
+        .with_rows(rows)
+        .render();
     s.push_str("cells: success rate / instruction-following accuracy\n");
     s
 }

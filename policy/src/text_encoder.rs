@@ -16,8 +16,9 @@ use candle_nn::{Embedding, Module, VarBuilder};
 use candle_transformers::models::bert::Config as BertConfig;
 use tokenizers::Tokenizer;
 
-use crate::bert::{Encoder, Norm};
+use crate::bert::Encoder;
 use crate::error::{PolicyError, Result};
+use nrvlm_nn::layers::LayerNorm;
 
 /// The hub id of the encoder that stands in for the paper's CLIP text encoder.
 pub const MINILM_HUB: &str = "hub:sentence-transformers/all-MiniLM-L6-v2";
@@ -39,8 +40,8 @@ pub fn locate(explicit: Option<&Path>) -> Result<PathBuf> {
             _ => MINILM_HUB.to_string(),
         },
     };
-    let parsed = nrvlm_gen::hub::ModelSpec::parse(&spec)?;
-    let files = nrvlm_gen::hub::resolve(&parsed, &ENCODER_FILES).map_err(|e| {
+    let parsed = nrvlm_nn::hub::ModelSpec::parse(&spec)?;
+    let files = nrvlm_nn::hub::resolve(&parsed, &ENCODER_FILES).map_err(|e| {
         PolicyError::Invalid(format!(
             "text encoder: {e} (pass --text-encoder DIR, set {MINILM_ENV}, or run \
              scripts/fetch-minilm.sh)"
@@ -54,7 +55,7 @@ struct Embeddings {
     word: Embedding,
     position: Embedding,
     token_type: Embedding,
-    norm: Norm,
+    norm: LayerNorm,
 }
 
 impl Embeddings {
@@ -69,7 +70,7 @@ impl Embeddings {
             word: emb("word_embeddings", cfg.vocab_size)?,
             position: emb("position_embeddings", cfg.max_position_embeddings)?,
             token_type: emb("token_type_embeddings", cfg.type_vocab_size)?,
-            norm: Norm::new(cfg.hidden_size, cfg.layer_norm_eps, vb.pp("LayerNorm"))?,
+            norm: LayerNorm::new(cfg.hidden_size, cfg.layer_norm_eps, vb.pp("LayerNorm"))?,
         })
     }
 }

@@ -6,10 +6,11 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use candle_core::{DType, Device, Tensor};
-use nrvlm_gen::init::{derive_seed, SplitMix64};
+use nrvlm_core::Rng;
 use serde_json::json;
 
-use crate::error::{io, write_atomic, Result};
+use crate::error::{io, Result};
+use nrvlm_core::fs::write_atomic;
 
 pub const HIDDEN: usize = 32;
 
@@ -91,7 +92,7 @@ pub fn write_tiny_bert(dir: &Path, words: &[&str], seed: u64) -> Result<()> {
     let mut tensors = HashMap::new();
     for (name, shape) in shapes {
         let n: usize = shape.iter().product();
-        let mut rng = SplitMix64::new(derive_seed(seed, &name));
+        let mut rng = Rng::named(seed, &name);
         let values: Vec<f32> = if name.ends_with("LayerNorm.weight") {
             vec![1.0; n]
         } else if name.ends_with("bias") {
@@ -105,8 +106,6 @@ pub fn write_tiny_bert(dir: &Path, words: &[&str], seed: u64) -> Result<()> {
         );
     }
     let path = dir.join("model.safetensors");
-    let tmp = dir.join("model.safetensors.tmp");
-    candle_core::safetensors::save(&tensors, &tmp)?;
-    std::fs::rename(&tmp, &path).map_err(io(&path))?;
+    nrvlm_nn::run::save_tensors(&tensors, &path)?;
     Ok(())
 }

@@ -7,14 +7,15 @@ use std::time::Instant;
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use nrvlm_gen::captioner::optim::AdamW;
-use nrvlm_gen::episodes::EpisodeRef;
-use nrvlm_gen::init::{derive_seed, init_varmap, SplitMix64};
+use nrvlm_core::Rng;
+use nrvlm_nn::init::init_varmap;
+use nrvlm_nn::{AdamW, RunFolder};
+use nrvlm_sim::dataset::reader::EpisodeRef;
 use serde::{Deserialize, Serialize};
 
 use crate::config::PolicyConfig;
 use crate::data::{episodes, load_samples, InstructionSource, StepSample};
-use crate::error::{io, read_json, write_atomic, PolicyError, Result};
+use crate::error::{read_json, PolicyError, Result};
 use crate::losses::{bce_with_logits, cross_entropy, l1, pairwise_l1, quaternion_distance};
 use crate::model::{BatchInput, Forward, Policy, Teacher, TextTable};
 use crate::prompt::Lexicon;
@@ -190,7 +191,7 @@ pub fn batch_texts(
     samples: &[&StepSample],
     episodes: &[EpisodeRef],
     refs: &InstructionSource,
-    rng: &mut SplitMix64,
+    rng: &mut Rng,
 ) -> Result<(TextTable, Vec<usize>, Vec<Vec<usize>>)> {
     let mut table = TextTable::default();
     let mut per_episode: std::collections::HashMap<usize, Vec<usize>> = Default::default();
@@ -214,8 +215,8 @@ pub fn batch_texts(
 
 /// The batch of optimizer step `step`: whole episodes drawn from `(seed, step)` until
 /// `batch` samples (the last episode cut to fit).
-pub fn draw_batch(by_episode: &[Vec<usize>], batch: usize, seed: u64, step: u64) -> (Vec<usize>, SplitMix64) {
-    let mut rng = SplitMix64::new(derive_seed(seed, &format!("batch{step}")));
+pub fn draw_batch(by_episode: &[Vec<usize>], batch: usize, seed: u64, step: u64) -> (Vec<usize>, Rng) {
+    let mut rng = Rng::named(seed, &format!("batch{step}"));
     let mut chosen = Vec::with_capacity(batch);
     while chosen.len() < batch {
         let e = rng.below(by_episode.len());
@@ -270,9 +271,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
     }
     let lexicon = Lexicon::learn(&examples);
 
-    std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
-    let ckpt_dir = opts.out.join("checkpoint");
-    let state_path = ckpt_dir.join("state.json");
+    let run = RunFolder::open(&opts.out)?;
     let mut varmap = VarMap::new();
     let mut policy = build_policy(cfg, &opts.text_encoder, lexicon.clone(), &varmap, &device)?;
     init_varmap(&varmap, opts.seed)?;
@@ -294,16 +293,14 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
         tasks: tasks.clone(),
     };
     let mut steps_done = 0;
-    let log_path = opts.out.join("train-log.jsonl");
-    if state_path.is_file() {
-        let saved: TrainState = read_json(&state_path)?;
+    if let Some(saved) = run.saved_state::<TrainState>()? {
         let mut cmp = saved.clone();
         cmp.steps_done = 0;
         if cmp != state {
             return Err(PolicyError::Invalid(format!(
                 "{}: the checkpoint was made with other options (seed, batch, learning rate, data or \
                  tasks); use another --out or the same options",
-                state_path.display()
+                run.state_path().display()
             )));
         }
         let saved_cfg: PolicyConfig = read_json(&opts.out.join("config.json"))?;
@@ -313,25 +310,16 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
                 opts.out.join("config.json").display()
             )));
         }
-        varmap.load(ckpt_dir.join("model.safetensors"))?;
+        run.load_checkpoint(&mut varmap, &mut optim, saved.steps_done)?;
         policy.refresh_label_features()?;
-        optim.load(&ckpt_dir.join("optimizer.safetensors"), saved.steps_done)?;
         steps_done = saved.steps_done;
         // Log lines past the checkpoint are dropped: they will be made again.
-        if log_path.is_file() {
-            let text = std::fs::read_to_string(&log_path).map_err(io(&log_path))?;
-            let kept: String = text
-                .lines()
-                .filter(|l| serde_json::from_str::<LogLine>(l).is_ok_and(|x| x.step <= steps_done))
-                .map(|l| format!("{l}\n"))
-                .collect();
-            write_atomic(&log_path, kept.as_bytes())?;
-        }
+        run.keep_log_lines(|l| serde_json::from_str::<LogLine>(l).is_ok_and(|x| x.step <= steps_done))?;
     } else {
-        write_atomic(&log_path, b"")?;
+        run.write_log::<LogLine>(&[])?;
     }
-    write_atomic(&opts.out.join("config.json"), &to_json(cfg)?)?;
-    write_atomic(&opts.out.join("lexicon.json"), &to_json(&lexicon)?)?;
+    run.write_json(&run.path("config.json"), cfg)?;
+    run.write_json(&run.path("lexicon.json"), &lexicon)?;
 
     let train_start = Instant::now();
     let mut trained = 0usize;
@@ -375,18 +363,14 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
             let mut line = scale_line(sums.take().expect("summed"), in_window);
             line.step = now;
             line.samples_per_s = window.1 as f64 / window.0.elapsed().as_secs_f64().max(1e-9);
-            append_line(&log_path, &line)?;
+            run.append_log(&line)?;
             window = (Instant::now(), 0);
             in_window = 0;
         }
         if now % opts.checkpoint_every == 0 || now == opts.steps {
-            std::fs::create_dir_all(&ckpt_dir).map_err(io(&ckpt_dir))?;
-            save_varmap(&varmap, &ckpt_dir.join("model.safetensors"))?;
-            optim.save(&ckpt_dir.join("optimizer.safetensors"))?;
             let mut st = state.clone();
             st.steps_done = now;
-            write_atomic(&state_path, &to_json(&st)?)?;
-            save_varmap(&varmap, &opts.out.join("model.safetensors"))?;
+            run.save_checkpoint(&varmap, &optim, &st)?;
         }
         progress("training", now, opts.steps);
     }
@@ -407,7 +391,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
         train_seconds,
         samples_per_s: trained as f64 / train_seconds.max(1e-9),
     };
-    write_atomic(&opts.out.join("train.json"), &to_json(&report)?)?;
+    run.write_json(&run.path("train.json"), &report)?;
     Ok(report)
 }
 
@@ -446,27 +430,8 @@ fn scale_line(a: LogLine, n: u64) -> LogLine {
     }
 }
 
-fn append_line(path: &Path, line: &LogLine) -> Result<()> {
-    let mut text = if path.is_file() {
-        std::fs::read_to_string(path).map_err(io(path))?
-    } else {
-        String::new()
-    };
-    text.push_str(&serde_json::to_string(line).expect("a log line serialises"));
-    text.push('\n');
-    write_atomic(path, text.as_bytes())
-}
-
 pub fn to_json<T: Serialize>(v: &T) -> Result<Vec<u8>> {
     let mut s = serde_json::to_string_pretty(v).map_err(|e| PolicyError::Invalid(e.to_string()))?;
     s.push('\n');
     Ok(s.into_bytes())
-}
-
-/// Saves every variable, through a temporary file.
-pub fn save_varmap(varmap: &VarMap, path: &Path) -> Result<()> {
-    let tmp = path.with_extension("safetensors.tmp");
-    varmap.save(&tmp)?;
-    std::fs::rename(&tmp, path).map_err(io(path))?;
-    Ok(())
 }

@@ -12,13 +12,6 @@ use nrvlm_policy::train::{train, TrainOptions};
 use nrvlm_sim::dataset::DatasetConfig;
 use nrvlm_sim::record::RecordMode;
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .unwrap()
-        .to_path_buf()
-}
-
 fn scratch() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| tempfile::tempdir().unwrap().keep())
@@ -191,25 +184,22 @@ fn eval_with_references_reports_every_task_and_episode() {
 fn a_generated_instruction_file_replaces_the_references() {
     let dir = scratch().join("generated");
     std::fs::create_dir_all(&dir).unwrap();
+    // A generator's output file: one record per step of every test episode (what
+    // `nrvlm-gen caption` writes; the policy crate does not depend on the generators).
     let out = dir.join("template.jsonl");
-    let template = root().join("prompts/video-step.txt");
-    let code = nrvlm_gen::cli::main_with_args([
-        "nrvlm-gen",
-        "caption",
-        "--data",
-        p(dataset()),
-        "--split",
-        "test",
-        "--backend",
-        "template",
-        "--mode",
-        "video",
-        "--template",
-        p(&template),
-        "--out",
-        p(&out),
-    ]);
-    assert_eq!(code, 0);
+    let mut records = Vec::new();
+    for ep in nrvlm_sim::dataset::reader::list_split(dataset(), "test", &[]).unwrap() {
+        for (i, step) in ep.meta.steps.iter().enumerate() {
+            records.push(nrvlm_core::InstructionRecord {
+                episode: ep.id.clone(),
+                step: i as u32,
+                text: format!("{} the {}", step.verb, step.part),
+                source: "template".into(),
+                annotator: None,
+            });
+        }
+    }
+    nrvlm_core::records::write_records(&out, &records).unwrap();
     let mut opts = eval_opts(trained());
     opts.instructions = Some(out.clone());
     opts.no_rollouts = true;

@@ -382,6 +382,37 @@ pub fn read_episode(dir: &Path) -> Result<(EpisodeMeta, Vec<LowDimRecord>), Epis
     Ok((meta, records))
 }
 
+/// Reads an 8-bit RGB PNG (a camera's colour image).
+pub fn read_rgb_png(path: &Path) -> Result<Image<[u8; 3]>, EpisodeIoError> {
+    let file = fs::File::open(path).map_err(io(path))?;
+    let invalid = |message: String| EpisodeIoError::Invalid {
+        path: path.to_path_buf(),
+        message,
+    };
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .map_err(|e| invalid(e.to_string()))?;
+    let mut buf = vec![
+        0;
+        reader
+            .output_buffer_size()
+            .ok_or_else(|| invalid("image too large".into()))?
+    ];
+    let info = reader.next_frame(&mut buf).map_err(|e| invalid(e.to_string()))?;
+    if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
+        return Err(invalid("not an 8-bit RGB image".into()));
+    }
+    let data = buf[..info.buffer_size()]
+        .chunks_exact(3)
+        .map(|p| [p[0], p[1], p[2]])
+        .collect();
+    Ok(Image {
+        width: info.width,
+        height: info.height,
+        data,
+    })
+}
+
 /// Reads a 16-bit grayscale PNG (depth in mm, or part labels).
 fn read_u16_png(path: &Path, what: &str) -> Result<Image<u16>, EpisodeIoError> {
     let file = fs::File::open(path).map_err(io(path))?;

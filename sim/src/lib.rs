@@ -26,7 +26,8 @@ pub mod planner;
 pub mod record;
 pub mod references;
 pub mod render;
-pub mod rng;
+/// The seeded RNG (nrvlm-core's), under the name the simulator's modules use.
+pub use nrvlm_core::rng;
 pub mod robot;
 pub mod rollout;
 pub mod sanity;

@@ -326,8 +326,8 @@ fn shortcut(
         if path.len() < 3 {
             break;
         }
-        let i = rng.below(path.len() - 2);
-        let j = i + 2 + rng.below(path.len() - i - 2);
+        let i = rng.below_scaled(path.len() - 2);
+        let j = i + 2 + rng.below_scaled(path.len() - i - 2);
         if checker.segment_free(&path[i], &path[j], p.resolution) {
             path.drain(i + 1..j);
         }

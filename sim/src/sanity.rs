@@ -27,8 +27,8 @@ pub struct SanityReport {
 /// Random episode number `index` of the stream `seed`.
 pub fn random_episode(index: u64, seed: u64) -> SanityReport {
     let mut rng = Rng::derive(seed, index);
-    let task = tasks::ALL[rng.below(tasks::ALL.len())];
-    let variation = rng.below(task.variations());
+    let task = tasks::ALL[rng.below_scaled(tasks::ALL.len())];
+    let variation = rng.below_scaled(task.variations());
     let episode_seed = rng.next_u64();
     let mut episode = Episode::spawn(task.name(), variation, episode_seed).expect("registry tasks spawn");
     let flip = rng.unit() < 0.5;

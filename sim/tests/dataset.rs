@@ -8,7 +8,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 use common::all_files;
-use nrvlm_metrics::records::read_records;
+use nrvlm_core::records::read_records;
 use nrvlm_sim::dataset::{build, stats, DatasetConfig, EPISODE_REFERENCES};
 use nrvlm_sim::episode::read_episode;
 use nrvlm_sim::record::RecordMode;

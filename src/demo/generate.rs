@@ -5,10 +5,10 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use nrvlm_core::records::write_records;
 use nrvlm_gen::backend::{self, Decoding, Mode};
 use nrvlm_gen::caption::{caption, CaptionOptions};
 use nrvlm_metrics::cli::source_table::{build, SourceTable, TableArgs, TableFormat};
-use nrvlm_metrics::records::write_records;
 
 /// The bundled captioner (video mode), written out and loaded like any model folder.
 const MODEL_FILES: &[(&str, &[u8])] = &[
@@ -51,7 +51,7 @@ pub fn generate_and_score(
     // Three synthetic references per step, from the same annotators as the dataset's.
     let mut refs = Vec::new();
     for split in ["train", "novel"] {
-        for ep in nrvlm_gen::episodes::list_split(episodes, split, &[])? {
+        for ep in nrvlm_sim::dataset::reader::list_split(episodes, split, &[])? {
             let (meta, low_dim) = nrvlm_sim::episode::read_episode(&ep.dir)?;
             refs.extend(nrvlm_sim::references::references(&meta, &low_dim, 3));
         }
@@ -94,7 +94,7 @@ pub fn generate_and_score(
                 &|_, _| {},
             )?;
             all.extend(
-                nrvlm_metrics::records::read_records(&part)?
+                nrvlm_core::records::read_records(&part)?
                     .into_iter()
                     .map(|(_, r)| r),
             );

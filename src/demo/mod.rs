@@ -16,9 +16,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use nrvlm_metrics::cli::table::Table;
+use nrvlm_core::fs::write_atomic;
+use nrvlm_core::records::{parse_records, InstructionRecord};
+use nrvlm_core::Table;
 use nrvlm_metrics::input::join_records;
-use nrvlm_metrics::records::{parse_records, write_atomic, InstructionRecord};
 use nrvlm_metrics::significance::DEFAULT_SEED;
 use nrvlm_sim::record::{record_demo, Destination, RecordMode};
 use serde_json::json;

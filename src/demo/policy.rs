@@ -47,7 +47,7 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
     let policy = load_run(&run, Some(&encoder))?;
     let mut chosen = Vec::new();
     for split in ["train", "novel"] {
-        chosen.extend(nrvlm_gen::episodes::list_split(episodes, split, &[])?);
+        chosen.extend(nrvlm_sim::dataset::reader::list_split(episodes, split, &[])?);
     }
     let mut reports = Vec::new();
     for (label, file) in [

@@ -20,7 +20,7 @@ use super::vlm::{image_tensor, tokenize_around_image, Sampler};
 use super::{Backend, Decoding, Mode, Query};
 use crate::conversation::Family;
 use crate::error::{read_json, GenError, Result};
-use crate::hub::{self, ModelSpec};
+use nrvlm_nn::hub::{self, ModelSpec};
 
 const CLIP_MEAN: [f32; 3] = [0.481_454_66, 0.457_827_5, 0.408_210_73];
 const CLIP_STD: [f32; 3] = [0.268_629_54, 0.261_302_6, 0.275_777_1];
@@ -72,7 +72,7 @@ impl LlavaBackend {
         let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
         let image_size = clip.image_size;
         let llava = LLaVA::load(vb, &config, Some(clip))
-            .map_err(|e| model_err(format!("loading weights: {}", crate::error::candle_message(&e))))?;
+            .map_err(|e| model_err(format!("loading weights: {}", nrvlm_nn::candle_message(&e))))?;
         let llama_config = config.to_llama_config();
         let source = format!("llava:{}", files.source_id(&weights[0])?);
         Ok(LlavaBackend {

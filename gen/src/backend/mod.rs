@@ -14,9 +14,9 @@ pub(crate) mod vlm;
 
 use image::RgbImage;
 
-use crate::episodes::EpisodeRef;
 use crate::error::{GenError, Result};
 use crate::features::DepthMap;
+use nrvlm_sim::dataset::reader::EpisodeRef;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]

@@ -14,7 +14,7 @@ use super::vlm::{image_tensor, tokenize_around_image, Sampler};
 use super::{Backend, Decoding, Mode, Query};
 use crate::conversation::Family;
 use crate::error::{read_json, GenError, Result};
-use crate::hub::{self, ModelSpec};
+use nrvlm_nn::hub::{self, ModelSpec};
 
 pub struct MoondreamBackend {
     model: Model,
@@ -63,7 +63,7 @@ impl MoondreamBackend {
         let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
         let model = Model::new(&config, vb).map_err(|e| GenError::Model {
             model: spec.display(),
-            message: format!("loading weights: {}", crate::error::candle_message(&e)),
+            message: format!("loading weights: {}", nrvlm_nn::candle_message(&e)),
         })?;
         let source = format!("moondream:{}", files.source_id(&weights[0])?);
         Ok(MoondreamBackend {

@@ -7,7 +7,7 @@ use candle_core::Device;
 use super::{Backend, Decoding, Mode, Query};
 use crate::captioner::{self, data};
 use crate::error::{GenError, Result};
-use crate::hub::{self, ModelSpec};
+use nrvlm_nn::hub::{self, ModelSpec};
 
 pub struct NrvlmBackend {
     loaded: captioner::Loaded,

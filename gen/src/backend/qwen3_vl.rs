@@ -16,11 +16,11 @@ use super::{Backend, Decoding, Mode, Query};
 use crate::backend::vlm::Sampler;
 use crate::conversation::{Family, IMAGE_SLOT};
 use crate::error::{read_json, GenError, Result};
-use crate::hub::{self, ModelSpec};
 use crate::models::qwen3_vl::processor::{patches, ProcessorConfig};
 use crate::models::qwen3_vl::text::{DeepStack, KvCache, TextModel};
 use crate::models::qwen3_vl::vision::VisionModel;
 use crate::models::qwen3_vl::Config;
+use nrvlm_nn::hub::{self, ModelSpec};
 
 /// Default cap of the KV cache (prompt + answer), far below the 262,144 positions of the config.
 pub const DEFAULT_CACHE_CAP: usize = 8192;
@@ -111,7 +111,7 @@ impl Qwen3VlBackend {
         let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
         let err = |e: candle_core::Error| GenError::Model {
             model: spec.display(),
-            message: format!("loading weights: {}", crate::error::candle_message(&e)),
+            message: format!("loading weights: {}", nrvlm_nn::candle_message(&e)),
         };
         let vision = VisionModel::new(&config.vision_config, vb.pp("model.visual")).map_err(err)?;
         let text = TextModel::new(&config, vb.clone()).map_err(err)?;

@@ -9,9 +9,9 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 
 use super::{Backend, Decoding, Mode, Query};
-use crate::episodes::{self, EpisodeRef, AUTO_CAMERA};
 use crate::error::{GenError, Result};
 use crate::features::retrieval_key;
+use nrvlm_sim::dataset::reader::{self as episodes, EpisodeRef, AUTO_CAMERA};
 
 struct Index {
     camera: String,
@@ -38,7 +38,7 @@ impl Retrieval {
             .collect();
         let refs_path = data.join("references").join("train.jsonl");
         let mut references = HashMap::new();
-        for (_, r) in nrvlm_metrics::records::read_records(&refs_path)? {
+        for (_, r) in nrvlm_core::records::read_records(&refs_path)? {
             references.entry((r.episode, r.step)).or_insert(r.text);
         }
         let mut r = Retrieval {
@@ -89,7 +89,7 @@ impl Retrieval {
                 };
                 let imgs = numbers
                     .iter()
-                    .map(|&f| episodes::read_rgb(ep, camera, f))
+                    .map(|&f| crate::features::read_rgb(ep, camera, f))
                     .collect::<Result<Vec<_>>>()?;
                 let answer = match step {
                     Some(s) => self.reference(ep, s)?,

@@ -42,7 +42,7 @@ impl Config {
             architectures: vec![ARCHITECTURE.to_string()],
             model_type: MODEL_TYPE.to_string(),
             mode,
-            camera: crate::episodes::AUTO_CAMERA.to_string(),
+            camera: nrvlm_sim::dataset::reader::AUTO_CAMERA.to_string(),
             frames: if mode == Mode::Video { 8 } else { 1 },
             frame_size: 32,
             use_depth: false,

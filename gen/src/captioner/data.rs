@@ -12,10 +12,10 @@ use tokenizers::Tokenizer;
 use super::config::Config;
 use super::model::Batch;
 use crate::backend::Mode;
-use crate::episodes::{self, EpisodeRef};
 use crate::error::Result;
 use crate::features::{thumbnail, DepthMap};
 use crate::tokenizer;
+use nrvlm_sim::dataset::reader::{self as episodes, EpisodeRef};
 
 pub struct StepExample {
     pub episode: String,
@@ -81,7 +81,7 @@ pub fn load_frames(
     let numbers = frame_numbers(ep, camera, mode, step, frames)?;
     let rgb = numbers
         .iter()
-        .map(|&f| episodes::read_rgb(ep, camera, f))
+        .map(|&f| crate::features::read_rgb(ep, camera, f))
         .collect::<Result<Vec<_>>>()?;
     let depth = if with_depth {
         Some(
@@ -123,8 +123,7 @@ pub fn load_examples(
         .filter(|e| !train_tasks_only || e.is_train_task())
         .collect();
     let mut refs: HashMap<(String, u32), Vec<String>> = HashMap::new();
-    for (_, r) in
-        nrvlm_metrics::records::read_records(&data.join("references").join(format!("{split}.jsonl")))?
+    for (_, r) in nrvlm_core::records::read_records(&data.join("references").join(format!("{split}.jsonl")))?
     {
         refs.entry((r.episode, r.step)).or_default().push(r.text);
     }

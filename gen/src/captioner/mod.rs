@@ -5,7 +5,6 @@
 pub mod config;
 pub mod data;
 pub mod model;
-pub mod optim;
 pub mod train;
 
 use candle_core::{DType, Device, Tensor};
@@ -17,7 +16,7 @@ pub use config::Config;
 pub use model::Captioner;
 
 use crate::error::{GenError, Result};
-use crate::hub::ModelFiles;
+use nrvlm_nn::hub::ModelFiles;
 
 /// A loaded captioner with its tokenizer.
 pub struct Loaded {
@@ -39,7 +38,7 @@ pub fn load(files: &ModelFiles, dev: &Device) -> Result<Loaded> {
         unsafe { VarBuilder::from_mmaped_safetensors(&[files.path("model.safetensors")], DType::F32, dev)? };
     let model = Captioner::new(&config, vb).map_err(|e| GenError::Model {
         model: model_name,
-        message: format!("model.safetensors: {}", crate::error::candle_message(&e)),
+        message: format!("model.safetensors: {}", nrvlm_nn::candle_message(&e)),
     })?;
     Ok(Loaded {
         model,

@@ -5,34 +5,11 @@
 use candle_core::{DType, Device, Module, Tensor, D};
 use candle_nn::{embedding, linear, Embedding, Linear, VarBuilder};
 
+use nrvlm_nn::layers::LayerNorm;
+
 use super::config::Config;
 
 type CResult<T> = candle_core::Result<T>;
-
-/// LayerNorm with a backward pass. candle-nn's `LayerNorm` (and `softmax_last_dim`) run
-/// fused kernels applied with `apply_op*_no_bwd`: gradients stop there silently, so a
-/// model trained through them never updates what lies below.
-struct LayerNorm {
-    weight: Tensor,
-    bias: Tensor,
-    eps: f32,
-}
-
-impl LayerNorm {
-    fn forward(&self, x: &Tensor) -> CResult<Tensor> {
-        candle_nn::ops::layer_norm_slow(x, &self.weight, &self.bias, self.eps)
-    }
-}
-
-fn layer_norm(size: usize, eps: f64, vb: VarBuilder) -> CResult<LayerNorm> {
-    let ones = candle_nn::Init::Const(1.0);
-    let zeros = candle_nn::Init::Const(0.0);
-    Ok(LayerNorm {
-        weight: vb.get_with_hints(size, "weight", ones)?,
-        bias: vb.get_with_hints(size, "bias", zeros)?,
-        eps: eps as f32,
-    })
-}
 
 /// Side of a frame patch in pixels and features per patch.
 pub const PATCH: usize = 4;
@@ -52,10 +29,10 @@ impl Block {
     fn new(cfg: &Config, vb: VarBuilder) -> CResult<Block> {
         let d = cfg.hidden_size;
         Ok(Block {
-            ln1: layer_norm(d, cfg.layer_norm_eps, vb.pp("ln1"))?,
+            ln1: LayerNorm::new(d, cfg.layer_norm_eps, vb.pp("ln1"))?,
             qkv: linear(d, 3 * d, vb.pp("qkv"))?,
             proj: linear(d, d, vb.pp("proj"))?,
-            ln2: layer_norm(d, cfg.layer_norm_eps, vb.pp("ln2"))?,
+            ln2: LayerNorm::new(d, cfg.layer_norm_eps, vb.pp("ln2"))?,
             fc1: linear(d, cfg.intermediate_size, vb.pp("fc1"))?,
             fc2: linear(cfg.intermediate_size, d, vb.pp("fc2"))?,
             heads: cfg.num_attention_heads,
@@ -131,7 +108,7 @@ impl Captioner {
             tok_emb: embedding(cfg.vocab_size, d, vb.pp("tok_emb"))?,
             pos_emb: embedding(cfg.max_len(), d, vb.pp("pos_emb"))?,
             blocks,
-            ln_f: layer_norm(d, cfg.layer_norm_eps, vb.pp("ln_f"))?,
+            ln_f: LayerNorm::new(d, cfg.layer_norm_eps, vb.pp("ln_f"))?,
             lm_head: linear(d, cfg.vocab_size, vb.pp("lm_head"))?,
             cfg: cfg.clone(),
         })
@@ -219,7 +196,7 @@ mod gradient_tests {
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
         let block = Block::new(&cfg, vb.pp("b")).unwrap();
-        crate::init::init_varmap(&varmap, 1).unwrap();
+        nrvlm_nn::init::init_varmap(&varmap, 1).unwrap();
         let d = cfg.hidden_size;
         let x = candle_core::Var::from_tensor(
             &Tensor::arange(0f32, (2 * 5 * d) as f32, &Device::Cpu)

@@ -3,7 +3,6 @@
 //! Epoch e's shuffle comes from (seed, e), so a resumed run writes the same bytes as one that
 //! was never interrupted.
 
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -15,11 +14,12 @@ use tokenizers::Tokenizer;
 use super::config::Config;
 use super::data::{self, StepExample};
 use super::model::{masked_cross_entropy, Captioner};
-use super::optim::AdamW;
 use crate::backend::Mode;
-use crate::error::{io, read_json, write_atomic, GenError, Result};
-use crate::init::{derive_seed, init_varmap, SplitMix64};
+use crate::error::{read_json, GenError, Result};
 use crate::tokenizer::{self, BOS, EOS, PAD, UNK};
+use nrvlm_core::Rng;
+use nrvlm_nn::init::init_varmap;
+use nrvlm_nn::{AdamW, RunFolder};
 
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
@@ -75,10 +75,10 @@ pub struct TrainReport {
 }
 
 fn train_tokenizer(data: &Path) -> Result<Tokenizer> {
-    let refs = nrvlm_metrics::records::read_records(&data.join("references").join("train.jsonl"))?;
+    let refs = nrvlm_core::records::read_records(&data.join("references").join("train.jsonl"))?;
     let mut texts: Vec<String> = refs
         .into_iter()
-        .filter(|(_, r)| crate::episodes::is_train_task(r.episode.split('/').next().unwrap_or("")))
+        .filter(|(_, r)| nrvlm_sim::dataset::reader::is_train_task(r.episode.split('/').next().unwrap_or("")))
         .map(|(_, r)| r.text)
         .collect();
     for t in nrvlm_sim::tasks::ALL {
@@ -95,13 +95,6 @@ fn train_tokenizer(data: &Path) -> Result<Tokenizer> {
         )));
     }
     tokenizer::train_word_level(texts.iter().map(String::as_str), &[PAD, UNK, BOS, EOS], 1)
-}
-
-fn save_weights(varmap: &VarMap, path: &Path) -> Result<()> {
-    let tmp = path.with_extension("safetensors.tmp");
-    varmap.save(&tmp)?;
-    std::fs::rename(&tmp, path).map_err(io(path))?;
-    Ok(())
 }
 
 fn mean_loss(
@@ -136,7 +129,7 @@ fn pairs<'a>(examples: &'a [StepExample], tok: &Tokenizer) -> Result<Vec<(&'a St
 /// Epoch `epoch`'s samples: every step once, with one of its references drawn from
 /// (seed, epoch), in a shuffled order. Indices into `pairs`, whose entries are grouped by step.
 fn epoch_order(examples: &[StepExample], seed: u64, epoch: usize) -> Vec<usize> {
-    let mut rng = SplitMix64::new(derive_seed(seed, &format!("epoch{epoch}")));
+    let mut rng = Rng::named(seed, &format!("epoch{epoch}"));
     let mut order = Vec::with_capacity(examples.len());
     let mut first = 0;
     for ex in examples {
@@ -155,13 +148,8 @@ pub fn train(opts: &TrainOptions, progress: &dyn Fn(u64, u64)) -> Result<TrainRe
     let started = Instant::now();
     let dev = Device::Cpu;
     let out = &opts.out;
-    std::fs::create_dir_all(out.join("checkpoint")).map_err(io(out))?;
-    let state_path = out.join("checkpoint").join("state.json");
-    let resume: Option<TrainState> = if state_path.is_file() {
-        Some(read_json(&state_path)?)
-    } else {
-        None
-    };
+    let run = RunFolder::open(out)?;
+    let resume: Option<TrainState> = run.saved_state()?;
     let (cfg, tok) = if let Some(state) = &resume {
         if state.seed != opts.seed
             || state.batch_size != opts.batch_size
@@ -219,25 +207,14 @@ pub fn train(opts: &TrainOptions, progress: &dyn Fn(u64, u64)) -> Result<TrainRe
     let mut log: Vec<LogLine> = Vec::new();
     let start_epoch = match &resume {
         Some(state) => {
-            varmap.load(out.join("checkpoint").join("model.safetensors"))?;
-            optimizer.load(
-                &out.join("checkpoint").join("optimizer.safetensors"),
-                state.optimizer_steps,
-            )?;
-            let text = std::fs::read_to_string(out.join("train-log.jsonl")).unwrap_or_default();
-            log = text
-                .lines()
-                .filter_map(|l| serde_json::from_str(l).ok())
-                .collect();
-            log.retain(|l| l.epoch < state.epochs_done);
+            run.load_checkpoint(&mut varmap, &mut optimizer, state.optimizer_steps)?;
+            log = run.read_log()?;
+            log.retain(|l: &LogLine| l.epoch < state.epochs_done);
             state.epochs_done
         }
         None => {
             init_varmap(&varmap, opts.seed)?;
-            write_atomic(
-                &out.join("config.json"),
-                serde_json::to_string_pretty(&cfg).expect("config").as_bytes(),
-            )?;
+            run.write_json(&run.path("config.json"), &cfg)?;
             tokenizer::save(&tok, &out.join("tokenizer.json"))?;
             0
         }
@@ -280,16 +257,8 @@ pub fn train(opts: &TrainOptions, progress: &dyn Fn(u64, u64)) -> Result<TrainRe
             samples: n,
             samples_per_s: n as f64 / seconds.max(1e-9),
         });
-        // Checkpoint: weights, optimizer, log, then the state that points at them.
-        save_weights(&varmap, &out.join("checkpoint").join("model.safetensors"))?;
-        optimizer.save(&out.join("checkpoint").join("optimizer.safetensors"))?;
-        save_weights(&varmap, &out.join("model.safetensors"))?;
-        let mut log_bytes = Vec::new();
-        for l in &log {
-            serde_json::to_writer(&mut log_bytes, l).expect("log line");
-            log_bytes.write_all(b"\n").expect("vec write");
-        }
-        write_atomic(&out.join("train-log.jsonl"), &log_bytes)?;
+        // The log, then the checkpoint (its state last).
+        run.write_log(&log)?;
         let state = TrainState {
             epochs_done: epoch + 1,
             optimizer_steps: optimizer.step,
@@ -298,10 +267,7 @@ pub fn train(opts: &TrainOptions, progress: &dyn Fn(u64, u64)) -> Result<TrainRe
             learning_rate: opts.learning_rate,
             data: opts.data.display().to_string(),
         };
-        write_atomic(
-            &state_path,
-            serde_json::to_string_pretty(&state).expect("state").as_bytes(),
-        )?;
+        run.save_checkpoint(&varmap, &optimizer, &state)?;
     }
     let last = log.last();
     Ok(TrainReport {

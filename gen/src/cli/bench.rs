@@ -30,8 +30,7 @@ pub struct BenchArgs {
 
 pub fn bench(a: &BenchArgs) -> Result<String> {
     let dir = tempfile_dir()?;
-    let mut table =
-        nrvlm_metrics::cli::table::Table::new(["backend", "instructions", "instructions/s", "ms/query"]);
+    let mut table = nrvlm_core::Table::new(["backend", "instructions", "instructions/s", "ms/query"]);
     for spec in &a.backend {
         let (name, model) = match spec.split_once('=') {
             Some((n, m)) => (n, Some(m)),
@@ -49,7 +48,7 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
                 template: a.template.clone(),
                 out: out.clone(),
                 frames: 8,
-                camera: crate::episodes::AUTO_CAMERA.into(),
+                camera: nrvlm_sim::dataset::reader::AUTO_CAMERA.into(),
                 decoding: Decoding {
                     max_new_tokens: a.max_new_tokens,
                     temperature: 0.0,

@@ -4,13 +4,11 @@
 
 mod bench;
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
-use clap::{Args, Parser, Subcommand, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
-use nrvlm_metrics::cli::{exit_for_clap_error, finish};
+use clap::{Args, Parser, Subcommand};
+pub use nrvlm_core::cli::{progress_bar, Format};
 
 use crate::backend::{self, Decoding, Mode};
 use crate::caption::{caption, CaptionOptions};
@@ -41,12 +39,6 @@ pub enum GenCommand {
     TinyModel(TinyArgs),
     /// Instructions per second for a backend on this CPU.
     Bench(bench::BenchArgs),
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Format {
-    Text,
-    Json,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -169,26 +161,8 @@ pub struct TinyArgs {
     pub mode: Mode,
 }
 
-/// A progress bar on a TTY, hidden in pipes (also used by `nrvlm-policy`).
-pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
-    if std::io::stderr().is_terminal() {
-        let bar = ProgressBar::new(len);
-        bar.set_style(
-            ProgressStyle::with_template(&format!(
-                "{{bar:40}} {{pos}}/{{len}} {what} [{{elapsed_precise}} < {{eta_precise}}]"
-            ))
-            .expect("a valid template"),
-        );
-        bar
-    } else {
-        ProgressBar::hidden()
-    }
-}
-
 fn json(v: &impl serde::Serialize) -> String {
-    let mut s = serde_json::to_string_pretty(v).expect("serialises");
-    s.push('\n');
-    s
+    nrvlm_core::cli::json_pretty(v)
 }
 
 fn prompts(a: &PromptsArgs) -> Result<String> {
@@ -206,7 +180,7 @@ fn prompts(a: &PromptsArgs) -> Result<String> {
         });
         return Ok(json(&v));
     }
-    let mut t = nrvlm_metrics::cli::table::Table::new(["template", "mode", "placeholders"]);
+    let mut t = nrvlm_core::Table::new(["template", "mode", "placeholders"]);
     for tpl in &templates {
         t.row([
             tpl.path.display().to_string(),
@@ -244,7 +218,7 @@ fn caption_cmd(a: &CaptionArgs) -> Result<String> {
     }
     // Check the cheap things before loading a model.
     crate::template::Template::load(&a.template)?;
-    crate::episodes::check_tasks(&a.tasks)?;
+    nrvlm_sim::dataset::reader::check_tasks(&a.tasks)?;
     let mut b = backend::open(&a.backend, a.model.as_deref(), &a.data)?;
     let opts = CaptionOptions {
         data: a.data.clone(),
@@ -353,8 +327,5 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
-    match GenCli::try_parse_from(args) {
-        Ok(cli) => finish(run(&cli)),
-        Err(e) => exit_for_clap_error(e),
-    }
+    nrvlm_core::cli::main_with(args, run)
 }

@@ -2,6 +2,7 @@
 //! run on the same generated corpus (single thread and all cores), plus a check
 //! that time grows linearly with corpus size.
 
+use nrvlm_core::Rng;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
@@ -11,12 +12,12 @@ use clap::Args;
 use indicatif::ProgressBar;
 use serde_json::{json, Value};
 
-use super::table::Table;
 use super::{to_json, Format, FormatArgs};
 use crate::chrf::Chrf;
 use crate::metric::{corpus_score, Corpus};
 use crate::rouge::Rouge;
 use crate::{Bleu, NltkBleu, Ter};
+use nrvlm_core::Table;
 
 #[derive(Debug, Clone, Args)]
 pub struct BenchArgs {
@@ -39,25 +40,8 @@ pub struct BenchArgs {
     pub format: FormatArgs,
 }
 
-/// SplitMix64: a tiny deterministic generator for the benchmark corpus.
-struct SplitMix(u64);
-
-impl SplitMix {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-
-    fn pick<'a>(&mut self, words: &[&'a str]) -> &'a str {
-        words[self.below(words.len())]
-    }
+fn pick<'a>(rng: &mut Rng, words: &[&'a str]) -> &'a str {
+    words[rng.below(words.len())]
 }
 
 const VERBS: &[&str] = &[
@@ -75,14 +59,19 @@ const FILLERS: &[&str] = &[
 
 /// A generated instruction corpus: references and perturbed hypotheses.
 pub fn generate_corpus(segments: usize, seed: u64) -> Corpus {
-    let mut rng = SplitMix(seed);
+    let mut rng = Rng::new(seed);
     let mut hyps = Vec::with_capacity(segments);
     let mut refs = Vec::with_capacity(segments);
     for _ in 0..segments {
-        let mut words: Vec<&str> = vec![rng.pick(VERBS), "the", rng.pick(ADJECTIVES), rng.pick(OBJECTS)];
+        let mut words: Vec<&str> = vec![
+            pick(&mut rng, VERBS),
+            "the",
+            pick(&mut rng, ADJECTIVES),
+            pick(&mut rng, OBJECTS),
+        ];
         for _ in 0..4 + rng.below(12) {
             let pool = [FILLERS, OBJECTS, ADJECTIVES][rng.below(3)];
-            words.push(rng.pick(pool));
+            words.push(pick(&mut rng, pool));
         }
         let reference = format!("{}.", words.join(" "));
         for _ in 0..rng.below(5) {
@@ -91,8 +80,8 @@ pub fn generate_corpus(segments: usize, seed: u64) -> Corpus {
                 0 if words.len() > 2 => {
                     words.remove(i);
                 }
-                1 => words.insert(i, rng.pick(FILLERS)),
-                _ => words[i] = rng.pick(OBJECTS),
+                1 => words.insert(i, pick(&mut rng, FILLERS)),
+                _ => words[i] = pick(&mut rng, OBJECTS),
             }
         }
         hyps.push(format!(

@@ -5,7 +5,6 @@ use clap::{Args, ValueEnum};
 use rayon::prelude::*;
 use serde_json::{json, Value};
 
-use super::table::Table;
 use super::{segment_label, to_json, ConfidenceArgs, Format, FormatArgs, InputArgs};
 use crate::chrf::Chrf;
 use crate::input::{load_corpus, LoadedCorpus};
@@ -14,6 +13,7 @@ use crate::rouge::{Prf, Rouge, ROUGE_TYPES};
 use crate::significance::{bootstrap_ci, ConfidenceInterval};
 use crate::tokenize::tercom::TercomOptions;
 use crate::{Bleu, BleuTokenizer, NltkBleu, Signature, Smoothing, Ter};
+use nrvlm_core::Table;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Flavor {

@@ -7,7 +7,6 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
-use super::table::Table;
 use super::{to_json, Format, FormatArgs};
 use crate::chrf::Chrf;
 use crate::input::{load_corpus, load_system};
@@ -17,6 +16,7 @@ use crate::significance::{
     paired_test, PairedTestKind, DEFAULT_AR_TRIALS, DEFAULT_BOOTSTRAP_SAMPLES, DEFAULT_SEED,
 };
 use crate::{Bleu, Ter};
+use nrvlm_core::Table;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum TestArg {

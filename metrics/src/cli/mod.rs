@@ -10,11 +10,11 @@ pub use score::{render_rows, score_all, MetricRow};
 mod compare;
 mod score;
 pub mod source_table;
-pub mod table;
 
 use std::path::PathBuf;
 
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
+pub use nrvlm_core::cli::{exit_for_clap_error, finish, Format, FormatArgs};
 
 use crate::input::LoadedCorpus;
 use crate::significance::{DEFAULT_BOOTSTRAP_SAMPLES, DEFAULT_SEED};
@@ -70,21 +70,6 @@ pub struct InputArgs {
     pub refs: Vec<PathBuf>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Format {
-    /// Human-readable (sacrebleu-style score lines and aligned tables).
-    Text,
-    /// One JSON object (schemas in ARCHITECTURE.md).
-    Json,
-}
-
-#[derive(Debug, Clone, Args)]
-pub struct FormatArgs {
-    /// Output format.
-    #[arg(long, value_enum, default_value_t = Format::Text)]
-    pub format: Format,
-}
-
 /// Bootstrap confidence intervals, as sacrebleu's `--confidence`.
 #[derive(Debug, Clone, Args)]
 pub struct ConfidenceArgs {
@@ -120,74 +105,7 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
-    match MetricsCli::try_parse_from(args) {
-        Ok(cli) => finish(run(&cli)),
-        Err(e) => exit_for_clap_error(e),
-    }
-}
-
-/// Prints help/version as clap does, or any other clap error as one line; returns the exit code.
-pub fn exit_for_clap_error(e: clap::Error) -> i32 {
-    use clap::error::ErrorKind;
-    match e.kind() {
-        ErrorKind::DisplayHelp
-        | ErrorKind::DisplayVersion
-        | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
-            let _ = e.print();
-            if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
-                2
-            } else {
-                0
-            }
-        }
-        _ => {
-            // clap spreads one message over several lines (the message, the missing
-            // arguments, a tip, the usage); keep the part before the usage, on one line.
-            let rendered = e.render().to_string();
-            let message: Vec<&str> = rendered
-                .lines()
-                .take_while(|l| !l.starts_with("Usage:"))
-                .map(str::trim)
-                .filter(|l| !l.is_empty())
-                .collect();
-            let message = message.join(" ");
-            let message = message.strip_prefix("error: ").unwrap_or(&message);
-            eprintln!("error: {message} (see --help)");
-            2
-        }
-    }
-}
-
-/// Prints a command's output, or its error as one line; returns the exit code.
-pub fn finish(result: anyhow::Result<String>) -> i32 {
-    match result {
-        Ok(out) => {
-            use std::io::Write;
-            let mut stdout = std::io::stdout().lock();
-            // A closed pipe (e.g. `| head`) is not an error worth a message.
-            let _ = stdout.write_all(out.as_bytes()).and_then(|()| stdout.flush());
-            0
-        }
-        Err(e) => {
-            eprintln!("error: {}", one_line(&e));
-            2
-        }
-    }
-}
-
-/// An error and its causes on one line, leaving out causes the message already says
-/// (errors that print their source would otherwise repeat it).
-fn one_line(e: &anyhow::Error) -> String {
-    let mut message = String::new();
-    for cause in e.chain().map(|c| c.to_string()) {
-        if !message.contains(&cause) {
-            if !message.is_empty() {
-                message.push_str(": ");
-            }
-            message.push_str(&cause);
-        }
-    }
-    message.replace('\n', " ")
+    nrvlm_core::cli::main_with(args, run)
 }
 
 /// How to name segment `i` in messages: its (episode, step) or its line.
@@ -199,7 +117,5 @@ pub(crate) fn segment_label(loaded: &LoadedCorpus, i: usize) -> String {
 }
 
 pub(crate) fn to_json(v: &serde_json::Value) -> String {
-    let mut s = serde_json::to_string_pretty(v).expect("JSON values serialise");
-    s.push('\n');
-    s
+    nrvlm_core::cli::json_pretty(v)
 }

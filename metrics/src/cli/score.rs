@@ -5,7 +5,6 @@ use clap::Args;
 use serde_json::json;
 
 use super::commands::{evaluate, load};
-use super::table::Table;
 use super::{segment_label, to_json, ConfidenceArgs, Format, FormatArgs, InputArgs};
 use crate::chrf::Chrf;
 use crate::coco::{self, coco_scores};
@@ -13,6 +12,7 @@ use crate::metric::{Corpus, Metric};
 use crate::rouge::{RougeF, ROUGE_TYPES};
 use crate::significance::ConfidenceInterval;
 use crate::{Bleu, NltkBleu, Ter};
+use nrvlm_core::Table;
 
 #[derive(Debug, Clone, Args)]
 pub struct CocoArgs {

@@ -13,12 +13,12 @@ use clap::{Args, ValueEnum};
 use serde::Serialize;
 
 use super::commands::evaluate;
-use super::table::Table;
 use super::ConfidenceArgs;
 use crate::metric::{Corpus, Metric};
-use crate::records::read_records;
 use crate::significance::{ConfidenceInterval, DEFAULT_BOOTSTRAP_SAMPLES, DEFAULT_SEED};
 use crate::{Bleu, NltkCorpusBleu, RougeF};
+use nrvlm_core::records::read_records;
+use nrvlm_core::Table;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum TableFormat {

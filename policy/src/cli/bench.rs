@@ -9,8 +9,8 @@ use anyhow::{bail, Result};
 use candle_core::Device;
 use candle_nn::VarMap;
 use clap::Args;
-use nrvlm_gen::captioner::optim::AdamW;
-use nrvlm_gen::init::init_varmap;
+use nrvlm_nn::init::init_varmap;
+use nrvlm_nn::AdamW;
 use serde::Serialize;
 
 use crate::config::PolicyConfig;

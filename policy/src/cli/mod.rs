@@ -6,9 +6,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use nrvlm_gen::cli::progress_bar;
-use nrvlm_metrics::cli::{exit_for_clap_error, finish};
-use nrvlm_metrics::records::{write_records, InstructionRecord};
+use nrvlm_core::cli::progress_bar;
+
+use nrvlm_core::records::{write_records, InstructionRecord};
 
 use crate::config::PolicyConfig;
 use crate::eval::{evaluate, EvalOptions, Method};
@@ -180,10 +180,7 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
-    match PolicyCli::try_parse_from(args) {
-        Ok(cli) => finish(run(&cli)),
-        Err(e) => exit_for_clap_error(e),
-    }
+    nrvlm_core::cli::main_with(args, run)
 }
 
 pub fn run(cli: &PolicyCli) -> Result<String> {
@@ -276,11 +273,11 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
             .iter()
             .map(|e| format!("{}\n", serde_json::to_string(e).expect("serialises")))
             .collect();
-        crate::error::write_atomic(
+        nrvlm_core::fs::write_atomic(
             &PathBuf::from(format!("{}.episodes.jsonl", stem.display())),
             lines.as_bytes(),
         )?;
-        crate::error::write_atomic(out, &to_json(&report)?)?;
+        nrvlm_core::fs::write_atomic(out, &to_json(&report)?)?;
     }
     Ok(match a.format {
         Format::Json => String::from_utf8(to_json(&report)?)?,
@@ -307,7 +304,7 @@ fn perturb_cmd(a: &PerturbArgs) -> Result<String> {
     };
     let mut records = Vec::new();
     for (i, ep) in eps.iter().enumerate() {
-        let mut rng = nrvlm_gen::init::SplitMix64::new(nrvlm_gen::init::derive_seed(a.seed, &ep.id));
+        let mut rng = nrvlm_core::Rng::named(a.seed, &ep.id);
         let n = ep.steps();
         // Where step k's instructions come from: (episode, step).
         let from: Vec<(usize, usize)> = match a.mode {

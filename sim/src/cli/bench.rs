@@ -5,7 +5,7 @@ use std::time::Instant;
 use anyhow::Result;
 use serde_json::json;
 
-use super::{table, Format, FormatArgs};
+use super::{Format, FormatArgs};
 use crate::motion::Executor;
 use crate::panda;
 use crate::rollout::{run_expert, Episode};
@@ -112,7 +112,7 @@ pub fn bench(a: &FormatArgs) -> Result<String> {
                     String::new(),
                 ],
             ];
-            table::render(&["measure", "value", "acceptance"], &rows)
+            super::render_table(&["measure", "value", "acceptance"], &rows)
         }
     })
 }

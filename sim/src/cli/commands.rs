@@ -1,15 +1,13 @@
 //! The subcommands other than `bench`.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
 
-use super::{table, EpisodeArgs, Format, FormatArgs, OutArgs};
+use super::{EpisodeArgs, Format, FormatArgs, OutArgs};
 use crate::episode::{read_episode, write_rgb_png};
 use crate::motion::{Action, Executor};
 use crate::record::{self, Destination, RecordMode, VIDEO_EVERY};
@@ -45,7 +43,7 @@ pub fn tasks(a: &FormatArgs) -> Result<String> {
                     ]
                 })
                 .collect();
-            table::render(
+            super::render_table(
                 &["task", "split", "variations", "view", "first description"],
                 &rows,
             )
@@ -162,17 +160,9 @@ pub struct CheckArgs {
     pub format: FormatArgs,
 }
 
-pub(super) fn progress(len: u64) -> ProgressBar {
-    if std::io::stderr().is_terminal() {
-        let bar = ProgressBar::new(len);
-        bar.set_style(
-            ProgressStyle::with_template("{bar:40} {pos}/{len} episodes [{elapsed_precise} < {eta_precise}]")
-                .expect("a valid template"),
-        );
-        bar
-    } else {
-        ProgressBar::hidden()
-    }
+/// A progress bar over episodes (on a terminal only).
+pub(super) fn progress(len: u64) -> indicatif::ProgressBar {
+    nrvlm_core::cli::progress_bar(len, "episodes")
 }
 
 pub fn check(a: &CheckArgs) -> Result<String> {
@@ -253,7 +243,7 @@ pub fn check(a: &CheckArgs) -> Result<String> {
                     ]
                 })
                 .collect();
-            let mut out = table::render(&["task", "episodes", "successes", "rate"], &rows);
+            let mut out = super::render_table(&["task", "episodes", "successes", "rate"], &rows);
             if let Some((tried, ok)) = replays {
                 out.push_str(&format!(
                     "replays of the successful demos' keyframe actions: {ok}/{tried} succeed\n"

@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 
-use super::{commands::progress, table, Format, FormatArgs};
+use super::{commands::progress, Format, FormatArgs};
 use crate::dataset::{build, stats, DatasetConfig, SPLITS};
 use crate::record::RecordMode;
 use crate::references::DEFAULT_REFS_PER_STEP;
@@ -173,7 +173,7 @@ pub fn stats_command(a: &StatsArgs) -> Result<String> {
                 }
                 rows.push(row);
             }
-            let mut out = table::render(&["task", "train", "val", "test"], &rows);
+            let mut out = super::render_table(&["task", "train", "val", "test"], &rows);
             out.push_str(&format!(
                 "\nvariations {}, steps per episode {:.0}/{:.2}/{:.0} (min/mean/max), {} instructions from {} annotators{}\n\
                  words per instruction {:.0}/{:.2}/{:.0}, distinct unigrams {}, bigrams {}, self-BLEU between annotators of a step {:.2}\n",
@@ -210,7 +210,7 @@ pub fn stats_command(a: &StatsArgs) -> Result<String> {
                 header.push("view");
                 out.push_str(&format!(
                     "\n{}(mean target-part pixels per step of 128x128 at its first frame and keyframe, share of steps with >= {} px; view: the task's captioning camera)\n",
-                    table::render(&header, &rows),
+                    super::render_table(&header, &rows),
                     crate::visibility::VISIBLE_PIXELS
                 ));
             }

@@ -5,21 +5,10 @@ use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 
-/// Reads an 8-bit RGB PNG.
+/// Reads an 8-bit RGB PNG as (width, height, RGB bytes).
 fn read_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>)> {
-    let file = fs::File::open(path).with_context(|| path.display().to_string())?;
-    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
-        .read_info()
-        .with_context(|| path.display().to_string())?;
-    let mut buf = vec![0; reader.output_buffer_size().context("image too large")?];
-    let info = reader
-        .next_frame(&mut buf)
-        .with_context(|| path.display().to_string())?;
-    if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
-        bail!("{}: not an 8-bit RGB image", path.display());
-    }
-    buf.truncate(info.buffer_size());
-    Ok((info.width, info.height, buf))
+    let img = crate::episode::read_rgb_png(path)?;
+    Ok((img.width, img.height, img.data.into_iter().flatten().collect()))
 }
 
 /// Writes `frames` (front RGB PNG paths, in order) to `out` via a temp file and rename.
@@ -27,9 +16,8 @@ pub fn write_gif(frames: &[std::path::PathBuf], out: &Path, delay_cs: u16) -> Re
     if frames.is_empty() {
         bail!("no front-camera frames to animate");
     }
-    let tmp = out.with_extension("gif.tmp");
-    let result = (|| -> Result<()> {
-        let file = fs::File::create(&tmp).with_context(|| tmp.display().to_string())?;
+    nrvlm_core::fs::write_atomic_via(out, |tmp: &Path| -> Result<()> {
+        let file = fs::File::create(tmp).with_context(|| tmp.display().to_string())?;
         let (w0, h0, _) = read_rgb(&frames[0])?;
         let (w, h) = (w0 * 2, h0 * 2);
         let mut encoder = gif::Encoder::new(std::io::BufWriter::new(file), w as u16, h as u16, &[])
@@ -52,12 +40,5 @@ pub fn write_gif(frames: &[std::path::PathBuf], out: &Path, delay_cs: u16) -> Re
             encoder.write_frame(&frame).context("writing a GIF frame")?;
         }
         Ok(())
-    })();
-    match result {
-        Ok(()) => fs::rename(&tmp, out).with_context(|| out.display().to_string()),
-        Err(e) => {
-            let _ = fs::remove_file(&tmp);
-            Err(e)
-        }
-    }
+    })
 }

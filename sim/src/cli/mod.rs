@@ -7,12 +7,11 @@ mod bench;
 mod commands;
 mod dataset;
 mod gif_writer;
-mod table;
 
 use std::path::PathBuf;
 
-use clap::{Args, Parser, Subcommand, ValueEnum};
-pub use nrvlm_metrics::cli::{exit_for_clap_error, finish};
+use clap::{Args, Parser, Subcommand};
+pub use nrvlm_core::cli::{exit_for_clap_error, finish, Format, FormatArgs};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -51,21 +50,6 @@ pub enum SimCommand {
     Dataset(dataset::DatasetArgs),
     /// Figures of a built dataset (counts, steps, instruction length, diversity).
     Stats(dataset::StatsArgs),
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Format {
-    /// Human-readable aligned tables.
-    Text,
-    /// One JSON object or array (schemas in ARCHITECTURE.md).
-    Json,
-}
-
-#[derive(Debug, Clone, Args)]
-pub struct FormatArgs {
-    /// Output format.
-    #[arg(long, value_enum, default_value_t = Format::Text)]
-    pub format: Format,
 }
 
 /// The task, variation and seed of an episode.
@@ -116,8 +100,14 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
-    match SimCli::try_parse_from(args) {
-        Ok(cli) => finish(run(&cli)),
-        Err(e) => exit_for_clap_error(e),
-    }
+    nrvlm_core::cli::main_with(args, run)
+}
+
+/// The simulator's tables: every column but the first right-aligned, no rule.
+pub(crate) fn render_table(header: &[&str], rows: &[Vec<String>]) -> String {
+    nrvlm_core::Table::new(header.iter().copied())
+        .right_aligned()
+        .without_rule()
+        .with_rows(rows.iter().cloned())
+        .render()
 }

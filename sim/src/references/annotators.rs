@@ -575,17 +575,17 @@ impl Annotator {
         let (vp, protected) = self.verb_phrase(f, rng);
         let last = f.index + 1 == f.count;
         let sentence = match self.shape {
-            Shape::Imperative => match rng.below(5) {
+            Shape::Imperative => match rng.below_scaled(5) {
                 0 => format!("Now {vp}."),
                 _ => format!("{}.", capitalise(&vp)),
             },
-            Shape::Polite => match (self.vocabulary + rng.below(3)) % 4 {
+            Shape::Polite => match (self.vocabulary + rng.below_scaled(3)) % 4 {
                 0 => format!("Please {vp}."),
                 1 => format!("Could you {vp}?"),
                 2 => format!("Can you {vp}, please?"),
                 _ => format!("{}, please.", capitalise(&vp)),
             },
-            Shape::FirstPerson => match rng.below(4) {
+            Shape::FirstPerson => match rng.below_scaled(4) {
                 0 => format!("I {vp}."),
                 1 => format!("Now I will {vp}."),
                 2 => format!("I'm going to {vp}."),
@@ -626,7 +626,7 @@ impl Annotator {
                     format!("{}.", capitalise(&vp))
                 }
             }
-            Shape::Need => match rng.below(4) {
+            Shape::Need => match rng.below_scaled(4) {
                 0 => format!("You need to {vp}."),
                 1 => format!("The next step is to {vp}."),
                 2 => format!("We have to {vp}."),
@@ -634,7 +634,7 @@ impl Annotator {
             },
         };
         if self.chance(CARELESS, rng) {
-            match rng.below(4) {
+            match rng.below_scaled(4) {
                 0 => noise::typo(&sentence, &protected, rng),
                 1 => noise::drop_article(&sentence, rng),
                 2 if sentence.contains("left") || sentence.contains("right") => noise::swap_sides(&sentence),

@@ -55,7 +55,7 @@ pub fn pick<'a>(options: &[&'a str], habit: usize, loyalty: f64, rng: &mut Rng) 
     if rng.unit() < loyalty {
         options[habit % options.len()]
     } else {
-        options[rng.below(options.len())]
+        options[rng.below_scaled(options.len())]
     }
 }
 

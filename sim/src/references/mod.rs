@@ -24,7 +24,7 @@ pub mod lexicon;
 mod noise;
 
 use nalgebra::Vector3;
-use nrvlm_metrics::records::InstructionRecord;
+use nrvlm_core::records::InstructionRecord;
 
 use crate::episode::{EpisodeMeta, LowDimRecord};
 use crate::rng::Rng;
@@ -114,7 +114,7 @@ pub fn choose_annotators(seed: u64, step: usize, n: usize) -> Vec<&'static Annot
     let mut pool: Vec<&'static Annotator> = ANNOTATORS.iter().collect();
     let mut chosen = Vec::new();
     while chosen.len() < n.min(ANNOTATORS.len()) {
-        let i = rng.below(pool.len());
+        let i = rng.below_scaled(pool.len());
         chosen.push(pool.remove(i));
     }
     chosen

@@ -25,15 +25,15 @@ pub fn typo(text: &str, protected: &[String], rng: &mut Rng) -> String {
     if candidates.is_empty() {
         return text.to_string();
     }
-    let i = candidates[rng.below(candidates.len())];
+    let i = candidates[rng.below_scaled(candidates.len())];
     let word = words[i];
     let letters = word.trim_end_matches(['.', ',', '?', '!']);
     let tail = &word[letters.len()..];
     let chars: Vec<char> = letters.chars().collect();
     // Keep the first letter: people rarely misspell it.
-    let k = 1 + rng.below(chars.len() - 2);
+    let k = 1 + rng.below_scaled(chars.len() - 2);
     let mut out = chars.clone();
-    match rng.below(3) {
+    match rng.below_scaled(3) {
         // Swapping two equal letters would change nothing: drop one instead.
         0 if chars[k] != chars[k + 1] => out.swap(k, k + 1),
         1 => {
@@ -59,7 +59,7 @@ pub fn drop_article(text: &str, rng: &mut Rng) -> String {
     if articles.is_empty() {
         return text.to_string();
     }
-    let drop = articles[rng.below(articles.len())];
+    let drop = articles[rng.below_scaled(articles.len())];
     let kept: Vec<&str> = words
         .iter()
         .enumerate()

@@ -32,7 +32,7 @@ fn models() -> (Config, TextModel, VisionModel) {
     let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
     let vision = VisionModel::new(&cfg.vision_config, vb.pp("model.visual")).unwrap();
     let text = TextModel::new(&cfg, vb).unwrap();
-    crate::init::init_varmap(&varmap, 3).unwrap();
+    nrvlm_nn::init::init_varmap(&varmap, 3).unwrap();
     (cfg, text, vision)
 }
 

@@ -12,10 +12,10 @@
 //! `--shard i/n` runs make only their share of the episodes; one run without a shard
 //! afterwards (every episode then skipped) writes the manifest and the reference files.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use nrvlm_metrics::records::{read_records, write_atomic, write_records, InstructionRecord};
+use nrvlm_core::fs::write_atomic;
+use nrvlm_core::records::{read_records, write_records, InstructionRecord};
 use rayon::prelude::*;
 use serde::Serialize;
 use thiserror::Error;
@@ -24,7 +24,14 @@ use crate::episode::{read_episode, EpisodeIoError};
 use crate::record::{record_demo, Destination, RecordError, RecordMode};
 use crate::references::references;
 use crate::rng::Rng;
-use crate::task::{Split, Task};
+use crate::task::Task;
+
+mod manifest;
+pub mod reader;
+mod stats;
+
+pub use manifest::{Manifest, SplitCounts, TaskEntry};
+pub use stats::{stats, MinMeanMax, Stats};
 
 /// The manifest's format tag.
 pub const FORMAT: &str = "nrvlm-dataset/1";
@@ -42,7 +49,7 @@ pub enum DatasetError {
     #[error(transparent)]
     Episode(#[from] EpisodeIoError),
     #[error(transparent)]
-    Records(#[from] nrvlm_metrics::MetricsError),
+    Records(#[from] nrvlm_core::CoreError),
     #[error("{task} variation {variation} {split} episode {index}: the expert failed {MAX_ATTEMPTS} seeds in a row (last: {reason})")]
     Unsolvable {
         task: String,
@@ -105,10 +112,7 @@ impl Planned {
     /// The episode's seed at `attempt`.
     pub fn seed(&self, base: u64, attempt: u64) -> u64 {
         // FNV-1a of the task name keeps seeds stable when tasks are added or reordered.
-        let mut h: u64 = 0xCBF2_9CE4_8422_2325;
-        for b in self.task.bytes() {
-            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01B3);
-        }
+        let h = crate::rng::fnv1a(self.task);
         let split = SPLITS.iter().position(|s| *s == self.split).unwrap_or(0) as u64;
         let key = h ^ (split << 56) ^ ((self.variation as u64) << 40) ^ ((self.index as u64) << 8) ^ attempt;
         Rng::derive(base, key).next_u64()
@@ -268,196 +272,11 @@ fn assemble(cfg: &DatasetConfig, all: &[Planned], failed_attempts: u64) -> Resul
         }
         write_records(&ref_dir.join(format!("{split}.jsonl")), &records)?;
     }
-    let counts = split_counts(cfg.episodes_per_task);
-    let tasks: Vec<serde_json::Value> = cfg
-        .tasks
-        .iter()
-        .map(|t| {
-            serde_json::json!({
-                "name": t.name(),
-                "split": t.split().as_str(),
-                "never_for_training": t.split() == Split::Novel,
-                "variations": t.variations(),
-                "descriptions": (0..t.variations()).map(|v| t.descriptions(v)).collect::<Vec<_>>(),
-                "episodes": {"train": counts[0], "val": counts[1], "test": counts[2]},
-            })
-        })
-        .collect();
-    let variations: usize = cfg.tasks.iter().map(|t| t.variations()).sum();
-    let train_variations: usize = cfg
-        .tasks
-        .iter()
-        .filter(|t| t.split() == Split::Train)
-        .map(|t| t.variations())
-        .sum();
-    let manifest = serde_json::json!({
-        "format": FORMAT,
-        "version": env!("CARGO_PKG_VERSION"),
-        "command": cfg.command,
-        "seed": cfg.seed,
-        "episodes_per_task": cfg.episodes_per_task,
-        "splits": {"train": counts[0], "val": counts[1], "test": counts[2]},
-        "episodes": all.len(),
-        "variations": variations,
-        "train_task_variations": train_variations,
-        "refs_per_step": cfg.refs_per_step,
-        "synthetic_references": true,
-        "references": {"train": "references/train.jsonl", "val": "references/val.jsonl", "test": "references/test.jsonl"},
-        "evaluation": {"split": "test", "episodes_per_task": counts[2]},
-        "expert_failures_resampled": failed_attempts,
-        "tasks": tasks,
-    });
+    let manifest = Manifest::new(cfg, all.len(), failed_attempts);
     let mut text = serde_json::to_string_pretty(&manifest).expect("the manifest serialises");
     text.push('\n');
     write_atomic(&cfg.out.join("dataset.json"), text.as_bytes())?;
     Ok(())
-}
-
-/// Summary figures of a built dataset.
-#[derive(Clone, Debug, Serialize)]
-pub struct Stats {
-    pub episodes: BTreeMap<String, BTreeMap<String, usize>>,
-    pub variations: usize,
-    pub steps_per_episode: MinMeanMax,
-    pub words_per_instruction: MinMeanMax,
-    pub instructions: usize,
-    pub distinct_unigrams: usize,
-    pub distinct_bigrams: usize,
-    pub annotators: usize,
-    /// sacrebleu BLEU of each reference against the other references of its step.
-    pub self_bleu: f64,
-    pub synthetic_references: bool,
-    /// Task -> camera -> what the camera sees of the steps' target parts at their
-    /// keyframes (empty for datasets recorded without images).
-    pub visibility: BTreeMap<String, BTreeMap<String, crate::visibility::CameraVisibility>>,
-}
-
-#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
-pub struct MinMeanMax {
-    pub min: f64,
-    pub mean: f64,
-    pub max: f64,
-}
-
-fn min_mean_max(values: &[f64]) -> MinMeanMax {
-    if values.is_empty() {
-        return MinMeanMax {
-            min: 0.0,
-            mean: 0.0,
-            max: 0.0,
-        };
-    }
-    MinMeanMax {
-        min: values.iter().copied().fold(f64::INFINITY, f64::min),
-        mean: values.iter().sum::<f64>() / values.len() as f64,
-        max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-    }
-}
-
-/// Reads `dir/dataset.json` and the reference files and computes the figures.
-pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
-    let manifest_path = dir.join("dataset.json");
-    let text = std::fs::read_to_string(&manifest_path).map_err(|source| DatasetError::Io {
-        path: manifest_path.clone(),
-        source,
-    })?;
-    let manifest: serde_json::Value = serde_json::from_str(&text).map_err(|e| DatasetError::Invalid {
-        path: manifest_path.clone(),
-        message: format!("line {}: {e}", e.line()),
-    })?;
-    if manifest["format"] != FORMAT {
-        return Err(DatasetError::Invalid {
-            path: manifest_path,
-            message: format!("format is not '{FORMAT}'"),
-        });
-    }
-    let invalid = |m: &str| DatasetError::Invalid {
-        path: dir.join("dataset.json"),
-        message: m.to_string(),
-    };
-    let tasks = manifest["tasks"]
-        .as_array()
-        .ok_or_else(|| invalid("no 'tasks' array"))?;
-    let mut episodes: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
-    let mut steps = Vec::new();
-    let mut variations = 0;
-    for t in tasks {
-        let name = t["name"]
-            .as_str()
-            .ok_or_else(|| invalid("a task without a name"))?;
-        variations += t["variations"].as_u64().unwrap_or(0) as usize;
-        for split in SPLITS {
-            let n = t["episodes"][split].as_u64().unwrap_or(0) as usize;
-            episodes
-                .entry(split.to_string())
-                .or_default()
-                .insert(name.to_string(), n);
-        }
-    }
-    let mut by_step: BTreeMap<(String, u32), Vec<String>> = BTreeMap::new();
-    let mut annotators = std::collections::BTreeSet::new();
-    for split in SPLITS {
-        for (_, r) in read_records(&dir.join("references").join(format!("{split}.jsonl")))? {
-            if let Some(a) = &r.annotator {
-                annotators.insert(a.clone());
-            }
-            by_step.entry((r.episode, r.step)).or_default().push(r.text);
-        }
-    }
-    let mut per_episode: BTreeMap<&str, u32> = BTreeMap::new();
-    for (episode, step) in by_step.keys() {
-        let e = per_episode.entry(episode.as_str()).or_default();
-        *e = (*e).max(step + 1);
-    }
-    steps.extend(per_episode.values().map(|&n| f64::from(n)));
-    let mut words = Vec::new();
-    let mut unigrams = std::collections::HashSet::new();
-    let mut bigrams = std::collections::HashSet::new();
-    let mut hypotheses = Vec::new();
-    let mut refs = Vec::new();
-    for texts in by_step.values() {
-        for (i, t) in texts.iter().enumerate() {
-            let tokens: Vec<String> = t.to_lowercase().split_whitespace().map(str::to_string).collect();
-            words.push(tokens.len() as f64);
-            for w in tokens.windows(2) {
-                bigrams.insert((w[0].clone(), w[1].clone()));
-            }
-            unigrams.extend(tokens);
-            if texts.len() > 1 {
-                hypotheses.push(t.clone());
-                refs.push(
-                    texts
-                        .iter()
-                        .enumerate()
-                        .filter(|(j, _)| *j != i)
-                        .map(|(_, o)| o.clone())
-                        .collect(),
-                );
-            }
-        }
-    }
-    let corpus = nrvlm_metrics::Corpus {
-        hypotheses,
-        references: refs,
-    };
-    let self_bleu = if corpus.hypotheses.is_empty() {
-        0.0
-    } else {
-        nrvlm_metrics::corpus_score(&nrvlm_metrics::Bleu::default(), &corpus)
-    };
-    Ok(Stats {
-        episodes,
-        variations,
-        steps_per_episode: min_mean_max(&steps),
-        words_per_instruction: min_mean_max(&words),
-        instructions: words.len(),
-        distinct_unigrams: unigrams.len(),
-        distinct_bigrams: bigrams.len(),
-        annotators: annotators.len(),
-        self_bleu,
-        synthetic_references: manifest["synthetic_references"].as_bool().unwrap_or(false),
-        visibility: crate::visibility::visibility(dir)?,
-    })
 }
 
 #[cfg(test)]

@@ -1,11 +1,35 @@
-//! Finding a dataset's episodes and reading their frames.
+//! The dataset reader (beside its writer, [`super::build`]): a split's episodes, the
+//! frames a step shows in video mode, and the recorded images. The generators and the
+//! policy read datasets through it.
 
 use std::path::{Path, PathBuf};
 
-use image::RgbImage;
-use nrvlm_sim::episode::EpisodeMeta;
+use crate::camera::Image;
+use crate::episode::EpisodeMeta;
 
-use crate::error::{io, GenError, Result};
+/// What can go wrong reading a dataset: every variant names the folder or file.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{}: {message}", path.display())]
+    Episode { path: PathBuf, message: String },
+    #[error("{0}")]
+    Invalid(String),
+}
+
+type Result<T> = std::result::Result<T, ReadError>;
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReadError + '_ {
+    move |source| ReadError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
 
 /// One episode on disk.
 #[derive(Clone, Debug)]
@@ -28,15 +52,15 @@ impl EpisodeRef {
 }
 
 pub fn is_train_task(task: &str) -> bool {
-    nrvlm_sim::tasks::by_name(task).is_some_and(|t| t.split() == nrvlm_sim::task::Split::Train)
+    crate::tasks::by_name(task).is_some_and(|t| t.split() == crate::task::Split::Train)
 }
 
 /// Checks a `--tasks` list against the task registry.
 pub fn check_tasks(tasks: &[String]) -> Result<()> {
     for t in tasks {
-        if nrvlm_sim::tasks::by_name(t).is_none() {
-            let known: Vec<&str> = nrvlm_sim::tasks::ALL.iter().map(|t| t.name()).collect();
-            return Err(GenError::Invalid(format!(
+        if crate::tasks::by_name(t).is_none() {
+            let known: Vec<&str> = crate::tasks::ALL.iter().map(|t| t.name()).collect();
+            return Err(ReadError::Invalid(format!(
                 "unknown task '{t}' (known: {})",
                 known.join(", ")
             )));
@@ -62,13 +86,13 @@ fn sorted_dirs(dir: &Path, prefix: &str) -> Result<Vec<PathBuf>> {
 pub fn list_split(root: &Path, split: &str, tasks: &[String]) -> Result<Vec<EpisodeRef>> {
     check_tasks(tasks)?;
     if !root.is_dir() {
-        return Err(GenError::Invalid(format!(
+        return Err(ReadError::Invalid(format!(
             "{}: no such dataset folder",
             root.display()
         )));
     }
     let mut out = Vec::new();
-    for task in nrvlm_sim::tasks::ALL {
+    for task in crate::tasks::ALL {
         let name = task.name();
         if !tasks.is_empty() && !tasks.iter().any(|t| t == name) {
             continue;
@@ -83,7 +107,7 @@ pub fn list_split(root: &Path, split: &str, tasks: &[String]) -> Result<Vec<Epis
                 continue;
             }
             for ep_dir in sorted_dirs(&split_dir, "episode")? {
-                let (meta, _) = nrvlm_sim::episode::read_episode(&ep_dir).map_err(|e| GenError::Episode {
+                let (meta, _) = crate::episode::read_episode(&ep_dir).map_err(|e| ReadError::Episode {
                     path: ep_dir.clone(),
                     message: e.to_string(),
                 })?;
@@ -101,7 +125,7 @@ pub fn list_split(root: &Path, split: &str, tasks: &[String]) -> Result<Vec<Epis
         }
     }
     if out.is_empty() {
-        return Err(GenError::Invalid(format!(
+        return Err(ReadError::Invalid(format!(
             "{}: no {split} episodes{}",
             root.display(),
             if tasks.is_empty() {
@@ -126,14 +150,14 @@ pub fn uniform_indices(n: usize, k: usize) -> Vec<usize> {
         .collect()
 }
 
-/// The camera name `auto` stands for each task's own view ([`nrvlm_sim::task::Task::view`],
+/// The camera name `auto` stands for each task's own view ([`crate::task::Task::view`],
 /// the fixed camera that sees the manipulated parts best); any other name is itself.
 pub const AUTO_CAMERA: &str = "auto";
 
 /// The camera `camera` means for episode `ep` (resolving [`AUTO_CAMERA`]).
 pub fn resolve_camera<'a>(ep: &EpisodeRef, camera: &'a str) -> &'a str {
     if camera == AUTO_CAMERA {
-        nrvlm_sim::tasks::by_name(&ep.meta.task).map_or("front", |t| t.view())
+        crate::tasks::by_name(&ep.meta.task).map_or("front", |t| t.view())
     } else {
         camera
     }
@@ -150,7 +174,7 @@ fn camera_frames<'a>(ep: &'a EpisodeRef, camera: &str) -> Result<&'a [usize]> {
     };
     match ep.meta.image_frames.get(camera) {
         Some(f) if !f.is_empty() => Ok(f),
-        _ => Err(GenError::Episode {
+        _ => Err(ReadError::Episode {
             path: ep.dir.clone(),
             message: format!(
                 "no {camera} frames recorded{why} (cameras with frames: {}); record the episode with images",
@@ -178,7 +202,7 @@ pub fn step_frame_numbers(ep: &EpisodeRef, camera: &str, step: usize, k: usize) 
         .filter(|f| (s.start_frame..=s.keyframe).contains(f))
         .collect();
     if inside.is_empty() {
-        return Err(GenError::Episode {
+        return Err(ReadError::Episode {
             path: ep.dir.clone(),
             message: format!(
                 "step {step} (frames {}..={}) has no recorded {camera} frame",
@@ -198,20 +222,27 @@ pub fn first_frame_number(ep: &EpisodeRef, camera: &str) -> Result<usize> {
 }
 
 /// Reads `<camera>_rgb/NNNN.png`.
-pub fn read_rgb(ep: &EpisodeRef, camera: &str, frame: usize) -> Result<RgbImage> {
+pub fn read_rgb(ep: &EpisodeRef, camera: &str, frame: usize) -> Result<Image<[u8; 3]>> {
     let camera = resolve_camera(ep, camera);
     let path = ep
         .dir
         .join(format!("{camera}_rgb"))
         .join(format!("{frame:04}.png"));
-    let bytes = std::fs::read(&path).map_err(io(&path))?;
-    let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png).map_err(|e| {
-        GenError::Episode {
-            path: path.clone(),
-            message: e.to_string(),
+    crate::episode::read_rgb_png(&path).map_err(ReadError::from)
+}
+
+impl From<crate::episode::EpisodeIoError> for ReadError {
+    fn from(e: crate::episode::EpisodeIoError) -> Self {
+        use crate::episode::EpisodeIoError as E;
+        match e {
+            E::Io { path, source } => ReadError::Io { path, source },
+            E::Invalid { path, message } => ReadError::Episode { path, message },
+            E::Parse { path, line, message } => ReadError::Episode {
+                path,
+                message: format!("line {line}: {message}"),
+            },
         }
-    })?;
-    Ok(img.to_rgb8())
+    }
 }
 
 /// Reads `<camera>_depth/NNNN.png` in metres.
@@ -221,7 +252,7 @@ pub fn read_depth(ep: &EpisodeRef, camera: &str, frame: usize) -> Result<(u32, u
         .dir
         .join(format!("{camera}_depth"))
         .join(format!("{frame:04}.png"));
-    let img = nrvlm_sim::episode::read_depth_png(&path).map_err(|e| GenError::Episode {
+    let img = crate::episode::read_depth_png(&path).map_err(|e| ReadError::Episode {
         path: path.clone(),
         message: e.to_string(),
     })?;

@@ -1,10 +1,14 @@
-//! Aligned plain-text tables for human output.
+//! Aligned plain-text tables for human output: the one renderer of every binary.
 
-/// A table with a header row; numeric columns are right-aligned, others left-aligned.
-#[derive(Clone, Debug, Default)]
+/// A table with a header row and, by default, a rule under it; the first column is
+/// left-aligned, and each other column right-aligned when all its cells are numbers
+/// (or, with [`Table::right_aligned`], always).
+#[derive(Clone, Debug)]
 pub struct Table {
     header: Vec<String>,
     rows: Vec<Vec<String>>,
+    rule: bool,
+    always_right: bool,
 }
 
 impl Table {
@@ -12,7 +16,27 @@ impl Table {
         Table {
             header: header.into_iter().map(Into::into).collect(),
             rows: Vec::new(),
+            rule: true,
+            always_right: false,
         }
+    }
+
+    /// Without the rule of dashes under the header.
+    pub fn without_rule(mut self) -> Self {
+        self.rule = false;
+        self
+    }
+
+    /// Every column but the first right-aligned, numbers or not.
+    pub fn right_aligned(mut self) -> Self {
+        self.always_right = true;
+        self
+    }
+
+    /// A table of `rows` under `header`.
+    pub fn with_rows(mut self, rows: impl IntoIterator<Item = Vec<String>>) -> Self {
+        self.rows.extend(rows);
+        self
     }
 
     pub fn row<S: Into<String>>(&mut self, cells: impl IntoIterator<Item = S>) {
@@ -30,14 +54,16 @@ impl Table {
         let numeric: Vec<bool> = (0..cols)
             .map(|c| {
                 c > 0
-                    && self.rows.iter().all(|r| {
-                        r.get(c).is_none_or(|cell| {
-                            // Numbers, "12.3 ± 0.4", "0.0100 *", "52x", "-".
-                            cell.split_whitespace().all(|p| {
-                                matches!(p, "±" | "-" | "*") || p.trim_end_matches('x').parse::<f64>().is_ok()
+                    && (self.always_right
+                        || self.rows.iter().all(|r| {
+                            r.get(c).is_none_or(|cell| {
+                                // Numbers, "12.3 ± 0.4", "0.0100 *", "52x", "-".
+                                cell.split_whitespace().all(|p| {
+                                    matches!(p, "±" | "-" | "*")
+                                        || p.trim_end_matches('x').parse::<f64>().is_ok()
+                                })
                             })
-                        })
-                    })
+                        }))
             })
             .collect();
         let line = |cells: &[String]| -> String {
@@ -59,9 +85,11 @@ impl Table {
         };
         let mut out = line(&self.header);
         out.push('\n');
-        let total: usize = widths.iter().sum::<usize>() + 2 * cols.saturating_sub(1);
-        out.push_str(&"-".repeat(total));
-        out.push('\n');
+        if self.rule {
+            let total: usize = widths.iter().sum::<usize>() + 2 * cols.saturating_sub(1);
+            out.push_str(&"-".repeat(total));
+            out.push('\n');
+        }
         for row in &self.rows {
             out.push_str(&line(row));
             out.push('\n');
@@ -83,5 +111,14 @@ mod tests {
             t.render(),
             "metric   score\n--------------\nBLEU     29.79\nchrF2++   5.00\n"
         );
+    }
+
+    #[test]
+    fn right_aligned_without_rule() {
+        let t = Table::new(["task", "split"])
+            .right_aligned()
+            .without_rule()
+            .with_rows([vec!["open_drawer".to_string(), "train".to_string()]]);
+        assert_eq!(t.render(), "task         split\nopen_drawer  train\n");
     }
 }

@@ -7,12 +7,12 @@
 //! multiple references for that step.
 
 use std::fs;
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{MetricsError, Result};
+use crate::error::{io, CoreError, Result};
+use crate::fs::write_atomic;
 
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct InstructionRecord {
@@ -34,10 +34,7 @@ impl InstructionRecord {
 /// Reads a JSONL file of instruction records, with each record's 1-based line number.
 /// Blank lines, malformed JSON and missing fields are errors that name the line.
 pub fn read_records(path: &Path) -> Result<Vec<(usize, InstructionRecord)>> {
-    let bytes = fs::read(path).map_err(|source| MetricsError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let bytes = fs::read(path).map_err(io(path))?;
     parse_records(&bytes, path)
 }
 
@@ -46,18 +43,18 @@ pub fn parse_records(bytes: &[u8], path: &Path) -> Result<Vec<(usize, Instructio
     let mut out = Vec::new();
     for (i, raw) in split_lines(bytes).into_iter().enumerate() {
         let line = i + 1;
-        let text = std::str::from_utf8(raw).map_err(|_| MetricsError::InvalidUtf8 {
+        let text = std::str::from_utf8(raw).map_err(|_| CoreError::InvalidUtf8 {
             path: path.to_path_buf(),
             line,
         })?;
         if text.trim().is_empty() {
-            return Err(MetricsError::Jsonl {
+            return Err(CoreError::Jsonl {
                 path: path.to_path_buf(),
                 line,
                 message: "empty line (every line must be one JSON record)".to_string(),
             });
         }
-        let record: InstructionRecord = serde_json::from_str(text).map_err(|e| MetricsError::Jsonl {
+        let record: InstructionRecord = serde_json::from_str(text).map_err(|e| CoreError::Jsonl {
             path: path.to_path_buf(),
             line,
             message: e.to_string(),
@@ -77,32 +74,8 @@ pub fn write_records(path: &Path, records: &[InstructionRecord]) -> Result<()> {
     write_atomic(path, &buf)
 }
 
-/// Writes `contents` to `path` through a temporary sibling and a rename, so a
-/// reader never sees half a file.
-pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
-    let io_err = |source| MetricsError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let file_name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp: PathBuf = path.with_file_name(format!(".{file_name}.{}.tmp", std::process::id()));
-    let result = (|| {
-        let mut f = fs::File::create(&tmp)?;
-        f.write_all(contents)?;
-        f.sync_all()?;
-        fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
-    result.map_err(io_err)
-}
-
 /// Splits file contents into lines: `\n` or `\r\n` ends a line; a final newline adds no line.
-pub(crate) fn split_lines(bytes: &[u8]) -> Vec<&[u8]> {
+pub fn split_lines(bytes: &[u8]) -> Vec<&[u8]> {
     if bytes.is_empty() {
         return Vec::new();
     }

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use sha2::{Digest, Sha256};
 
-use crate::error::{io, GenError, Result};
+use crate::error::{io, NnError, Result};
 
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum ModelSpec {
@@ -29,7 +29,7 @@ impl ModelSpec {
                 && repo.split('/').all(|p| !p.is_empty())
                 && !revision.is_empty();
             if !valid {
-                return Err(GenError::Invalid(format!(
+                return Err(NnError::Invalid(format!(
                     "model '{spec}': expected hub:ORG/NAME[@REVISION] or a local folder"
                 )));
             }
@@ -107,14 +107,14 @@ pub fn resolve(spec: &ModelSpec, files: &[&str]) -> Result<ModelFiles> {
     match spec {
         ModelSpec::Local(dir) => {
             if !dir.is_dir() {
-                return Err(GenError::Model {
+                return Err(NnError::Model {
                     model: dir.display().to_string(),
                     message: "no such folder (name a hub model as hub:ORG/NAME)".into(),
                 });
             }
             for f in files {
                 if !dir.join(f).is_file() {
-                    return Err(GenError::Model {
+                    return Err(NnError::Model {
                         model: dir.display().to_string(),
                         message: format!("missing {f}"),
                     });
@@ -162,7 +162,7 @@ fn resolve_hub(spec: &ModelSpec, repo: &str, revision: &str, files: &[&str]) -> 
             Some((_, dir)) => files.iter().copied().filter(|f| !dir.join(f).is_file()).collect(),
             None => files.to_vec(),
         };
-        return Err(GenError::Model {
+        return Err(NnError::Model {
             model,
             message: format!(
                 "HF_HUB_OFFLINE is set and the cache at {} lacks {} (revision {revision})",
@@ -174,7 +174,7 @@ fn resolve_hub(spec: &ModelSpec, repo: &str, revision: &str, files: &[&str]) -> 
     let api = hf_hub::api::sync::ApiBuilder::from_cache(hf_hub::Cache::new(cache.clone()))
         .with_progress(false)
         .build()
-        .map_err(|e| GenError::Model {
+        .map_err(|e| NnError::Model {
             model: model.clone(),
             message: e.to_string(),
         })?;
@@ -185,13 +185,13 @@ fn resolve_hub(spec: &ModelSpec, repo: &str, revision: &str, files: &[&str]) -> 
     ));
     let mut dir = None;
     for f in files {
-        let path = api_repo.get(f).map_err(|e| GenError::Model {
+        let path = api_repo.get(f).map_err(|e| NnError::Model {
             model: model.clone(),
             message: format!("downloading {f}: {e}"),
         })?;
         dir = path.parent().map(Path::to_path_buf);
     }
-    let dir = dir.ok_or_else(|| GenError::Model {
+    let dir = dir.ok_or_else(|| NnError::Model {
         model: model.clone(),
         message: "no files requested".into(),
     })?;
@@ -248,7 +248,7 @@ pub fn weight_files(files: &ModelFiles) -> Result<Vec<PathBuf>> {
     } else {
         match try_fetch(&["model.safetensors"]) {
             Ok(dir) => return Ok(vec![dir.join("model.safetensors")]),
-            Err(_) => try_fetch(&["model.safetensors.index.json"]).map_err(|_| GenError::Model {
+            Err(_) => try_fetch(&["model.safetensors.index.json"]).map_err(|_| NnError::Model {
                 model: files.spec.display(),
                 message: "missing model.safetensors (or model.safetensors.index.json)".into(),
             })?,
@@ -267,7 +267,7 @@ pub fn weight_files(files: &ModelFiles) -> Result<Vec<PathBuf>> {
     shards.sort();
     shards.dedup();
     if shards.is_empty() {
-        return Err(GenError::Json {
+        return Err(NnError::Json {
             path: index_path,
             message: "weight_map names no files".into(),
         });

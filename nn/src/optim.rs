@@ -8,7 +8,7 @@ use candle_core::backprop::GradStore;
 use candle_core::{Tensor, Var};
 use candle_nn::VarMap;
 
-use crate::error::{GenError, Result};
+use crate::error::{NnError, Result};
 
 pub struct AdamW {
     vars: Vec<(String, Var)>,
@@ -81,17 +81,16 @@ impl AdamW {
             map.insert(format!("m.{name}"), self.m[i].clone());
             map.insert(format!("v.{name}"), self.v[i].clone());
         }
-        let tmp = path.with_extension("safetensors.tmp");
-        candle_core::safetensors::save(&map, &tmp)?;
-        std::fs::rename(&tmp, path).map_err(crate::error::io(path))?;
-        Ok(())
+        nrvlm_core::fs::write_atomic_via(path, |tmp| -> Result<()> {
+            Ok(candle_core::safetensors::save(&map, tmp)?)
+        })
     }
 
     pub fn load(&mut self, path: &Path, step: u64) -> Result<()> {
         let map = candle_core::safetensors::load(path, &candle_core::Device::Cpu)?;
         for (i, (name, _)) in self.vars.iter().enumerate() {
             let get = |k: String| {
-                map.get(&k).cloned().ok_or_else(|| GenError::Json {
+                map.get(&k).cloned().ok_or_else(|| NnError::Json {
                     path: path.to_path_buf(),
                     message: format!("optimizer state lacks {k}"),
                 })

@@ -1,0 +1,126 @@
+//! The command-line plumbing every nrvlm binary shares: parse with clap (a clap
+//! error becomes one line, help and version print as clap prints them), run, print the
+//! output or one `error: ...` line, exit 0 or 2; the `--format text|json` option; pretty
+//! JSON with a final newline; a progress bar that shows on a terminal only.
+
+use std::io::IsTerminal;
+
+use clap::{Args, Parser, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Output format of a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    /// Human-readable aligned tables.
+    Text,
+    /// One JSON object or array (schemas in ARCHITECTURE.md).
+    Json,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct FormatArgs {
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+/// Parses `args` as `C`, runs it with `run` and prints; returns the exit code. Every
+/// binary's `main_with_args` is this.
+pub fn main_with<C, I, T>(args: I, run: impl FnOnce(&C) -> anyhow::Result<String>) -> i32
+where
+    C: Parser,
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    match C::try_parse_from(args) {
+        Ok(cli) => finish(run(&cli)),
+        Err(e) => exit_for_clap_error(e),
+    }
+}
+
+/// Prints help/version as clap does, or any other clap error as one line; returns the exit code.
+pub fn exit_for_clap_error(e: clap::Error) -> i32 {
+    use clap::error::ErrorKind;
+    match e.kind() {
+        ErrorKind::DisplayHelp
+        | ErrorKind::DisplayVersion
+        | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+            let _ = e.print();
+            if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                2
+            } else {
+                0
+            }
+        }
+        _ => {
+            // clap spreads one message over several lines (the message, the missing
+            // arguments, a tip, the usage); keep the part before the usage, on one line.
+            let rendered = e.render().to_string();
+            let message: Vec<&str> = rendered
+                .lines()
+                .take_while(|l| !l.starts_with("Usage:"))
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect();
+            let message = message.join(" ");
+            let message = message.strip_prefix("error: ").unwrap_or(&message);
+            eprintln!("error: {message} (see --help)");
+            2
+        }
+    }
+}
+
+/// Prints a command's output, or its error as one line; returns the exit code.
+pub fn finish(result: anyhow::Result<String>) -> i32 {
+    match result {
+        Ok(out) => {
+            use std::io::Write;
+            let mut stdout = std::io::stdout().lock();
+            // A closed pipe (e.g. `| head`) is not an error worth a message.
+            let _ = stdout.write_all(out.as_bytes()).and_then(|()| stdout.flush());
+            0
+        }
+        Err(e) => {
+            eprintln!("error: {}", one_line(&e));
+            2
+        }
+    }
+}
+
+/// An error and its causes on one line, leaving out causes the message already says
+/// (errors that print their source would otherwise repeat it).
+fn one_line(e: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in e.chain().map(|c| c.to_string()) {
+        if !message.contains(&cause) {
+            if !message.is_empty() {
+                message.push_str(": ");
+            }
+            message.push_str(&cause);
+        }
+    }
+    message.replace('\n', " ")
+}
+
+/// Pretty JSON with a final newline, as every command prints it.
+pub fn json_pretty(v: &impl serde::Serialize) -> String {
+    let mut s = serde_json::to_string_pretty(v).expect("JSON values serialise");
+    s.push('\n');
+    s
+}
+
+/// A progress bar on a TTY, hidden in pipes.
+pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
+    if std::io::stderr().is_terminal() {
+        let bar = ProgressBar::new(len);
+        bar.set_style(
+            ProgressStyle::with_template(&format!(
+                "{{bar:40}} {{pos}}/{{len}} {what} [{{elapsed_precise}} < {{eta_precise}}]"
+            ))
+            .expect("a valid template"),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    }
+}

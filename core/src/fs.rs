@@ -1,0 +1,105 @@
+//! Atomic file writes: the bytes go to a temporary file beside the target, which is
+//! flushed to disk and renamed over it, so a reader (or a resumed run after a kill)
+//! never sees half a file.
+
+use std::io::Write;
+use std::path::Path;
+
+use crate::error::{io, Result};
+
+/// Writes `contents` to `path` atomically.
+pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
+    write_atomic_with(path, |file| file.write_all(contents))
+}
+
+/// Writes `path` atomically through `write`, which gets the temporary file.
+pub fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
+) -> Result<()> {
+    let mut tmp = temp_beside(path)?;
+    write(tmp.as_file_mut()).map_err(io(path))?;
+    tmp.as_file().sync_all().map_err(io(path))?;
+    tmp.persist(path).map_err(|e| io(path)(e.error))?;
+    Ok(())
+}
+
+/// Writes `path` atomically through a writer that wants a path of its own (safetensors
+/// savers, image encoders): `write` gets the temporary file's path, whose name ends in
+/// `path`'s own extension. Its error type is the caller's.
+pub fn write_atomic_via<E: From<crate::CoreError>>(
+    path: &Path,
+    write: impl FnOnce(&Path) -> std::result::Result<(), E>,
+) -> std::result::Result<(), E> {
+    let tmp = temp_beside(path)?;
+    write(tmp.path())?;
+    tmp.as_file().sync_all().map_err(io(path))?;
+    tmp.persist(path).map_err(|e| io(path)(e.error))?;
+    Ok(())
+}
+
+/// A temporary file in `path`'s folder (so the rename stays on one file system), named
+/// `.NAME.XXXXXX.EXT` so it ends in the target's extension.
+fn temp_beside(path: &Path) -> Result<tempfile::NamedTempFile> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
+    tempfile::Builder::new()
+        .prefix(&format!(".{name}."))
+        .suffix(&ext)
+        .tempfile_in(dir)
+        .map_err(io(path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn writes_and_replaces_leaving_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.json");
+        write_atomic(&p, b"one").unwrap();
+        write_atomic(&p, b"two").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"two");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_failed_write_keeps_the_old_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.txt");
+        write_atomic(&p, b"old").unwrap();
+        let err = write_atomic_with(&p, |_| Err(std::io::Error::other("disk full"))).unwrap_err();
+        assert!(err.to_string().contains("a.txt"), "{err}");
+        assert_eq!(std::fs::read(&p).unwrap(), b"old");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_path_writer_sees_the_extension() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("w.safetensors");
+        write_atomic_via::<crate::CoreError>(&p, |tmp| {
+            assert!(tmp.to_string_lossy().ends_with(".safetensors"));
+            std::fs::write(tmp, b"x").map_err(io(tmp))
+        })
+        .unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"x");
+    }
+
+    #[test]
+    fn a_missing_folder_is_an_error_naming_the_file() {
+        let err = write_atomic(Path::new("/nonexistent-nrvlm/x.json"), b"").unwrap_err();
+        assert!(err.to_string().contains("x.json"), "{err}");
+    }
+}

@@ -1,0 +1,21 @@
+//! nrvlm-nn: what every trained model of nrvlm shares, on candle.
+//!
+//! - [`optim`]: AdamW whose moments a checkpoint can save (resumed = uninterrupted);
+//! - [`init`]: seeded initialisation of every `VarMap` variable (candle's CPU RNG
+//!   cannot be seeded);
+//! - [`layers`]: LayerNorm and softmax with a backward pass (candle-nn's fused ones
+//!   pass no gradient);
+//! - [`run`]: a training run's folder: checkpoint, state guard, log, weights;
+//! - [`hub`]: `hub:ORG/NAME[@REV]` or a local folder, through the Hugging Face cache;
+//! - [`error`]: the error type, with candle errors as one line.
+
+pub mod error;
+pub mod hub;
+pub mod init;
+pub mod layers;
+pub mod optim;
+pub mod run;
+
+pub use error::{candle_message, NnError, Result};
+pub use optim::AdamW;
+pub use run::RunFolder;

@@ -1,0 +1,209 @@
+//! A training run's folder, the same for every trainer (LeRobot's output dir, in small):
+//!
+//! ```text
+//! <out>/config.json            the model's configuration (written by the trainer)
+//! <out>/model.safetensors      the latest weights, for inference
+//! <out>/train-log.jsonl        one line per logged step or epoch
+//! <out>/checkpoint/model.safetensors, optimizer.safetensors (AdamW's moments)
+//! <out>/checkpoint/state.json  what the checkpoint holds (steps done, the options)
+//! ```
+//!
+//! The state is written last, so a run killed while checkpointing resumes from the
+//! previous checkpoint; every file is written atomically. Resuming loads the weights
+//! and the moments, so a resumed run's bytes equal an uninterrupted one's.
+
+use std::path::{Path, PathBuf};
+
+use candle_nn::VarMap;
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+use crate::error::{io, read_json, Result};
+use crate::optim::AdamW;
+
+const LOG: &str = "train-log.jsonl";
+const STATE: &str = "state.json";
+const WEIGHTS: &str = "model.safetensors";
+const MOMENTS: &str = "optimizer.safetensors";
+
+#[derive(Clone, Debug)]
+pub struct RunFolder {
+    dir: PathBuf,
+}
+
+impl RunFolder {
+    /// The run folder at `dir`, created (with its `checkpoint/`) if missing.
+    pub fn open(dir: &Path) -> Result<RunFolder> {
+        let checkpoint = dir.join("checkpoint");
+        std::fs::create_dir_all(&checkpoint).map_err(io(&checkpoint))?;
+        Ok(RunFolder {
+            dir: dir.to_path_buf(),
+        })
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// A file of the folder.
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.dir.join(name)
+    }
+
+    pub fn state_path(&self) -> PathBuf {
+        self.dir.join("checkpoint").join(STATE)
+    }
+
+    /// The state of the last checkpoint, if the folder has one (the trainer checks that
+    /// its options match before resuming).
+    pub fn saved_state<S: DeserializeOwned>(&self) -> Result<Option<S>> {
+        let path = self.state_path();
+        if path.is_file() {
+            Ok(Some(read_json(&path)?))
+        } else {
+            Ok(None)
+        }
+    }
+
+    /// Saves the checkpoint: weights, moments, the latest weights for inference, then
+    /// `state`.
+    pub fn save_checkpoint<S: Serialize>(&self, varmap: &VarMap, optimizer: &AdamW, state: &S) -> Result<()> {
+        let checkpoint = self.dir.join("checkpoint");
+        std::fs::create_dir_all(&checkpoint).map_err(io(&checkpoint))?;
+        save_weights(varmap, &checkpoint.join(WEIGHTS))?;
+        optimizer.save(&checkpoint.join(MOMENTS))?;
+        save_weights(varmap, &self.dir.join(WEIGHTS))?;
+        self.write_json(&self.state_path(), state)
+    }
+
+    /// Loads the checkpoint's weights into `varmap` and its moments into `optimizer`, which
+    /// has taken `steps` steps.
+    pub fn load_checkpoint(&self, varmap: &mut VarMap, optimizer: &mut AdamW, steps: u64) -> Result<()> {
+        let checkpoint = self.dir.join("checkpoint");
+        varmap.load(checkpoint.join(WEIGHTS))?;
+        optimizer.load(&checkpoint.join(MOMENTS), steps)
+    }
+
+    /// Writes `value` as pretty JSON with a final newline to `path` (a file of the folder
+    /// or any other), atomically.
+    pub fn write_json(&self, path: &Path, value: &impl Serialize) -> Result<()> {
+        Ok(nrvlm_core::fs::write_atomic(
+            path,
+            nrvlm_core::cli::json_pretty(value).as_bytes(),
+        )?)
+    }
+
+    /// The log's lines that parse as `L`, in order (none when there is no log).
+    pub fn read_log<L: DeserializeOwned>(&self) -> Result<Vec<L>> {
+        let path = self.dir.join(LOG);
+        if !path.is_file() {
+            return Ok(Vec::new());
+        }
+        let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+        Ok(text
+            .lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect())
+    }
+
+    /// Rewrites the log as `lines`.
+    pub fn write_log<L: Serialize>(&self, lines: &[L]) -> Result<()> {
+        let mut text = String::new();
+        for l in lines {
+            text.push_str(&serde_json::to_string(l).expect("a log line serialises"));
+            text.push('\n');
+        }
+        Ok(nrvlm_core::fs::write_atomic(
+            &self.dir.join(LOG),
+            text.as_bytes(),
+        )?)
+    }
+
+    /// Keeps the log's lines (as written) for which `keep` holds: on resume, the lines past
+    /// the checkpoint go, to be made again.
+    pub fn keep_log_lines(&self, keep: impl Fn(&str) -> bool) -> Result<()> {
+        let path = self.dir.join(LOG);
+        let text = if path.is_file() {
+            std::fs::read_to_string(&path).map_err(io(&path))?
+        } else {
+            String::new()
+        };
+        let kept: String = text
+            .lines()
+            .filter(|l| keep(l))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        Ok(nrvlm_core::fs::write_atomic(&path, kept.as_bytes())?)
+    }
+
+    /// Appends one line to the log.
+    pub fn append_log<L: Serialize>(&self, line: &L) -> Result<()> {
+        let path = self.dir.join(LOG);
+        let mut text = if path.is_file() {
+            std::fs::read_to_string(&path).map_err(io(&path))?
+        } else {
+            String::new()
+        };
+        text.push_str(&serde_json::to_string(line).expect("a log line serialises"));
+        text.push('\n');
+        Ok(nrvlm_core::fs::write_atomic(&path, text.as_bytes())?)
+    }
+}
+
+/// Saves every variable of `varmap` as safetensors, atomically.
+pub fn save_weights(varmap: &VarMap, path: &Path) -> Result<()> {
+    nrvlm_core::fs::write_atomic_via(path, |tmp| -> Result<()> { Ok(varmap.save(tmp)?) })
+}
+
+/// Saves named tensors as safetensors, atomically.
+pub fn save_tensors(
+    tensors: &std::collections::HashMap<String, candle_core::Tensor>,
+    path: &Path,
+) -> Result<()> {
+    nrvlm_core::fs::write_atomic_via(path, |tmp| -> Result<()> {
+        Ok(candle_core::safetensors::save(tensors, tmp)?)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{DType, Device, Tensor};
+    use candle_nn::VarBuilder;
+
+    #[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
+    struct State {
+        steps: u64,
+    }
+
+    #[test]
+    fn a_checkpoint_round_trips_and_the_log_keeps_what_it_is_told() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = RunFolder::open(&dir.path().join("run")).unwrap();
+        assert_eq!(run.saved_state::<State>().unwrap(), None);
+        let mut varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        let w = vb.get((2, 2), "w").unwrap();
+        crate::init::init_varmap(&varmap, 1).unwrap();
+        let mut optim = AdamW::new(&varmap, 0.1).unwrap();
+        optim
+            .backward_step(&(w.sum_all().unwrap() * 1.0).unwrap())
+            .unwrap();
+        run.save_checkpoint(&varmap, &optim, &State { steps: 1 }).unwrap();
+        assert_eq!(run.saved_state::<State>().unwrap(), Some(State { steps: 1 }));
+        let saved: Vec<f32> = w.flatten_all().unwrap().to_vec1().unwrap();
+        varmap.data().lock().unwrap()["w"]
+            .set(&Tensor::zeros((2, 2), DType::F32, &Device::Cpu).unwrap())
+            .unwrap();
+        run.load_checkpoint(&mut varmap, &mut optim, 1).unwrap();
+        let w = varmap.data().lock().unwrap()["w"].as_tensor().clone();
+        assert_eq!(w.flatten_all().unwrap().to_vec1::<f32>().unwrap(), saved);
+        assert!(run.path("model.safetensors").is_file());
+
+        run.append_log(&State { steps: 1 }).unwrap();
+        run.append_log(&State { steps: 2 }).unwrap();
+        run.keep_log_lines(|l| serde_json::from_str::<State>(l).is_ok_and(|s| s.steps <= 1))
+            .unwrap();
+        assert_eq!(run.read_log::<State>().unwrap(), vec![State { steps: 1 }]);
+    }
+}

@@ -14,6 +14,9 @@ pub enum CoreError {
     },
     #[error("{}:{line}: invalid UTF-8", path.display())]
     InvalidUtf8 { path: PathBuf, line: usize },
+    /// A JSON file that does not parse, or lacks what it must hold.
+    #[error("{}: {message}", path.display())]
+    Json { path: PathBuf, message: String },
     #[error("{}:{line}: {message}", path.display())]
     Jsonl {
         path: PathBuf,
@@ -25,9 +28,7 @@ pub enum CoreError {
 pub type Result<T> = std::result::Result<T, CoreError>;
 
 /// Maps an I/O error to [`CoreError::Io`] naming `path`.
-pub fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> CoreError + '_ {
-    move |source| CoreError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
+pub fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> CoreError {
+    let path = path.into();
+    move |source| CoreError::Io { path, source }
 }

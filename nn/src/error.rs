@@ -1,17 +1,7 @@
 //! The crate's error type: every variant names the file or model it is about.
 
-use std::path::PathBuf;
-
 #[derive(Debug, thiserror::Error)]
 pub enum NnError {
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("{}: {message}", path.display())]
-    Json { path: PathBuf, message: String },
     #[error("model {model}: {message}")]
     Model { model: String, message: String },
     #[error("{0}")]
@@ -41,20 +31,8 @@ pub fn candle_message(e: &candle_core::Error) -> String {
     }
 }
 
-/// Maps an I/O error to one that names the path.
-pub fn io(path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> NnError {
-    let path = path.into();
-    move |source| NnError::Io { path, source }
-}
-
-/// Reads and parses a JSON file, naming the file (and line) on failure.
-pub fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(io(path))?;
-    serde_json::from_str(&text).map_err(|e| NnError::Json {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })
-}
+pub use nrvlm_core::error::io;
+pub use nrvlm_core::fs::read_json;
 
 #[cfg(test)]
 mod tests {

@@ -267,10 +267,11 @@ pub fn weight_files(files: &ModelFiles) -> Result<Vec<PathBuf>> {
     shards.sort();
     shards.dedup();
     if shards.is_empty() {
-        return Err(NnError::Json {
+        return Err(nrvlm_core::CoreError::Json {
             path: index_path,
             message: "weight_map names no files".into(),
-        });
+        }
+        .into());
     }
     let names: Vec<&str> = shards.iter().map(String::as_str).collect();
     let dir = if names.iter().all(|n| dir.join(n).is_file()) {

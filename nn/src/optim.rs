@@ -8,7 +8,7 @@ use candle_core::backprop::GradStore;
 use candle_core::{Tensor, Var};
 use candle_nn::VarMap;
 
-use crate::error::{NnError, Result};
+use crate::error::Result;
 
 pub struct AdamW {
     vars: Vec<(String, Var)>,
@@ -90,7 +90,7 @@ impl AdamW {
         let map = candle_core::safetensors::load(path, &candle_core::Device::Cpu)?;
         for (i, (name, _)) in self.vars.iter().enumerate() {
             let get = |k: String| {
-                map.get(&k).cloned().ok_or_else(|| NnError::Json {
+                map.get(&k).cloned().ok_or_else(|| nrvlm_core::CoreError::Json {
                     path: path.to_path_buf(),
                     message: format!("optimizer state lacks {k}"),
                 })

@@ -5,8 +5,8 @@
 
 use nalgebra::Isometry3;
 use nrvlm_core::Rng;
-use nrvlm_sim::camera::{fuse_point_cloud, Camera, Image, PointCloud, View};
-use nrvlm_sim::dataset::reader::{read_depth, read_rgb, EpisodeRef};
+use nrvlm_sim::camera::{fuse_point_cloud, PointCloud, View};
+use nrvlm_sim::dataset::reader::{recorded_views, EpisodeRef};
 use nrvlm_sim::episode::LowDimRecord;
 use nrvlm_sim::scene::{Scene, TABLETOP_BOUNDS};
 
@@ -100,53 +100,7 @@ pub fn observe_recorded(
         message: format!("no line for frame {frame}"),
     })?;
     let gripper: Isometry3<f64> = (&rec.gripper_pose).into();
-    let mut cams = Vec::new();
-    let mut depths = Vec::new();
-    let mut rgbs = Vec::new();
-    for c in &ep.meta.cameras {
-        let pose: Isometry3<f64> = (&c.pose).into();
-        let pose = if c.mount.as_deref() == Some("gripper") {
-            gripper * pose
-        } else {
-            pose
-        };
-        let (w, h, depth) = read_depth(ep, &c.name, frame)?;
-        let rgb = read_rgb(ep, &c.name, frame)?;
-        if (rgb.width, rgb.height) != (w, h) {
-            return Err(PolicyError::File {
-                path: ep.dir.join(format!("{}_rgb", c.name)),
-                message: format!("frame {frame}: rgb and depth sizes differ"),
-            });
-        }
-        depths.push(Image {
-            width: w,
-            height: h,
-            data: depth,
-        });
-        rgbs.push(Image {
-            width: w,
-            height: h,
-            data: rgb.data,
-        });
-        cams.push(Camera {
-            name: c.name.clone(),
-            intrinsics: c.intrinsics,
-            pose,
-        });
-    }
-    let labels: Vec<Image<u16>> = depths
-        .iter()
-        .map(|d| Image::filled(d.width, d.height, 0u16))
-        .collect();
-    let views: Vec<View> = (0..cams.len())
-        .map(|i| View {
-            camera: &cams[i],
-            depth: &depths[i],
-            rgb: &rgbs[i],
-            labels: &labels[i],
-        })
-        .collect();
-    let cloud = fuse_point_cloud(&views, &TABLETOP_BOUNDS);
+    let cloud = recorded_views(ep, frame, Some(&gripper), false)?.fuse();
     Ok(Observation {
         cloud: sample_cloud(&cloud, min_height, points, seed)?,
         state: state(rec.gripper_open, &gripper),

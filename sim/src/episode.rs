@@ -199,12 +199,15 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> EpisodeIoError + '_ {
     }
 }
 
+/// An episode's place in a dataset, RLBench's layout: `<task>/variation<k>/<split>/episode<nnnn>`.
+/// It is also the episode's id in instruction records.
+pub fn episode_path(task: &str, variation: usize, split: &str, index: usize) -> String {
+    format!("{task}/variation{variation}/{split}/episode{index:04}")
+}
+
 /// Where an episode lives under `root`.
 pub fn episode_dir(root: &Path, meta: &EpisodeMeta) -> PathBuf {
-    root.join(&meta.task)
-        .join(format!("variation{}", meta.variation))
-        .join(&meta.split)
-        .join(format!("episode{:04}", meta.index))
+    root.join(episode_path(&meta.task, meta.variation, &meta.split, meta.index))
 }
 
 fn write_png(
@@ -382,8 +385,14 @@ pub fn read_episode(dir: &Path) -> Result<(EpisodeMeta, Vec<LowDimRecord>), Epis
     Ok((meta, records))
 }
 
-/// Reads an 8-bit RGB PNG (a camera's colour image).
-pub fn read_rgb_png(path: &Path) -> Result<Image<[u8; 3]>, EpisodeIoError> {
+/// Decodes a PNG of the given colour type and bit depth into (width, height, bytes);
+/// `what` names the expected kind in the error ("an 8-bit RGB").
+fn decode_png(
+    path: &Path,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    what: &str,
+) -> Result<(u32, u32, Vec<u8>), EpisodeIoError> {
     let file = fs::File::open(path).map_err(io(path))?;
     let invalid = |message: String| EpisodeIoError::Invalid {
         path: path.to_path_buf(),
@@ -399,49 +408,33 @@ pub fn read_rgb_png(path: &Path) -> Result<Image<[u8; 3]>, EpisodeIoError> {
             .ok_or_else(|| invalid("image too large".into()))?
     ];
     let info = reader.next_frame(&mut buf).map_err(|e| invalid(e.to_string()))?;
-    if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
-        return Err(invalid("not an 8-bit RGB image".into()));
+    if info.bit_depth != depth || info.color_type != color {
+        return Err(invalid(format!("not {what} image")));
     }
-    let data = buf[..info.buffer_size()]
-        .chunks_exact(3)
-        .map(|p| [p[0], p[1], p[2]])
-        .collect();
-    Ok(Image {
-        width: info.width,
-        height: info.height,
-        data,
-    })
+    buf.truncate(info.buffer_size());
+    Ok((info.width, info.height, buf))
+}
+
+/// Reads an 8-bit RGB PNG (a camera's colour image).
+pub fn read_rgb_png(path: &Path) -> Result<Image<[u8; 3]>, EpisodeIoError> {
+    let (width, height, bytes) = decode_png(path, png::ColorType::Rgb, png::BitDepth::Eight, "an 8-bit RGB")?;
+    let data = bytes.chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect();
+    Ok(Image { width, height, data })
 }
 
 /// Reads a 16-bit grayscale PNG (depth in mm, or part labels).
 fn read_u16_png(path: &Path, what: &str) -> Result<Image<u16>, EpisodeIoError> {
-    let file = fs::File::open(path).map_err(io(path))?;
-    let invalid = |message: String| EpisodeIoError::Invalid {
-        path: path.to_path_buf(),
-        message,
-    };
-    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
-        .read_info()
-        .map_err(|e| invalid(e.to_string()))?;
-    let mut buf = vec![
-        0;
-        reader
-            .output_buffer_size()
-            .ok_or_else(|| invalid("image too large".into()))?
-    ];
-    let info = reader.next_frame(&mut buf).map_err(|e| invalid(e.to_string()))?;
-    if info.bit_depth != png::BitDepth::Sixteen || info.color_type != png::ColorType::Grayscale {
-        return Err(invalid(format!("not a 16-bit grayscale {what} image")));
-    }
-    let data = buf[..info.buffer_size()]
+    let (width, height, bytes) = decode_png(
+        path,
+        png::ColorType::Grayscale,
+        png::BitDepth::Sixteen,
+        &format!("a 16-bit grayscale {what}"),
+    )?;
+    let data = bytes
         .chunks(2)
         .map(|b| u16::from_be_bytes([b[0], b[1]]))
         .collect();
-    Ok(Image {
-        width: info.width,
-        height: info.height,
-        data,
-    })
+    Ok(Image { width, height, data })
 }
 
 /// Reads a 16-bit depth PNG back into metres (for checks and loaders).

@@ -226,11 +226,12 @@ fn check_same(a: &Outcome, b: &Outcome) -> Result<(), RecordError> {
 
 /// The episode folder a recording would land in.
 pub fn destination_dir(dest: &Destination, task: &str, variation: usize) -> PathBuf {
-    dest.root
-        .join(task)
-        .join(format!("variation{variation}"))
-        .join(&dest.split)
-        .join(format!("episode{:04}", dest.index))
+    dest.root.join(crate::episode::episode_path(
+        task,
+        variation,
+        &dest.split,
+        dest.index,
+    ))
 }
 
 /// Whether `path` can take an episode: it exists as a folder or can be created.

@@ -92,10 +92,7 @@ fn a_small_dataset_of_all_fifteen_tasks_validates() {
         assert_eq!(low_dim.len(), meta.frames);
         assert_eq!(meta.steps.len(), meta.keyframes.len());
         assert_eq!(
-            format!(
-                "{}/variation{}/{}/episode{:04}",
-                meta.task, meta.variation, meta.split, meta.index
-            ),
+            nrvlm_sim::episode::episode_path(&meta.task, meta.variation, &meta.split, meta.index),
             *e
         );
     }

@@ -8,10 +8,10 @@ mod common;
 use std::path::Path;
 
 use common::all_files;
-use nrvlm_sim::camera::{fuse_point_cloud, Camera, Image, View};
-use nrvlm_sim::episode::{read_depth_png, read_episode, read_mask_png, EpisodeIoError};
+use nrvlm_sim::dataset::reader::{recorded_views, EpisodeRef};
+use nrvlm_sim::episode::{read_episode, EpisodeIoError};
 use nrvlm_sim::record::{record_demo, replay, Destination, RecordMode};
-use nrvlm_sim::scene::{CAMERAS, IMAGE_SIZE, TABLETOP_BOUNDS};
+use nrvlm_sim::scene::{CAMERAS, IMAGE_SIZE};
 
 fn record(root: &Path, task: &str, variation: usize, seed: u64) -> std::path::PathBuf {
     let dest = Destination {
@@ -22,18 +22,6 @@ fn record(root: &Path, task: &str, variation: usize, seed: u64) -> std::path::Pa
     record_demo(task, variation, seed, RecordMode::Keyframes, &dest)
         .unwrap()
         .dir
-}
-
-fn read_png_rgb(path: &Path) -> Vec<[u8; 3]> {
-    let mut reader = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()))
-        .read_info()
-        .unwrap();
-    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
-    let info = reader.next_frame(&mut buf).unwrap();
-    buf[..info.buffer_size()]
-        .chunks(3)
-        .map(|c| [c[0], c[1], c[2]])
-        .collect()
 }
 
 #[test]
@@ -89,36 +77,15 @@ fn a_demo_is_laid_out_like_rlbench_with_keyframe_steps() {
 fn recorded_images_decode_to_depth_and_labels_that_fuse_into_the_scene() {
     let root = tempfile::TempDir::new().unwrap();
     let dir = record(root.path(), "push_button", 4, 2);
-    let (meta, _) = read_episode(&dir).unwrap();
-    let mut depths = Vec::new();
-    let mut rgbs = Vec::new();
-    let mut labels = Vec::new();
-    let mut cams = Vec::new();
-    for rec in meta.cameras.iter().filter(|c| c.mount.is_none()) {
-        let depth = read_depth_png(&dir.join(format!("{}_depth/0000.png", rec.name))).unwrap();
+    let ep = EpisodeRef::read(&dir).unwrap();
+    let meta = &ep.meta;
+    // The fixed cameras at frame 0, through the dataset reader.
+    let recorded = recorded_views(&ep, 0, None, true).unwrap();
+    assert_eq!(recorded.cameras.len(), 3);
+    for (depth, mask) in recorded.depth.iter().zip(&recorded.labels) {
         assert_eq!((depth.width, depth.height), (IMAGE_SIZE, IMAGE_SIZE));
         assert!(depth.data.iter().any(|&d| d > 0.3 && d < 3.0));
-        let mask = read_mask_png(&dir.join(format!("{}_mask/0000.png", rec.name)))
-            .unwrap()
-            .data;
-        assert!(mask.iter().all(|&l| usize::from(l) <= meta.parts.len()));
-        let rgb = read_png_rgb(&dir.join(format!("{}_rgb/0000.png", rec.name)));
-        depths.push(depth);
-        rgbs.push(Image {
-            width: IMAGE_SIZE,
-            height: IMAGE_SIZE,
-            data: rgb,
-        });
-        labels.push(Image {
-            width: IMAGE_SIZE,
-            height: IMAGE_SIZE,
-            data: mask,
-        });
-        cams.push(Camera {
-            name: rec.name.clone(),
-            intrinsics: rec.intrinsics,
-            pose: (&rec.pose).into(),
-        });
+        assert!(mask.data.iter().all(|&l| usize::from(l) <= meta.parts.len()));
     }
     // The button's cap is seen by some camera and labelled.
     let cap = meta
@@ -127,16 +94,8 @@ fn recorded_images_decode_to_depth_and_labels_that_fuse_into_the_scene() {
         .position(|p| p.object.ends_with(" button") && p.part == "cap")
         .unwrap() as u16
         + 1;
-    assert!(labels.iter().any(|l| l.data.contains(&cap)));
-    let views: Vec<View> = (0..cams.len())
-        .map(|i| View {
-            camera: &cams[i],
-            depth: &depths[i],
-            rgb: &rgbs[i],
-            labels: &labels[i],
-        })
-        .collect();
-    let cloud = fuse_point_cloud(&views, &TABLETOP_BOUNDS);
+    assert!(recorded.labels.iter().any(|l| l.data.contains(&cap)));
+    let cloud = recorded.fuse();
     assert!(cloud.len() > 10_000);
     // Table points lie on z = 0 (to the millimetre of the depth PNGs).
     let table = meta.parts.iter().position(|p| p.object == "table").unwrap() as u16 + 1;

@@ -32,10 +32,11 @@ impl MoondreamBackend {
         let weights = hub::weight_files(&files)?;
         let raw: serde_json::Value = read_json(&files.path("config.json"))?;
         let (config, embed_len) = if raw.get("phi_config").is_some() {
-            let cfg: Config = serde_json::from_value(raw.clone()).map_err(|e| GenError::Json {
-                path: files.path("config.json"),
-                message: e.to_string(),
-            })?;
+            let cfg: Config =
+                serde_json::from_value(raw.clone()).map_err(|e| nrvlm_core::CoreError::Json {
+                    path: files.path("config.json"),
+                    message: e.to_string(),
+                })?;
             let len = raw["vision_config"]["embed_len"].as_u64().unwrap_or(729) as usize;
             (cfg, len)
         } else {
@@ -43,12 +44,13 @@ impl MoondreamBackend {
         };
         let side = (embed_len as f64).sqrt().round() as usize;
         if side * side != embed_len {
-            return Err(GenError::Json {
+            return Err(nrvlm_core::CoreError::Json {
                 path: files.path("config.json"),
                 message: format!(
                     "vision_config.embed_len {embed_len} is not a square number of 14-px patches"
                 ),
-            });
+            }
+            .into());
         }
         let tokenizer = crate::tokenizer::load(&files.path("tokenizer.json"))?;
         let token = |t: &str| tokenizer.token_to_id(t);

@@ -103,10 +103,12 @@ pub struct Planned {
 
 impl Planned {
     pub fn dir(&self, root: &Path) -> PathBuf {
-        root.join(self.task)
-            .join(format!("variation{}", self.variation))
-            .join(self.split)
-            .join(format!("episode{:04}", self.index))
+        root.join(crate::episode::episode_path(
+            self.task,
+            self.variation,
+            self.split,
+            self.index,
+        ))
     }
 
     /// The episode's seed at `attempt`.

@@ -4,18 +4,17 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::camera::Image;
+use nalgebra::Isometry3;
+
+use crate::camera::{fuse_point_cloud, Camera, Image, PointCloud, View};
 use crate::episode::EpisodeMeta;
+use crate::scene::TABLETOP_BOUNDS;
 
 /// What can go wrong reading a dataset: every variant names the folder or file.
 #[derive(Debug, thiserror::Error)]
 pub enum ReadError {
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Core(#[from] nrvlm_core::CoreError),
     #[error("{}: {message}", path.display())]
     Episode { path: PathBuf, message: String },
     #[error("{0}")]
@@ -24,12 +23,7 @@ pub enum ReadError {
 
 type Result<T> = std::result::Result<T, ReadError>;
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReadError + '_ {
-    move |source| ReadError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
+use nrvlm_core::error::io;
 
 /// One episode on disk.
 #[derive(Clone, Debug)]
@@ -41,6 +35,19 @@ pub struct EpisodeRef {
 }
 
 impl EpisodeRef {
+    /// The episode recorded in `dir`.
+    pub fn read(dir: &Path) -> Result<EpisodeRef> {
+        let (meta, _) = crate::episode::read_episode(dir).map_err(|e| ReadError::Episode {
+            path: dir.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Ok(EpisodeRef {
+            dir: dir.to_path_buf(),
+            id: crate::episode::episode_path(&meta.task, meta.variation, &meta.split, meta.index),
+            meta,
+        })
+    }
+
     pub fn steps(&self) -> usize {
         self.meta.steps.len()
     }
@@ -235,7 +242,7 @@ impl From<crate::episode::EpisodeIoError> for ReadError {
     fn from(e: crate::episode::EpisodeIoError) -> Self {
         use crate::episode::EpisodeIoError as E;
         match e {
-            E::Io { path, source } => ReadError::Io { path, source },
+            E::Io { path, source } => nrvlm_core::CoreError::Io { path, source }.into(),
             E::Invalid { path, message } => ReadError::Episode { path, message },
             E::Parse { path, line, message } => ReadError::Episode {
                 path,
@@ -257,6 +264,88 @@ pub fn read_depth(ep: &EpisodeRef, camera: &str, frame: usize) -> Result<(u32, u
         message: e.to_string(),
     })?;
     Ok((img.width, img.height, img.data))
+}
+
+/// What the cameras recorded at one frame, ready to fuse into a point cloud.
+pub struct RecordedViews {
+    pub cameras: Vec<Camera>,
+    pub depth: Vec<Image<f32>>,
+    pub rgb: Vec<Image<[u8; 3]>>,
+    /// Part labels from the mask PNGs, or all 0 when they were not asked for.
+    pub labels: Vec<Image<u16>>,
+}
+
+impl RecordedViews {
+    pub fn views(&self) -> Vec<View<'_>> {
+        (0..self.cameras.len())
+            .map(|i| View {
+                camera: &self.cameras[i],
+                depth: &self.depth[i],
+                rgb: &self.rgb[i],
+                labels: &self.labels[i],
+            })
+            .collect()
+    }
+
+    /// The views fused into one world-frame cloud inside the tabletop bounds.
+    pub fn fuse(&self) -> PointCloud {
+        fuse_point_cloud(&self.views(), &TABLETOP_BOUNDS)
+    }
+}
+
+/// The recorded views of `ep` at `frame`: every camera, the wrist camera placed at
+/// `gripper` (the frame's gripper pose), or the fixed cameras only when `gripper` is
+/// None; part labels read from the masks when `labels`.
+pub fn recorded_views(
+    ep: &EpisodeRef,
+    frame: usize,
+    gripper: Option<&Isometry3<f64>>,
+    labels: bool,
+) -> Result<RecordedViews> {
+    let mut out = RecordedViews {
+        cameras: Vec::new(),
+        depth: Vec::new(),
+        rgb: Vec::new(),
+        labels: Vec::new(),
+    };
+    for c in &ep.meta.cameras {
+        let pose: Isometry3<f64> = (&c.pose).into();
+        let pose = match (c.mount.as_deref(), gripper) {
+            (Some("gripper"), Some(g)) => g * pose,
+            (Some(_), _) => continue,
+            (None, _) => pose,
+        };
+        let (w, h, depth) = read_depth(ep, &c.name, frame)?;
+        let rgb = read_rgb(ep, &c.name, frame)?;
+        if (rgb.width, rgb.height) != (w, h) {
+            return Err(ReadError::Episode {
+                path: ep.dir.join(format!("{}_rgb", c.name)),
+                message: format!("frame {frame}: rgb and depth sizes differ"),
+            });
+        }
+        let label = if labels {
+            let path = ep
+                .dir
+                .join(format!("{}_mask", c.name))
+                .join(format!("{frame:04}.png"));
+            crate::episode::read_mask_png(&path)?
+        } else {
+            Image::filled(w, h, 0u16)
+        };
+        out.depth.push(Image {
+            width: w,
+            height: h,
+            data: depth,
+        });
+        out.rgb.push(rgb);
+        out.labels.push(label);
+        out.cameras.push(Camera {
+            name: c.name.clone(),
+            intrinsics: c.intrinsics,
+            pose,
+        });
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

@@ -102,10 +102,7 @@ pub fn step_facts(meta: &EpisodeMeta, low_dim: &[LowDimRecord]) -> Vec<StepFacts
 
 /// The id an episode's records carry: its path under the dataset root.
 pub fn episode_id(meta: &EpisodeMeta) -> String {
-    format!(
-        "{}/variation{}/{}/episode{:04}",
-        meta.task, meta.variation, meta.split, meta.index
-    )
+    crate::episode::episode_path(&meta.task, meta.variation, &meta.split, meta.index)
 }
 
 /// `n` distinct annotators for step `step` of the episode with `seed`.

@@ -13,9 +13,10 @@ use nrvlm_core::InstructionRecord;
 use serde::Serialize;
 
 use crate::answer::parse_numbered;
-use crate::backend::{Backend, Decoding, Mode, Query};
+use crate::backend::Backend;
 use crate::captioner::data::load_frames;
 use crate::error::{GenError, Result};
+use crate::query::{Decoding, Mode, Query};
 use crate::template::{PromptValues, Template};
 use nrvlm_core::fs::write_atomic;
 use nrvlm_core::rng::derive_seed;

@@ -19,6 +19,7 @@ pub mod conversation;
 pub mod error;
 pub mod features;
 pub mod models;
+pub mod query;
 pub mod template;
 pub mod tiny;
 pub mod tokenizer;

@@ -9,10 +9,10 @@ use candle_nn::{VarBuilder, VarMap};
 use serde_json::json;
 use tokenizers::Tokenizer;
 
-use crate::backend::Mode;
 use crate::captioner::{self, Captioner};
 use crate::conversation::Family;
 use crate::error::{io, GenError, Result};
+use crate::query::Mode;
 use crate::tokenizer::{self, BOS, EOS, PAD, UNK};
 use nrvlm_core::fs::write_atomic;
 use nrvlm_nn::init::init_varmap;

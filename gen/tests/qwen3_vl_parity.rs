@@ -69,7 +69,7 @@ fn worst_logit_difference(
 fn tiny_qwen3_vl_matches_transformers() {
     let fx = fixture();
     let dir = tempfile::tempdir().unwrap();
-    nrvlm_gen::tiny::write_tiny_model("qwen3-vl", dir.path(), 0, nrvlm_gen::backend::Mode::Video).unwrap();
+    nrvlm_gen::tiny::write_tiny_model("qwen3-vl", dir.path(), 0, nrvlm_gen::query::Mode::Video).unwrap();
     let sha = nrvlm_nn::hub::sha256_file(&dir.path().join("model.safetensors")).unwrap();
     assert_eq!(
         sha,

@@ -5,11 +5,10 @@
 //! observation at the step's first frame, the fed instructions, the true step).
 //! The `expert` method replays the recorded keyframe actions through the same harness.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
-use candle_core::{Device, Tensor};
-use candle_nn::VarMap;
+use candle_core::Tensor;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use nrvlm_sim::dataset::reader::EpisodeRef;
 use nrvlm_sim::episode::read_episode;
@@ -18,13 +17,10 @@ use nrvlm_sim::rollout::{execute_policy, Episode};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::config::PolicyConfig;
 use crate::data::{cloud_seed, episodes, observation_frame, InstructionSource};
-use crate::error::{read_json, PolicyError, Result};
+use crate::error::{PolicyError, Result};
 use crate::model::{BatchInput, Observation, Policy, TextTable};
 use crate::observe::{observe_recorded, observe_scene};
-use crate::prompt::Lexicon;
-use crate::train::build_policy;
 
 pub const FORMAT: &str = "nrvlm-policy-eval/1";
 
@@ -125,34 +121,6 @@ pub struct EvalReport {
     pub train_tasks: Average,
     pub novel_tasks: Average,
     pub seconds: f64,
-}
-
-/// Loads a trained run (`config.json`, `lexicon.json`, `model.safetensors`).
-pub fn load_run(run: &Path, text_encoder: Option<&Path>) -> Result<Policy> {
-    let config: PolicyConfig = read_json(&run.join("config.json"))?;
-    if config.format != crate::config::FORMAT {
-        return Err(PolicyError::File {
-            path: run.join("config.json"),
-            message: format!("format {:?}, expected {:?}", config.format, crate::config::FORMAT),
-        });
-    }
-    let lexicon: Lexicon = read_json(&run.join("lexicon.json"))?;
-    let encoder = crate::text_encoder::locate(text_encoder)?;
-    let mut varmap = VarMap::new();
-    let mut policy = build_policy(&config, &encoder, lexicon, &varmap, &Device::Cpu)?;
-    let weights = run.join("model.safetensors");
-    if !weights.is_file() {
-        return Err(PolicyError::File {
-            path: weights,
-            message: "no such file (train the run first)".into(),
-        });
-    }
-    varmap.load(&weights).map_err(|e| PolicyError::File {
-        path: weights.clone(),
-        message: nrvlm_nn::candle_message(&e),
-    })?;
-    policy.refresh_label_features()?;
-    Ok(policy)
 }
 
 /// An episode's texts encoded once: the goal and the step instructions.
@@ -373,7 +341,7 @@ pub fn evaluate(
                 .run
                 .as_ref()
                 .ok_or_else(|| PolicyError::Invalid("--run is required for the policy method".into()))?;
-            Some(load_run(run, opts.text_encoder.as_deref())?)
+            Some(Policy::load(run, opts.text_encoder.as_deref())?)
         }
         Method::Expert => None,
     };

@@ -21,6 +21,7 @@ pub mod losses;
 pub mod model;
 pub mod observe;
 pub mod pointnet;
+pub mod policy;
 pub mod prompt;
 pub mod selection;
 pub mod table;

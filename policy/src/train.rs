@@ -2,11 +2,11 @@
 //! resumed run sees the same batches), AdamW with saveable moments, a JSONL loss log,
 //! safetensors checkpoints and resume that continues exactly where the run stopped.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
-use candle_core::{DType, Device, Tensor};
-use candle_nn::{VarBuilder, VarMap};
+use candle_core::Device;
+use candle_nn::VarMap;
 use nrvlm_core::Rng;
 use nrvlm_nn::init::init_varmap;
 use nrvlm_nn::{AdamW, RunFolder};
@@ -16,10 +16,8 @@ use serde::{Deserialize, Serialize};
 use crate::config::PolicyConfig;
 use crate::data::{episodes, load_samples, InstructionSource, StepSample};
 use crate::error::{read_json, PolicyError, Result};
-use crate::losses::{bce_with_logits, cross_entropy, l1, pairwise_l1, quaternion_distance};
-use crate::model::{BatchInput, Forward, Policy, Teacher, TextTable};
+use crate::model::{BatchInput, Policy, Teacher, TextTable};
 use crate::prompt::Lexicon;
-use crate::text_encoder::TextEncoder;
 
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
@@ -94,97 +92,6 @@ pub fn train_tasks(tasks: &[String]) -> Vec<String> {
         .collect()
 }
 
-/// The losses of one forward, weighted, and their values.
-pub struct Losses {
-    pub total: Tensor,
-    pub line: LogLine,
-}
-
-/// Computes every loss of a teacher-forced forward.
-pub fn losses(policy: &Policy, fwd: &Forward, samples: &[&StepSample]) -> Result<Losses> {
-    let w = &policy.config.weights;
-    let device = policy.device();
-    let b = samples.len();
-    let steps: Vec<u32> = samples.iter().map(|s| s.step as u32).collect();
-    let selection = cross_entropy(&fwd.selection.logits, &steps, None)?;
-    let sigma = policy.config.affordance_sigma;
-    let n = samples[0].observation.cloud.len();
-    let mut targets = Vec::with_capacity(b * n);
-    for s in samples {
-        let xyz: Vec<[f32; 3]> = s.observation.cloud.iter().map(|p| [p[0], p[1], p[2]]).collect();
-        targets.extend(crate::affordance::gaussian_targets(&xyz, &s.contact, sigma));
-    }
-    let targets = Tensor::from_vec(targets, (b, n), device)?;
-    let affordance = bce_with_logits(&fwd.affordance.logits, &targets)?;
-    let offset_target: Vec<f32> = samples
-        .iter()
-        .zip(&fwd.contact_xyz)
-        .flat_map(|(s, c)| [s.position[0] - c[0], s.position[1] - c[1], s.position[2] - c[2]])
-        .collect();
-    let offset = l1(
-        &fwd.actor.offset,
-        &Tensor::from_vec(offset_target, (b, 3), device)?,
-    )?;
-    let quats: Vec<f32> = samples.iter().flat_map(|s| s.quaternion).collect();
-    let rotation = quaternion_distance(&fwd.actor.rotation, &Tensor::from_vec(quats, (b, 4), device)?)?;
-    let open: Vec<u32> = samples.iter().map(|s| u32::from(s.gripper_open)).collect();
-    let gripper = cross_entropy(&fwd.actor.gripper, &open, None)?;
-    let ignore: Vec<u32> = samples.iter().map(|s| u32::from(s.ignore_collisions)).collect();
-    let collision = cross_entropy(&fwd.actor.collision, &ignore, None)?;
-
-    let mut total = ((selection.clone() * w.selection)? + (affordance.clone() * w.affordance)?)?;
-    total = (total + (offset.clone() * w.offset)?)?;
-    total = (total + (rotation.clone() * w.rotation)?)?;
-    total = (total + (gripper.clone() * w.gripper)?)?;
-    total = (total + (collision.clone() * w.collision)?)?;
-    let (mut alignment_v, mut consistency_v) = (0.0, 0.0);
-    if let (Some(prompt), Some(labels)) = (&policy.prompt, &fwd.labels) {
-        let verbs: Vec<u32> = labels.iter().map(|((v, _), _)| *v as u32).collect();
-        let nouns: Vec<usize> = labels.iter().map(|(_, (n, _))| *n).collect();
-        let alignment = prompt.alignment_loss(
-            &fwd.actor.features,
-            &fwd.global,
-            &policy.verb_feature_tensor()?,
-            &verbs,
-        )?;
-        let same_verb: Vec<Vec<bool>> = verbs
-            .iter()
-            .map(|a| verbs.iter().map(|b| a == b).collect())
-            .collect();
-        let same_noun: Vec<Vec<bool>> = nouns
-            .iter()
-            .map(|a| nouns.iter().map(|b| a == b).collect())
-            .collect();
-        let idx: Vec<u32> = fwd.contact_index.iter().map(|&k| k as u32).collect();
-        let afford_at = crate::pointnet::gather_rows(&fwd.affordance.features, &idx, 1)?.squeeze(1)?;
-        let consistency = ((pairwise_l1(&fwd.actor.features, &same_verb)?
-            + pairwise_l1(&fwd.weighted, &same_noun)?)?
-            + pairwise_l1(&afford_at, &same_noun)?)?;
-        alignment_v = f64::from(alignment.to_scalar::<f32>()?);
-        consistency_v = f64::from(consistency.to_scalar::<f32>()?);
-        total = (total + (alignment * w.alignment)?)?;
-        total = (total + (consistency * w.consistency)?)?;
-    }
-    let chosen = fwd.selection.logits.argmax(1)?.to_vec1::<u32>()?;
-    let correct = chosen.iter().zip(&steps).filter(|(a, b)| a == b).count();
-    let v = |t: &Tensor| -> Result<f64> { Ok(f64::from(t.to_scalar::<f32>()?)) };
-    let line = LogLine {
-        step: 0,
-        loss: v(&total)?,
-        selection: v(&selection)?,
-        affordance: v(&affordance)?,
-        offset: v(&offset)?,
-        rotation: v(&rotation)?,
-        gripper: v(&gripper)?,
-        collision: v(&collision)?,
-        alignment: alignment_v,
-        consistency: consistency_v,
-        selection_accuracy: correct as f64 / b as f64,
-        samples_per_s: 0.0,
-    };
-    Ok(Losses { total, line })
-}
-
 /// A batch's texts: each sample's episode instructions (one reference per step, drawn
 /// from `rng`, the same for every sample of the episode) and its high-level instruction.
 pub fn batch_texts(
@@ -229,20 +136,6 @@ pub fn draw_batch(by_episode: &[Vec<usize>], batch: usize, seed: u64, step: u64)
     (chosen, rng)
 }
 
-/// Builds a policy: text encoder from `encoder_dir`, the rest from `varmap` (fresh, or
-/// to be overwritten by loaded weights).
-pub fn build_policy(
-    config: &PolicyConfig,
-    encoder_dir: &Path,
-    lexicon: Lexicon,
-    varmap: &VarMap,
-    device: &Device,
-) -> Result<Policy> {
-    let vb = VarBuilder::from_varmap(varmap, DType::F32, device);
-    let text = TextEncoder::load(encoder_dir, config.soft_prompt, vb.pp("text"))?;
-    Policy::new(config, text, lexicon, vb)
-}
-
 pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) -> Result<TrainReport> {
     let start = Instant::now();
     let device = Device::Cpu;
@@ -273,7 +166,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
 
     let run = RunFolder::open(&opts.out)?;
     let mut varmap = VarMap::new();
-    let mut policy = build_policy(cfg, &opts.text_encoder, lexicon.clone(), &varmap, &device)?;
+    let mut policy = Policy::build(cfg, &opts.text_encoder, lexicon.clone(), &varmap, &device)?;
     init_varmap(&varmap, opts.seed)?;
     // The soft prompt starts small (init_varmap treats it as a weight matrix).
     {
@@ -318,8 +211,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
     } else {
         run.write_log::<LogLine>(&[])?;
     }
-    run.write_json(&run.path("config.json"), cfg)?;
-    run.write_json(&run.path("lexicon.json"), &lexicon)?;
+    policy.save_config(&run)?;
 
     let train_start = Instant::now();
     let mut trained = 0usize;
@@ -344,7 +236,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
                 contact: &contacts,
             }),
         })?;
-        let l = losses(&policy, &fwd, &batch)?;
+        let l = policy.loss(&fwd, &batch)?;
         if !l.line.loss.is_finite() {
             return Err(PolicyError::Invalid(format!(
                 "step {step}: the loss is not finite"

@@ -229,8 +229,8 @@ fn selection_follows_the_instructions_not_their_positions() {
     // Reordering an episode's instructions moves the selection with them: the net reads
     // the language, so a shuffled instruction file changes what it does.
     use nrvlm_policy::data::{episodes, InstructionSource};
-    use nrvlm_policy::eval::{decide, encode_episode, load_run};
-    let policy = load_run(trained(), Some(encoder())).unwrap();
+    use nrvlm_policy::eval::{decide, encode_episode};
+    let policy = nrvlm_policy::model::Policy::load(trained(), Some(encoder())).unwrap();
     let eps = episodes(dataset(), "test", &["open_drawer".to_string()]).unwrap();
     let ep = &eps[0];
     let refs = InstructionSource::references(std::slice::from_ref(ep)).unwrap();

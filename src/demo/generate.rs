@@ -6,8 +6,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use nrvlm_core::records::write_records;
-use nrvlm_gen::backend::{self, Decoding, Mode};
+use nrvlm_gen::backend;
 use nrvlm_gen::caption::{caption, CaptionOptions};
+use nrvlm_gen::query::{Decoding, Mode};
 use nrvlm_metrics::cli::source_table::{build, SourceTable, TableArgs, TableFormat};
 
 /// The bundled captioner (video mode), written out and loaded like any model folder.

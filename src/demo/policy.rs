@@ -7,7 +7,8 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use nrvlm_policy::eval::{evaluate_episodes, load_run, EvalOptions, EvalReport, Method};
+use nrvlm_policy::eval::{evaluate_episodes, EvalOptions, EvalReport, Method};
+use nrvlm_policy::model::Policy;
 
 /// The bundled policy, written out and loaded like any run folder.
 const RUN_FILES: &[(&str, &[u8])] = &[
@@ -44,7 +45,7 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
         std::fs::write(run.join(name), bytes)
             .with_context(|| format!("writing {}", run.join(name).display()))?;
     }
-    let policy = load_run(&run, Some(&encoder))?;
+    let policy = Policy::load(&run, Some(&encoder))?;
     let mut chosen = Vec::new();
     for split in ["train", "novel"] {
         chosen.extend(nrvlm_sim::dataset::reader::list_split(episodes, split, &[])?);

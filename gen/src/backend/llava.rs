@@ -17,9 +17,10 @@ use candle_transformers::models::llava::LLaVA;
 use tokenizers::Tokenizer;
 
 use super::vlm::{image_tensor, tokenize_around_image, Sampler};
-use super::{Backend, Decoding, Mode, Query};
+use super::Backend;
 use crate::conversation::Family;
 use crate::error::{read_json, GenError, Result};
+use crate::query::{Decoding, Mode, Query};
 use nrvlm_nn::hub::{self, ModelSpec};
 
 const CLIP_MEAN: [f32; 3] = [0.481_454_66, 0.457_827_5, 0.408_210_73];

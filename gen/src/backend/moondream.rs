@@ -11,9 +11,10 @@ use candle_transformers::models::moondream::{Config, Model};
 use tokenizers::Tokenizer;
 
 use super::vlm::{image_tensor, tokenize_around_image, Sampler};
-use super::{Backend, Decoding, Mode, Query};
+use super::Backend;
 use crate::conversation::Family;
 use crate::error::{read_json, GenError, Result};
+use crate::query::{Decoding, Mode, Query};
 use nrvlm_nn::hub::{self, ModelSpec};
 
 pub struct MoondreamBackend {

@@ -4,9 +4,10 @@
 
 use candle_core::Device;
 
-use super::{Backend, Decoding, Mode, Query};
+use super::Backend;
 use crate::captioner::{self, data};
 use crate::error::{GenError, Result};
+use crate::query::{Decoding, Mode, Query};
 use nrvlm_nn::hub::{self, ModelSpec};
 
 pub struct NrvlmBackend {

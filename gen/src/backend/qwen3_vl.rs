@@ -12,7 +12,7 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 use tokenizers::Tokenizer;
 
-use super::{Backend, Decoding, Mode, Query};
+use super::Backend;
 use crate::backend::vlm::Sampler;
 use crate::conversation::{Family, IMAGE_SLOT};
 use crate::error::{read_json, GenError, Result};
@@ -20,6 +20,7 @@ use crate::models::qwen3_vl::processor::{patches, ProcessorConfig};
 use crate::models::qwen3_vl::text::{DeepStack, KvCache, TextModel};
 use crate::models::qwen3_vl::vision::VisionModel;
 use crate::models::qwen3_vl::Config;
+use crate::query::{Decoding, Mode, Query};
 use nrvlm_nn::hub::{self, ModelSpec};
 
 /// Default cap of the KV cache (prompt + answer), far below the 262,144 positions of the config.

@@ -8,9 +8,10 @@ use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 
-use super::{Backend, Decoding, Mode, Query};
+use super::Backend;
 use crate::error::{GenError, Result};
 use crate::features::retrieval_key;
+use crate::query::{Decoding, Mode, Query};
 use nrvlm_sim::dataset::reader::{self as episodes, EpisodeRef, AUTO_CAMERA};
 
 struct Index {

@@ -1,8 +1,9 @@
 //! The `template` baseline: a fixed sentence per step position, no vision, no model. The floor
 //! every captioner must beat.
 
-use super::{Backend, Decoding, Mode, Query};
+use super::Backend;
 use crate::error::Result;
+use crate::query::{Decoding, Mode, Query};
 
 /// Sentence for step k (the last one repeats for longer episodes).
 pub const SENTENCES: &[&str] = &[

@@ -6,9 +6,9 @@ use candle_transformers::generation::LogitsProcessor;
 use image::{imageops::FilterType, RgbImage};
 use tokenizers::Tokenizer;
 
-use super::Decoding;
 use crate::conversation::{truncate_at_stop, Family, IMAGE_SLOT};
 use crate::error::{GenError, Result};
+use crate::query::Decoding;
 
 /// A (3, size, size) tensor: resized (bicubic, as CLIP processors), scaled to [0, 1], normalised.
 pub fn image_tensor(

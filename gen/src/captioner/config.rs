@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::backend::Mode;
+use crate::query::Mode;
 
 pub const ARCHITECTURE: &str = "NrvlmCaptioner";
 pub const MODEL_TYPE: &str = "nrvlm-captioner";

@@ -11,9 +11,9 @@ use tokenizers::Tokenizer;
 
 use super::config::Config;
 use super::model::Batch;
-use crate::backend::Mode;
 use crate::error::Result;
 use crate::features::{thumbnail, DepthMap};
+use crate::query::Mode;
 use crate::tokenizer;
 use nrvlm_sim::dataset::reader::{self as episodes, EpisodeRef};
 

@@ -55,7 +55,7 @@ impl Loaded {
         instruction: &[u32],
         step: usize,
         steps: usize,
-        decoding: &crate::backend::Decoding,
+        decoding: &crate::query::Decoding,
         seed: u64,
     ) -> Result<String> {
         let (temperature, top_p, max_new_tokens) =

@@ -185,7 +185,7 @@ pub fn masked_cross_entropy(logits: &Tensor, targets: &Tensor, mask: &Tensor) ->
 #[cfg(test)]
 mod gradient_tests {
     use super::*;
-    use crate::backend::Mode;
+    use crate::query::Mode;
     use candle_nn::VarMap;
 
     #[test]

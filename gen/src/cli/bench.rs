@@ -5,8 +5,9 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 
-use crate::backend::{self, Decoding, Mode};
+use crate::backend;
 use crate::caption::{caption, CaptionOptions};
+use crate::query::{Decoding, Mode};
 
 #[derive(Debug, Clone, Args)]
 pub struct BenchArgs {

@@ -10,10 +10,11 @@ use anyhow::{bail, Result};
 use clap::{Args, Parser, Subcommand};
 pub use nrvlm_core::cli::{progress_bar, Format};
 
-use crate::backend::{self, Decoding, Mode};
+use crate::backend;
 use crate::caption::{caption, CaptionOptions};
 use crate::captioner::train::{train, TrainOptions};
 use crate::conversation::FAMILIES;
+use crate::query::{Decoding, Mode};
 use crate::template::{list_templates, PLACEHOLDERS};
 
 #[derive(Debug, Parser)]

@@ -15,11 +15,12 @@ use serde::Serialize;
 
 use crate::config::PolicyConfig;
 use crate::data::{episodes, load_samples, InstructionSource};
-use crate::eval::{decide, encode_episode, load_run};
+use crate::eval::{decide, encode_episode};
+use crate::model::Policy;
 use crate::model::{BatchInput, Teacher};
 use crate::observe::observe_scene;
 use crate::prompt::Lexicon;
-use crate::train::{batch_texts, build_policy, draw_batch, losses, to_json};
+use crate::train::{batch_texts, draw_batch, to_json};
 
 #[derive(Debug, Clone, Args)]
 pub struct BenchArgs {
@@ -105,7 +106,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     };
     let samples = load_samples(&train_eps, config.pointnet.points, config.min_height, 0, &|| {})?;
     let (policy, varmap) = match &a.run {
-        Some(run) => (load_run(run, a.text_encoder.as_deref())?, None),
+        Some(run) => (Policy::load(run, a.text_encoder.as_deref())?, None),
         None => {
             let mut examples = Vec::new();
             for s in &samples {
@@ -115,7 +116,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
             }
             let encoder = crate::text_encoder::locate(a.text_encoder.as_deref())?;
             let varmap = VarMap::new();
-            let mut p = build_policy(
+            let mut p = Policy::build(
                 &config,
                 &encoder,
                 Lexicon::learn(&examples),
@@ -161,7 +162,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     };
     let train_policy = if a.run.is_some() {
         let encoder = crate::text_encoder::locate(a.text_encoder.as_deref())?;
-        let p = build_policy(
+        let p = Policy::build(
             &cfg,
             &encoder,
             policy.lexicon.clone(),
@@ -200,7 +201,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
                 contact: &contacts,
             }),
         })?;
-        let l = losses(&train_policy, &fwd, &batch)?;
+        let l = train_policy.loss(&fwd, &batch)?;
         optim.backward_step(&l.total)?;
         // The first step warms caches and is not timed.
         if step > 0 {

@@ -403,7 +403,7 @@ pub fn evaluate_episodes(
         let correct: usize = rs.iter().map(|r| r.selection_correct).sum();
         tasks.push(TaskResult {
             task: task.name().to_string(),
-            split: if task.split() == nrvlm_sim::task::Split::Train {
+            split: if task.group() == nrvlm_sim::task::TaskGroup::Train {
                 "train"
             } else {
                 "novel"

@@ -38,7 +38,7 @@ pub fn rows(reports: &[EvalReport]) -> (Vec<String>, Vec<Vec<String>>) {
     let mut tasks: Vec<(String, String)> = Vec::new();
     for t in nrvlm_sim::tasks::ALL {
         if reports.iter().any(|r| r.tasks.iter().any(|x| x.task == t.name())) {
-            let split = if t.split() == nrvlm_sim::task::Split::Train {
+            let split = if t.group() == nrvlm_sim::task::TaskGroup::Train {
                 "train"
             } else {
                 "novel"

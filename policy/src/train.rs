@@ -87,7 +87,7 @@ pub fn train_tasks(tasks: &[String]) -> Vec<String> {
     }
     nrvlm_sim::tasks::ALL
         .iter()
-        .filter(|t| t.split() == nrvlm_sim::task::Split::Train)
+        .filter(|t| t.group() == nrvlm_sim::task::TaskGroup::Train)
         .map(|t| t.name().to_string())
         .collect()
 }

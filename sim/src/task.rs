@@ -14,16 +14,16 @@ use crate::scene::Scene;
 /// Which half of the benchmark a task belongs to (NrVLM: 8 train tasks, 7 novel).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Split {
+pub enum TaskGroup {
     Train,
     Novel,
 }
 
-impl Split {
+impl TaskGroup {
     pub fn as_str(self) -> &'static str {
         match self {
-            Split::Train => "train",
-            Split::Novel => "novel",
+            TaskGroup::Train => "train",
+            TaskGroup::Novel => "novel",
         }
     }
 }
@@ -45,7 +45,7 @@ pub struct Waypoint {
 pub trait Task: Sync {
     /// The registry name (`open_drawer`).
     fn name(&self) -> &'static str;
-    fn split(&self) -> Split;
+    fn group(&self) -> TaskGroup;
     fn variations(&self) -> usize;
     /// Ways to say the variation's goal; the first is the canonical one.
     fn descriptions(&self, variation: usize) -> Vec<String>;

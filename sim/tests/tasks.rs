@@ -3,7 +3,7 @@
 //! interface is consistent.
 
 use nrvlm_sim::rollout::{run_expert, Episode, SpawnError};
-use nrvlm_sim::task::Split;
+use nrvlm_sim::task::TaskGroup;
 use nrvlm_sim::tasks::{self, ALL};
 
 #[test]
@@ -48,20 +48,20 @@ fn the_registry_lists_the_fifteen_tasks_with_82_variations() {
     assert_eq!(names.len(), 15);
     for (name, split) in train
         .iter()
-        .map(|n| (n, Split::Train))
-        .chain(novel.iter().map(|n| (n, Split::Novel)))
+        .map(|n| (n, TaskGroup::Train))
+        .chain(novel.iter().map(|n| (n, TaskGroup::Novel)))
     {
         let t = tasks::by_name(name).unwrap_or_else(|| panic!("{name} is not registered"));
-        assert_eq!(t.split(), split, "{name}");
+        assert_eq!(t.group(), split, "{name}");
     }
     let variations = |split| {
         ALL.iter()
-            .filter(|t| t.split() == split)
+            .filter(|t| t.group() == split)
             .map(|t| t.variations())
             .sum::<usize>()
     };
-    assert_eq!(variations(Split::Train), 46);
-    assert_eq!(variations(Split::Novel), 36);
+    assert_eq!(variations(TaskGroup::Train), 46);
+    assert_eq!(variations(TaskGroup::Novel), 36);
     for task in ALL {
         for v in 0..task.variations() {
             let d = task.descriptions(v);

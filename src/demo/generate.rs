@@ -106,7 +106,7 @@ pub fn generate_and_score(
     }
     let novel: Vec<String> = nrvlm_sim::tasks::ALL
         .iter()
-        .filter(|t| t.split() == nrvlm_sim::task::Split::Novel)
+        .filter(|t| t.group() == nrvlm_sim::task::TaskGroup::Novel)
         .map(|t| t.name().to_string())
         .collect();
     let mut table = build(&TableArgs {

@@ -82,7 +82,7 @@ fn simulate(seed: u64, root: &Path) -> Result<Vec<SimulatedEpisode>> {
         let description = task.descriptions(0)[0].clone();
         let dest = Destination {
             root: root.join("episodes"),
-            split: task.split().as_str().to_string(),
+            split: task.group().as_str().to_string(),
             index: 0,
         };
         let rec = record_demo(task.name(), 0, seed, RecordMode::Keyframes, &dest)?;

@@ -82,7 +82,7 @@ fn train_tokenizer(data: &Path) -> Result<Tokenizer> {
         .map(|(_, r)| r.text)
         .collect();
     for t in nrvlm_sim::tasks::ALL {
-        if t.split() == nrvlm_sim::task::Split::Train {
+        if t.group() == nrvlm_sim::task::TaskGroup::Train {
             for v in 0..t.variations() {
                 texts.extend(t.descriptions(v));
             }

@@ -21,7 +21,7 @@ pub fn tasks(a: &FormatArgs) -> Result<String> {
         .map(|t| {
             json!({
                 "name": t.name(),
-                "split": t.split().as_str(),
+                "split": t.group().as_str(),
                 "variations": t.variations(),
                 "view": t.view(),
                 "descriptions": (0..t.variations()).map(|v| t.descriptions(v)[0].clone()).collect::<Vec<_>>(),
@@ -36,7 +36,7 @@ pub fn tasks(a: &FormatArgs) -> Result<String> {
                 .map(|t| {
                     vec![
                         t.name().to_string(),
-                        t.split().as_str().to_string(),
+                        t.group().as_str().to_string(),
                         t.variations().to_string(),
                         t.view().to_string(),
                         t.descriptions(0)[0].clone(),

@@ -6,7 +6,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::{split_counts, DatasetConfig, DatasetError, FORMAT};
-use crate::task::Split;
+use crate::task::TaskGroup;
 
 /// Episodes per dataset split.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -94,8 +94,8 @@ impl Manifest {
             .iter()
             .map(|t| TaskEntry {
                 name: t.name().to_string(),
-                split: t.split().as_str().to_string(),
-                never_for_training: t.split() == Split::Novel,
+                split: t.group().as_str().to_string(),
+                never_for_training: t.group() == TaskGroup::Novel,
                 variations: t.variations(),
                 descriptions: (0..t.variations()).map(|v| t.descriptions(v)).collect(),
                 episodes: SplitCounts::of(counts),
@@ -113,7 +113,7 @@ impl Manifest {
             train_task_variations: cfg
                 .tasks
                 .iter()
-                .filter(|t| t.split() == Split::Train)
+                .filter(|t| t.group() == TaskGroup::Train)
                 .map(|t| t.variations())
                 .sum(),
             refs_per_step: cfg.refs_per_step,

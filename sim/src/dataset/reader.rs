@@ -59,7 +59,7 @@ impl EpisodeRef {
 }
 
 pub fn is_train_task(task: &str) -> bool {
-    crate::tasks::by_name(task).is_some_and(|t| t.split() == crate::task::Split::Train)
+    crate::tasks::by_name(task).is_some_and(|t| t.group() == crate::task::TaskGroup::Train)
 }
 
 /// Checks a `--tasks` list against the task registry.

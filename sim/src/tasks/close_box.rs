@@ -8,7 +8,7 @@ use super::lid_common::{spawn_pose, LidEpisode};
 use crate::objects::lidded_box::{build_lidded_box, LidSpec};
 use crate::rng::Rng;
 use crate::scene::Scene;
-use crate::task::{Split, Task, TaskEpisode};
+use crate::task::{Task, TaskEpisode, TaskGroup};
 
 /// Variations: box size (name, half extents, farthest centre x) times colour. The
 /// large box's open lid stands out so far that, with its centre past x = 0.60, the
@@ -31,8 +31,8 @@ impl Task for CloseBox {
     fn name(&self) -> &'static str {
         "close_box"
     }
-    fn split(&self) -> Split {
-        Split::Train
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Train
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

@@ -10,7 +10,7 @@ use super::door_common::{backed_off, first_reachable_lever_plan, lever_grasp, tu
 use crate::objects::hinged_door::{build_hinged_door, DoorSpec, HingedDoor, Housing};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{waypoint, Task, TaskEpisode, TaskGroup, Waypoint};
 
 const WIDTHS: [(&str, f64); 2] = [("narrow", 0.26), ("wide", 0.32)];
 /// (name, frame colour, door colour).
@@ -30,8 +30,8 @@ impl Task for CloseDoor {
     fn name(&self) -> &'static str {
         "close_door"
     }
-    fn split(&self) -> Split {
-        Split::Train
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Train
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

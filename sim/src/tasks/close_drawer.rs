@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 use crate::objects::Cabinet;
 use crate::rng::Rng;
 use crate::scene::Scene;
-use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint, FINGER_TIP_BEYOND_TCP};
+use crate::task::{waypoint, Task, TaskEpisode, TaskGroup, Waypoint, FINGER_TIP_BEYOND_TCP};
 
 use super::drawer_common::{
     approach, facing, feasible_tilt, handle_part, handle_position, spawn_cabinet, style_words, variation,
@@ -31,8 +31,8 @@ impl Task for CloseDrawer {
     fn name(&self) -> &'static str {
         "close_drawer"
     }
-    fn split(&self) -> Split {
-        Split::Novel
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Novel
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

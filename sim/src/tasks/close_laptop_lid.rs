@@ -10,7 +10,7 @@ use rapier3d::prelude::{ColliderBuilder, Vector};
 use crate::objects::lidded_box::{build_lidded_box, LidSpec};
 use crate::rng::Rng;
 use crate::scene::Scene;
-use crate::task::{Split, Task, TaskEpisode};
+use crate::task::{Task, TaskEpisode, TaskGroup};
 
 /// A laptop variation.
 struct Laptop {
@@ -59,8 +59,8 @@ impl Task for CloseLaptopLid {
     fn name(&self) -> &'static str {
         "close_laptop_lid"
     }
-    fn split(&self) -> Split {
-        Split::Novel
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Novel
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

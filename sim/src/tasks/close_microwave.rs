@@ -10,7 +10,7 @@ use super::door_common::DoorPushEpisode;
 use crate::objects::hinged_door::{build_hinged_door, DoorSpec, Housing};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{Split, Task, TaskEpisode};
+use crate::task::{Task, TaskEpisode, TaskGroup};
 
 /// (name, width, height, depth).
 const SIZES: [(&str, f64, f64, f64); 3] = [
@@ -30,8 +30,8 @@ impl Task for CloseMicrowave {
     fn name(&self) -> &'static str {
         "close_microwave"
     }
-    fn split(&self) -> Split {
-        Split::Novel
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Novel
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

@@ -14,7 +14,7 @@ use super::push_button::ButtonEpisode;
 use crate::objects::build_button;
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{Split, Task, TaskEpisode};
+use crate::task::{Task, TaskEpisode, TaskGroup};
 
 /// A lamp variation: its name, base colour, switch colour, shade colour and bulb
 /// colours off and lit.
@@ -63,8 +63,8 @@ impl Task for LampOn {
     fn name(&self) -> &'static str {
         "lamp_on"
     }
-    fn split(&self) -> Split {
-        Split::Novel
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Novel
     }
     fn variations(&self) -> usize {
         LAMPS.len()

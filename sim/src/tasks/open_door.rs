@@ -9,7 +9,7 @@ use super::door_common::{backed_off, first_reachable_lever_plan, lever_grasp, tu
 use crate::objects::hinged_door::{build_hinged_door, DoorSpec, HingedDoor, Housing};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{waypoint, Task, TaskEpisode, TaskGroup, Waypoint};
 
 const WIDTHS: [(&str, f64); 2] = [("narrow", 0.28), ("wide", 0.34)];
 const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
@@ -34,8 +34,8 @@ impl Task for OpenDoor {
     fn name(&self) -> &'static str {
         "open_door"
     }
-    fn split(&self) -> Split {
-        Split::Novel
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Novel
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

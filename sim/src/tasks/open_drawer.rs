@@ -4,7 +4,7 @@
 use crate::objects::Cabinet;
 use crate::rng::Rng;
 use crate::scene::Scene;
-use crate::task::{waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{waypoint, Task, TaskEpisode, TaskGroup, Waypoint};
 
 use super::drawer_common::{
     approach, facing, feasible_tilt, handle_part, handle_position, spawn_cabinet, style_words, variation,
@@ -23,8 +23,8 @@ impl Task for OpenDrawer {
     fn name(&self) -> &'static str {
         "open_drawer"
     }
-    fn split(&self) -> Split {
-        Split::Train
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Train
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

@@ -7,7 +7,7 @@ use nalgebra::{Isometry3, Vector3};
 use crate::objects::grill::{build_grill, Grill, LID_MAX};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, reachable_in_order, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{gripper_pose, reachable_in_order, waypoint, Task, TaskEpisode, TaskGroup, Waypoint};
 
 const SIZES: [(&str, [f64; 3]); 2] = [("", [0.11, 0.15, 0.07]), ("large", [0.12, 0.18, 0.075])];
 const COLORS: [(&str, [u8; 3], [u8; 3]); 2] = [
@@ -22,8 +22,8 @@ impl Task for OpenGrill {
     fn name(&self) -> &'static str {
         "open_grill"
     }
-    fn split(&self) -> Split {
-        Split::Novel
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Novel
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

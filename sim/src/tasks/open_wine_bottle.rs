@@ -8,7 +8,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use crate::objects::wine_bottle::{build_wine_bottle, WineBottle};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, reachable_in_order, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{gripper_pose, reachable_in_order, waypoint, Task, TaskEpisode, TaskGroup, Waypoint};
 
 const BOTTLES: [(&str, [u8; 3]); 5] = [
     ("green", [30, 110, 50]),
@@ -34,8 +34,8 @@ impl Task for OpenWineBottle {
     fn name(&self) -> &'static str {
         "open_wine_bottle"
     }
-    fn split(&self) -> Split {
-        Split::Train
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Train
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

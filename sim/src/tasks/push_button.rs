@@ -13,7 +13,7 @@ use crate::objects::{build_button, Button};
 use crate::rng::Rng;
 use crate::scene::Scene;
 use crate::task::{
-    gripper_pose, reachable_in_order, waypoint, Split, Task, TaskEpisode, Waypoint, COLORS,
+    gripper_pose, reachable_in_order, waypoint, Task, TaskEpisode, TaskGroup, Waypoint, COLORS,
     FINGER_TIP_BEYOND_TCP,
 };
 
@@ -40,8 +40,8 @@ impl Task for PushButton {
     fn name(&self) -> &'static str {
         "push_button"
     }
-    fn split(&self) -> Split {
-        Split::Train
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Train
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

@@ -9,7 +9,7 @@ use crate::panda::FINGER_TRAVEL;
 use crate::planner::CollisionChecker;
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, reachable_in_order, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{gripper_pose, reachable_in_order, waypoint, Task, TaskEpisode, TaskGroup, Waypoint};
 
 const DOORS: [&str; 2] = ["left", "right"];
 /// (name, body colour, door colour).
@@ -27,8 +27,8 @@ impl Task for SlideCabinetOpen {
     fn name(&self) -> &'static str {
         "slide_cabinet_open"
     }
-    fn split(&self) -> Split {
-        Split::Train
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Train
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

@@ -11,7 +11,7 @@ use crate::convert::from_pose;
 use crate::objects::Cabinet;
 use crate::rng::Rng;
 use crate::scene::Scene;
-use crate::task::{first_solvable_now, gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{first_solvable_now, gripper_pose, waypoint, Task, TaskEpisode, TaskGroup, Waypoint};
 
 /// (name, half extents, colour): the items, narrow along their y, which the fingers
 /// close across (so the hand's long side stays parallel to the cabinet's front).
@@ -58,8 +58,8 @@ impl Task for TakeItemOutOfDrawer {
     fn name(&self) -> &'static str {
         "take_item_out_of_drawer"
     }
-    fn split(&self) -> Split {
-        Split::Novel
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Novel
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

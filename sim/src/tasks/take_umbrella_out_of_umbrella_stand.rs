@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 use crate::objects::umbrella::{build_umbrella_stand, UmbrellaStand};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{gripper_pose, waypoint, Task, TaskEpisode, TaskGroup, Waypoint};
 
 const UMBRELLAS: [(&str, [u8; 3]); 2] = [("red", [200, 40, 40]), ("navy", [30, 40, 110])];
 const STANDS: [(&str, [u8; 3]); 2] = [("black", [40, 40, 45]), ("silver", [180, 180, 190])];
@@ -21,8 +21,8 @@ impl Task for TakeUmbrellaOutOfUmbrellaStand {
     fn name(&self) -> &'static str {
         "take_umbrella_out_of_umbrella_stand"
     }
-    fn split(&self) -> Split {
-        Split::Train
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Train
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

@@ -7,7 +7,7 @@ use crate::objects::tap::lever_position;
 use crate::objects::{build_tap, Tap};
 use crate::rng::Rng;
 use crate::scene::{placed, Scene};
-use crate::task::{gripper_pose, reachable_in_order, waypoint, Split, Task, TaskEpisode, Waypoint};
+use crate::task::{gripper_pose, reachable_in_order, waypoint, Task, TaskEpisode, TaskGroup, Waypoint};
 
 const SIDES: [&str; 2] = ["left", "right"];
 /// A tap style: name, lever half length (m), body colour, left and right lever colours.
@@ -51,8 +51,8 @@ impl Task for TurnTap {
     fn name(&self) -> &'static str {
         "turn_tap"
     }
-    fn split(&self) -> Split {
-        Split::Train
+    fn group(&self) -> TaskGroup {
+        TaskGroup::Train
     }
     /// The fixed camera that sees this task's target parts most often (`nrvlm-sim stats`
     /// on `dataset --preset small --seed 4242`).

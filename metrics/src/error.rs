@@ -12,22 +12,9 @@ pub enum MetricsError {
         value: String,
         expected: &'static str,
     },
+    /// Files and JSONL records (naming the file and line).
     #[error(transparent)]
     Core(#[from] nrvlm_core::CoreError),
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("{}:{line}: invalid UTF-8", path.display())]
-    InvalidUtf8 { path: PathBuf, line: usize },
-    #[error("{}:{line}: {message}", path.display())]
-    Jsonl {
-        path: PathBuf,
-        line: usize,
-        message: String,
-    },
     #[error("{} has {found} segments but {} has {expected}", path.display(), reference.display())]
     LineCountMismatch {
         path: PathBuf,

@@ -11,7 +11,9 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{MetricsError, Result};
 use crate::metric::Corpus;
+use nrvlm_core::error::io;
 use nrvlm_core::records::{read_records, split_lines, InstructionRecord};
+use nrvlm_core::CoreError;
 
 fn is_jsonl(path: &Path) -> bool {
     path.extension().is_some_and(|e| e.eq_ignore_ascii_case("jsonl"))
@@ -19,24 +21,23 @@ fn is_jsonl(path: &Path) -> bool {
 
 /// Reads a plain-text file (or stdin for `-`) as lines, rejecting invalid UTF-8 by line.
 pub fn read_lines(path: &Path) -> Result<Vec<String>> {
-    let io_err = |source| MetricsError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
     let bytes = if path == Path::new("-") {
         let mut buf = Vec::new();
-        std::io::stdin().read_to_end(&mut buf).map_err(io_err)?;
+        std::io::stdin().read_to_end(&mut buf).map_err(io(path))?;
         buf
     } else {
-        std::fs::read(path).map_err(io_err)?
+        std::fs::read(path).map_err(io(path))?
     };
     split_lines(&bytes)
         .into_iter()
         .enumerate()
         .map(|(i, l)| {
-            String::from_utf8(l.to_vec()).map_err(|_| MetricsError::InvalidUtf8 {
-                path: path.to_path_buf(),
-                line: i + 1,
+            String::from_utf8(l.to_vec()).map_err(|_| {
+                CoreError::InvalidUtf8 {
+                    path: path.to_path_buf(),
+                    line: i + 1,
+                }
+                .into()
             })
         })
         .collect()

@@ -20,7 +20,7 @@ use crate::query::{Decoding, Mode, Query};
 use crate::template::{PromptValues, Template};
 use nrvlm_core::fs::write_atomic;
 use nrvlm_core::rng::derive_seed;
-use nrvlm_sim::dataset::reader::{self as episodes, EpisodeRef};
+use nrvlm_sim::dataset::reader::{self as episodes, RecordedEpisode};
 
 #[derive(Clone, Debug)]
 pub struct CaptionOptions {
@@ -123,7 +123,7 @@ pub fn caption(
     let eps = episodes::list_split(&opts.data, &opts.split, &opts.tasks)?;
     let source = backend.source();
     let mut earlier = previous(&opts.out, &source)?;
-    let total_steps: usize = eps.iter().map(EpisodeRef::steps).sum();
+    let total_steps: usize = eps.iter().map(RecordedEpisode::steps).sum();
     let mut records: Vec<InstructionRecord> = Vec::new();
     let (mut resumed, mut missing, mut extra, mut queries) = (0, 0, 0, 0);
     let mut query_seconds = 0.0;

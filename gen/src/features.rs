@@ -74,7 +74,7 @@ pub fn retrieval_key(frames: &[RgbImage]) -> Vec<f32> {
 
 /// A recorded `camera` frame of `ep` as an `image` RGB image.
 pub fn read_rgb(
-    ep: &nrvlm_sim::dataset::reader::EpisodeRef,
+    ep: &nrvlm_sim::dataset::reader::RecordedEpisode,
     camera: &str,
     frame: usize,
 ) -> crate::error::Result<image::RgbImage> {

@@ -3,7 +3,7 @@
 //! mode, so both take these from here (neither imports the other for them).
 
 use image::RgbImage;
-use nrvlm_sim::dataset::reader::EpisodeRef;
+use nrvlm_sim::dataset::reader::RecordedEpisode;
 
 use crate::features::DepthMap;
 
@@ -27,7 +27,7 @@ impl Mode {
 
 /// What a backend is asked.
 pub struct Query<'a> {
-    pub episode: &'a EpisodeRef,
+    pub episode: &'a RecordedEpisode,
     pub mode: Mode,
     /// The step (video mode).
     pub step: Option<usize>,

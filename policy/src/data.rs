@@ -8,7 +8,7 @@ use std::path::Path;
 
 use nrvlm_core::records::read_records;
 use nrvlm_core::rng::derive_seed;
-use nrvlm_sim::dataset::reader::{list_split, EpisodeRef};
+use nrvlm_sim::dataset::reader::{list_split, RecordedEpisode};
 use nrvlm_sim::episode::{read_episode, StepRecord};
 use rayon::prelude::*;
 
@@ -66,7 +66,7 @@ pub fn cloud_seed(seed: u64, episode_id: &str, step: usize) -> u64 {
 
 /// Loads every step of `episodes` (in parallel; order kept).
 pub fn load_samples(
-    episodes: &[EpisodeRef],
+    episodes: &[RecordedEpisode],
     points: usize,
     min_height: f32,
     seed: u64,
@@ -120,7 +120,7 @@ pub fn load_samples(
 }
 
 /// The episodes of a split whose task is in `tasks` (empty: every task).
-pub fn episodes(data: &Path, split: &str, tasks: &[String]) -> Result<Vec<EpisodeRef>> {
+pub fn episodes(data: &Path, split: &str, tasks: &[String]) -> Result<Vec<RecordedEpisode>> {
     let eps = list_split(data, split, tasks)?;
     if eps.is_empty() {
         return Err(PolicyError::Invalid(format!(
@@ -173,7 +173,7 @@ impl InstructionSource {
     }
 
     /// The references of a split: every episode's `references.jsonl`.
-    pub fn references(episodes: &[EpisodeRef]) -> Result<Self> {
+    pub fn references(episodes: &[RecordedEpisode]) -> Result<Self> {
         let mut all = InstructionSource {
             name: "reference".into(),
             texts: HashMap::new(),
@@ -191,7 +191,7 @@ impl InstructionSource {
     /// A missing step is an error unless `allow_missing` (then an empty string).
     pub fn for_episode(
         &self,
-        ep: &EpisodeRef,
+        ep: &RecordedEpisode,
         seed: u64,
         allow_missing: bool,
         file: &str,
@@ -210,7 +210,7 @@ impl InstructionSource {
     }
 
     /// Every text of a step (training draws one per batch).
-    pub fn all(&self, ep: &EpisodeRef, k: usize) -> Result<&[String]> {
+    pub fn all(&self, ep: &RecordedEpisode, k: usize) -> Result<&[String]> {
         self.texts
             .get(&(ep.id.clone(), k as u32))
             .map(Vec::as_slice)

@@ -10,10 +10,10 @@ use std::time::Instant;
 
 use candle_core::Tensor;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-use nrvlm_sim::dataset::reader::EpisodeRef;
+use nrvlm_sim::dataset::reader::RecordedEpisode;
 use nrvlm_sim::episode::read_episode;
 use nrvlm_sim::motion::{Action, Executor};
-use nrvlm_sim::rollout::{execute_policy, Episode};
+use nrvlm_sim::rollout::{execute_policy, LiveEpisode};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -210,7 +210,7 @@ fn log_action(a: &Action, selected: Option<usize>, contact: Option<[f32; 3]>) ->
 /// Offline Instruction Selection over an episode's recorded steps: (steps, correct).
 pub fn selection_accuracy(
     policy: &Policy,
-    ep: &EpisodeRef,
+    ep: &RecordedEpisode,
     texts: &EpisodeTexts,
     seed: u64,
 ) -> Result<(usize, usize)> {
@@ -247,7 +247,7 @@ fn run_episode(
     policy: Option<&Policy>,
     source: &InstructionSource,
     source_file: &str,
-    ep: &EpisodeRef,
+    ep: &RecordedEpisode,
 ) -> Result<EpisodeResult> {
     let meta = &ep.meta;
     let mut result = EpisodeResult {
@@ -276,7 +276,7 @@ fn run_episode(
     if opts.no_rollouts {
         return Ok(result);
     }
-    let mut sim = Episode::spawn(&meta.task, meta.variation, meta.seed)
+    let mut sim = LiveEpisode::spawn(&meta.task, meta.variation, meta.seed)
         .map_err(|e| PolicyError::Invalid(format!("{}: {e}", ep.id)))?;
     let executor = Executor {
         retry_ignoring_collisions: opts.retry_ignoring_collisions,
@@ -347,7 +347,7 @@ pub fn evaluate(
     };
     let all = episodes(&opts.data, &opts.split, &opts.tasks)?;
     // The first `episodes_per_task` episodes of each task, in id order.
-    let mut chosen: Vec<EpisodeRef> = Vec::new();
+    let mut chosen: Vec<RecordedEpisode> = Vec::new();
     for task in nrvlm_sim::tasks::ALL {
         chosen.extend(
             all.iter()
@@ -363,7 +363,7 @@ pub fn evaluate(
 pub fn evaluate_episodes(
     opts: &EvalOptions,
     policy: Option<&Policy>,
-    chosen: &[EpisodeRef],
+    chosen: &[RecordedEpisode],
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(EvalReport, Vec<EpisodeResult>)> {
     let start = Instant::now();

@@ -6,7 +6,7 @@
 use nalgebra::Isometry3;
 use nrvlm_core::Rng;
 use nrvlm_sim::camera::{fuse_point_cloud, PointCloud, View};
-use nrvlm_sim::dataset::reader::{recorded_views, EpisodeRef};
+use nrvlm_sim::dataset::reader::{recorded_views, RecordedEpisode};
 use nrvlm_sim::episode::LowDimRecord;
 use nrvlm_sim::scene::{Scene, TABLETOP_BOUNDS};
 
@@ -88,7 +88,7 @@ pub fn observe_scene(
 /// The observation recorded at `frame` of an episode (the four cameras must have images
 /// there: frame 0 and every keyframe do).
 pub fn observe_recorded(
-    ep: &EpisodeRef,
+    ep: &RecordedEpisode,
     low_dim: &[LowDimRecord],
     frame: usize,
     points: usize,

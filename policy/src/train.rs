@@ -10,7 +10,7 @@ use candle_nn::VarMap;
 use nrvlm_core::Rng;
 use nrvlm_nn::init::init_varmap;
 use nrvlm_nn::{AdamW, RunFolder};
-use nrvlm_sim::dataset::reader::EpisodeRef;
+use nrvlm_sim::dataset::reader::RecordedEpisode;
 use serde::{Deserialize, Serialize};
 
 use crate::config::PolicyConfig;
@@ -96,7 +96,7 @@ pub fn train_tasks(tasks: &[String]) -> Vec<String> {
 /// from `rng`, the same for every sample of the episode) and its high-level instruction.
 pub fn batch_texts(
     samples: &[&StepSample],
-    episodes: &[EpisodeRef],
+    episodes: &[RecordedEpisode],
     refs: &InstructionSource,
     rng: &mut Rng,
 ) -> Result<(TextTable, Vec<usize>, Vec<Vec<usize>>)> {

@@ -5,7 +5,7 @@
 //! to run when a task's expert fails for some seed.
 
 use nrvlm_sim::motion::Executor;
-use nrvlm_sim::rollout::{execute_expert, Episode};
+use nrvlm_sim::rollout::{execute_expert, LiveEpisode};
 use nrvlm_sim::scene::Scene;
 
 fn main() {
@@ -18,7 +18,7 @@ fn main() {
         eprintln!("VARIATION and SEED are numbers");
         std::process::exit(2);
     };
-    let mut episode = match Episode::spawn(task, variation, seed) {
+    let mut episode = match LiveEpisode::spawn(task, variation, seed) {
         Ok(e) => e,
         Err(e) => {
             eprintln!("{e}");

@@ -19,7 +19,7 @@ use crate::episode::{
 use crate::keyframes::steps;
 use crate::motion::{Action, Executor, Frame};
 use crate::render::RenderedFrame;
-use crate::rollout::{execute, execute_expert, Episode, Outcome, SpawnError};
+use crate::rollout::{execute, execute_expert, LiveEpisode, Outcome, SpawnError};
 use crate::scene::CAMERAS;
 use crate::task::Waypoint;
 
@@ -145,14 +145,14 @@ pub fn record_demo(
     dest: &Destination,
 ) -> Result<Recorded, RecordError> {
     let executor = Executor::default();
-    let mut first = Episode::spawn(task, variation, seed)?;
+    let mut first = LiveEpisode::spawn(task, variation, seed)?;
     let (waypoints, outcome) = execute_expert(&mut first, &executor, &mut |_, _| {});
     let actions: Vec<Action> = waypoints.iter().map(|w| w.action.clone()).collect();
     let keyframes = outcome.keyframes();
 
     // The rendering pass.
     let view = crate::tasks::by_name(task).map_or(CAMERAS[0], |t| t.view());
-    let mut episode = Episode::spawn(task, variation, seed)?;
+    let mut episode = LiveEpisode::spawn(task, variation, seed)?;
     let cameras0 = episode.scene.cameras();
     let wrist_offset = {
         let tcp = episode.scene.robot.tcp(&episode.scene.world);
@@ -276,7 +276,7 @@ pub fn replay_steps(
     steps: &[StepRecord],
     recorded_success: bool,
 ) -> Result<ReplayReport, RecordError> {
-    let mut episode = Episode::spawn(task, variation, seed)?;
+    let mut episode = LiveEpisode::spawn(task, variation, seed)?;
     let actions: Vec<Action> = steps.iter().map(|s| Action::from(&s.action)).collect();
     // As PerAct evaluates: a collision-checked action that cannot be planned is retried
     // ignoring collisions (the recorded pose may be reached with another arm posture).

@@ -58,7 +58,7 @@ pub fn validate(task_name: &str, variation: usize) -> Result<&'static dyn Task, 
 }
 
 /// A spawned episode, ready to execute actions.
-pub struct Episode {
+pub struct LiveEpisode {
     pub task: &'static dyn Task,
     pub variation: usize,
     pub seed: u64,
@@ -66,8 +66,8 @@ pub struct Episode {
     pub state: Box<dyn TaskEpisode>,
 }
 
-impl Episode {
-    pub fn spawn(task_name: &str, variation: usize, seed: u64) -> Result<Episode, SpawnError> {
+impl LiveEpisode {
+    pub fn spawn(task_name: &str, variation: usize, seed: u64) -> Result<LiveEpisode, SpawnError> {
         let task = validate(task_name, variation)?;
         // Like RLBench's spawn boundaries, a placement that overlaps the arm at home is
         // drawn again (from the same seeded stream, so the result is still a function of
@@ -84,7 +84,7 @@ impl Episode {
             }
         };
         scene.settle(SETTLE_STEPS);
-        Ok(Episode {
+        Ok(LiveEpisode {
             task,
             variation,
             seed,
@@ -122,7 +122,7 @@ impl Outcome {
 /// Executes `actions` in order. With `stop_on_success`, stops as soon as the task is
 /// solved (policy evaluation); a demo runs every action. `on_tick` sees every tick.
 pub fn execute(
-    episode: &mut Episode,
+    episode: &mut LiveEpisode,
     actions: &[Action],
     executor: &Executor,
     stop_on_success: bool,
@@ -142,7 +142,7 @@ pub fn execute(
 /// world and gives the action, or None to stop. Stops on success, on an invalid action,
 /// or after `max_actions` (RLBench's evaluation loop).
 pub fn execute_policy(
-    episode: &mut Episode,
+    episode: &mut LiveEpisode,
     max_actions: usize,
     executor: &Executor,
     next: &mut dyn FnMut(usize, &Scene, &Frame) -> Option<Action>,
@@ -161,7 +161,7 @@ pub fn execute_policy(
 /// comes (an item that slid in its drawer is grasped where it is). Returns the
 /// waypoints as executed.
 pub fn execute_expert(
-    episode: &mut Episode,
+    episode: &mut LiveEpisode,
     executor: &Executor,
     on_tick: &mut dyn FnMut(&Scene, &crate::motion::Frame),
 ) -> (Vec<Waypoint>, Outcome) {
@@ -192,14 +192,14 @@ type NextAction<'a> = dyn FnMut(usize, &Scene, &dyn TaskEpisode, &Frame) -> Opti
 /// The loop behind [`execute`], [`execute_expert`] and [`execute_policy`]:
 /// `next(i, scene, task, last frame)` gives action i, or None to stop.
 fn execute_with(
-    episode: &mut Episode,
+    episode: &mut LiveEpisode,
     count: usize,
     next: &mut NextAction<'_>,
     executor: &Executor,
     stop_on_success: bool,
     on_tick: &mut dyn FnMut(&Scene, &crate::motion::Frame),
 ) -> Outcome {
-    let Episode {
+    let LiveEpisode {
         scene, state, seed, ..
     } = episode;
     let mut run = Run::start(scene, FINGER_TRAVEL, *seed);
@@ -261,8 +261,8 @@ pub fn run_expert(
     task_name: &str,
     variation: usize,
     seed: u64,
-) -> Result<(Episode, Vec<Waypoint>, Outcome), SpawnError> {
-    let mut episode = Episode::spawn(task_name, variation, seed)?;
+) -> Result<(LiveEpisode, Vec<Waypoint>, Outcome), SpawnError> {
+    let mut episode = LiveEpisode::spawn(task_name, variation, seed)?;
     let (waypoints, outcome) = execute_expert(&mut episode, &Executor::default(), &mut |_, _| {});
     Ok((episode, waypoints, outcome))
 }

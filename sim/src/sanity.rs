@@ -7,7 +7,7 @@ use nalgebra::Vector3;
 
 use crate::motion::{Action, Executor, Frame};
 use crate::rng::Rng;
-use crate::rollout::{execute, Episode};
+use crate::rollout::{execute, LiveEpisode};
 use crate::scene::Scene;
 use crate::tasks;
 
@@ -30,7 +30,7 @@ pub fn random_episode(index: u64, seed: u64) -> SanityReport {
     let task = tasks::ALL[rng.below_scaled(tasks::ALL.len())];
     let variation = rng.below_scaled(task.variations());
     let episode_seed = rng.next_u64();
-    let mut episode = Episode::spawn(task.name(), variation, episode_seed).expect("registry tasks spawn");
+    let mut episode = LiveEpisode::spawn(task.name(), variation, episode_seed).expect("registry tasks spawn");
     let flip = rng.unit() < 0.5;
     let actions: Vec<Action> = episode
         .expert()

@@ -6,13 +6,13 @@
 use nalgebra::{Isometry3, Vector3};
 use nrvlm_sim::motion::{Action, ActionError, Executor, Run};
 use nrvlm_sim::panda::FINGER_TRAVEL;
-use nrvlm_sim::rollout::{execute, Episode};
+use nrvlm_sim::rollout::{execute, LiveEpisode};
 use nrvlm_sim::scene::Scene;
 use nrvlm_sim::task::gripper_pose;
 use rapier3d::prelude::*;
 
 /// The open_drawer expert's grasp and pull, moved by `offset`.
-fn shifted_expert(ep: &Episode, offset: Vector3<f64>) -> Vec<Action> {
+fn shifted_expert(ep: &LiveEpisode, offset: Vector3<f64>) -> Vec<Action> {
     ep.expert()
         .into_iter()
         .map(|w| {
@@ -23,7 +23,7 @@ fn shifted_expert(ep: &Episode, offset: Vector3<f64>) -> Vec<Action> {
         .collect()
 }
 
-fn top_drawer_opening(ep: &Episode) -> f64 {
+fn top_drawer_opening(ep: &LiveEpisode) -> f64 {
     let cabinet_drawer = ep.state.progress(&ep.scene);
     // "top drawer open 0.123 m (needs > 0.15)"
     cabinet_drawer.split_whitespace().nth(3).unwrap().parse().unwrap()
@@ -31,14 +31,14 @@ fn top_drawer_opening(ep: &Episode) -> f64 {
 
 #[test]
 fn the_expert_opens_the_drawer_and_the_same_motion_beside_the_handle_does_not() {
-    let mut ep = Episode::spawn("open_drawer", 2, 11).unwrap();
+    let mut ep = LiveEpisode::spawn("open_drawer", 2, 11).unwrap();
     let actions = shifted_expert(&ep, Vector3::zeros());
     let out = execute(&mut ep, &actions, &Executor::default(), false, &mut |_, _| {});
     assert!(out.success, "{:?}", out.failure);
 
     // 12 cm to the side of the bar, past the open fingers: they close on nothing, and
     // the pull leaves the drawer shut.
-    let mut ep = Episode::spawn("open_drawer", 2, 11).unwrap();
+    let mut ep = LiveEpisode::spawn("open_drawer", 2, 11).unwrap();
     let side = Vector3::y() * 0.12;
     let actions = shifted_expert(&ep, side);
     let out = execute(&mut ep, &actions, &Executor::default(), false, &mut |_, _| {});
@@ -57,7 +57,7 @@ fn the_expert_opens_the_drawer_and_the_same_motion_beside_the_handle_does_not() 
 
 #[test]
 fn closing_on_air_closes_fully_and_moves_nothing() {
-    let mut ep = Episode::spawn("open_drawer", 2, 11).unwrap();
+    let mut ep = LiveEpisode::spawn("open_drawer", 2, 11).unwrap();
     // 10 cm above the handle, well clear of the cabinet.
     let actions: Vec<Action> = shifted_expert(&ep, Vector3::new(0.0, 0.0, 0.12));
     let out = execute(
@@ -75,7 +75,7 @@ fn closing_on_air_closes_fully_and_moves_nothing() {
 
 #[test]
 fn a_target_behind_the_cabinet_has_no_collision_free_path() {
-    let mut ep = Episode::spawn("open_drawer", 1, 4).unwrap();
+    let mut ep = LiveEpisode::spawn("open_drawer", 1, 4).unwrap();
     let handle = ep.expert()[1].action.pose;
     // 35 cm further along the approach: inside/behind the cabinet.
     let behind = Isometry3::from_parts(

@@ -8,7 +8,7 @@ mod common;
 use std::path::Path;
 
 use common::all_files;
-use nrvlm_sim::dataset::reader::{recorded_views, EpisodeRef};
+use nrvlm_sim::dataset::reader::{recorded_views, RecordedEpisode};
 use nrvlm_sim::episode::{read_episode, EpisodeIoError};
 use nrvlm_sim::record::{record_demo, replay, Destination, RecordMode};
 use nrvlm_sim::scene::{CAMERAS, IMAGE_SIZE};
@@ -77,7 +77,7 @@ fn a_demo_is_laid_out_like_rlbench_with_keyframe_steps() {
 fn recorded_images_decode_to_depth_and_labels_that_fuse_into_the_scene() {
     let root = tempfile::TempDir::new().unwrap();
     let dir = record(root.path(), "push_button", 4, 2);
-    let ep = EpisodeRef::read(&dir).unwrap();
+    let ep = RecordedEpisode::read(&dir).unwrap();
     let meta = &ep.meta;
     // The fixed cameras at frame 0, through the dataset reader.
     let recorded = recorded_views(&ep, 0, None, true).unwrap();

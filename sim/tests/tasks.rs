@@ -2,7 +2,7 @@
 //! physics (the full 50-seed figures come from `nrvlm-sim check`), and the task
 //! interface is consistent.
 
-use nrvlm_sim::rollout::{run_expert, Episode, SpawnError};
+use nrvlm_sim::rollout::{run_expert, LiveEpisode, SpawnError};
 use nrvlm_sim::task::TaskGroup;
 use nrvlm_sim::tasks::{self, ALL};
 
@@ -87,7 +87,7 @@ fn the_registry_lists_the_fifteen_tasks_with_82_variations() {
 fn expert_waypoints_carry_semantics_and_doing_nothing_solves_nothing() {
     for task in ALL {
         for v in [0, task.variations() - 1] {
-            let mut ep = Episode::spawn(task.name(), v, 5).unwrap();
+            let mut ep = LiveEpisode::spawn(task.name(), v, 5).unwrap();
             let waypoints = ep.expert();
             assert!(waypoints.len() >= 2, "{}", task.name());
             assert!(waypoints.iter().any(|w| w.contact_point.is_some()));
@@ -122,10 +122,10 @@ fn expert_waypoints_carry_semantics_and_doing_nothing_solves_nothing() {
 #[test]
 fn unknown_tasks_and_variations_are_errors() {
     assert!(matches!(
-        Episode::spawn("open_door_please", 0, 0).err(),
+        LiveEpisode::spawn("open_door_please", 0, 0).err(),
         Some(SpawnError::UnknownTask { .. })
     ));
-    let err = Episode::spawn("open_drawer", 9, 0).err().unwrap();
+    let err = LiveEpisode::spawn("open_drawer", 9, 0).err().unwrap();
     assert!(matches!(err, SpawnError::UnknownVariation { count: 9, .. }));
     assert!(err.to_string().contains("open_drawer") && err.to_string().contains('9'));
 }
@@ -133,7 +133,7 @@ fn unknown_tasks_and_variations_are_errors() {
 #[test]
 fn the_same_seed_spawns_the_same_scene_and_another_seed_does_not() {
     let pose = |seed| {
-        let ep = Episode::spawn("open_drawer", 1, seed).unwrap();
+        let ep = LiveEpisode::spawn("open_drawer", 1, seed).unwrap();
         let w = &ep.expert()[1];
         w.action.pose.translation.vector
     };

@@ -31,7 +31,7 @@ const TEMPLATE: &str =
     "The {frames} frames show step {step_index} of {steps_length} of a robot arm doing the task \
                         \"{high_level_sentence}\". Write one short imperative instruction for this step.";
 
-/// Captions every simulated episode under `episodes` (split folders `train` and `novel`) into
+/// Captions every simulated episode under `episodes` (split folder [`super::DEMO_SPLIT`]) into
 /// `out`, and scores the sources. Returns the table and the files written.
 pub fn generate_and_score(
     episodes: &Path,
@@ -51,11 +51,9 @@ pub fn generate_and_score(
 
     // Three synthetic references per step, from the same annotators as the dataset's.
     let mut refs = Vec::new();
-    for split in ["train", "novel"] {
-        for ep in nrvlm_sim::dataset::reader::list_split(episodes, split, &[])? {
-            let (meta, low_dim) = nrvlm_sim::episode::read_episode(&ep.dir)?;
-            refs.extend(nrvlm_sim::references::references(&meta, &low_dim, 3));
-        }
+    for ep in nrvlm_sim::dataset::reader::list_split(episodes, super::DEMO_SPLIT, &[])? {
+        let (meta, low_dim) = nrvlm_sim::episode::read_episode(&ep.dir)?;
+        refs.extend(nrvlm_sim::references::references(&meta, &low_dim, 3));
     }
     let refs_path = out.join("references.jsonl");
     write_records(&refs_path, &refs)?;
@@ -71,35 +69,34 @@ pub fn generate_and_score(
     for (name, spec) in [("template", None), ("nrvlm", Some(model.as_str()))] {
         let mut b = backend::open(name, spec, episodes)?;
         let mut all = Vec::new();
-        for split in ["train", "novel"] {
-            let part = out.join(format!("{name}-{split}.jsonl"));
-            let _ = std::fs::remove_file(&part);
-            caption(
-                &CaptionOptions {
-                    data: episodes.to_path_buf(),
-                    split: split.to_string(),
-                    tasks: Vec::new(),
-                    mode: Mode::Video,
-                    template: template.clone(),
-                    out: part.clone(),
-                    frames: 8,
-                    camera: config.camera.clone(),
-                    decoding: Decoding {
-                        max_new_tokens: 40,
-                        temperature: 0.0,
-                        top_p: None,
-                    },
-                    seed,
+        let split = super::DEMO_SPLIT;
+        let part = out.join(format!("{name}-{split}.jsonl"));
+        let _ = std::fs::remove_file(&part);
+        caption(
+            &CaptionOptions {
+                data: episodes.to_path_buf(),
+                split: split.to_string(),
+                tasks: Vec::new(),
+                mode: Mode::Video,
+                template: template.clone(),
+                out: part.clone(),
+                frames: 8,
+                camera: config.camera.clone(),
+                decoding: Decoding {
+                    max_new_tokens: 40,
+                    temperature: 0.0,
+                    top_p: None,
                 },
-                b.as_mut(),
-                &|_, _| {},
-            )?;
-            all.extend(
-                nrvlm_core::records::read_records(&part)?
-                    .into_iter()
-                    .map(|(_, r)| r),
-            );
-        }
+                seed,
+            },
+            b.as_mut(),
+            &|_, _| {},
+        )?;
+        all.extend(
+            nrvlm_core::records::read_records(&part)?
+                .into_iter()
+                .map(|(_, r)| r),
+        );
         let path = out.join(format!("{name}.jsonl"));
         write_records(&path, &all)?;
         hyps.push(path);

@@ -73,8 +73,12 @@ struct SimulatedEpisode {
     episode_dir: Option<String>,
 }
 
+/// The dataset split the demo's episodes are recorded in: they are evaluation episodes
+/// (train and novel tasks are told apart by the task registry, not by the folder).
+pub(crate) const DEMO_SPLIT: &str = "test";
+
 /// The simulate stage: one expert episode of every task, variation 0, recorded with images
-/// under `root/episodes` (split folder `train` or `novel` by task).
+/// under `root/episodes/<task>/variation0/test/episode0000`.
 fn simulate(seed: u64, root: &Path) -> Result<Vec<SimulatedEpisode>> {
     let mut episodes = Vec::new();
     for (i, task) in nrvlm_sim::tasks::ALL.iter().enumerate() {
@@ -82,7 +86,7 @@ fn simulate(seed: u64, root: &Path) -> Result<Vec<SimulatedEpisode>> {
         let description = task.descriptions(0)[0].clone();
         let dest = Destination {
             root: root.join("episodes"),
-            split: task.group().as_str().to_string(),
+            split: DEMO_SPLIT.to_string(),
             index: 0,
         };
         let rec = record_demo(task.name(), 0, seed, RecordMode::Keyframes, &dest)?;

@@ -47,9 +47,11 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
     }
     let policy = Policy::load(&run, Some(&encoder))?;
     let mut chosen = Vec::new();
-    for split in ["train", "novel"] {
-        chosen.extend(nrvlm_sim::dataset::reader::list_split(episodes, split, &[])?);
-    }
+    chosen.extend(nrvlm_sim::dataset::reader::list_split(
+        episodes,
+        super::DEMO_SPLIT,
+        &[],
+    )?);
     let mut reports = Vec::new();
     for (label, file) in [
         ("references", "references.jsonl"),
@@ -60,7 +62,7 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
             method: Method::Policy,
             run: Some(run.clone()),
             data: episodes.to_path_buf(),
-            split: "train+novel".into(),
+            split: super::DEMO_SPLIT.into(),
             tasks: Vec::new(),
             episodes_per_task: 1,
             max_steps: nrvlm_sim::rollout::MAX_ACTIONS,

@@ -12,7 +12,7 @@ use super::Backend;
 use crate::error::{GenError, Result};
 use crate::features::retrieval_key;
 use crate::query::{Decoding, Mode, Query};
-use nrvlm_sim::dataset::reader::{self as episodes, EpisodeRef, AUTO_CAMERA};
+use nrvlm_sim::dataset::reader::{self as episodes, RecordedEpisode, AUTO_CAMERA};
 
 struct Index {
     camera: String,
@@ -25,7 +25,7 @@ struct Index {
 
 pub struct Retrieval {
     data: PathBuf,
-    episodes: Vec<EpisodeRef>,
+    episodes: Vec<RecordedEpisode>,
     /// First reference of each (episode, step), in file order.
     references: HashMap<(String, u32), String>,
     index: Option<Index>,
@@ -33,9 +33,9 @@ pub struct Retrieval {
 
 impl Retrieval {
     pub fn build(data: &Path) -> Result<Retrieval> {
-        let episodes: Vec<EpisodeRef> = episodes::list_split(data, "train", &[])?
+        let episodes: Vec<RecordedEpisode> = episodes::list_split(data, "train", &[])?
             .into_iter()
-            .filter(EpisodeRef::is_train_task)
+            .filter(RecordedEpisode::is_train_task)
             .collect();
         let refs_path = data.join("references").join("train.jsonl");
         let mut references = HashMap::new();
@@ -54,7 +54,7 @@ impl Retrieval {
         Ok(r)
     }
 
-    fn reference(&self, ep: &EpisodeRef, step: usize) -> Result<String> {
+    fn reference(&self, ep: &RecordedEpisode, step: usize) -> Result<String> {
         self.references
             .get(&(ep.id.clone(), step as u32))
             .cloned()

@@ -15,7 +15,7 @@ use crate::error::Result;
 use crate::features::{thumbnail, DepthMap};
 use crate::query::Mode;
 use crate::tokenizer;
-use nrvlm_sim::dataset::reader::{self as episodes, EpisodeRef};
+use nrvlm_sim::dataset::reader::{self as episodes, RecordedEpisode};
 
 pub struct StepExample {
     pub episode: String,
@@ -50,7 +50,7 @@ pub fn query_pixels(cfg: &Config, frames: &[RgbImage], depth: Option<&[DepthMap]
 
 /// The frame numbers a query of `mode` shows for `step`.
 pub fn frame_numbers(
-    ep: &EpisodeRef,
+    ep: &RecordedEpisode,
     camera: &str,
     mode: Mode,
     step: usize,
@@ -71,7 +71,7 @@ pub struct LoadedFrames {
 
 /// Loads the frames a query of `mode` shows for `step` (with depth when asked).
 pub fn load_frames(
-    ep: &EpisodeRef,
+    ep: &RecordedEpisode,
     camera: &str,
     mode: Mode,
     step: usize,
@@ -118,7 +118,7 @@ pub fn load_examples(
     tok: &Tokenizer,
     train_tasks_only: bool,
 ) -> Result<Vec<StepExample>> {
-    let eps: Vec<EpisodeRef> = episodes::list_split(data, split, &[])?
+    let eps: Vec<RecordedEpisode> = episodes::list_split(data, split, &[])?
         .into_iter()
         .filter(|e| !train_tasks_only || e.is_train_task())
         .collect();

@@ -8,7 +8,7 @@
 use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 
@@ -90,17 +90,24 @@ fn novel_tasks(a: &TableArgs) -> Result<Option<BTreeSet<String>>> {
             _ => return Ok(None),
         },
     };
-    let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
-    let tasks = v["tasks"]
-        .as_array()
-        .with_context(|| format!("{}: no tasks array", path.display()))?;
+    // The part of `dataset.json` (nrvlm_sim::dataset::Manifest) read here: the metrics
+    // crate sits below the simulator, so it names only these fields.
+    #[derive(serde::Deserialize)]
+    struct Task {
+        name: String,
+        split: String,
+    }
+    #[derive(serde::Deserialize)]
+    struct Manifest {
+        tasks: Vec<Task>,
+    }
+    let manifest: Manifest = nrvlm_core::fs::read_json(&path)?;
     Ok(Some(
-        tasks
-            .iter()
-            .filter(|t| t["split"] == "novel")
-            .filter_map(|t| t["name"].as_str().map(str::to_string))
+        manifest
+            .tasks
+            .into_iter()
+            .filter(|t| t.split == "novel")
+            .map(|t| t.name)
             .collect(),
     ))
 }

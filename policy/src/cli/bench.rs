@@ -139,7 +139,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
         texts = encode_episode(&policy, &ep.meta.description, &instructions)?;
         text_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    let sim = nrvlm_sim::rollout::Episode::spawn(&ep.meta.task, ep.meta.variation, ep.meta.seed)?;
+    let sim = nrvlm_sim::rollout::LiveEpisode::spawn(&ep.meta.task, ep.meta.variation, ep.meta.seed)?;
     let mut obs_ms = Vec::new();
     let mut obs = observe_scene(&sim.scene, true, cfg.pointnet.points, cfg.min_height, 0)?;
     for i in 0..a.repeats.min(10) {

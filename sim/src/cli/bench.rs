@@ -8,7 +8,7 @@ use serde_json::json;
 use super::{Format, FormatArgs};
 use crate::motion::Executor;
 use crate::panda;
-use crate::rollout::{run_expert, Episode};
+use crate::rollout::{run_expert, LiveEpisode};
 use crate::tasks;
 
 fn single_thread<T: Send>(f: impl FnOnce() -> T + Send) -> T {
@@ -21,7 +21,7 @@ fn single_thread<T: Send>(f: impl FnOnce() -> T + Send) -> T {
 
 pub fn bench(a: &FormatArgs) -> Result<String> {
     // Physics: the open_drawer scene (arm, table, cabinet) with the arm moving.
-    let mut episode = Episode::spawn("open_drawer", 1, 0)?;
+    let mut episode = LiveEpisode::spawn("open_drawer", 1, 0)?;
     let steps = 20_000;
     let physics_per_s = single_thread(|| {
         let scene = &mut episode.scene;

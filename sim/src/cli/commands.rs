@@ -11,7 +11,7 @@ use super::{EpisodeArgs, Format, FormatArgs, OutArgs};
 use crate::episode::{read_episode, write_rgb_png};
 use crate::motion::{Action, Executor};
 use crate::record::{self, Destination, RecordMode, VIDEO_EVERY};
-use crate::rollout::{self, execute, Episode};
+use crate::rollout::{self, execute, LiveEpisode};
 use crate::scene::CAMERAS;
 use crate::tasks;
 
@@ -274,7 +274,7 @@ pub struct RenderArgs {
 }
 
 pub fn render(a: &RenderArgs) -> Result<String> {
-    let mut episode = Episode::spawn(&a.episode.task, a.episode.variation, a.episode.seed)?;
+    let mut episode = LiveEpisode::spawn(&a.episode.task, a.episode.variation, a.episode.seed)?;
     if a.after_expert {
         let actions: Vec<Action> = episode.expert().into_iter().map(|w| w.action).collect();
         execute(

@@ -27,21 +27,21 @@ use nrvlm_core::error::io;
 
 /// One episode on disk.
 #[derive(Clone, Debug)]
-pub struct EpisodeRef {
+pub struct RecordedEpisode {
     pub dir: PathBuf,
     /// `<task>/variation<k>/<split>/episode<nnnn>`, the instruction records' key.
     pub id: String,
     pub meta: EpisodeMeta,
 }
 
-impl EpisodeRef {
+impl RecordedEpisode {
     /// The episode recorded in `dir`.
-    pub fn read(dir: &Path) -> Result<EpisodeRef> {
+    pub fn read(dir: &Path) -> Result<RecordedEpisode> {
         let (meta, _) = crate::episode::read_episode(dir).map_err(|e| ReadError::Episode {
             path: dir.to_path_buf(),
             message: e.to_string(),
         })?;
-        Ok(EpisodeRef {
+        Ok(RecordedEpisode {
             dir: dir.to_path_buf(),
             id: crate::episode::episode_path(&meta.task, meta.variation, &meta.split, meta.index),
             meta,
@@ -90,7 +90,7 @@ fn sorted_dirs(dir: &Path, prefix: &str) -> Result<Vec<PathBuf>> {
 
 /// The episodes of `split` under a dataset root (`<task>/variation<k>/<split>/episode<nnnn>`),
 /// sorted by id; `tasks` restricts them (empty: all).
-pub fn list_split(root: &Path, split: &str, tasks: &[String]) -> Result<Vec<EpisodeRef>> {
+pub fn list_split(root: &Path, split: &str, tasks: &[String]) -> Result<Vec<RecordedEpisode>> {
     check_tasks(tasks)?;
     if !root.is_dir() {
         return Err(ReadError::Invalid(format!(
@@ -123,7 +123,7 @@ pub fn list_split(root: &Path, split: &str, tasks: &[String]) -> Result<Vec<Epis
                     var_dir.file_name().unwrap_or_default().to_string_lossy(),
                     ep_dir.file_name().unwrap_or_default().to_string_lossy()
                 );
-                out.push(EpisodeRef {
+                out.push(RecordedEpisode {
                     dir: ep_dir,
                     id,
                     meta,
@@ -162,7 +162,7 @@ pub fn uniform_indices(n: usize, k: usize) -> Vec<usize> {
 pub const AUTO_CAMERA: &str = "auto";
 
 /// The camera `camera` means for episode `ep` (resolving [`AUTO_CAMERA`]).
-pub fn resolve_camera<'a>(ep: &EpisodeRef, camera: &'a str) -> &'a str {
+pub fn resolve_camera<'a>(ep: &RecordedEpisode, camera: &'a str) -> &'a str {
     if camera == AUTO_CAMERA {
         crate::tasks::by_name(&ep.meta.task).map_or("front", |t| t.view())
     } else {
@@ -171,7 +171,7 @@ pub fn resolve_camera<'a>(ep: &EpisodeRef, camera: &'a str) -> &'a str {
 }
 
 /// The recorded frames of `camera`, erroring if the episode has none.
-fn camera_frames<'a>(ep: &'a EpisodeRef, camera: &str) -> Result<&'a [usize]> {
+fn camera_frames<'a>(ep: &'a RecordedEpisode, camera: &str) -> Result<&'a [usize]> {
     let asked = camera;
     let camera = resolve_camera(ep, camera);
     let why = if asked == AUTO_CAMERA {
@@ -199,7 +199,7 @@ fn camera_frames<'a>(ep: &'a EpisodeRef, camera: &str) -> Result<&'a [usize]> {
 
 /// Frame numbers shown for step `step` in video mode: `k` sampled uniformly from the
 /// recorded frames of `camera` in `[start_frame, keyframe]`.
-pub fn step_frame_numbers(ep: &EpisodeRef, camera: &str, step: usize, k: usize) -> Result<Vec<usize>> {
+pub fn step_frame_numbers(ep: &RecordedEpisode, camera: &str, step: usize, k: usize) -> Result<Vec<usize>> {
     let recorded = camera_frames(ep, camera)?;
     let camera = resolve_camera(ep, camera);
     let s = &ep.meta.steps[step];
@@ -224,12 +224,12 @@ pub fn step_frame_numbers(ep: &EpisodeRef, camera: &str, step: usize, k: usize) 
 }
 
 /// The first recorded frame of `camera` (image mode).
-pub fn first_frame_number(ep: &EpisodeRef, camera: &str) -> Result<usize> {
+pub fn first_frame_number(ep: &RecordedEpisode, camera: &str) -> Result<usize> {
     Ok(camera_frames(ep, camera)?[0])
 }
 
 /// Reads `<camera>_rgb/NNNN.png`.
-pub fn read_rgb(ep: &EpisodeRef, camera: &str, frame: usize) -> Result<Image<[u8; 3]>> {
+pub fn read_rgb(ep: &RecordedEpisode, camera: &str, frame: usize) -> Result<Image<[u8; 3]>> {
     let camera = resolve_camera(ep, camera);
     let path = ep
         .dir
@@ -253,7 +253,7 @@ impl From<crate::episode::EpisodeIoError> for ReadError {
 }
 
 /// Reads `<camera>_depth/NNNN.png` in metres.
-pub fn read_depth(ep: &EpisodeRef, camera: &str, frame: usize) -> Result<(u32, u32, Vec<f32>)> {
+pub fn read_depth(ep: &RecordedEpisode, camera: &str, frame: usize) -> Result<(u32, u32, Vec<f32>)> {
     let camera = resolve_camera(ep, camera);
     let path = ep
         .dir
@@ -297,7 +297,7 @@ impl RecordedViews {
 /// `gripper` (the frame's gripper pose), or the fixed cameras only when `gripper` is
 /// None; part labels read from the masks when `labels`.
 pub fn recorded_views(
-    ep: &EpisodeRef,
+    ep: &RecordedEpisode,
     frame: usize,
     gripper: Option<&Isometry3<f64>>,
     labels: bool,

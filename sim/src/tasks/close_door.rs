@@ -78,16 +78,16 @@ impl Task for CloseDoor {
             scene.label(h.lever, &object, "handle", [200, 200, 205]);
             scene.label(h.stem, &object, "handle", [200, 200, 205]);
         }
-        Box::new(Episode { door, object })
+        Box::new(State { door, object })
     }
 }
 
-struct Episode {
+struct State {
     door: HingedDoor,
     object: String,
 }
 
-impl Episode {
+impl State {
     fn plan(&self, tilt: f64, up: f64) -> Vec<Waypoint> {
         let (closed_grasp, _) = lever_grasp(&self.door, tilt, up, 0.065);
         let hinge = self.door.hinge.translation.vector;
@@ -146,7 +146,7 @@ impl Episode {
     }
 }
 
-impl TaskEpisode for Episode {
+impl TaskEpisode for State {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
         first_reachable_lever_plan(scene, 0, |tilt, up| self.plan(tilt, up))
     }

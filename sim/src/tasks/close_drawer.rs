@@ -55,19 +55,19 @@ impl Task for CloseDrawer {
         let mut openings = [0.0; 3];
         openings[variation(v).0] = START_OPENING;
         let cabinet = spawn_cabinet(scene, rng, openings, v, CABINET_RANGE);
-        Box::new(Episode {
+        Box::new(State {
             cabinet,
             variation: v,
         })
     }
 }
 
-struct Episode {
+struct State {
     cabinet: Cabinet,
     variation: usize,
 }
 
-impl TaskEpisode for Episode {
+impl TaskEpisode for State {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
         let drawer = &self.cabinet.drawers[variation(self.variation).0];
         let handle = handle_position(scene, drawer);

@@ -83,7 +83,7 @@ impl Task for OpenDoor {
             scene.label(h.lever, &object, "handle", [200, 200, 205]);
             scene.label(h.stem, &object, "handle", [200, 200, 205]);
         }
-        Box::new(Episode {
+        Box::new(State {
             door,
             object,
             unlocked: false,
@@ -91,13 +91,13 @@ impl Task for OpenDoor {
     }
 }
 
-struct Episode {
+struct State {
     door: HingedDoor,
     object: String,
     unlocked: bool,
 }
 
-impl Episode {
+impl State {
     fn plan(&self, tilt: f64, up: f64) -> Vec<Waypoint> {
         let (grasp, pivot) = lever_grasp(&self.door, tilt, up, GRIP_ALONG);
         let pre = backed_off(&grasp, 0.12);
@@ -148,7 +148,7 @@ impl Episode {
     }
 }
 
-impl TaskEpisode for Episode {
+impl TaskEpisode for State {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
         first_reachable_lever_plan(scene, 4, |tilt, up| self.plan(tilt, up))
     }

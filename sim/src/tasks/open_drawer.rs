@@ -45,19 +45,19 @@ impl Task for OpenDrawer {
     }
     fn spawn(&self, scene: &mut Scene, v: usize, rng: &mut Rng) -> Box<dyn TaskEpisode> {
         let cabinet = spawn_cabinet(scene, rng, [0.0; 3], v, CABINET_RANGE);
-        Box::new(Episode {
+        Box::new(State {
             cabinet,
             variation: v,
         })
     }
 }
 
-struct Episode {
+struct State {
     cabinet: Cabinet,
     variation: usize,
 }
 
-impl TaskEpisode for Episode {
+impl TaskEpisode for State {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
         let drawer = &self.cabinet.drawers[variation(self.variation).0];
         let handle = handle_position(scene, drawer);

@@ -62,16 +62,16 @@ impl Task for OpenGrill {
         }
         scene.label(grill.lid_panel, &object, "lid", lid);
         scene.label(grill.handle, &object, "handle", [190, 190, 195]);
-        Box::new(Episode { grill, object })
+        Box::new(State { grill, object })
     }
 }
 
-struct Episode {
+struct State {
     grill: Grill,
     object: String,
 }
 
-impl TaskEpisode for Episode {
+impl TaskEpisode for State {
     fn expert(&self, _scene: &Scene) -> Vec<Waypoint> {
         let handle = self.grill.handle_closed();
         // Fingers close across the fin (along the grill's depth). The hand starts tilted

@@ -64,7 +64,7 @@ impl Task for OpenWineBottle {
         }
         scene.label(bottle.cap_collider, &object, "cap", [200, 170, 60]);
         scene.graspable.push(bottle.cap);
-        Box::new(Episode {
+        Box::new(State {
             bottle,
             object,
             turned: 0.0,
@@ -72,14 +72,14 @@ impl Task for OpenWineBottle {
     }
 }
 
-struct Episode {
+struct State {
     bottle: WineBottle,
     object: String,
     /// How far the cap was turned before it came free (rad).
     turned: f64,
 }
 
-impl Episode {
+impl State {
     fn plan(&self, cap: Vector3<f64>, yaw: f64) -> Vec<Waypoint> {
         let finger_axis = |a: f64| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a) * Vector3::x();
         let down = -Vector3::z();
@@ -132,7 +132,7 @@ impl Episode {
     }
 }
 
-impl TaskEpisode for Episode {
+impl TaskEpisode for State {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
         let cap = self.bottle.cap_position(&scene.world);
         // Start the hand turned so joint 7 has room for the whole twist.

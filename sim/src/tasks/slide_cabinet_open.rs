@@ -63,16 +63,16 @@ impl Task for SlideCabinetOpen {
                 scene.label(c, &object, "handle", [90, 90, 100]);
             }
         }
-        Box::new(Episode { cabinet, door: v % 2 })
+        Box::new(State { cabinet, door: v % 2 })
     }
 }
 
-struct Episode {
+struct State {
     cabinet: SlidingCabinet,
     door: usize,
 }
 
-impl Episode {
+impl State {
     fn plan(&self, scene: &Scene, tilt: f64) -> Vec<Waypoint> {
         let d = &self.cabinet.doors[self.door];
         let handle = d.handle_position(&scene.world);
@@ -108,7 +108,7 @@ impl Episode {
     }
 }
 
-impl TaskEpisode for Episode {
+impl TaskEpisode for State {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
         let checker = CollisionChecker::new(scene);
         let own = scene.world.bodies[self.cabinet.doors[self.door].body].colliders();

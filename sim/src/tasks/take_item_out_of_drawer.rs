@@ -112,7 +112,7 @@ impl Task for TakeItemOutOfDrawer {
         );
         scene.label(c, name, "body", color);
         scene.graspable.push(body);
-        Box::new(Episode {
+        Box::new(State {
             cabinet,
             drawer: drawer_index,
             item: body,
@@ -121,7 +121,7 @@ impl Task for TakeItemOutOfDrawer {
     }
 }
 
-struct Episode {
+struct State {
     cabinet: Cabinet,
     /// Which of the cabinet's drawers holds the item.
     drawer: usize,
@@ -129,7 +129,7 @@ struct Episode {
     name: &'static str,
 }
 
-impl Episode {
+impl State {
     fn item_pose(&self, scene: &Scene) -> Isometry3<f64> {
         from_pose(scene.world.bodies[self.item].position())
     }
@@ -148,7 +148,7 @@ fn tilted_down(tilt: f64, axis: &Vector3<f64>) -> Vector3<f64> {
     nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(*axis), tilt) * -Vector3::z()
 }
 
-impl Episode {
+impl State {
     /// The item's narrow axis, signed so the hand turns least from `now`.
     fn across(&self, item: &Isometry3<f64>, now: &Isometry3<f64>) -> Vector3<f64> {
         let along = item.rotation * Vector3::y();
@@ -166,7 +166,7 @@ impl Episode {
     }
 }
 
-impl TaskEpisode for Episode {
+impl TaskEpisode for State {
     /// The item steps follow the item (and then the hand holding it) as they are.
     fn refine(&self, scene: &Scene, index: usize, planned: &Waypoint) -> Waypoint {
         let tcp = scene.robot.tcp(&scene.world);

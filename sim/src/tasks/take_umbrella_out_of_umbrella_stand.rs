@@ -57,16 +57,16 @@ impl Task for TakeUmbrellaOutOfUmbrellaStand {
         }
         scene.label(s.handle, &object, "handle", [60, 40, 30]);
         scene.graspable.push(s.umbrella);
-        Box::new(Episode { s, object })
+        Box::new(State { s, object })
     }
 }
 
-struct Episode {
+struct State {
     s: UmbrellaStand,
     object: String,
 }
 
-impl TaskEpisode for Episode {
+impl TaskEpisode for State {
     fn expert(&self, scene: &Scene) -> Vec<Waypoint> {
         let handle = self.s.handle_position(&scene.world);
         let down = -Vector3::z();

@@ -85,7 +85,7 @@ impl Task for TurnTap {
             scene.label_body(h.body, &format!("{s} tap"), "handle", color);
         }
         let side = if variation.is_multiple_of(2) { 1.0 } else { -1.0 };
-        Box::new(Episode {
+        Box::new(State {
             tap,
             variation: variation % 2,
             lever: lever_position(&pose, side),
@@ -94,14 +94,14 @@ impl Task for TurnTap {
     }
 }
 
-struct Episode {
+struct State {
     tap: Tap,
     variation: usize,
     lever: Vector3<f64>,
     yaw: f64,
 }
 
-impl Episode {
+impl State {
     /// The expert's waypoints with the fingers closing along `across` (perpendicular to
     /// the lever) and the hand turning by `direction * TURN`.
     fn plan(&self, across: Vector3<f64>, direction: f64) -> Vec<Waypoint> {
@@ -130,7 +130,7 @@ impl Episode {
     }
 }
 
-impl TaskEpisode for Episode {
+impl TaskEpisode for State {
     fn expert(&self, _scene: &Scene) -> Vec<Waypoint> {
         // Fingers close across the lever, which starts along the tap's local y. The left
         // tap turns anticlockwise (seen from above), the right one clockwise. The hand is

@@ -119,21 +119,10 @@ pub fn load_samples(
     Ok(all)
 }
 
-/// The episodes of a split whose task is in `tasks` (empty: every task).
+/// The episodes of a split whose task is in `tasks` (empty: every task); none is an
+/// error naming the folder.
 pub fn episodes(data: &Path, split: &str, tasks: &[String]) -> Result<Vec<RecordedEpisode>> {
-    let eps = list_split(data, split, tasks)?;
-    if eps.is_empty() {
-        return Err(PolicyError::Invalid(format!(
-            "{}: no {split} episodes{}",
-            data.display(),
-            if tasks.is_empty() {
-                String::new()
-            } else {
-                format!(" of {}", tasks.join(", "))
-            }
-        )));
-    }
-    Ok(eps)
+    Ok(list_split(data, split, tasks)?)
 }
 
 /// Instructions per (episode, step), several when a file holds several references.

@@ -135,10 +135,7 @@ impl Manifest {
     /// Reads `dir/dataset.json`, checking its format.
     pub fn read(dir: &Path) -> Result<Manifest, DatasetError> {
         let path = dir.join("dataset.json");
-        let text = std::fs::read_to_string(&path).map_err(|source| DatasetError::Io {
-            path: path.clone(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(&path).map_err(nrvlm_core::error::io(&path))?;
         let manifest: Manifest = serde_json::from_str(&text).map_err(|e| DatasetError::Invalid {
             path: path.clone(),
             message: format!("line {}: {e}", e.line()),

@@ -49,7 +49,8 @@ pub enum DatasetError {
     #[error(transparent)]
     Episode(#[from] EpisodeIoError),
     #[error(transparent)]
-    Records(#[from] nrvlm_core::CoreError),
+    /// Files and instruction records.
+    Core(#[from] nrvlm_core::CoreError),
     #[error("{task} variation {variation} {split} episode {index}: the expert failed {MAX_ATTEMPTS} seeds in a row (last: {reason})")]
     Unsolvable {
         task: String,
@@ -60,12 +61,6 @@ pub enum DatasetError {
     },
     #[error("{}: {message}", path.display())]
     Invalid { path: PathBuf, message: String },
-    #[error("{}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
 }
 
 /// What to build.
@@ -221,10 +216,7 @@ pub struct BuildReport {
 
 /// Builds (or resumes) the dataset; `progress` is called after each episode.
 pub fn build(cfg: &DatasetConfig, progress: &(dyn Fn() + Sync)) -> Result<BuildReport, DatasetError> {
-    std::fs::create_dir_all(&cfg.out).map_err(|source| DatasetError::Io {
-        path: cfg.out.clone(),
-        source,
-    })?;
+    std::fs::create_dir_all(&cfg.out).map_err(nrvlm_core::error::io(&cfg.out))?;
     let all = plan(&cfg.tasks, cfg.episodes_per_task);
     let mine: Vec<&Planned> = all
         .iter()
@@ -262,10 +254,7 @@ pub fn build(cfg: &DatasetConfig, progress: &(dyn Fn() + Sync)) -> Result<BuildR
 /// Writes `references/{split}.jsonl` and `dataset.json` from the complete episodes.
 fn assemble(cfg: &DatasetConfig, all: &[Planned], failed_attempts: u64) -> Result<(), DatasetError> {
     let ref_dir = cfg.out.join("references");
-    std::fs::create_dir_all(&ref_dir).map_err(|source| DatasetError::Io {
-        path: ref_dir.clone(),
-        source,
-    })?;
+    std::fs::create_dir_all(&ref_dir).map_err(nrvlm_core::error::io(&ref_dir))?;
     for split in SPLITS {
         let mut records: Vec<InstructionRecord> = Vec::new();
         for p in all.iter().filter(|p| p.split == split) {

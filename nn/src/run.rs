@@ -73,7 +73,7 @@ impl RunFolder {
         save_weights(varmap, &checkpoint.join(WEIGHTS))?;
         optimizer.save(&checkpoint.join(MOMENTS))?;
         save_weights(varmap, &self.dir.join(WEIGHTS))?;
-        self.write_json(&self.state_path(), state)
+        self.write_json(&format!("checkpoint/{STATE}"), state)
     }
 
     /// Loads the checkpoint's weights into `varmap` and its moments into `optimizer`, which
@@ -84,11 +84,11 @@ impl RunFolder {
         optimizer.load(&checkpoint.join(MOMENTS), steps)
     }
 
-    /// Writes `value` as pretty JSON with a final newline to `path` (a file of the folder
-    /// or any other), atomically.
-    pub fn write_json(&self, path: &Path, value: &impl Serialize) -> Result<()> {
+    /// Writes `value` as pretty JSON with a final newline to the folder's file `name`
+    /// (`config.json`, `checkpoint/state.json`), atomically.
+    pub fn write_json(&self, name: &str, value: &impl Serialize) -> Result<()> {
         Ok(nrvlm_core::fs::write_atomic(
-            path,
+            &self.dir.join(name),
             nrvlm_core::cli::json_pretty(value).as_bytes(),
         )?)
     }

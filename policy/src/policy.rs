@@ -70,8 +70,8 @@ impl Policy {
     /// Writes the run's `config.json` and `lexicon.json` (the weights go with the run
     /// folder's checkpoints).
     pub fn save_config(&self, run: &RunFolder) -> Result<()> {
-        run.write_json(&run.path("config.json"), &self.config)?;
-        run.write_json(&run.path("lexicon.json"), &self.lexicon)?;
+        run.write_json("config.json", &self.config)?;
+        run.write_json("lexicon.json", &self.lexicon)?;
         Ok(())
     }
 

@@ -283,7 +283,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
         train_seconds,
         samples_per_s: trained as f64 / train_seconds.max(1e-9),
     };
-    run.write_json(&run.path("train.json"), &report)?;
+    run.write_json("train.json", &report)?;
     Ok(report)
 }
 

@@ -214,7 +214,7 @@ pub fn train(opts: &TrainOptions, progress: &dyn Fn(u64, u64)) -> Result<TrainRe
         }
         None => {
             init_varmap(&varmap, opts.seed)?;
-            run.write_json(&run.path("config.json"), &cfg)?;
+            run.write_json("config.json", &cfg)?;
             tokenizer::save(&tok, &out.join("tokenizer.json"))?;
             0
         }

@@ -53,7 +53,14 @@ enum Command {
     },
 }
 
+/// mimalloc's `mi_option_purge_delay` (the crate names no constant for it).
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+
 fn main() {
+    // Policy training frees and reallocates the same large activations every step;
+    // returning them to the OS made a third of its time page faults (as in nrvlm-policy).
+    // Safety: sets a global option before any thread starts.
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
     let code = match Cli::try_parse() {
         Ok(cli) => match cli.command {
             Command::Demo(a) => finish(demo::demo(&a)),

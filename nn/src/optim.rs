@@ -54,6 +54,25 @@ impl AdamW {
         self.apply(&grads)
     }
 
+    /// One step on the sum of several gradients (data-parallel shards of one batch,
+    /// each loss already scaled by its shard's share).
+    pub fn step_sum(&mut self, shards: &[GradStore]) -> Result<()> {
+        let mut sum = GradStore::default();
+        for (_, var) in &self.vars {
+            let mut total: Option<Tensor> = None;
+            for g in shards.iter().filter_map(|s| s.get(var.as_tensor())) {
+                total = Some(match total {
+                    None => g.clone(),
+                    Some(t) => (t + g)?,
+                });
+            }
+            if let Some(t) = total {
+                sum.insert(var.as_tensor(), t);
+            }
+        }
+        self.apply(&sum)
+    }
+
     fn apply(&mut self, grads: &GradStore) -> Result<()> {
         self.step += 1;
         let t = self.step as i32;

@@ -23,7 +23,8 @@ pub struct AffordanceNet {
 }
 
 pub struct Affordance {
-    /// (B, N) logits; the score is their sigmoid.
+    /// (B, N) logits; the score is their softmax over the cloud (trained as a spatial
+    /// softmax against the normalised Gaussian around the contact point).
     pub logits: Tensor,
     /// (B, N, hidden / 2): the features before the score (used by the consistency loss).
     pub features: Tensor,

@@ -4,7 +4,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::pointnet;
 
-pub const FORMAT: &str = "nrvlm-policy/1";
+/// Version 2: xyz input features, Euler-bin rotation, instruction positions in
+/// Selection, the contact point's coordinates in the actor, frozen label features.
+pub const FORMAT: &str = "nrvlm-policy/2";
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LossWeights {
@@ -12,6 +14,7 @@ pub struct LossWeights {
     pub affordance: f64,
     /// Per metre of L1 position error.
     pub offset: f64,
+    /// Per axis: the mean of the three Euler-bin cross-entropies.
     pub rotation: f64,
     pub gripper: f64,
     pub collision: f64,
@@ -24,7 +27,7 @@ impl Default for LossWeights {
         LossWeights {
             selection: 1.0,
             affordance: 1.0,
-            offset: 10.0,
+            offset: 50.0,
             rotation: 1.0,
             gripper: 1.0,
             collision: 1.0,
@@ -38,7 +41,8 @@ impl Default for LossWeights {
 pub struct PolicyConfig {
     pub format: String,
     pub pointnet: pointnet::Config,
-    /// Soft-prompt vectors inserted after `[CLS]` (P-tuning).
+    /// Soft-prompt vectors inserted after `[CLS]` (P-tuning); 0: the frozen encoder's
+    /// features are fixed, so training encodes every text once.
     pub soft_prompt: usize,
     /// Width the instruction features are projected to.
     pub language: usize,
@@ -54,7 +58,34 @@ pub struct PolicyConfig {
     pub affordance_sigma: f32,
     /// Points above this height (m) are kept: the table top itself carries nothing.
     pub min_height: f32,
+    /// Bins per Euler angle over 360 degrees (PerAct: 72, 5 degrees).
+    pub rotation_bins: usize,
+    /// `[x, y, z, w]`: the frame the Euler angles are taken in (fitted to the training
+    /// rotations, [`crate::rotation::EulerBins::fit`]).
+    pub rotation_frame: [f32; 4],
+    /// Instruction positions Selection tells apart (later ones share the last).
+    pub max_instructions: usize,
+    /// The box coordinates are normalised to `[-1, 1]` in, for PointNet++'s input
+    /// features and the actor's contact point (the simulator's workspace).
+    pub workspace_min: [f32; 3],
+    pub workspace_max: [f32; 3],
     pub weights: LossWeights,
+}
+
+impl PolicyConfig {
+    pub fn euler_bins(&self) -> crate::rotation::EulerBins {
+        crate::rotation::EulerBins::new(self.rotation_bins, self.rotation_frame)
+    }
+
+    /// `p` mapped to `[-1, 1]` per axis over the workspace.
+    pub fn normalise(&self, p: [f32; 3]) -> [f32; 3] {
+        let mut out = [0.0; 3];
+        for i in 0..3 {
+            let (lo, hi) = (self.workspace_min[i], self.workspace_max[i]);
+            out[i] = 2.0 * (p[i] - lo) / (hi - lo) - 1.0;
+        }
+        out
+    }
 }
 
 impl Default for PolicyConfig {
@@ -62,7 +93,7 @@ impl Default for PolicyConfig {
         PolicyConfig {
             format: FORMAT.to_string(),
             pointnet: pointnet::Config::default(),
-            soft_prompt: 20,
+            soft_prompt: 0,
             language: 128,
             state: 32,
             selection_hidden: 256,
@@ -71,8 +102,13 @@ impl Default for PolicyConfig {
             prompt_module: true,
             prompt_size: 64,
             temperature: 0.5,
-            affordance_sigma: 0.05,
+            affordance_sigma: 0.03,
             min_height: 0.005,
+            rotation_bins: 72,
+            rotation_frame: [0.0, 0.0, 0.0, 1.0],
+            max_instructions: 16,
+            workspace_min: nrvlm_sim::scene::TABLETOP_BOUNDS.min.map(|v| v as f32),
+            workspace_max: nrvlm_sim::scene::TABLETOP_BOUNDS.max.map(|v| v as f32),
             weights: LossWeights::default(),
         }
     }

@@ -8,13 +8,14 @@ use std::path::Path;
 
 use nrvlm_core::records::read_records;
 use nrvlm_core::rng::derive_seed;
+use nrvlm_sim::camera::PointCloud;
 use nrvlm_sim::dataset::reader::{list_split, RecordedEpisode};
 use nrvlm_sim::episode::{read_episode, StepRecord};
 use rayon::prelude::*;
 
 use crate::error::{PolicyError, Result};
 use crate::model::Observation;
-use crate::observe::observe_recorded;
+use crate::observe::{recorded_cloud, sample_cloud};
 
 /// One step of a recorded episode, ready for training or offline scoring.
 #[derive(Clone, Debug)]
@@ -34,20 +35,56 @@ pub struct StepSample {
     pub noun: String,
 }
 
-/// The step's contact point; for a step that touches nothing (an approach), the next
-/// step's contact point, else the previous one's, else the action's own position.
-pub fn contact_target(steps: &[StepRecord], k: usize) -> [f32; 3] {
+/// Where step `k`'s affordance should peak: a point on the object the step acts on.
+///
+/// The recorded contact point is where the step's motion ends (a pull's contact lies
+/// ~20 cm in front of the drawer's handle, in free space at the observation), so:
+/// - a touching step whose previous step ended in contact (pull, slide, lift, turn,
+///   twist, a push after a reach) starts on the object: the gripper's position there
+///   (the previous action's);
+/// - another touching step (grasp, press, reach, a push from free space): the point of
+///   the touched part nearest to the recorded contact (`part_nearest`, None where the
+///   part is not seen: then the recorded contact itself);
+/// - a step that touches nothing (approach, release, retreat): the next touching step's
+///   target, else where the last touching step left the gripper, else its own position.
+pub fn contact_target(
+    steps: &[StepRecord],
+    k: usize,
+    part_nearest: &dyn Fn(usize, [f32; 3]) -> Option<[f32; 3]>,
+) -> [f32; 3] {
     let to32 = |p: [f64; 3]| [p[0] as f32, p[1] as f32, p[2] as f32];
-    if let Some(c) = steps[k].contact_point {
-        return to32(c);
+    let touching = |j: usize| -> Option<[f32; 3]> {
+        let c = to32(steps[j].contact_point?);
+        if j > 0 && steps[j - 1].contact_point.is_some() {
+            return Some(to32(steps[j - 1].action.pose.position));
+        }
+        Some(part_nearest(j, c).unwrap_or(c))
+    };
+    if let Some(c) = touching(k) {
+        return c;
     }
-    if let Some(c) = steps[k + 1..].iter().find_map(|s| s.contact_point) {
-        return to32(c);
+    if let Some(c) = (k + 1..steps.len()).find_map(touching) {
+        return c;
     }
-    if let Some(c) = steps[..k].iter().rev().find_map(|s| s.contact_point) {
-        return to32(c);
+    if let Some(j) = (0..k).rev().find(|&j| steps[j].contact_point.is_some()) {
+        return to32(steps[j].action.pose.position);
     }
     to32(steps[k].action.pose.position)
+}
+
+/// The point of `cloud` labelled `label` nearest to `p` (None if none is).
+pub fn nearest_labelled(cloud: &PointCloud, label: u16, p: [f32; 3]) -> Option<[f32; 3]> {
+    let mut best: Option<([f32; 3], f32)> = None;
+    for (q, &l) in cloud.points.iter().zip(&cloud.labels) {
+        if l != label {
+            continue;
+        }
+        let d = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2);
+        if best.is_none_or(|(_, bd)| d < bd) {
+            best = Some((*q, d));
+        }
+    }
+    best.map(|(q, _)| q)
 }
 
 /// The frame a step is observed at: 0 for the first step, else the previous keyframe.
@@ -64,7 +101,8 @@ pub fn cloud_seed(seed: u64, episode_id: &str, step: usize) -> u64 {
     derive_seed(seed, &format!("{episode_id}#{step}"))
 }
 
-/// Loads every step of `episodes` (in parallel; order kept).
+/// Loads every step of `episodes` (in parallel; order kept), each observation with
+/// `points` points (training draws its subsets from them).
 pub fn load_samples(
     episodes: &[RecordedEpisode],
     points: usize,
@@ -82,16 +120,22 @@ pub fn load_samples(
             })?;
             let steps = &ep.meta.steps;
             let mut out = Vec::with_capacity(steps.len());
+            // Part labels: mask value i + 1 is parts[i].
+            let label_of = |j: usize| {
+                ep.meta
+                    .parts
+                    .iter()
+                    .position(|p| p.object == steps[j].object && p.part == steps[j].part)
+                    .map(|i| (i + 1) as u16)
+            };
             for k in 0..steps.len() {
                 let frame = observation_frame(steps, k);
-                let observation = observe_recorded(
-                    ep,
-                    &low_dim,
-                    frame,
-                    points,
-                    min_height,
-                    cloud_seed(seed, &ep.id, k),
-                )?;
+                let (cloud, state) = recorded_cloud(ep, &low_dim, frame, true)?;
+                let contact = contact_target(steps, k, &|j, c| nearest_labelled(&cloud, label_of(j)?, c));
+                let observation = Observation {
+                    cloud: sample_cloud(&cloud, min_height, points, cloud_seed(seed, &ep.id, k))?,
+                    state,
+                };
                 let a = &steps[k].action;
                 let q = a.pose.quaternion;
                 let p = a.pose.position;
@@ -99,7 +143,7 @@ pub fn load_samples(
                     episode: e,
                     step: k,
                     observation,
-                    contact: contact_target(steps, k),
+                    contact,
                     position: [p[0] as f32, p[1] as f32, p[2] as f32],
                     quaternion: [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32],
                     gripper_open: a.gripper_open,
@@ -206,4 +250,10 @@ impl InstructionSource {
             .filter(|v| !v.is_empty())
             .ok_or_else(|| PolicyError::Invalid(format!("{}: no reference for step {k}", ep.dir.display())))
     }
+}
+
+/// A task's generic name as a high-level instruction ("open_drawer" -> "open drawer"):
+/// what is left of the goal when the variation must come from the step instructions.
+pub fn generic_goal(task: &str) -> String {
+    task.replace('_', " ")
 }

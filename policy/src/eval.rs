@@ -4,12 +4,15 @@
 //! Instruction Selection's accuracy over every recorded step of the same episodes (the
 //! observation at the step's first frame, the fed instructions, the true step).
 //! The `expert` method replays the recorded keyframe actions through the same harness.
+//! Two protocols: RLBench's (an invalid action ends the episode; the default) and
+//! PerAct's (`retry_ignoring_collisions`: an action with no collision-free path is tried
+//! again ignoring collisions); every report says which.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use candle_core::Tensor;
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Translation3};
 use nrvlm_sim::dataset::reader::RecordedEpisode;
 use nrvlm_sim::episode::read_episode;
 use nrvlm_sim::motion::{Action, Executor};
@@ -51,6 +54,8 @@ pub struct EvalOptions {
     /// A collision-checked action with no collision-free path is retried ignoring
     /// collisions (what `nrvlm-sim replay` does, after PerAct's evaluation).
     pub retry_ignoring_collisions: bool,
+    /// The task's generic name as the high-level instruction (a control).
+    pub generic_goal: bool,
 }
 
 /// One executed action of an episode.
@@ -116,11 +121,43 @@ pub struct EvalReport {
     pub rollouts: bool,
     #[serde(default)]
     pub retry_ignoring_collisions: bool,
+    #[serde(default)]
+    pub generic_goal: bool,
+    /// Episodes by how they ended ([`failure_kind`]).
+    #[serde(default)]
+    pub outcomes: std::collections::BTreeMap<String, usize>,
+    /// Episodes that ended on an invalid action (unreachable, outside the workspace, no
+    /// collision-free path).
+    #[serde(default)]
+    pub invalid_action_episodes: usize,
     pub tasks: Vec<TaskResult>,
     pub average: Average,
     pub train_tasks: Average,
     pub novel_tasks: Average,
     pub seconds: f64,
+}
+
+/// How an episode ended, in a few kinds: "success", the invalid actions (RLBench's
+/// `InvalidActionError`: "unreachable", "outside workspace", "no collision-free path"),
+/// "not solved" (out of actions or the policy stopped) and "physics".
+pub fn failure_kind(failure: Option<&str>) -> &'static str {
+    match failure {
+        None => "success",
+        Some(f) if f.starts_with("action ") => {
+            if f.contains("not reachable") {
+                "unreachable"
+            } else if f.contains("outside the workspace") {
+                "outside workspace"
+            } else if f.contains("collision-free") {
+                "no collision-free path"
+            } else {
+                "invalid action"
+            }
+        }
+        Some(f) if f.starts_with("physics") => "physics",
+        Some(f) if f.starts_with("not solved") => "not solved",
+        Some(_) => "other",
+    }
 }
 
 /// An episode's texts encoded once: the goal and the step instructions.
@@ -164,7 +201,8 @@ pub fn decide(policy: &Policy, texts: &EpisodeTexts, observations: &[&Observatio
         teacher: None,
     })?;
     let offset = fwd.actor.offset.to_vec2::<f32>()?;
-    let rotation = crate::losses::normalize_rows(&fwd.actor.rotation)?.to_vec2::<f32>()?;
+    let bins = fwd.actor.rotation.argmax(2)?.to_vec2::<u32>()?;
+    let euler = policy.config.euler_bins();
     let gripper = fwd.actor.gripper.argmax(1)?.to_vec1::<u32>()?;
     let collision = fwd.actor.collision.argmax(1)?.to_vec1::<u32>()?;
     Ok((0..b)
@@ -175,13 +213,8 @@ pub fn decide(policy: &Policy, texts: &EpisodeTexts, observations: &[&Observatio
                 f64::from(c[1] + offset[i][1]),
                 f64::from(c[2] + offset[i][2]),
             ];
-            let q = &rotation[i];
-            let rot = UnitQuaternion::from_quaternion(Quaternion::new(
-                f64::from(q[3]),
-                f64::from(q[0]),
-                f64::from(q[1]),
-                f64::from(q[2]),
-            ));
+            let b = &bins[i];
+            let rot = euler.decode([b[0] as usize, b[1] as usize, b[2] as usize]);
             Decision {
                 action: Action {
                     pose: Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), rot),
@@ -264,7 +297,12 @@ fn run_episode(
     let texts = match policy {
         Some(p) => {
             let instructions = source.for_episode(ep, opts.seed, opts.allow_missing, source_file)?;
-            Some(encode_episode(p, &meta.description, &instructions)?)
+            let goal = if opts.generic_goal {
+                crate::data::generic_goal(&meta.task)
+            } else {
+                meta.description.clone()
+            };
+            Some(encode_episode(p, &goal, &instructions)?)
         }
         None => None,
     };
@@ -426,6 +464,18 @@ pub fn evaluate_episodes(
             instruction_following: mean(ts.iter().filter_map(|t| t.instruction_following).collect()),
         }
     };
+    let mut outcomes = std::collections::BTreeMap::new();
+    if !opts.no_rollouts {
+        for r in &results {
+            *outcomes
+                .entry(failure_kind(r.failure.as_deref()).to_string())
+                .or_insert(0) += 1;
+        }
+    }
+    let invalid_action_episodes = results
+        .iter()
+        .filter(|r| r.failure.as_deref().is_some_and(|f| f.starts_with("action ")))
+        .count();
     let label = opts
         .label
         .clone()
@@ -453,6 +503,9 @@ pub fn evaluate_episodes(
         seed: opts.seed,
         rollouts: !opts.no_rollouts,
         retry_ignoring_collisions: opts.retry_ignoring_collisions,
+        generic_goal: opts.generic_goal,
+        outcomes,
+        invalid_action_episodes,
         average: avg(&|_| true),
         train_tasks: avg(&|t| t.split == "train"),
         novel_tasks: avg(&|t| t.split == "novel"),

@@ -1,19 +1,23 @@
 //! nrvlm-policy: the NaturalVLM policy, trained on the simulator's demos and evaluated
 //! by rollouts, with the instruction source as a plain input.
 //!
-//! - [`text_encoder`]: frozen MiniLM with a learnable soft prompt; [`bert`]: its encoder
+//! - [`text_encoder`]: frozen MiniLM, optionally with a learnable soft prompt; [`bert`]: its encoder
 //! - [`pointnet`]: PointNet++ (SSG) per-point and global features
 //! - [`selection`], [`affordance`], [`actor`], [`prompt`]: the networks; [`model`] wires them
-//! - [`losses`]: stable BCE, quaternion distance, masked CE, pairwise L1
+//! - [`losses`]: spatial-softmax CE, Euler-bin CE, masked CE, pairwise L1; [`rotation`]: the bins
 //! - [`observe`]: point clouds from recorded or rendered cameras; [`data`]: samples, instruction sources
-//! - [`train`], [`eval`], [`table`]: the commands' work; [`cli`]: `nrvlm-policy`
+//! - [`batch`]: the task-balanced sampler, augmentation, the text cache
+//! - [`train`] (with [`validation`]), [`eval`], [`table`]: the commands' work; [`controls`]: control
+//!   instruction files; [`cli`]: `nrvlm-policy`
 //! - [`tiny`]: a tiny random BERT for tests
 
 pub mod actor;
 pub mod affordance;
+pub mod batch;
 pub mod bert;
 pub mod cli;
 pub mod config;
+pub mod controls;
 pub mod data;
 pub mod error;
 pub mod eval;
@@ -23,10 +27,12 @@ pub mod observe;
 pub mod pointnet;
 pub mod policy;
 pub mod prompt;
+pub mod rotation;
 pub mod selection;
 pub mod table;
 pub mod text_encoder;
 pub mod tiny;
 pub mod train;
+pub mod validation;
 
 pub use error::{PolicyError, Result};

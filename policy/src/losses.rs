@@ -4,13 +4,14 @@ use candle_core::{Tensor, D};
 
 use crate::error::Result;
 
-/// Binary cross-entropy with logits in its stable form,
-/// `max(x, 0) - x t + log(1 + exp(-|x|))`, averaged over every element.
-pub fn bce_with_logits(logits: &Tensor, targets: &Tensor) -> Result<Tensor> {
-    let relu = logits.relu()?;
-    let softplus = (logits.abs()?.neg()?.exp()? + 1.0)?.log()?;
-    let per = ((relu - (logits * targets)?)? + softplus)?;
-    Ok(per.mean_all()?)
+/// Cross-entropy of each row's softmax against a target distribution over the same
+/// entries (`targets` rows are normalised here), averaged over rows: the affordance as a
+/// spatial softmax over the cloud's points, as PerAct's translation over voxels.
+pub fn soft_cross_entropy(logits: &Tensor, targets: &Tensor) -> Result<Tensor> {
+    let sums = targets.sum_keepdim(D::Minus1)?.clamp(1e-12, f64::MAX)?;
+    let t = targets.broadcast_div(&sums)?;
+    let log_p = candle_nn::ops::log_softmax(logits, D::Minus1)?;
+    Ok((t * log_p)?.sum(D::Minus1)?.neg()?.mean_all()?)
 }
 
 /// Mean absolute error over every element.
@@ -18,12 +19,12 @@ pub fn l1(a: &Tensor, b: &Tensor) -> Result<Tensor> {
     Ok((a - b)?.abs()?.mean_all()?)
 }
 
-/// Quaternion distance `1 - |<q, q*>|` of the normalised prediction (q and -q are the
-/// same rotation), averaged over the batch. `pred`, `target`: (B, 4).
-pub fn quaternion_distance(pred: &Tensor, target: &Tensor) -> Result<Tensor> {
-    let q = normalize_rows(pred)?;
-    let dot = (q * target)?.sum(D::Minus1)?.abs()?;
-    Ok((1.0 - dot)?.mean_all()?)
+/// The mean over the three Euler axes of the bins' cross-entropy. `logits`: (B, 3, K),
+/// `targets`: per sample the three bins.
+pub fn rotation_cross_entropy(logits: &Tensor, targets: &[[u32; 3]]) -> Result<Tensor> {
+    let (b, axes, k) = logits.dims3()?;
+    let flat: Vec<u32> = targets.iter().flatten().copied().collect();
+    cross_entropy(&logits.reshape((b * axes, k))?, &flat, None)
 }
 
 /// Rows scaled to unit length (a floor keeps a zero row finite).
@@ -82,28 +83,23 @@ mod tests {
     }
 
     #[test]
-    fn bce_matches_the_formula_and_stays_finite_for_large_logits() {
-        let x = t(&[0.0, 2.0, -3.0, 200.0], (1, 4));
-        let y = t(&[1.0, 0.0, 1.0, 0.0], (1, 4));
-        let expected = [
-            (2f64).ln(),
-            2.0 + (1.0 + (-2f64).exp()).ln(),
-            3.0 + (1.0 + (-3f64).exp()).ln(),
-            200.0,
-        ];
-        let mean = expected.iter().sum::<f64>() / 4.0;
-        let got = scalar(&bce_with_logits(&x, &y).unwrap());
-        assert!((f64::from(got) - mean).abs() < 1e-4, "{got} vs {mean}");
+    fn soft_cross_entropy_normalises_targets_and_is_least_on_the_target() {
+        let logits = t(&[0.0, 0.0, 0.0, 0.0], (1, 4));
+        let targets = t(&[2.0, 2.0, 0.0, 0.0], (1, 4));
+        // Uniform prediction: -sum 0.5 ln(1/4) * 2 = ln 4.
+        let ce = scalar(&soft_cross_entropy(&logits, &targets).unwrap());
+        assert!((ce - 4f32.ln()).abs() < 1e-5, "{ce}");
+        let peaked = t(&[20.0, 20.0, -20.0, -20.0], (1, 4));
+        let low = scalar(&soft_cross_entropy(&peaked, &targets).unwrap());
+        assert!((low - 2f32.ln()).abs() < 1e-4, "{low}");
     }
 
     #[test]
-    fn quaternion_distance_is_sign_invariant_and_zero_on_match() {
-        let q = t(&[0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, -1.0], (2, 4));
-        let target = t(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], (2, 4));
-        assert!(scalar(&quaternion_distance(&q, &target).unwrap()).abs() < 1e-6);
-        let q = t(&[1.0, 0.0, 0.0, 0.0], (1, 4));
-        let target = t(&[0.0, 0.0, 0.0, 1.0], (1, 4));
-        assert!((scalar(&quaternion_distance(&q, &target).unwrap()) - 1.0).abs() < 1e-6);
+    fn rotation_cross_entropy_averages_the_axes() {
+        // Axis 0 certain and right, axes 1 and 2 uniform over 2 bins: mean = 2/3 ln 2.
+        let logits = Tensor::from_vec(vec![0f32, 60.0, 0.0, 0.0, 1.0, 1.0], (1, 3, 2), &Device::Cpu).unwrap();
+        let ce = scalar(&rotation_cross_entropy(&logits, &[[1, 0, 1]]).unwrap());
+        assert!((ce - 2.0 / 3.0 * 2f32.ln()).abs() < 1e-5, "{ce}");
     }
 
     #[test]

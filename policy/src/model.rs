@@ -6,13 +6,14 @@
 use std::collections::HashMap;
 
 use candle_core::{Device, Tensor};
-use candle_nn::{linear, Linear, Module, VarBuilder};
+use candle_nn::{embedding, linear, Embedding, Linear, Module, VarBuilder};
+use rayon::prelude::*;
 
 use crate::actor::{ActorConfig, ActorNet, ActorOutput};
 use crate::affordance::{best_point, Affordance, AffordanceConfig, AffordanceNet};
 use crate::config::PolicyConfig;
 use crate::error::{PolicyError, Result};
-use crate::pointnet::{Cloud, Mlp, PointNet2};
+use crate::pointnet::{Cloud, Geometry, Mlp, PointNet2};
 use crate::prompt::{Found, Lexicon, PromptBases, PromptConfig};
 use crate::selection::{InstructionSelection, Selection, SelectionConfig};
 use crate::text_encoder::TextEncoder;
@@ -32,8 +33,9 @@ pub struct BatchInput<'a> {
     pub texts: &'a [String],
     pub goal: &'a [usize],
     pub instructions: &'a [Vec<usize>],
-    /// The texts' features `(U, hidden)` when already encoded (inference reuses an
-    /// episode's); None encodes them (training, so the soft prompt gets gradients).
+    /// The texts' features `(U, hidden)` when already encoded (an episode's at
+    /// inference, the frozen encoder's cache in training); None encodes them (training
+    /// with a soft prompt, so it gets gradients).
     pub encoded: Option<&'a Tensor>,
     /// Training: the true step per sample (its instruction labels the prompts) and the
     /// demo's contact point (the actor reads the feature there).
@@ -43,6 +45,9 @@ pub struct BatchInput<'a> {
 pub struct Teacher<'a> {
     pub step: &'a [usize],
     pub contact: &'a [[f32; 3]],
+    /// Per sample: key the prompts by the true step's instruction (true) or by the one
+    /// Selection picks, as inference does (scheduled sampling).
+    pub true_prompt: &'a [bool],
 }
 
 /// A sample's verb and noun (index into the lexicon's labels) and how each was found.
@@ -69,14 +74,19 @@ pub struct Policy {
     pub text: TextEncoder,
     pub pointnet: PointNet2,
     state_mlp: Mlp,
-    instruction_proj: Linear,
-    goal_proj: Linear,
+    instruction_proj: Mlp,
+    instruction_out: Linear,
+    goal_proj: Mlp,
+    goal_out: Linear,
+    /// Selection's key of an instruction's position in the episode's list.
+    position_keys: Embedding,
     selection: InstructionSelection,
     affordance: AffordanceNet,
     actor: ActorNet,
     pub prompt: Option<PromptBases>,
     pub lexicon: Lexicon,
-    /// Unit text features of the label names (fallback lookup, alignment targets).
+    /// Unit text features of the label names (fallback lookup, alignment targets), from
+    /// the encoder without its soft prompt: constants of the run.
     pub verb_features: Vec<Vec<f32>>,
     pub noun_features: Vec<Vec<f32>>,
     device: Device,
@@ -135,16 +145,20 @@ impl Policy {
         )?;
         let actor = ActorNet::new(
             &ActorConfig {
-                input: p + g + s + 2 * l + 2 * ps,
+                input: p + 3 + g + s + 2 * l + 2 * ps,
                 hidden: config.actor_hidden,
+                rotation_bins: config.rotation_bins,
             },
             vb.pp("actor"),
         )?;
         let mut policy = Policy {
             config: config.clone(),
             state_mlp: Mlp::new(4, &[s, s], vb.pp("state"))?,
-            instruction_proj: linear(t, l, vb.pp("instruction_proj"))?,
-            goal_proj: linear(t, l, vb.pp("goal_proj"))?,
+            instruction_proj: Mlp::new(t, &[2 * l], vb.pp("instruction_proj"))?,
+            instruction_out: linear(2 * l, l, vb.pp("instruction_out"))?,
+            goal_proj: Mlp::new(t, &[2 * l], vb.pp("goal_proj"))?,
+            goal_out: linear(2 * l, l, vb.pp("goal_out"))?,
+            position_keys: embedding(config.max_instructions.max(1), l, vb.pp("position_keys"))?,
             text,
             pointnet,
             selection,
@@ -156,21 +170,14 @@ impl Policy {
             noun_features: Vec::new(),
             device,
         };
-        policy.refresh_label_features()?;
-        Ok(policy)
-    }
-
-    /// Re-encodes the label names with the current soft prompt.
-    pub fn refresh_label_features(&mut self) -> Result<()> {
-        if self.prompt.is_none() {
-            return Ok(());
+        if policy.prompt.is_some() {
+            let enc = |labels: &[String]| -> Result<Vec<Vec<f32>>> {
+                Ok(policy.text.encode_plain(labels)?.to_vec2::<f32>()?)
+            };
+            policy.verb_features = enc(&policy.lexicon.verbs.labels)?;
+            policy.noun_features = enc(&policy.lexicon.nouns.labels)?;
         }
-        let enc = |labels: &[String]| -> Result<Vec<Vec<f32>>> {
-            Ok(self.text.encode(labels)?.detach().to_vec2::<f32>()?)
-        };
-        self.verb_features = enc(&self.lexicon.verbs.labels)?;
-        self.noun_features = enc(&self.lexicon.nouns.labels)?;
-        Ok(())
+        Ok(policy)
     }
 
     pub fn device(&self) -> &Device {
@@ -182,19 +189,39 @@ impl Policy {
         Ok(Tensor::from_vec(flat, (obs.len(), 4), &self.device)?)
     }
 
+    /// Each observation's sampling and grouping (in parallel).
+    pub fn geometry(&self, observations: &[&Observation]) -> Vec<Geometry> {
+        observations
+            .par_iter()
+            .map(|o| {
+                let xyz: Vec<[f32; 3]> = o.cloud.iter().map(|p| [p[0], p[1], p[2]]).collect();
+                self.config.pointnet.geometry(&xyz)
+            })
+            .collect()
+    }
+
+    /// The forward pass; `geometry` is computed here when not given.
     pub fn forward(&self, batch: &BatchInput<'_>) -> Result<Forward> {
+        let geometry = self.geometry(batch.observations);
+        self.forward_with(batch, &geometry)
+    }
+
+    pub fn forward_with(&self, batch: &BatchInput<'_>, geometry: &[Geometry]) -> Result<Forward> {
         let b = batch.observations.len();
         let clouds: Vec<&[[f32; 6]]> = batch.observations.iter().map(|o| o.cloud.as_slice()).collect();
-        let cloud = Cloud::new(&clouds, &self.device)?;
-        let points = self.pointnet.forward(&cloud)?;
+        let cfg = &self.config;
+        let cloud = Cloud::new(&clouds, &|p| cfg.normalise(p), &self.device)?;
+        let points = self.pointnet.forward(&cloud, geometry)?;
         let state = self.state_mlp.forward(&self.state_tensor(batch.observations)?)?;
 
         let text = match batch.encoded {
             Some(t) => t.clone(),
             None => self.text.encode(batch.texts)?, // (U, T)
         };
-        let instr_all = self.instruction_proj.forward(&text)?; // (U, L)
-        let goal_all = self.goal_proj.forward(&text)?;
+        let instr_all = self
+            .instruction_out
+            .forward(&self.instruction_proj.forward(&text)?)?; // (U, L)
+        let goal_all = self.goal_out.forward(&self.goal_proj.forward(&text)?)?;
         let goal_idx = Tensor::from_vec(
             batch.goal.iter().map(|&i| i as u32).collect::<Vec<_>>(),
             b,
@@ -209,6 +236,7 @@ impl Policy {
         }
         let mut idx = Vec::with_capacity(b * smax);
         let mut pad = Vec::with_capacity(b * smax);
+        let mut positions = Vec::with_capacity(b * smax);
         for ins in batch.instructions {
             if ins.is_empty() {
                 return Err(PolicyError::Invalid(
@@ -218,6 +246,7 @@ impl Policy {
             for j in 0..smax {
                 idx.push(ins.get(j).copied().unwrap_or(ins[0]) as u32);
                 pad.push(if j < ins.len() { 0f32 } else { -1e4 });
+                positions.push(j.min(cfg.max_instructions.max(1) - 1) as u32);
             }
         }
         let idx_t = Tensor::from_vec(idx, b * smax, &self.device)?;
@@ -225,21 +254,35 @@ impl Policy {
             .index_select(&idx_t, 0)?
             .reshape((b, smax, self.config.language))?;
         let pad_t = Tensor::from_vec(pad, (b, smax), &self.device)?;
-        let selection = self
-            .selection
-            .forward(&points.global, &goal, &state, &instructions, &pad_t)?;
+        let positions_t = Tensor::from_vec(positions, b * smax, &self.device)?;
+        let position_keys = self
+            .position_keys
+            .forward(&positions_t)?
+            .reshape((b, smax, cfg.language))?;
+        let selection = self.selection.forward(
+            &points.global,
+            &goal,
+            &state,
+            &instructions,
+            &position_keys,
+            &pad_t,
+        )?;
         let weighted = selection.weighted.clone();
 
-        // Which instruction keys the prompts: the true one in training, else the selected.
+        // Which instruction keys the prompts: the selected one (inference), or in
+        // training the true one where the schedule says so.
+        let selected: Vec<usize> = {
+            let w = selection.weights.to_vec2::<f32>()?;
+            w.iter()
+                .zip(batch.instructions)
+                .map(|(row, ins)| best_point(&row[..ins.len()]))
+                .collect()
+        };
         let labelled_instruction: Vec<usize> = match &batch.teacher {
-            Some(t) => t.step.to_vec(),
-            None => {
-                let w = selection.weights.to_vec2::<f32>()?;
-                w.iter()
-                    .zip(batch.instructions)
-                    .map(|(row, ins)| best_point(&row[..ins.len()]))
-                    .collect()
-            }
+            Some(t) => (0..b)
+                .map(|i| if t.true_prompt[i] { t.step[i] } else { selected[i] })
+                .collect(),
+            None => selected,
         };
         let mut labels = None;
         let mut afford_ctx = vec![state.clone(), weighted.clone(), goal.clone()];
@@ -269,11 +312,15 @@ impl Policy {
             .affordance
             .forward(&points.per_point, &Tensor::cat(&afford_ctx, 1)?)?;
 
+        let xyz_of = |i: usize, k: usize| {
+            let p = batch.observations[i].cloud[k];
+            [p[0], p[1], p[2]]
+        };
         let (contact_index, contact_xyz): (Vec<usize>, Vec<[f32; 3]>) = match &batch.teacher {
             Some(t) => (0..b)
                 .map(|i| {
-                    let k = nearest_point(&cloud.xyz[i], &t.contact[i]);
-                    (k, cloud.xyz[i][k])
+                    let k = nearest_point(&batch.observations[i].cloud, &t.contact[i]);
+                    (k, xyz_of(i, k))
                 })
                 .unzip(),
             None => {
@@ -281,18 +328,27 @@ impl Policy {
                 (0..b)
                     .map(|i| {
                         let k = best_point(&logits[i]);
-                        (k, cloud.xyz[i][k])
+                        (k, xyz_of(i, k))
                     })
                     .unzip()
             }
         };
+        let contact_norm: Vec<f32> = contact_xyz.iter().flat_map(|&c| cfg.normalise(c)).collect();
+        let contact_norm = Tensor::from_vec(contact_norm, (b, 3), &self.device)?;
         let contact_feat = crate::pointnet::gather_rows(
             &points.per_point,
             &contact_index.iter().map(|&k| k as u32).collect::<Vec<_>>(),
             1,
         )?
         .squeeze(1)?;
-        let mut actor_in = vec![contact_feat, points.global.clone(), state, weighted.clone(), goal];
+        let mut actor_in = vec![
+            contact_feat,
+            contact_norm,
+            points.global.clone(),
+            state,
+            weighted.clone(),
+            goal,
+        ];
         actor_in.extend(actor_extra);
         let actor = self.actor.forward(&Tensor::cat(&actor_in, 1)?)?;
         Ok(Forward {
@@ -317,8 +373,8 @@ impl Policy {
     }
 }
 
-/// The index of the cloud point nearest to `p`.
-pub fn nearest_point(cloud: &[[f32; 3]], p: &[f32; 3]) -> usize {
+/// The index of the cloud point nearest to `p` (rows `[x, y, z, ..]`).
+pub fn nearest_point<const N: usize>(cloud: &[[f32; N]], p: &[f32; 3]) -> usize {
     let mut best = (0, f32::INFINITY);
     for (i, q) in cloud.iter().enumerate() {
         let d = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2);

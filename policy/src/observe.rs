@@ -85,8 +85,25 @@ pub fn observe_scene(
     })
 }
 
-/// The observation recorded at `frame` of an episode (the four cameras must have images
-/// there: frame 0 and every keyframe do).
+/// The fused cloud recorded at `frame` of an episode (part labels read when `labels`)
+/// and the agent state there (the four cameras must have images at `frame`: frame 0 and
+/// every keyframe do).
+pub fn recorded_cloud(
+    ep: &RecordedEpisode,
+    low_dim: &[LowDimRecord],
+    frame: usize,
+    labels: bool,
+) -> Result<(PointCloud, [f32; 4])> {
+    let rec = low_dim.get(frame).ok_or_else(|| PolicyError::File {
+        path: ep.dir.join("low_dim.jsonl"),
+        message: format!("no line for frame {frame}"),
+    })?;
+    let gripper: Isometry3<f64> = (&rec.gripper_pose).into();
+    let cloud = recorded_views(ep, frame, Some(&gripper), labels)?.fuse();
+    Ok((cloud, state(rec.gripper_open, &gripper)))
+}
+
+/// The observation recorded at `frame` of an episode: [`recorded_cloud`], sampled.
 pub fn observe_recorded(
     ep: &RecordedEpisode,
     low_dim: &[LowDimRecord],
@@ -95,14 +112,9 @@ pub fn observe_recorded(
     min_height: f32,
     seed: u64,
 ) -> Result<Observation> {
-    let rec = low_dim.get(frame).ok_or_else(|| PolicyError::File {
-        path: ep.dir.join("low_dim.jsonl"),
-        message: format!("no line for frame {frame}"),
-    })?;
-    let gripper: Isometry3<f64> = (&rec.gripper_pose).into();
-    let cloud = recorded_views(ep, frame, Some(&gripper), false)?.fuse();
+    let (cloud, state) = recorded_cloud(ep, low_dim, frame, false)?;
     Ok(Observation {
         cloud: sample_cloud(&cloud, min_height, points, seed)?,
-        state: state(rec.gripper_open, &gripper),
+        state,
     })
 }

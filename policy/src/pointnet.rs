@@ -1,8 +1,11 @@
 //! PointNet++ (single-scale grouping), CPU-sized: set abstraction levels with farthest
 //! point sampling and ball query, feature propagation back to every input point, and a
 //! global feature. Sampling, grouping and the 3-nearest interpolation weights are
-//! computed in plain Rust on the host copy of the coordinates; the gathers are
+//! computed once per cloud in plain Rust ([`Config::geometry`]); the gathers are
 //! `index_select`s on flattened `(B*N, C)` tensors, so gradients flow through them.
+//! Every point's input features are its coordinates normalised to the workspace and its
+//! colour (PointNet++ SSG with xyz features): identical handles at different heights
+//! differ.
 //!
 //! Radii are in metres (the scene is ~1.5 m across), not the unit sphere of the upstream
 //! configs. Ball query pads with masked slots rather than duplicates: a max over padded
@@ -27,7 +30,7 @@ pub struct SetAbstractionConfig {
 pub struct Config {
     /// Input points per cloud.
     pub points: usize,
-    /// Per-point input features besides xyz (colour: 3).
+    /// Per-point input features (the normalised coordinates and the colour: 6).
     pub in_features: usize,
     pub levels: Vec<SetAbstractionConfig>,
     /// MLP over the last level's centroids, max-pooled to the global feature.
@@ -45,15 +48,15 @@ impl Default for Config {
             mlp: mlp.to_vec(),
         };
         Config {
-            points: 2048,
-            in_features: 3,
+            points: 1024,
+            in_features: 6,
             levels: vec![
-                sa(512, 0.05, 16, &[32, 32, 64]),
-                sa(256, 0.10, 16, &[64, 64, 128]),
-                sa(64, 0.20, 16, &[128, 128, 256]),
+                sa(256, 0.06, 8, &[32, 32, 64]),
+                sa(64, 0.15, 16, &[64, 64, 128]),
+                sa(16, 0.35, 16, &[128, 128, 256]),
             ],
             global_mlp: vec![256, 256],
-            fp_mlps: vec![vec![256, 128], vec![128, 128], vec![128, 64]],
+            fp_mlps: vec![vec![256, 128], vec![128, 64], vec![64, 64]],
         }
     }
 }
@@ -192,12 +195,23 @@ impl Mlp {
     }
 
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let mut x = x.clone();
-        for l in &self.layers {
+        self.forward_from(1, &self.layers[0].forward(x)?)
+    }
+
+    /// The rest of the stack from layer `i`, given layer `i - 1`'s output before its ReLU.
+    fn forward_from(&self, i: usize, pre: &Tensor) -> Result<Tensor> {
+        let mut x = pre.relu()?;
+        for l in &self.layers[i..] {
             x = l.forward(&x)?.relu()?;
         }
         Ok(x)
     }
+}
+
+/// `x` (B, N, I) times `w`ᵀ for `w` (O, I): (B, N, O), as one 2-D matmul.
+fn rows_matmul(x: &Tensor, w: &Tensor) -> Result<Tensor> {
+    let (b, n, i) = x.dims3()?;
+    Ok(x.reshape((b * n, i))?.matmul(&w.t()?)?.reshape((b, n, ()))?)
 }
 
 /// Gathers rows: `table` (B, N, C), `idx` per batch element into 0..N, flattened
@@ -216,10 +230,9 @@ pub fn gather_rows(table: &Tensor, idx: &[u32], per_batch: usize) -> Result<Tens
         .reshape((b, per_batch, c))?)
 }
 
-/// One batch of clouds on the host and as tensors.
+/// One batch of clouds as tensors: coordinates in metres and the per-point input
+/// features (the coordinates normalised to the workspace, then colour).
 pub struct Cloud {
-    /// Per batch element, the points' coordinates.
-    pub xyz: Vec<Vec<[f32; 3]>>,
     /// (B, N, 3)
     pub xyz_t: Tensor,
     /// (B, N, F)
@@ -227,28 +240,77 @@ pub struct Cloud {
 }
 
 impl Cloud {
-    /// From per-point rows `[x, y, z, f..]`, every cloud with the same number of points.
-    pub fn new(points: &[&[[f32; 6]]], device: &Device) -> Result<Cloud> {
+    /// From per-point rows `[x, y, z, r, g, b]`, every cloud with the same number of
+    /// points; `normalise` maps a coordinate to the `[-1, 1]` workspace box.
+    pub fn new(
+        points: &[&[[f32; 6]]],
+        normalise: &dyn Fn([f32; 3]) -> [f32; 3],
+        device: &Device,
+    ) -> Result<Cloud> {
         let b = points.len();
         let n = points.first().map_or(0, |c| c.len());
         let mut xyz_flat = Vec::with_capacity(b * n * 3);
-        let mut feat_flat = Vec::with_capacity(b * n * 3);
-        let mut xyz = Vec::with_capacity(b);
+        let mut feat_flat = Vec::with_capacity(b * n * 6);
         for cloud in points {
             assert_eq!(cloud.len(), n, "clouds of one batch have the same size");
-            let mut host = Vec::with_capacity(n);
             for p in cloud.iter() {
                 xyz_flat.extend_from_slice(&p[..3]);
+                feat_flat.extend_from_slice(&normalise([p[0], p[1], p[2]]));
                 feat_flat.extend_from_slice(&p[3..]);
-                host.push([p[0], p[1], p[2]]);
             }
-            xyz.push(host);
         }
         Ok(Cloud {
-            xyz,
             xyz_t: Tensor::from_vec(xyz_flat, (b, n, 3), device)?,
-            features: Tensor::from_vec(feat_flat, (b, n, 3), device)?,
+            features: Tensor::from_vec(feat_flat, (b, n, 6), device)?,
         })
+    }
+}
+
+/// The sampling and grouping of one cloud: they depend only on its coordinates (and are
+/// unchanged by a rigid motion of the scene), so they are computed once per drawn
+/// cloud, on the host, outside the autograd graph.
+#[derive(Clone, Debug)]
+pub struct Geometry {
+    levels: Vec<LevelGeometry>,
+    /// Per feature-propagation step: 3-NN indices and weights of the finer level's
+    /// points among the coarser level's.
+    interpolation: Vec<(Vec<u32>, Vec<f32>)>,
+}
+
+#[derive(Clone, Debug)]
+struct LevelGeometry {
+    /// Centroids, as indices into the previous level.
+    centres: Vec<u32>,
+    /// `centroids * neighbours` indices into the previous level, and their validity.
+    groups: Vec<u32>,
+    valid: Vec<bool>,
+}
+
+impl Config {
+    /// Farthest-point sampling, ball query and 3-NN for one cloud.
+    pub fn geometry(&self, xyz: &[[f32; 3]]) -> Geometry {
+        let mut coords: Vec<Vec<[f32; 3]>> = vec![xyz.to_vec()];
+        let mut levels = Vec::with_capacity(self.levels.len());
+        for l in &self.levels {
+            let prev = coords.last().expect("non-empty");
+            let chosen = farthest_point_sampling(prev, l.centroids);
+            let centres: Vec<[f32; 3]> = chosen.iter().map(|&i| prev[i]).collect();
+            let (groups, valid) = ball_query(prev, &centres, l.radius, l.neighbours);
+            levels.push(LevelGeometry {
+                centres: chosen.iter().map(|&i| i as u32).collect(),
+                groups,
+                valid,
+            });
+            coords.push(centres);
+        }
+        let top = self.levels.len();
+        let interpolation = (0..self.fp_mlps.len())
+            .map(|j| three_nn(&coords[top - 1 - j], &coords[top - j]))
+            .collect();
+        Geometry {
+            levels,
+            interpolation,
+        }
     }
 }
 
@@ -258,40 +320,43 @@ struct SetAbstraction {
 }
 
 struct Level {
-    xyz: Vec<Vec<[f32; 3]>>,
     xyz_t: Tensor,
     features: Tensor,
 }
 
 impl SetAbstraction {
-    fn forward(&self, prev: &Level) -> Result<Level> {
-        let b = prev.xyz.len();
+    fn forward(&self, prev: &Level, geos: &[&LevelGeometry]) -> Result<Level> {
+        let b = geos.len();
         let (s, k) = (self.cfg.centroids, self.cfg.neighbours);
         let mut centre_idx = Vec::with_capacity(b * s);
         let mut group_idx = Vec::with_capacity(b * s * k);
         let mut pad = Vec::with_capacity(b * s * k);
-        let mut new_xyz = Vec::with_capacity(b);
-        for pts in &prev.xyz {
-            let chosen = farthest_point_sampling(pts, s);
-            let centres: Vec<[f32; 3]> = chosen.iter().map(|&i| pts[i]).collect();
-            let (idx, valid) = ball_query(pts, &centres, self.cfg.radius, k);
-            centre_idx.extend(chosen.iter().map(|&i| i as u32));
-            group_idx.extend(idx);
-            pad.extend(valid.iter().map(|&v| if v { 0f32 } else { -1e4 }));
-            new_xyz.push(centres);
+        for g in geos {
+            centre_idx.extend_from_slice(&g.centres);
+            group_idx.extend_from_slice(&g.groups);
+            pad.extend(g.valid.iter().map(|&v| if v { 0f32 } else { -1e4 }));
         }
         let device = prev.xyz_t.device();
         let centre_t = gather_rows(&prev.xyz_t, &centre_idx, s)?; // (B, S, 3)
-        let grouped_xyz = gather_rows(&prev.xyz_t, &group_idx, s * k)?.reshape((b, s, k, 3))?;
-        let local = grouped_xyz.broadcast_sub(&centre_t.unsqueeze(2)?)?;
-        let c = prev.features.dim(2)?;
-        let grouped = gather_rows(&prev.features, &group_idx, s * k)?.reshape((b, s, k, c))?;
-        let input = Tensor::cat(&[&local, &grouped], 3)?;
-        let h = self.mlp.forward(&input)?;
+                                                                  // The first layer on [offset / radius, features] of each neighbour, computed per
+                                                                  // point and gathered (the same numbers, without materialising the grouped input):
+                                                                  // W [(p - c) / r, f] + b = (W_xyz p / r + W_f f) - W_xyz c / r + b.
+        let first = &self.mlp.layers[0];
+        let w = first.weight();
+        let hidden = w.dim(0)?;
+        let inv_r = 1.0 / f64::from(self.cfg.radius);
+        let (w_xyz, w_f) = (w.narrow(1, 0, 3)?, w.narrow(1, 3, w.dim(1)? - 3)?);
+        let per_point = (rows_matmul(&(&prev.xyz_t * inv_r)?, &w_xyz)? + rows_matmul(&prev.features, &w_f)?)?;
+        let grouped = gather_rows(&per_point, &group_idx, s * k)?.reshape((b, s, k, hidden))?;
+        let centre_term = rows_matmul(&(&centre_t * inv_r)?, &w_xyz)?;
+        let mut pre = grouped.broadcast_sub(&centre_term.unsqueeze(2)?)?;
+        if let Some(bias) = first.bias() {
+            pre = pre.broadcast_add(bias)?;
+        }
+        let h = self.mlp.forward_from(1, &pre)?;
         let pad_t = Tensor::from_vec(pad, (b, s, k, 1), device)?;
         let pooled = h.broadcast_add(&pad_t)?.max(2)?;
         Ok(Level {
-            xyz: new_xyz,
             xyz_t: centre_t,
             features: pooled,
         })
@@ -304,15 +369,18 @@ struct FeaturePropagation {
 
 impl FeaturePropagation {
     /// Interpolates `coarse` features onto `fine` points and mixes with `fine`'s own.
-    fn forward(&self, fine: &Level, coarse: &Level) -> Result<Tensor> {
-        let b = fine.xyz.len();
-        let n = fine.xyz[0].len();
+    fn forward(
+        &self,
+        fine: &Level,
+        coarse: &Level,
+        interpolation: &[&(Vec<u32>, Vec<f32>)],
+    ) -> Result<Tensor> {
+        let (b, n, _) = fine.xyz_t.dims3()?;
         let mut idx = Vec::with_capacity(b * n * 3);
         let mut w = Vec::with_capacity(b * n * 3);
-        for (f, c) in fine.xyz.iter().zip(&coarse.xyz) {
-            let (i, ww) = three_nn(f, c);
-            idx.extend(i);
-            w.extend(ww);
+        for (i, ww) in interpolation {
+            idx.extend_from_slice(i);
+            w.extend_from_slice(ww);
         }
         let c = coarse.features.dim(2)?;
         let gathered = gather_rows(&coarse.features, &idx, n * 3)?.reshape((b, n, 3, c))?;
@@ -369,29 +437,29 @@ impl PointNet2 {
         })
     }
 
-    pub fn forward(&self, cloud: &Cloud) -> Result<PointFeatures> {
+    /// `geometry`: one per cloud of the batch ([`Config::geometry`] of its coordinates).
+    pub fn forward(&self, cloud: &Cloud, geometry: &[Geometry]) -> Result<PointFeatures> {
         let mut stack = vec![Level {
-            xyz: cloud.xyz.clone(),
             xyz_t: cloud.xyz_t.clone(),
             features: cloud.features.clone(),
         }];
-        for sa in &self.levels {
-            let next = sa.forward(stack.last().expect("non-empty"))?;
+        for (i, sa) in self.levels.iter().enumerate() {
+            let geos: Vec<&LevelGeometry> = geometry.iter().map(|g| &g.levels[i]).collect();
+            let next = sa.forward(stack.last().expect("non-empty"), &geos)?;
             stack.push(next);
         }
         let top = stack.last().expect("non-empty");
         let g_in = Tensor::cat(&[&top.xyz_t, &top.features], 2)?;
         let global = self.global.forward(&g_in)?.max(1)?;
         let mut coarse = Level {
-            xyz: top.xyz.clone(),
             xyz_t: top.xyz_t.clone(),
             features: top.features.clone(),
         };
         for (j, fp) in self.fps.iter().enumerate() {
             let fine = &stack[self.levels.len() - 1 - j];
-            let features = fp.forward(fine, &coarse)?;
+            let interp: Vec<&(Vec<u32>, Vec<f32>)> = geometry.iter().map(|g| &g.interpolation[j]).collect();
+            let features = fp.forward(fine, &coarse, &interp)?;
             coarse = Level {
-                xyz: fine.xyz.clone(),
                 xyz_t: fine.xyz_t.clone(),
                 features,
             };
@@ -475,8 +543,12 @@ mod tests {
             })
             .collect();
         let refs: Vec<&[[f32; 6]]> = clouds.iter().map(Vec::as_slice).collect();
-        let cloud = Cloud::new(&refs, &Device::Cpu).unwrap();
-        let out = net.forward(&cloud).unwrap();
+        let cloud = Cloud::new(&refs, &|p| p, &Device::Cpu).unwrap();
+        let geometry: Vec<Geometry> = clouds
+            .iter()
+            .map(|c| cfg.geometry(&c.iter().map(|p| [p[0], p[1], p[2]]).collect::<Vec<_>>()))
+            .collect();
+        let out = net.forward(&cloud, &geometry).unwrap();
         assert_eq!(out.per_point.dims(), &[2, 256, 64]);
         assert_eq!(out.global.dims(), &[2, 256]);
         let loss = (out.per_point.sum_all().unwrap() + out.global.sum_all().unwrap()).unwrap();

@@ -12,7 +12,7 @@ use nrvlm_nn::RunFolder;
 use crate::config::PolicyConfig;
 use crate::data::StepSample;
 use crate::error::{read_json, PolicyError, Result};
-use crate::losses::{bce_with_logits, cross_entropy, l1, pairwise_l1, quaternion_distance};
+use crate::losses::{cross_entropy, l1, pairwise_l1, rotation_cross_entropy, soft_cross_entropy};
 use crate::model::{Forward, Policy};
 use crate::prompt::Lexicon;
 use crate::text_encoder::TextEncoder;
@@ -51,7 +51,7 @@ impl Policy {
         let lexicon: Lexicon = read_json(&run.join("lexicon.json"))?;
         let encoder = crate::text_encoder::locate(text_encoder)?;
         let mut varmap = VarMap::new();
-        let mut policy = Policy::build(&config, &encoder, lexicon, &varmap, &Device::Cpu)?;
+        let policy = Policy::build(&config, &encoder, lexicon, &varmap, &Device::Cpu)?;
         let weights = run.join("model.safetensors");
         if !weights.is_file() {
             return Err(PolicyError::File {
@@ -63,7 +63,6 @@ impl Policy {
             path: weights.clone(),
             message: nrvlm_nn::candle_message(&e),
         })?;
-        policy.refresh_label_features()?;
         Ok(policy)
     }
 
@@ -91,7 +90,7 @@ impl Policy {
             targets.extend(crate::affordance::gaussian_targets(&xyz, &s.contact, sigma));
         }
         let targets = Tensor::from_vec(targets, (b, n), device)?;
-        let affordance = bce_with_logits(&fwd.affordance.logits, &targets)?;
+        let affordance = soft_cross_entropy(&fwd.affordance.logits, &targets)?;
         let offset_target: Vec<f32> = samples
             .iter()
             .zip(&fwd.contact_xyz)
@@ -101,8 +100,12 @@ impl Policy {
             &fwd.actor.offset,
             &Tensor::from_vec(offset_target, (b, 3), device)?,
         )?;
-        let quats: Vec<f32> = samples.iter().flat_map(|s| s.quaternion).collect();
-        let rotation = quaternion_distance(&fwd.actor.rotation, &Tensor::from_vec(quats, (b, 4), device)?)?;
+        let euler = policy.config.euler_bins();
+        let bins: Vec<[u32; 3]> = samples
+            .iter()
+            .map(|s| euler.encode(&crate::rotation::unit(s.quaternion)))
+            .collect();
+        let rotation = rotation_cross_entropy(&fwd.actor.rotation, &bins)?;
         let open: Vec<u32> = samples.iter().map(|s| u32::from(s.gripper_open)).collect();
         let gripper = cross_entropy(&fwd.actor.gripper, &open, None)?;
         let ignore: Vec<u32> = samples.iter().map(|s| u32::from(s.ignore_collisions)).collect();
@@ -157,6 +160,8 @@ impl Policy {
             consistency: consistency_v,
             selection_accuracy: correct as f64 / b as f64,
             samples_per_s: 0.0,
+            learning_rate: 0.0,
+            val: None,
         };
         Ok(Losses { total, line })
     }

@@ -1,7 +1,10 @@
 //! Instruction Selection: which of the episode's fine-grained instructions applies now.
-//! Each instruction feature is scored against a scene query built from the global point
-//! feature, the high-level instruction and the agent state; a softmax over the
-//! episode's instructions gives the weights, trained with NLL against the true step.
+//! Each instruction feature, plus a learnt key of its position in the episode's list, is
+//! scored against a scene query built from the global point feature, the high-level
+//! instruction and the agent state; a softmax over the episode's instructions gives the
+//! weights, trained with NLL against the true step. The position key is our addition
+//! (the list is ordered; near-duplicate steps such as close_box's pushes read alike);
+//! the weighted feature passed on mixes the instructions' content only.
 
 use candle_core::Tensor;
 use candle_nn::{linear, Linear, Module, VarBuilder};
@@ -41,20 +44,23 @@ impl InstructionSelection {
         })
     }
 
-    /// `instructions`: (B, S, language) projected features, `pad`: (B, S) with 0 for real
-    /// instructions and -1e4 for padding.
+    /// `instructions`: (B, S, language) projected features, `positions`: (B, S,
+    /// language) position keys, `pad`: (B, S) with 0 for real instructions and -1e4 for
+    /// padding.
     pub fn forward(
         &self,
         global: &Tensor,
         goal: &Tensor,
         state: &Tensor,
         instructions: &Tensor,
+        positions: &Tensor,
         pad: &Tensor,
     ) -> Result<Selection> {
         let q = self
             .query_out
             .forward(&self.query.forward(&Tensor::cat(&[global, goal, state], 1)?)?)?;
-        let logits = (instructions.matmul(&q.unsqueeze(2)?)?.squeeze(2)? * self.scale)?;
+        let keys = (instructions + positions)?;
+        let logits = (keys.matmul(&q.unsqueeze(2)?)?.squeeze(2)? * self.scale)?;
         let logits = (logits + pad)?;
         // candle-nn's fused softmax_last_dim has no backward; this one does.
         let weights = candle_nn::ops::softmax(&logits, candle_core::D::Minus1)?;
@@ -96,7 +102,10 @@ mod tests {
             .unwrap();
         // Sample 1 has two instructions; its third slot is padding.
         let pad = Tensor::from_vec(vec![0f32, 0.0, 0.0, 0.0, 0.0, -1e4], (2, 3), &dev).unwrap();
-        let sel = net.forward(&global, &goal, &state, &ins, &pad).unwrap();
+        let positions = Tensor::zeros((2, 3, 4), DType::F32, &dev).unwrap();
+        let sel = net
+            .forward(&global, &goal, &state, &ins, &positions, &pad)
+            .unwrap();
         let w = sel.weights.to_vec2::<f32>().unwrap();
         assert!(w[1][2] < 1e-6);
         for row in &w {

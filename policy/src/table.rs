@@ -1,10 +1,181 @@
 //! `nrvlm-policy table`: the paper's Table I layout, task x method, each cell
-//! `success / instruction following`, with the train, novel and overall averages.
+//! `success / instruction following`, with the train, novel and overall averages; each
+//! column names its evaluation protocol. Then every report paired with the first
+//! (usually the references) episode by episode: Wilson 95% intervals on the success
+//! rates and an exact two-sided sign test on the episodes only one of the two solves.
 
-use std::path::PathBuf;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
 
 use crate::error::{read_json, PolicyError, Result};
-use crate::eval::{Average, EvalReport, FORMAT};
+use crate::eval::{Average, EpisodeResult, EvalReport, FORMAT};
+
+/// The per-episode JSONL `eval --out X.json` writes beside its report.
+pub fn episodes_path(report: &Path) -> PathBuf {
+    PathBuf::from(format!("{}.episodes.jsonl", report.with_extension("").display()))
+}
+
+/// The per-episode results of a report (None when its JSONL is not there).
+pub fn load_episodes(report: &Path) -> Result<Option<Vec<EpisodeResult>>> {
+    let path = episodes_path(report);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path).map_err(crate::error::io(&path))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l).map_err(|e| PolicyError::File {
+                path: path.clone(),
+                message: format!("line {}: {e}", i + 1),
+            })
+        })
+        .collect::<Result<Vec<_>>>()
+        .map(Some)
+}
+
+/// The protocol a report was evaluated under.
+pub fn protocol(r: &EvalReport) -> &'static str {
+    if !r.rollouts {
+        "offline"
+    } else if r.retry_ignoring_collisions {
+        "PerAct"
+    } else {
+        "RLBench"
+    }
+}
+
+/// Wilson score interval (95%) of `k` successes in `n`.
+pub fn wilson(k: usize, n: usize) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let (k, n) = (k as f64, n as f64);
+    let p = k / n;
+    let centre = p + z * z / (2.0 * n);
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt();
+    let d = 1.0 + z * z / n;
+    (((centre - half) / d).max(0.0), ((centre + half) / d).min(1.0))
+}
+
+/// Exact two-sided sign test: `b` and `c` discordant pairs, p = P(min >= observed
+/// imbalance) under Binomial(b + c, 1/2), doubled and capped at 1.
+pub fn sign_test(b: usize, c: usize) -> f64 {
+    let n = b + c;
+    if n == 0 {
+        return 1.0;
+    }
+    let k = b.min(c);
+    // Sum of C(n, i) / 2^n for i <= k, in logs to stay finite for large n.
+    let ln_choose = |n: usize, i: usize| -> f64 {
+        let lg = |m: usize| (1..=m).map(|x| (x as f64).ln()).sum::<f64>();
+        lg(n) - lg(i) - lg(n - i)
+    };
+    let tail: f64 = (0..=k)
+        .map(|i| (ln_choose(n, i) - n as f64 * std::f64::consts::LN_2).exp())
+        .sum();
+    (2.0 * tail).min(1.0)
+}
+
+/// One report paired with the baseline (the first report).
+#[derive(Clone, Debug, Serialize)]
+pub struct Paired {
+    pub label: String,
+    pub protocol: String,
+    pub instructions: String,
+    pub episodes: usize,
+    pub successes: usize,
+    pub success_rate: f64,
+    pub wilson_low: f64,
+    pub wilson_high: f64,
+    pub instruction_following: Option<f64>,
+    pub invalid_action_episodes: usize,
+    /// Episodes (of those both reports ran) only the baseline solved, only this one did.
+    pub only_baseline: usize,
+    pub only_this: usize,
+    pub sign_test_p: f64,
+}
+
+/// Every report with rollouts and per-episode results, paired with the first.
+pub fn paired(reports: &[EvalReport], episodes: &[Option<Vec<EpisodeResult>>]) -> Vec<Paired> {
+    let Some(Some(base)) = episodes.first() else {
+        return Vec::new();
+    };
+    let base: HashMap<&str, bool> = base.iter().map(|e| (e.episode.as_str(), e.success)).collect();
+    let mut out = Vec::new();
+    for (r, eps) in reports.iter().zip(episodes) {
+        let Some(eps) = eps else { continue };
+        if !r.rollouts {
+            continue;
+        }
+        let successes = eps.iter().filter(|e| e.success).count();
+        let (mut only_baseline, mut only_this) = (0, 0);
+        for e in eps {
+            match base.get(e.episode.as_str()) {
+                Some(true) if !e.success => only_baseline += 1,
+                Some(false) if e.success => only_this += 1,
+                _ => {}
+            }
+        }
+        let (lo, hi) = wilson(successes, eps.len());
+        out.push(Paired {
+            label: r.label.clone(),
+            protocol: protocol(r).into(),
+            instructions: r.instructions.clone(),
+            episodes: eps.len(),
+            successes,
+            success_rate: successes as f64 / eps.len().max(1) as f64,
+            wilson_low: lo,
+            wilson_high: hi,
+            instruction_following: r.average.instruction_following,
+            invalid_action_episodes: r.invalid_action_episodes,
+            only_baseline,
+            only_this,
+            sign_test_p: sign_test(only_baseline, only_this),
+        });
+    }
+    out
+}
+
+fn paired_rows(p: &[Paired]) -> (Vec<String>, Vec<Vec<String>>) {
+    let header = [
+        "run",
+        "protocol",
+        "success",
+        "95% CI",
+        "IF",
+        "invalid action",
+        "only first",
+        "only this",
+        "sign test p",
+    ]
+    .map(String::from)
+    .to_vec();
+    let rows = p
+        .iter()
+        .map(|x| {
+            vec![
+                x.label.clone(),
+                x.protocol.clone(),
+                format!("{}/{} = {:.2}", x.successes, x.episodes, x.success_rate),
+                format!("{:.2}-{:.2}", x.wilson_low, x.wilson_high),
+                x.instruction_following.map_or("-".into(), |v| format!("{v:.2}")),
+                format!(
+                    "{:.2}",
+                    x.invalid_action_episodes as f64 / x.episodes.max(1) as f64
+                ),
+                x.only_baseline.to_string(),
+                x.only_this.to_string(),
+                format!("{:.3}", x.sign_test_p),
+            ]
+        })
+        .collect();
+    (header, rows)
+}
 
 pub fn load_reports(paths: &[PathBuf]) -> Result<Vec<EvalReport>> {
     paths
@@ -34,7 +205,7 @@ fn avg_cell(a: &Average) -> String {
 /// Rows of (first column, cells).
 pub fn rows(reports: &[EvalReport]) -> (Vec<String>, Vec<Vec<String>>) {
     let mut header = vec!["task".to_string()];
-    header.extend(reports.iter().map(|r| r.label.clone()));
+    header.extend(reports.iter().map(|r| format!("{} [{}]", r.label, protocol(r))));
     let mut tasks: Vec<(String, String)> = Vec::new();
     for t in nrvlm_sim::tasks::ALL {
         if reports.iter().any(|r| r.tasks.iter().any(|x| x.task == t.name())) {
@@ -75,8 +246,7 @@ pub fn rows(reports: &[EvalReport]) -> (Vec<String>, Vec<Vec<String>>) {
     (header, out)
 }
 
-pub fn markdown(reports: &[EvalReport]) -> String {
-    let (header, rows) = rows(reports);
+fn markdown_table(header: &[String], rows: &[Vec<String>]) -> String {
     let mut s = format!(
         "| {} |\n|{}|\n",
         header.join(" | "),
@@ -88,12 +258,63 @@ pub fn markdown(reports: &[EvalReport]) -> String {
     s
 }
 
-pub fn text(reports: &[EvalReport]) -> String {
+pub fn markdown(reports: &[EvalReport], paired: &[Paired]) -> String {
+    let (header, rows) = rows(reports);
+    let mut s = markdown_table(&header, &rows);
+    if paired.len() > 1 {
+        let (h, r) = paired_rows(paired);
+        s.push('\n');
+        s.push_str(&markdown_table(&h, &r));
+    }
+    s
+}
+
+pub fn text(reports: &[EvalReport], paired: &[Paired]) -> String {
     let (header, rows) = rows(reports);
     let mut s = nrvlm_core::Table::new(header)
         .right_aligned()
         .with_rows(rows)
         .render();
-    s.push_str("cells: success rate / instruction-following accuracy\n");
+    s.push_str(
+        "cells: success rate / instruction-following accuracy; [RLBench]: an invalid action ends the \
+         episode, [PerAct]: retried ignoring collisions\n",
+    );
+    if paired.len() > 1 {
+        let (h, r) = paired_rows(paired);
+        s.push('\n');
+        s.push_str(&nrvlm_core::Table::new(h).right_aligned().with_rows(r).render());
+        s.push_str(&format!(
+            "paired with the first report ({}) episode by episode: Wilson 95% intervals, exact \
+             two-sided sign test on the episodes only one solves\n",
+            paired[0].label
+        ));
+    }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_and_sign_test_match_known_values() {
+        // The Wilson formula for 5 of 20 (as statsmodels' proportion_confint): (0.1119, 0.4687).
+        let (lo, hi) = wilson(5, 20);
+        assert!(
+            (lo - 0.1119).abs() < 1e-3 && (hi - 0.4687).abs() < 1e-3,
+            "{lo} {hi}"
+        );
+        assert_eq!(wilson(0, 0), (0.0, 1.0));
+        // Exact: 2 * sum_{i<=2} C(12, i) / 2^12 = 0.0385742 (Python math.comb).
+        assert!((sign_test(2, 10) - 0.038_574).abs() < 1e-5);
+        assert!((sign_test(10, 2) - sign_test(2, 10)).abs() < 1e-12);
+        assert_eq!(sign_test(0, 0), 1.0);
+        assert_eq!(sign_test(5, 5), 1.0);
+        // Large counts stay finite: the same sum for 130 of 300 is 0.0241820.
+        assert!(
+            (sign_test(130, 170) - 0.024_182).abs() < 1e-5,
+            "{}",
+            sign_test(130, 170)
+        );
+    }
 }

@@ -170,18 +170,45 @@ impl TextEncoder {
         Ok(ids)
     }
 
-    /// Sentence features `(N, hidden)`, L2-normalised.
+    /// Sentence features `(N, hidden)`, L2-normalised, with the soft prompt.
     pub fn encode(&self, texts: &[String]) -> Result<Tensor> {
         let ids: Vec<Vec<u32>> = texts.iter().map(|t| self.tokenize(t)).collect::<Result<_>>()?;
-        self.encode_ids(&ids)
+        self.encode_ids(&ids, true)
     }
 
-    pub fn encode_ids(&self, ids: &[Vec<u32>]) -> Result<Tensor> {
+    /// The frozen encoder's features, without the soft prompt (constants: detached).
+    pub fn encode_plain(&self, texts: &[String]) -> Result<Tensor> {
+        let ids: Vec<Vec<u32>> = texts.iter().map(|t| self.tokenize(t)).collect::<Result<_>>()?;
+        Ok(self.encode_ids(&ids, false)?.detach())
+    }
+
+    /// [`Self::encode_plain`] of many texts as host rows, in chunks of similar length
+    /// (padding costs as much as words); `progress(done)` after each chunk.
+    pub fn encode_plain_rows(&self, texts: &[String], progress: &dyn Fn(usize)) -> Result<Vec<Vec<f32>>> {
+        let ids: Vec<Vec<u32>> = texts.iter().map(|t| self.tokenize(t)).collect::<Result<_>>()?;
+        let mut order: Vec<usize> = (0..ids.len()).collect();
+        order.sort_by_key(|&i| ids[i].len());
+        let mut rows = vec![Vec::new(); ids.len()];
+        let mut done = 0;
+        for chunk in order.chunks(64) {
+            let batch: Vec<Vec<u32>> = chunk.iter().map(|&i| ids[i].clone()).collect();
+            let out = self.encode_ids(&batch, false)?.to_vec2::<f32>()?;
+            for (&i, row) in chunk.iter().zip(out) {
+                rows[i] = row;
+            }
+            done += chunk.len();
+            progress(done);
+        }
+        Ok(rows)
+    }
+
+    pub fn encode_ids(&self, ids: &[Vec<u32>], with_prompt: bool) -> Result<Tensor> {
         let n = ids.len();
         if n == 0 {
             return Ok(Tensor::zeros((0, self.hidden_size()), DType::F32, &self.device)?);
         }
-        let p = self.prompt_len();
+        let prompt = if with_prompt { self.prompt.as_ref() } else { None };
+        let p = prompt.map_or(0, |t| t.dims()[0]);
         let words = ids.iter().map(Vec::len).max().unwrap_or(2);
         let len = words + p;
         if len > self.config.max_position_embeddings {
@@ -216,7 +243,7 @@ impl TextEncoder {
         }
         let ids_t = Tensor::from_vec(flat, (n, words), &self.device)?;
         let word_emb = self.embeddings.word.forward(&ids_t)?;
-        let tokens = match &self.prompt {
+        let tokens = match prompt {
             Some(prompt) => {
                 let cls = word_emb.narrow(1, 0, 1)?;
                 let rest = word_emb.narrow(1, 1, words - 1)?;

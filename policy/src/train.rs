@@ -1,29 +1,100 @@
-//! Training: step samples of the train split, batches drawn from `(seed, step)` (so a
-//! resumed run sees the same batches), AdamW with saveable moments, a JSONL loss log,
-//! safetensors checkpoints and resume that continues exactly where the run stopped.
+//! Training: step samples of the train split; batches drawn i.i.d. and balanced across
+//! tasks from `(seed, step)` ([`crate::batch`]), so a resumed run sees the same batches;
+//! data-parallel shards on both cores; AdamW with saveable moments under warmup and
+//! cosine decay; scheduled sampling of the prompts' key; a JSONL log with periodic
+//! validation ([`crate::validation`]); safetensors checkpoints, and resume that
+//! continues exactly where the run stopped (`--stop-after` ends a sitting early).
 
 use std::path::PathBuf;
 use std::time::Instant;
 
+use candle_core::backprop::GradStore;
 use candle_core::Device;
 use candle_nn::VarMap;
 use nrvlm_core::Rng;
 use nrvlm_nn::init::init_varmap;
 use nrvlm_nn::{AdamW, RunFolder};
 use nrvlm_sim::dataset::reader::RecordedEpisode;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::batch::{batch_texts, draw_sample, Augmentation, Sampler, TextCache};
 use crate::config::PolicyConfig;
-use crate::data::{episodes, load_samples, InstructionSource, StepSample};
+use crate::data::{episodes, generic_goal, load_samples, InstructionSource, StepSample};
 use crate::error::{read_json, PolicyError, Result};
-use crate::model::{BatchInput, Policy, Teacher, TextTable};
+use crate::model::{BatchInput, Observation, Policy, Teacher};
 use crate::prompt::Lexicon;
+use crate::validation::{ValSet, Validation};
+
+/// How a run trains besides the model: the schedule and the augmentations. Saved in the
+/// checkpoint's state; a resume must use the same.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Schedule {
+    /// Linear warmup from 0 to the learning rate over these steps, then cosine decay.
+    pub warmup: u64,
+    /// The cosine decay ends at this fraction of the learning rate.
+    pub final_lr_fraction: f64,
+    /// Points stored per sample; each draw takes the model's point count from them.
+    pub stored_points: usize,
+    pub augmentation: Augmentation,
+    /// Standard deviation of the noise on each text feature element.
+    pub text_noise: f32,
+    /// Probability of the generic task name as the high-level instruction.
+    pub generic_goal: f64,
+    /// Scheduled sampling: the prompts are keyed by the true step's instruction with a
+    /// probability falling linearly from 1 to 0 over this fraction of the run, then by
+    /// the selected instruction, as at inference.
+    pub teacher_forcing_until: f64,
+    /// Validation every this many steps (and at the end).
+    pub val_every: u64,
+    /// Validation episodes per training task (the first of the val split).
+    pub val_episodes_per_task: usize,
+}
+
+impl Default for Schedule {
+    fn default() -> Self {
+        Schedule {
+            warmup: 300,
+            final_lr_fraction: 0.02,
+            stored_points: 2048,
+            augmentation: Augmentation::default(),
+            text_noise: 0.01,
+            generic_goal: 0.25,
+            teacher_forcing_until: 0.5,
+            val_every: 500,
+            val_episodes_per_task: 10,
+        }
+    }
+}
+
+impl Schedule {
+    /// The learning rate of optimizer step `step` (0-based) of `steps`.
+    pub fn learning_rate(&self, lr: f64, step: u64, steps: u64) -> f64 {
+        if step < self.warmup {
+            return lr * (step + 1) as f64 / self.warmup as f64;
+        }
+        let span = steps.saturating_sub(self.warmup).max(1) as f64;
+        let t = ((step - self.warmup) as f64 / span).min(1.0);
+        let floor = lr * self.final_lr_fraction;
+        floor + (lr - floor) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+    }
+
+    /// The probability that a sample's prompts are keyed by its true step.
+    pub fn teacher_forcing(&self, step: u64, steps: u64) -> f64 {
+        let until = self.teacher_forcing_until * steps as f64;
+        if until <= 0.0 {
+            return 0.0;
+        }
+        (1.0 - step as f64 / until).clamp(0.0, 1.0)
+    }
+}
 
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
     pub data: PathBuf,
     pub out: PathBuf,
     pub config: PolicyConfig,
+    pub schedule: Schedule,
     pub steps: u64,
     pub batch: usize,
     pub seed: u64,
@@ -32,20 +103,36 @@ pub struct TrainOptions {
     pub tasks: Vec<String>,
     pub checkpoint_every: u64,
     pub log_every: u64,
+    /// Data-parallel shards per batch (each on its own thread; 1: none).
+    pub shards: usize,
+    /// Stop (with a checkpoint) once this many steps of the run are done; a later call
+    /// without it resumes. `steps` stays the run's length (the schedule spans it).
+    pub stop_after: Option<u64>,
 }
 
 /// `checkpoint/state.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainState {
     pub steps_done: u64,
+    pub steps: u64,
     pub seed: u64,
     pub batch: usize,
     pub learning_rate: f64,
+    /// Where the data was read (informative: a resume may read a rebuilt copy elsewhere).
     pub data: String,
+    /// What the data is: a hash of the training episodes' metadata and references
+    /// ([`data_fingerprint`]); a resume must read the same. Empty in checkpoints made
+    /// before it was recorded: those resume unchecked.
+    #[serde(default)]
+    pub data_fingerprint: String,
     pub tasks: Vec<String>,
+    pub schedule: Schedule,
+    /// Shards change the order gradients are summed in, so the bytes: part of the run.
+    pub shards: usize,
 }
 
-/// One line of `train-log.jsonl`.
+/// One line of `train-log.jsonl`: the means over the steps since the last line, and on
+/// validation steps the validation figures.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LogLine {
     pub step: u64,
@@ -60,6 +147,10 @@ pub struct LogLine {
     pub consistency: f64,
     pub selection_accuracy: f64,
     pub samples_per_s: f64,
+    #[serde(default)]
+    pub learning_rate: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val: Option<Validation>,
 }
 
 /// `train.json`, written when training ends.
@@ -78,6 +169,9 @@ pub struct TrainReport {
     pub load_seconds: f64,
     pub train_seconds: f64,
     pub samples_per_s: f64,
+    /// Median distance (m) of a sample's contact target from its nearest stored point.
+    pub contact_target_median_distance_m: f64,
+    pub schedule: Schedule,
 }
 
 /// The training tasks: `--tasks` or every task of the registry's train split.
@@ -92,68 +186,189 @@ pub fn train_tasks(tasks: &[String]) -> Vec<String> {
         .collect()
 }
 
-/// A batch's texts: each sample's episode instructions (one reference per step, drawn
-/// from `rng`, the same for every sample of the episode) and its high-level instruction.
-pub fn batch_texts(
-    samples: &[&StepSample],
-    episodes: &[RecordedEpisode],
-    refs: &InstructionSource,
-    rng: &mut Rng,
-) -> Result<(TextTable, Vec<usize>, Vec<Vec<usize>>)> {
-    let mut table = TextTable::default();
-    let mut per_episode: std::collections::HashMap<usize, Vec<usize>> = Default::default();
-    let mut goal = Vec::with_capacity(samples.len());
-    let mut instructions = Vec::with_capacity(samples.len());
-    for s in samples {
-        let ep = &episodes[s.episode];
-        if let std::collections::hash_map::Entry::Vacant(slot) = per_episode.entry(s.episode) {
-            let mut ids = Vec::with_capacity(ep.steps());
-            for k in 0..ep.steps() {
-                let all = refs.all(ep, k)?;
-                ids.push(table.add(&all[rng.below(all.len())]));
-            }
-            slot.insert(ids);
-        }
-        goal.push(table.add(&ep.meta.description));
-        instructions.push(per_episode[&s.episode].clone());
-    }
-    Ok((table, goal, instructions))
+/// Everything a training step reads: the samples, their episodes and references, the
+/// text cache.
+pub struct TrainData {
+    pub episodes: Vec<RecordedEpisode>,
+    pub refs: InstructionSource,
+    pub samples: Vec<StepSample>,
+    pub sampler: Sampler,
+    pub cache: Option<TextCache>,
 }
 
-/// The batch of optimizer step `step`: whole episodes drawn from `(seed, step)` until
-/// `batch` samples (the last episode cut to fit).
-pub fn draw_batch(by_episode: &[Vec<usize>], batch: usize, seed: u64, step: u64) -> (Vec<usize>, Rng) {
+/// A prepared batch: drawn samples, texts, prompts' teacher flags.
+pub struct Batch {
+    pub samples: Vec<StepSample>,
+    pub texts: crate::model::TextTable,
+    pub goal: Vec<usize>,
+    pub instructions: Vec<Vec<usize>>,
+    pub encoded: Option<candle_core::Tensor>,
+    pub true_prompt: Vec<bool>,
+}
+
+/// The batch of optimizer step `step`, a function of `(seed, step)` only.
+pub fn make_batch(
+    data: &TrainData,
+    cfg: &PolicyConfig,
+    schedule: &Schedule,
+    batch: usize,
+    seed: u64,
+    step: u64,
+    steps: u64,
+) -> Result<Batch> {
     let mut rng = Rng::named(seed, &format!("batch{step}"));
-    let mut chosen = Vec::with_capacity(batch);
-    while chosen.len() < batch {
-        let e = rng.below(by_episode.len());
-        for &i in &by_episode[e] {
-            if chosen.len() < batch {
-                chosen.push(i);
-            }
-        }
+    let chosen = data.sampler.draw(&mut rng, batch);
+    let samples: Vec<StepSample> = chosen
+        .par_iter()
+        .enumerate()
+        .map(|(slot, &i)| {
+            let mut r = Rng::named(seed, &format!("draw{step}/{slot}"));
+            draw_sample(
+                &data.samples[i],
+                cfg.pointnet.points,
+                &schedule.augmentation,
+                true,
+                &mut r,
+            )
+        })
+        .collect();
+    let refs: Vec<&StepSample> = samples.iter().collect();
+    let (texts, goal, instructions) =
+        batch_texts(&refs, &data.episodes, &data.refs, schedule.generic_goal, &mut rng)?;
+    let encoded = match &data.cache {
+        Some(c) => Some(c.tensor(&texts.texts, schedule.text_noise, &mut rng, &Device::Cpu)?),
+        None => None,
+    };
+    let p = schedule.teacher_forcing(step, steps);
+    let true_prompt = (0..samples.len()).map(|_| rng.unit() < p).collect();
+    Ok(Batch {
+        samples,
+        texts,
+        goal,
+        instructions,
+        encoded,
+        true_prompt,
+    })
+}
+
+/// Forward, losses and gradients of a batch, split into `shards` contiguous parts run on
+/// their own threads; each part's loss is scaled by its share, so the gradients sum to
+/// the batch mean's.
+pub fn batch_gradients(policy: &Policy, b: &Batch, shards: usize) -> Result<(Vec<GradStore>, LogLine)> {
+    let n = b.samples.len();
+    let shards = shards.clamp(1, n);
+    let ranges: Vec<(usize, usize)> = (0..shards)
+        .map(|i| (i * n / shards, (i + 1) * n / shards))
+        .collect();
+    let parts: Vec<Result<(GradStore, LogLine, usize)>> = ranges
+        .par_iter()
+        .map(|&(lo, hi)| {
+            let samples: Vec<&StepSample> = b.samples[lo..hi].iter().collect();
+            let observations: Vec<&Observation> = samples.iter().map(|s| &s.observation).collect();
+            let steps: Vec<usize> = samples.iter().map(|s| s.step).collect();
+            let contacts: Vec<[f32; 3]> = samples.iter().map(|s| s.contact).collect();
+            let fwd = policy.forward(&BatchInput {
+                observations: &observations,
+                texts: &b.texts.texts,
+                goal: &b.goal[lo..hi],
+                instructions: &b.instructions[lo..hi],
+                encoded: b.encoded.as_ref(),
+                teacher: Some(Teacher {
+                    step: &steps,
+                    contact: &contacts,
+                    true_prompt: &b.true_prompt[lo..hi],
+                }),
+            })?;
+            let l = policy.loss(&fwd, &samples)?;
+            let share = (hi - lo) as f64 / n as f64;
+            let grads = (l.total * share)?.backward()?;
+            Ok((grads, l.line, hi - lo))
+        })
+        .collect();
+    let mut grads = Vec::with_capacity(shards);
+    let mut line: Option<LogLine> = None;
+    for p in parts {
+        let (g, l, size) = p?;
+        grads.push(g);
+        let w = size as f64 / n as f64;
+        let scaled = scale_line(l, w);
+        line = Some(match line {
+            None => scaled,
+            Some(s) => add_lines(&s, &scaled),
+        });
     }
-    (chosen, rng)
+    Ok((grads, line.expect("at least one shard")))
+}
+
+/// What [`load_data`] reads: a split's episodes of some tasks (the first
+/// `episodes_per_task` of each, or all), each step's cloud with `points` points.
+pub struct LoadSpec<'a> {
+    pub data: &'a std::path::Path,
+    pub split: &'a str,
+    pub tasks: &'a [String],
+    pub episodes_per_task: Option<usize>,
+    pub points: usize,
+    pub min_height: f32,
+    pub seed: u64,
+}
+
+/// Loads the split's samples and references.
+pub fn load_data(
+    spec: &LoadSpec<'_>,
+    progress: &(dyn Fn(&str, u64, u64) + Sync),
+) -> Result<(Vec<RecordedEpisode>, InstructionSource, Vec<StepSample>)> {
+    let mut eps = episodes(spec.data, spec.split, spec.tasks)?;
+    if let Some(k) = spec.episodes_per_task {
+        let mut kept = Vec::new();
+        for t in spec.tasks {
+            kept.extend(eps.iter().filter(|e| &e.meta.task == t).take(k).cloned());
+        }
+        eps = kept;
+    }
+    let refs = InstructionSource::references(&eps)?;
+    let total = eps.len() as u64;
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let samples = load_samples(&eps, spec.points, spec.min_height, spec.seed, &|| {
+        let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        progress(&format!("loading {}", spec.split), d, total);
+    })?;
+    Ok((eps, refs, samples))
 }
 
 pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) -> Result<TrainReport> {
     let start = Instant::now();
     let device = Device::Cpu;
     let tasks = train_tasks(&opts.tasks);
-    let eps = episodes(&opts.data, "train", &tasks)?;
-    let refs = InstructionSource::references(&eps)?;
-    let cfg = &opts.config;
-    let total_eps = eps.len() as u64;
-    let done = std::sync::atomic::AtomicU64::new(0);
-    let samples = load_samples(&eps, cfg.pointnet.points, cfg.min_height, opts.seed, &|| {
-        let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        progress("loading", d, total_eps);
-    })?;
-    let load_seconds = start.elapsed().as_secs_f64();
-    let mut by_episode: Vec<Vec<usize>> = vec![Vec::new(); eps.len()];
-    for (i, s) in samples.iter().enumerate() {
-        by_episode[s.episode].push(i);
-    }
+    let mut config = opts.config.clone();
+    let cfg = &mut config;
+    let schedule = &opts.schedule;
+    let spec = LoadSpec {
+        data: &opts.data,
+        split: "train",
+        tasks: &tasks,
+        episodes_per_task: None,
+        points: schedule.stored_points,
+        min_height: cfg.min_height,
+        seed: opts.seed,
+    };
+    let (eps, refs, samples) = load_data(&spec, progress)?;
+    let (val_eps, val_refs, val_samples) = load_data(
+        &LoadSpec {
+            split: "val",
+            episodes_per_task: Some(schedule.val_episodes_per_task),
+            points: cfg.pointnet.points,
+            ..spec
+        },
+        progress,
+    )?;
+    let contact_distance = median_contact_distance(&samples);
+    // The Euler frame is fitted to the training rotations (a function of the data).
+    let rotations: Vec<_> = samples
+        .iter()
+        .map(|s| crate::rotation::unit(s.quaternion))
+        .collect();
+    cfg.rotation_frame = crate::rotation::to_xyzw(&crate::rotation::EulerBins::fit(&rotations));
+    let cfg = &*cfg;
 
     // The lexicon: every training reference with its step's verb and object.
     let mut examples = Vec::new();
@@ -166,7 +381,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
 
     let run = RunFolder::open(&opts.out)?;
     let mut varmap = VarMap::new();
-    let mut policy = Policy::build(cfg, &opts.text_encoder, lexicon.clone(), &varmap, &device)?;
+    let policy = Policy::build(cfg, &opts.text_encoder, lexicon, &varmap, &device)?;
     init_varmap(&varmap, opts.seed)?;
     // The soft prompt starts small (init_varmap treats it as a weight matrix).
     {
@@ -175,24 +390,58 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
             p.set(&(p.as_tensor() * 0.02)?)?;
         }
     }
-    policy.refresh_label_features()?;
+    let cache = if cfg.soft_prompt == 0 {
+        let mut texts: Vec<String> = refs.texts.values().flatten().cloned().collect();
+        for e in &eps {
+            texts.push(e.meta.description.clone());
+            texts.push(generic_goal(&e.meta.task));
+        }
+        Some(TextCache::load_or_build(
+            run.dir(),
+            &opts.text_encoder.display().to_string(),
+            &policy.text,
+            texts,
+            &|d, t| progress("encoding texts", d as u64, t as u64),
+        )?)
+    } else {
+        None
+    };
+    let sampler = Sampler::new(&samples, &eps)?;
+    let data = TrainData {
+        episodes: eps,
+        refs,
+        samples,
+        sampler,
+        cache,
+    };
+    let val = ValSet::new(&policy, &val_eps, &val_refs, val_samples, opts.seed)?;
+    let load_seconds = start.elapsed().as_secs_f64();
+
     let mut optim = AdamW::new(&varmap, opts.learning_rate)?;
     let state = TrainState {
         steps_done: 0,
+        steps: opts.steps,
         seed: opts.seed,
         batch: opts.batch,
         learning_rate: opts.learning_rate,
         data: opts.data.display().to_string(),
+        data_fingerprint: data_fingerprint(&data.episodes, &data.refs),
         tasks: tasks.clone(),
+        schedule: schedule.clone(),
+        shards: opts.shards,
     };
     let mut steps_done = 0;
     if let Some(saved) = run.saved_state::<TrainState>()? {
         let mut cmp = saved.clone();
         cmp.steps_done = 0;
+        cmp.data = state.data.clone();
+        if cmp.data_fingerprint.is_empty() {
+            cmp.data_fingerprint = state.data_fingerprint.clone();
+        }
         if cmp != state {
             return Err(PolicyError::Invalid(format!(
-                "{}: the checkpoint was made with other options (seed, batch, learning rate, data or \
-                 tasks); use another --out or the same options",
+                "{}: the checkpoint was made with other options (steps, seed, batch, learning rate, \
+                 data, tasks, schedule or shards); use another --out or the same options",
                 run.state_path().display()
             )));
         }
@@ -204,7 +453,6 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
             )));
         }
         run.load_checkpoint(&mut varmap, &mut optim, saved.steps_done)?;
-        policy.refresh_label_features()?;
         steps_done = saved.steps_done;
         // Log lines past the checkpoint are dropped: they will be made again.
         run.keep_log_lines(|l| serde_json::from_str::<LogLine>(l).is_ok_and(|x| x.step <= steps_done))?;
@@ -218,48 +466,40 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
     let mut window = (Instant::now(), 0usize);
     let mut sums: Option<LogLine> = None;
     let mut in_window = 0u64;
-    for step in steps_done..opts.steps {
-        let (chosen, mut rng) = draw_batch(&by_episode, opts.batch, opts.seed, step);
-        let batch: Vec<&StepSample> = chosen.iter().map(|&i| &samples[i]).collect();
-        let (table, goal, instructions) = batch_texts(&batch, &eps, &refs, &mut rng)?;
-        let observations: Vec<&crate::model::Observation> = batch.iter().map(|s| &s.observation).collect();
-        let steps: Vec<usize> = batch.iter().map(|s| s.step).collect();
-        let contacts: Vec<[f32; 3]> = batch.iter().map(|s| s.contact).collect();
-        let fwd = policy.forward(&BatchInput {
-            observations: &observations,
-            texts: &table.texts,
-            goal: &goal,
-            instructions: &instructions,
-            encoded: None,
-            teacher: Some(Teacher {
-                step: &steps,
-                contact: &contacts,
-            }),
-        })?;
-        let l = policy.loss(&fwd, &batch)?;
-        if !l.line.loss.is_finite() {
+    let end = opts.stop_after.map_or(opts.steps, |s| s.min(opts.steps));
+    for step in steps_done..end {
+        let batch = make_batch(&data, cfg, schedule, opts.batch, opts.seed, step, opts.steps)?;
+        let (grads, line) = batch_gradients(&policy, &batch, opts.shards)?;
+        if !line.loss.is_finite() {
             return Err(PolicyError::Invalid(format!(
                 "step {step}: the loss is not finite"
             )));
         }
-        optim.backward_step(&l.total)?;
-        trained += batch.len();
-        window.1 += batch.len();
+        optim.lr = schedule.learning_rate(opts.learning_rate, step, opts.steps);
+        optim.step_sum(&grads)?;
+        trained += batch.samples.len();
+        window.1 += batch.samples.len();
         in_window += 1;
         sums = Some(match sums {
-            None => l.line,
-            Some(s) => add_lines(&s, &l.line),
+            None => line,
+            Some(s) => add_lines(&s, &line),
         });
         let now = step + 1;
-        if now % opts.log_every == 0 || now == opts.steps {
-            let mut line = scale_line(sums.take().expect("summed"), in_window);
+        let validate = now % schedule.val_every == 0 || now == opts.steps;
+        if now % opts.log_every == 0 || now == opts.steps || validate {
+            let mut line = scale_line(sums.take().expect("summed"), 1.0 / in_window as f64);
             line.step = now;
             line.samples_per_s = window.1 as f64 / window.0.elapsed().as_secs_f64().max(1e-9);
+            line.learning_rate = optim.lr;
+            if validate {
+                progress("validating", now, opts.steps);
+                line.val = Some(val.run(&policy)?);
+            }
             run.append_log(&line)?;
             window = (Instant::now(), 0);
             in_window = 0;
         }
-        if now % opts.checkpoint_every == 0 || now == opts.steps {
+        if now % opts.checkpoint_every == 0 || now == end {
             let mut st = state.clone();
             st.steps_done = now;
             run.save_checkpoint(&varmap, &optim, &st)?;
@@ -271,8 +511,8 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
     let report = TrainReport {
         data: opts.data.display().to_string(),
         tasks,
-        episodes: eps.len(),
-        samples: samples.len(),
+        episodes: data.episodes.len(),
+        samples: data.samples.len(),
         steps: opts.steps,
         batch: opts.batch,
         seed: opts.seed,
@@ -282,9 +522,46 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
         load_seconds,
         train_seconds,
         samples_per_s: trained as f64 / train_seconds.max(1e-9),
+        contact_target_median_distance_m: contact_distance,
+        schedule: schedule.clone(),
     };
-    run.write_json("train.json", &report)?;
+    // Only a finished run has a report (a stopped one resumes).
+    if end == opts.steps {
+        run.write_json("train.json", &report)?;
+    }
     Ok(report)
+}
+
+/// A hash (FNV-1a, hex) of what training reads besides the images: every episode's
+/// metadata and its steps' references, in order.
+pub fn data_fingerprint(episodes: &[RecordedEpisode], refs: &InstructionSource) -> String {
+    let mut text = String::new();
+    for ep in episodes {
+        text.push_str(&serde_json::to_string(&ep.meta).expect("metadata serialises"));
+        for k in 0..ep.steps() {
+            if let Ok(all) = refs.all(ep, k) {
+                for t in all {
+                    text.push_str(t);
+                    text.push('\n');
+                }
+            }
+        }
+    }
+    format!("{:016x}", nrvlm_core::rng::fnv1a(&text))
+}
+
+fn median_contact_distance(samples: &[StepSample]) -> f64 {
+    let mut d: Vec<f64> = samples
+        .par_iter()
+        .map(|s| {
+            let k = crate::model::nearest_point(&s.observation.cloud, &s.contact);
+            let p = s.observation.cloud[k];
+            let c = s.contact;
+            f64::from(((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt())
+        })
+        .collect();
+    d.sort_by(f64::total_cmp);
+    d.get(d.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
 fn add_lines(a: &LogLine, b: &LogLine) -> LogLine {
@@ -301,11 +578,12 @@ fn add_lines(a: &LogLine, b: &LogLine) -> LogLine {
         consistency: a.consistency + b.consistency,
         selection_accuracy: a.selection_accuracy + b.selection_accuracy,
         samples_per_s: 0.0,
+        learning_rate: 0.0,
+        val: None,
     }
 }
 
-fn scale_line(a: LogLine, n: u64) -> LogLine {
-    let k = 1.0 / n.max(1) as f64;
+fn scale_line(a: LogLine, k: f64) -> LogLine {
     LogLine {
         step: 0,
         loss: a.loss * k,
@@ -319,6 +597,8 @@ fn scale_line(a: LogLine, n: u64) -> LogLine {
         consistency: a.consistency * k,
         selection_accuracy: a.selection_accuracy * k,
         samples_per_s: 0.0,
+        learning_rate: 0.0,
+        val: None,
     }
 }
 

@@ -8,7 +8,9 @@ use anyhow::{bail, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use nrvlm_core::cli::progress_bar;
 
-use nrvlm_core::records::{write_records, InstructionRecord};
+use nrvlm_core::records::write_records;
+
+use crate::controls::{control_records, Control};
 
 use crate::config::PolicyConfig;
 use crate::eval::{evaluate, EvalOptions, Method};
@@ -35,7 +37,8 @@ pub enum PolicyCommand {
     Eval(EvalArgs),
     /// The paper's Table I layout from eval JSON files.
     Table(TableArgs),
-    /// Write a control instruction file: references shuffled within episodes, or from another task.
+    /// Write a control instruction file: references shuffled within episodes, from another
+    /// task or variation, empty, or in an unseen spoken style.
     Perturb(PerturbArgs),
     /// Write a tiny random BERT in the MiniLM layout (tests, users without the weights).
     TinyEncoder(TinyArgs),
@@ -59,15 +62,31 @@ pub struct TrainArgs {
     /// Without the prompt module (the paper's "w/o Pr").
     #[arg(long)]
     pub no_prompt: bool,
-    #[arg(long, default_value_t = 2000)]
+    /// Optimizer steps of the whole run (the learning-rate schedule spans them).
+    #[arg(long, default_value_t = 8000)]
     pub steps: u64,
-    /// Samples (steps of demos) per optimizer step.
-    #[arg(long, default_value_t = 8)]
+    /// Samples (steps of demos, drawn i.i.d., balanced across tasks) per optimizer step.
+    #[arg(long, default_value_t = 32)]
     pub batch: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    #[arg(long, default_value_t = 5e-4)]
+    /// Peak learning rate (after the warmup; cosine decay to 2% of it at the end).
+    #[arg(long, default_value_t = 1e-3)]
     pub lr: f64,
+    /// Linear warmup steps.
+    #[arg(long, default_value_t = 300)]
+    pub warmup: u64,
+    /// Data-parallel shards per batch, each on its own thread (2 uses both cores of
+    /// the reference machine).
+    #[arg(long, default_value_t = 2)]
+    pub shards: usize,
+    /// Stop with a checkpoint after this many steps of the run (run the same command
+    /// without it, or with a larger one, to resume).
+    #[arg(long)]
+    pub stop_after: Option<u64>,
+    /// Validation (the val split's first episodes) every this many steps.
+    #[arg(long, default_value_t = 500)]
+    pub val_every: u64,
     /// The sentence encoder folder (default: $NRVLM_MINILM_DIR, then the HF cache / hub).
     #[arg(long)]
     pub text_encoder: Option<PathBuf>,
@@ -75,11 +94,11 @@ pub struct TrainArgs {
     #[arg(long, value_delimiter = ',')]
     pub tasks: Vec<String>,
     /// Input points per cloud.
-    #[arg(long, default_value_t = 2048)]
+    #[arg(long, default_value_t = 1024)]
     pub points: usize,
     #[arg(long, default_value_t = 100)]
     pub checkpoint_every: u64,
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 20)]
     pub log_every: u64,
 }
 
@@ -117,6 +136,10 @@ pub struct EvalArgs {
     /// ignored (as `nrvlm-sim replay` does, after PerAct's evaluation).
     #[arg(long)]
     pub retry_ignoring_collisions: bool,
+    /// Feed the task's generic name ("open drawer") as the high-level instruction, so
+    /// the variation must come from the step instructions (a control).
+    #[arg(long)]
+    pub generic_goal: bool,
     /// The column name in `table` (default: the run folder's name).
     #[arg(long)]
     pub label: Option<String>,
@@ -148,6 +171,13 @@ pub enum PerturbMode {
     Shuffle,
     /// Each episode reads the instructions of an episode of another task.
     WrongTask,
+    /// Each episode reads the instructions of an episode of another variation of its task.
+    WrongVariation,
+    /// Every step instruction empty (only the high-level goal is left).
+    Empty,
+    /// A phrasing no synthetic annotator uses: plain spoken English with pronouns, from
+    /// each step's verb ("grab onto it", "drag it back toward yourself").
+    Spoken,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -195,9 +225,17 @@ pub fn run(cli: &PolicyCli) -> Result<String> {
 }
 
 fn train_cmd(a: &TrainArgs) -> Result<String> {
-    if a.batch == 0 || a.steps == 0 || a.points < 64 || a.checkpoint_every == 0 || a.log_every == 0 {
+    if a.batch == 0
+        || a.steps == 0
+        || a.points < 64
+        || a.checkpoint_every == 0
+        || a.log_every == 0
+        || a.shards == 0
+        || a.val_every == 0
+    {
         bail!(
-            "--batch, --steps, --checkpoint-every and --log-every must be positive and --points at least 64"
+            "--batch, --steps, --shards, --val-every, --checkpoint-every and --log-every must be \
+             positive and --points at least 64"
         );
     }
     let mut config = PolicyConfig {
@@ -216,6 +254,14 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
         data: a.data.clone(),
         out: a.out.clone(),
         config,
+        schedule: crate::train::Schedule {
+            warmup: a.warmup,
+            val_every: a.val_every,
+            stored_points: (2 * a.points).max(crate::train::Schedule::default().stored_points),
+            ..crate::train::Schedule::default()
+        },
+        shards: a.shards,
+        stop_after: a.stop_after,
         steps: a.steps,
         batch: a.batch,
         seed: a.seed,
@@ -257,6 +303,7 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
         no_rollouts: a.no_rollouts,
         label: a.label.clone(),
         retry_ignoring_collisions: a.retry_ignoring_collisions,
+        generic_goal: a.generic_goal,
     };
     if opts.method == Method::Policy && opts.run.is_none() {
         bail!("--run is required unless --method expert");
@@ -268,75 +315,50 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
     })?;
     bar.finish_and_clear();
     if let Some(out) = &a.out {
-        let stem = out.with_extension("");
         let lines: String = episodes
             .iter()
             .map(|e| format!("{}\n", serde_json::to_string(e).expect("serialises")))
             .collect();
-        nrvlm_core::fs::write_atomic(
-            &PathBuf::from(format!("{}.episodes.jsonl", stem.display())),
-            lines.as_bytes(),
-        )?;
+        nrvlm_core::fs::write_atomic(&crate::table::episodes_path(out), lines.as_bytes())?;
         nrvlm_core::fs::write_atomic(out, &to_json(&report)?)?;
     }
     Ok(match a.format {
         Format::Json => String::from_utf8(to_json(&report)?)?,
-        Format::Markdown => crate::table::markdown(std::slice::from_ref(&report)),
-        Format::Text => crate::table::text(std::slice::from_ref(&report)),
+        Format::Markdown => crate::table::markdown(std::slice::from_ref(&report), &[]),
+        Format::Text => crate::table::text(std::slice::from_ref(&report), &[]),
     })
 }
 
 fn table_cmd(a: &TableArgs) -> Result<String> {
     let reports = crate::table::load_reports(&a.reports)?;
+    let episodes = a
+        .reports
+        .iter()
+        .map(|p| crate::table::load_episodes(p))
+        .collect::<crate::Result<Vec<_>>>()?;
+    let paired = crate::table::paired(&reports, &episodes);
     Ok(match a.format {
-        Format::Json => String::from_utf8(to_json(&reports)?)?,
-        Format::Markdown => crate::table::markdown(&reports),
-        Format::Text => crate::table::text(&reports),
+        Format::Json => String::from_utf8(to_json(&serde_json::json!({
+            "format": "nrvlm-policy-table/1",
+            "reports": reports,
+            "paired_with_first": paired,
+        }))?)?,
+        Format::Markdown => crate::table::markdown(&reports, &paired),
+        Format::Text => crate::table::text(&reports, &paired),
     })
 }
 
 fn perturb_cmd(a: &PerturbArgs) -> Result<String> {
     let eps = crate::data::episodes(&a.data, &a.split, &[])?;
     let refs = crate::data::InstructionSource::references(&eps)?;
-    let source = match a.mode {
-        PerturbMode::Shuffle => "reference-shuffled",
-        PerturbMode::WrongTask => "reference-wrong-task",
+    let mode = match a.mode {
+        PerturbMode::Shuffle => Control::Shuffle,
+        PerturbMode::WrongTask => Control::WrongTask,
+        PerturbMode::WrongVariation => Control::WrongVariation,
+        PerturbMode::Empty => Control::Empty,
+        PerturbMode::Spoken => Control::Spoken,
     };
-    let mut records = Vec::new();
-    for (i, ep) in eps.iter().enumerate() {
-        let mut rng = nrvlm_core::Rng::named(a.seed, &ep.id);
-        let n = ep.steps();
-        // Where step k's instructions come from: (episode, step).
-        let from: Vec<(usize, usize)> = match a.mode {
-            PerturbMode::Shuffle => {
-                // A random cyclic shift by 1..n-1 moves every step (n > 1).
-                let shift = if n > 1 { 1 + rng.below(n - 1) } else { 0 };
-                (0..n).map(|k| (i, (k + shift) % n)).collect()
-            }
-            PerturbMode::WrongTask => {
-                let others: Vec<usize> = (0..eps.len())
-                    .filter(|&j| eps[j].meta.task != ep.meta.task)
-                    .collect();
-                if others.is_empty() {
-                    bail!("--mode wrong-task needs episodes of at least two tasks");
-                }
-                let j = others[rng.below(others.len())];
-                let m = eps[j].steps();
-                (0..n).map(|k| (j, k % m)).collect()
-            }
-        };
-        for (k, (e, s)) in from.into_iter().enumerate() {
-            for text in refs.all(&eps[e], s)? {
-                records.push(InstructionRecord {
-                    episode: ep.id.clone(),
-                    step: k as u32,
-                    text: text.clone(),
-                    source: source.into(),
-                    annotator: None,
-                });
-            }
-        }
-    }
+    let records = control_records(mode, &eps, &refs, a.seed)?;
     write_records(&a.out, &records)?;
     Ok(format!(
         "{} instructions for {} episodes written to {}\n",

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Every evaluation row of the README's policy table for a trained prompt run and its
+# w/o-prompt twin, on the dataset's 375 test episodes (25 per task): the references
+# under RLBench's protocol (no retry) and PerAct's (retry ignoring collisions), and the
+# controls (wrong variation, wrong task, shuffled, empty step instructions, the generic
+# goal, an unseen spoken phrasing), each report with its per-episode JSONL, then the
+# table with paired tests against the first row.
+# Usage: scripts/eval-policy.sh DS PROMPT_RUN NOPROMPT_RUN OUT_DIR
+set -euo pipefail
+[ $# -eq 4 ] || { echo "usage: $0 DS PROMPT_RUN NOPROMPT_RUN OUT_DIR" >&2; exit 2; }
+ds=$1 prompt=$2 noprompt=$3 out=$4
+cd "$(dirname "$0")/.."
+policy=./target/release/nrvlm-policy
+[ -x "$policy" ] || cargo build --release -p nrvlm-policy
+mkdir -p "$out"
+for mode in wrong-variation wrong-task shuffle empty spoken; do
+  [ -f "$out/$mode.jsonl" ] || $policy perturb --data "$ds" --mode "$mode" --out "$out/$mode.jsonl"
+done
+row() { # label run [eval options...]
+  local label=$1 run=$2
+  shift 2
+  [ -f "$out/$label.json" ] || $policy eval --run "$run" --data "$ds" --label "$label" --out "$out/$label.json" "$@" > /dev/null
+}
+row ours "$prompt"
+row ours-peract "$prompt" --retry-ignoring-collisions
+row wo-prompt "$noprompt"
+row wo-prompt-peract "$noprompt" --retry-ignoring-collisions
+row wrong-variation "$prompt" --instructions "$out/wrong-variation.jsonl"
+row wrong-task "$prompt" --instructions "$out/wrong-task.jsonl"
+row shuffled "$prompt" --instructions "$out/shuffle.jsonl"
+row empty "$prompt" --instructions "$out/empty.jsonl"
+row generic-goal "$prompt" --generic-goal
+row spoken "$prompt" --instructions "$out/spoken.jsonl"
+labels=(ours ours-peract wo-prompt wo-prompt-peract wrong-variation wrong-task shuffled empty generic-goal spoken)
+files=()
+for l in "${labels[@]}"; do files+=("$out/$l.json"); done
+$policy table "${files[@]}" --format markdown > "$out/table.md"
+$policy table "${files[@]}" --format json > "$out/table.json"
+cat "$out/table.md"

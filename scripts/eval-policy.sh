@@ -34,6 +34,6 @@ row spoken "$prompt" --instructions "$out/spoken.jsonl"
 labels=(ours ours-peract wo-prompt wo-prompt-peract wrong-variation wrong-task shuffled empty generic-goal spoken)
 files=()
 for l in "${labels[@]}"; do files+=("$out/$l.json"); done
-$policy table "${files[@]}" --format markdown > "$out/table.md"
+$policy table "${files[@]}" --format markdown --failures > "$out/table.md"
 $policy table "${files[@]}" --format json > "$out/table.json"
 cat "$out/table.md"

@@ -141,6 +141,64 @@ pub fn paired(reports: &[EvalReport], episodes: &[Option<Vec<EpisodeResult>>]) -
     out
 }
 
+/// The index of the action an episode failed on ("action N: ..."), if it failed on one.
+fn failing_action(failure: &str) -> Option<usize> {
+    failure
+        .strip_prefix("action ")?
+        .split(':')
+        .next()?
+        .trim()
+        .parse()
+        .ok()
+}
+
+/// How one report's episodes ended, by task: outcome kinds and the median index of the
+/// failing action (`--failures`).
+pub fn failure_rows(episodes: &[EpisodeResult]) -> (Vec<String>, Vec<Vec<String>>) {
+    const KINDS: [&str; 6] = [
+        "success",
+        "unreachable",
+        "no collision-free path",
+        "outside workspace",
+        "not solved",
+        "other",
+    ];
+    let mut header = vec!["task".to_string(), "episodes".to_string()];
+    header.extend(KINDS.iter().map(|k| k.to_string()));
+    header.push("failing action (median)".into());
+    let mut rows = Vec::new();
+    let mut tasks: Vec<&str> = nrvlm_sim::tasks::ALL.iter().map(|t| t.name()).collect();
+    tasks.push("all");
+    for task in tasks {
+        let eps: Vec<&EpisodeResult> = episodes
+            .iter()
+            .filter(|e| task == "all" || e.task == task)
+            .collect();
+        if eps.is_empty() {
+            continue;
+        }
+        let mut row = vec![task.to_string(), eps.len().to_string()];
+        for k in KINDS {
+            let n = eps
+                .iter()
+                .filter(|e| {
+                    let kind = crate::eval::failure_kind(e.failure.as_deref());
+                    kind == k || (k == "other" && !KINDS[..5].contains(&kind))
+                })
+                .count();
+            row.push(n.to_string());
+        }
+        let mut at: Vec<usize> = eps
+            .iter()
+            .filter_map(|e| e.failure.as_deref().and_then(failing_action))
+            .collect();
+        at.sort_unstable();
+        row.push(at.get(at.len() / 2).map_or("-".into(), |m| m.to_string()));
+        rows.push(row);
+    }
+    (header, rows)
+}
+
 fn paired_rows(p: &[Paired]) -> (Vec<String>, Vec<Vec<String>>) {
     let header = [
         "run",
@@ -246,7 +304,7 @@ pub fn rows(reports: &[EvalReport]) -> (Vec<String>, Vec<Vec<String>>) {
     (header, out)
 }
 
-fn markdown_table(header: &[String], rows: &[Vec<String>]) -> String {
+pub fn markdown_table(header: &[String], rows: &[Vec<String>]) -> String {
     let mut s = format!(
         "| {} |\n|{}|\n",
         header.join(" | "),
@@ -295,6 +353,15 @@ pub fn text(reports: &[EvalReport], paired: &[Paired]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_failing_action_is_read_from_the_failure() {
+        assert_eq!(
+            failing_action("action 3: no collision-free path to the target: x"),
+            Some(3)
+        );
+        assert_eq!(failing_action("not solved: 0.4"), None);
+    }
 
     #[test]
     fn wilson_and_sign_test_match_known_values() {

@@ -381,7 +381,17 @@ fn table_and_controls_through_the_command_line() {
     assert!(dir.join("eval.episodes.jsonl").is_file());
     let parsed: EvalReport = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(parsed.label, "ours");
-    assert_eq!(run(&["table", p(&report), p(&report), "--format", "markdown"]), 0);
+    assert_eq!(
+        run(&[
+            "table",
+            p(&report),
+            p(&report),
+            "--format",
+            "markdown",
+            "--failures"
+        ]),
+        0
+    );
     for mode in ["shuffle", "wrong-task"] {
         let out = dir.join(format!("{mode}.jsonl"));
         assert_eq!(

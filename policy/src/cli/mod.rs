@@ -161,6 +161,9 @@ pub struct TableArgs {
     /// Eval reports (`eval --out`).
     #[arg(required = true)]
     pub reports: Vec<PathBuf>,
+    /// Also each report's outcomes by task: failure kinds and the failing action's index.
+    #[arg(long)]
+    pub failures: bool,
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
 }
@@ -337,7 +340,7 @@ fn table_cmd(a: &TableArgs) -> Result<String> {
         .map(|p| crate::table::load_episodes(p))
         .collect::<crate::Result<Vec<_>>>()?;
     let paired = crate::table::paired(&reports, &episodes);
-    Ok(match a.format {
+    let mut out = match a.format {
         Format::Json => String::from_utf8(to_json(&serde_json::json!({
             "format": "nrvlm-policy-table/1",
             "reports": reports,
@@ -345,7 +348,19 @@ fn table_cmd(a: &TableArgs) -> Result<String> {
         }))?)?,
         Format::Markdown => crate::table::markdown(&reports, &paired),
         Format::Text => crate::table::text(&reports, &paired),
-    })
+    };
+    if a.failures && a.format != Format::Json {
+        for (r, eps) in reports.iter().zip(&episodes) {
+            let Some(eps) = eps else { continue };
+            let (h, rows) = crate::table::failure_rows(eps);
+            out.push_str(&format!("\noutcomes of {}:\n", r.label));
+            out.push_str(&match a.format {
+                Format::Markdown => crate::table::markdown_table(&h, &rows),
+                _ => nrvlm_core::Table::new(h).right_aligned().with_rows(rows).render(),
+            });
+        }
+    }
+    Ok(out)
 }
 
 fn perturb_cmd(a: &PerturbArgs) -> Result<String> {

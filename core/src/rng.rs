@@ -70,6 +70,22 @@ impl Rng {
             items.swap(i, self.below(i + 1));
         }
     }
+
+    /// `k` indices below `n` (n > 0): distinct when `n >= k` (the first `k` places of a
+    /// forward Fisher-Yates), else `k` independent draws.
+    pub fn sample_indices(&mut self, n: usize, k: usize) -> Vec<usize> {
+        if n >= k {
+            let mut idx: Vec<usize> = (0..n).collect();
+            for i in 0..k {
+                let j = i + self.below(n - i);
+                idx.swap(i, j);
+            }
+            idx.truncate(k);
+            idx
+        } else {
+            (0..k).map(|_| self.below(n)).collect()
+        }
+    }
 }
 
 /// FNV-1a (64-bit) of a string.
@@ -90,6 +106,17 @@ pub fn derive_seed(seed: u64, name: &str) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sample_indices_are_distinct_when_they_can_be() {
+        let a = Rng::new(4).sample_indices(10, 10);
+        let mut sorted = a.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..10).collect::<Vec<_>>());
+        assert_eq!(Rng::new(4).sample_indices(10, 3), a[..3].to_vec());
+        let b = Rng::new(4).sample_indices(2, 5);
+        assert!(b.len() == 5 && b.iter().all(|&i| i < 2));
+    }
 
     #[test]
     fn splitmix_matches_the_reference_sequence() {

@@ -82,17 +82,7 @@ pub fn draw_sample(
     rng: &mut Rng,
 ) -> StepSample {
     let pool = &s.observation.cloud;
-    let chosen: Vec<usize> = if pool.len() >= points {
-        let mut idx: Vec<usize> = (0..pool.len()).collect();
-        for i in 0..points {
-            let j = i + rng.below(idx.len() - i);
-            idx.swap(i, j);
-        }
-        idx.truncate(points);
-        idx
-    } else {
-        (0..points).map(|_| rng.below(pool.len())).collect()
-    };
+    let chosen = rng.sample_indices(pool.len(), points);
     let (turn, shift) = if jitter {
         let a = f64::from(aug.rotation_degrees).to_radians();
         let t = f64::from(aug.translation);
@@ -131,6 +121,12 @@ pub struct TextCache {
     rows: Vec<Vec<f32>>,
 }
 
+fn sorted_unique(mut texts: Vec<String>) -> Vec<String> {
+    texts.sort_unstable();
+    texts.dedup();
+    texts
+}
+
 /// The on-disk form of a [`TextCache`]: the texts, sorted, and their features.
 #[derive(Serialize, Deserialize)]
 struct CacheFile {
@@ -144,9 +140,7 @@ impl TextCache {
         texts: Vec<String>,
         progress: &dyn Fn(usize, usize),
     ) -> Result<TextCache> {
-        let mut texts = texts;
-        texts.sort_unstable();
-        texts.dedup();
+        let texts = sorted_unique(texts);
         let total = texts.len();
         let rows = encoder.encode_plain_rows(&texts, &|done| progress(done, total))?;
         Ok(Self::from_rows(texts, rows))
@@ -167,9 +161,7 @@ impl TextCache {
         texts: Vec<String>,
         progress: &dyn Fn(usize, usize),
     ) -> Result<TextCache> {
-        let mut texts = texts;
-        texts.sort_unstable();
-        texts.dedup();
+        let texts = sorted_unique(texts);
         let meta_path = dir.join("text-cache.json");
         let tensor_path = dir.join("text-cache.safetensors");
         if meta_path.is_file() && tensor_path.is_file() {

@@ -24,18 +24,11 @@ pub fn sample_cloud(cloud: &PointCloud, min_height: f32, n: usize, seed: u64) ->
             "the cameras see no point above the table".into(),
         ));
     }
-    let mut rng = Rng::new(seed);
-    let chosen: Vec<usize> = if kept.len() >= n {
-        let mut pool = kept;
-        for i in 0..n {
-            let j = i + rng.below(pool.len() - i);
-            pool.swap(i, j);
-        }
-        pool.truncate(n);
-        pool
-    } else {
-        (0..n).map(|_| kept[rng.below(kept.len())]).collect()
-    };
+    let chosen: Vec<usize> = Rng::new(seed)
+        .sample_indices(kept.len(), n)
+        .into_iter()
+        .map(|i| kept[i])
+        .collect();
     Ok(chosen
         .into_iter()
         .map(|i| {

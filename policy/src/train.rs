@@ -196,6 +196,24 @@ pub struct TrainData {
     pub cache: Option<TextCache>,
 }
 
+impl TrainData {
+    pub fn new(
+        episodes: Vec<RecordedEpisode>,
+        refs: InstructionSource,
+        samples: Vec<StepSample>,
+        cache: Option<TextCache>,
+    ) -> Result<TrainData> {
+        let sampler = Sampler::new(&samples, &episodes)?;
+        Ok(TrainData {
+            episodes,
+            refs,
+            samples,
+            sampler,
+            cache,
+        })
+    }
+}
+
 /// A prepared batch: drawn samples, texts, prompts' teacher flags.
 pub struct Batch {
     pub samples: Vec<StepSample>,
@@ -406,14 +424,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
     } else {
         None
     };
-    let sampler = Sampler::new(&samples, &eps)?;
-    let data = TrainData {
-        episodes: eps,
-        refs,
-        samples,
-        sampler,
-        cache,
-    };
+    let data = TrainData::new(eps, refs, samples, cache)?;
     let val = ValSet::new(&policy, &val_eps, &val_refs, val_samples, opts.seed)?;
     let load_seconds = start.elapsed().as_secs_f64();
 

@@ -15,7 +15,7 @@ use nrvlm_nn::init::init_varmap;
 use nrvlm_nn::AdamW;
 use serde::Serialize;
 
-use crate::batch::{Sampler, TextCache};
+use crate::batch::TextCache;
 use crate::config::PolicyConfig;
 use crate::data::{episodes, InstructionSource};
 use crate::eval::{decide, encode_episode};
@@ -229,14 +229,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     } else {
         None
     };
-    let sampler = Sampler::new(&samples, &train_eps)?;
-    let data = TrainData {
-        episodes: train_eps,
-        refs,
-        samples,
-        sampler,
-        cache,
-    };
+    let data = TrainData::new(train_eps, refs, samples, cache)?;
     let mut optim = AdamW::new(&train_varmap, 5e-4)?;
     let total_steps = (a.train_steps * 2 + 1) as u64;
 

@@ -112,3 +112,34 @@ mod tests {
         assert!(err.to_string().contains("x.json"), "{err}");
     }
 }
+
+/// A path as a committed report records it: a relative path as given, an absolute one
+/// relative to the working directory when it lies below it, else by its last component
+/// (a report names its dataset or run folder, not this machine's layout).
+pub fn portable_path(path: &Path) -> String {
+    if path.is_relative() {
+        return path.display().to_string();
+    }
+    if let Ok(cwd) = std::env::current_dir() {
+        if let Ok(rel) = path.strip_prefix(&cwd) {
+            return rel.display().to_string();
+        }
+    }
+    path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
+}
+
+#[cfg(test)]
+mod portable_tests {
+    use super::*;
+
+    #[test]
+    fn reports_record_no_absolute_path_outside_the_working_directory() {
+        assert_eq!(portable_path(Path::new("runs/prompt")), "runs/prompt");
+        assert_eq!(portable_path(Path::new("/nonexistent/x/ds/full")), "full");
+        let inside = std::env::current_dir().unwrap().join("data/models/p");
+        assert_eq!(portable_path(&inside), "data/models/p");
+    }
+}

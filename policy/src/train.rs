@@ -435,7 +435,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
         seed: opts.seed,
         batch: opts.batch,
         learning_rate: opts.learning_rate,
-        data: opts.data.display().to_string(),
+        data: nrvlm_core::fs::portable_path(&opts.data),
         data_fingerprint: data_fingerprint(&data.episodes, &data.refs),
         tasks: tasks.clone(),
         schedule: schedule.clone(),
@@ -520,7 +520,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
     let train_seconds = train_start.elapsed().as_secs_f64();
     let trainable_parameters = varmap.all_vars().iter().map(|v| v.elem_count()).sum();
     let report = TrainReport {
-        data: opts.data.display().to_string(),
+        data: nrvlm_core::fs::portable_path(&opts.data),
         tasks,
         episodes: data.episodes.len(),
         samples: data.samples.len(),
@@ -528,7 +528,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
         batch: opts.batch,
         seed: opts.seed,
         prompt_module: cfg.prompt_module,
-        text_encoder: opts.text_encoder.display().to_string(),
+        text_encoder: nrvlm_core::fs::portable_path(&opts.text_encoder),
         trainable_parameters,
         load_seconds,
         train_seconds,

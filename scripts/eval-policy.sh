@@ -4,13 +4,15 @@
 # under RLBench's protocol (no retry) and PerAct's (retry ignoring collisions), and the
 # controls (wrong variation, wrong task, shuffled, empty step instructions, the generic
 # goal, an unseen spoken phrasing), each report with its per-episode JSONL, then the
-# table with paired tests against the first row.
+# table with paired tests against the first row. A finished row is not redone, so the
+# script can be run in several sittings; NOPROMPT_RUN "-" skips the w/o-prompt rows and
+# the table (for a sitting before that run has finished).
 # Usage: scripts/eval-policy.sh DS PROMPT_RUN NOPROMPT_RUN OUT_DIR
 set -euo pipefail
 [ $# -eq 4 ] || { echo "usage: $0 DS PROMPT_RUN NOPROMPT_RUN OUT_DIR" >&2; exit 2; }
 ds=$1 prompt=$2 noprompt=$3 out=$4
 cd "$(dirname "$0")/.."
-policy=./target/release/nrvlm-policy
+policy=${NRVLM_POLICY:-./target/release/nrvlm-policy}
 [ -x "$policy" ] || cargo build --release -p nrvlm-policy
 mkdir -p "$out"
 for mode in wrong-variation wrong-task shuffle empty spoken; do
@@ -23,14 +25,15 @@ row() { # label run [eval options...]
 }
 row ours "$prompt"
 row ours-peract "$prompt" --retry-ignoring-collisions
-row wo-prompt "$noprompt"
-row wo-prompt-peract "$noprompt" --retry-ignoring-collisions
 row wrong-variation "$prompt" --instructions "$out/wrong-variation.jsonl"
 row wrong-task "$prompt" --instructions "$out/wrong-task.jsonl"
 row shuffled "$prompt" --instructions "$out/shuffle.jsonl"
 row empty "$prompt" --instructions "$out/empty.jsonl"
 row generic-goal "$prompt" --generic-goal
 row spoken "$prompt" --instructions "$out/spoken.jsonl"
+[ "$noprompt" != - ] || exit 0
+row wo-prompt "$noprompt"
+row wo-prompt-peract "$noprompt" --retry-ignoring-collisions
 labels=(ours ours-peract wo-prompt wo-prompt-peract wrong-variation wrong-task shuffled empty generic-goal spoken)
 files=()
 for l in "${labels[@]}"; do files+=("$out/$l.json"); done

@@ -76,6 +76,34 @@ fn demo_replay_gif_and_render_work_end_to_end() {
         (r["success"].clone(), r["matches_recording"].clone()),
         (true.into(), true.into())
     );
+    // The recorded steps' facts, one record per step, as the grounded metric reads them.
+    let facts_path = out.path().join("facts.jsonl");
+    let f = sim(&[
+        "facts",
+        "--data",
+        root.to_str().unwrap(),
+        "--split",
+        "train",
+        "--out",
+        facts_path.to_str().unwrap(),
+    ]);
+    assert!(f.status.success(), "{}", String::from_utf8_lossy(&f.stderr));
+    let facts = nrvlm_metrics::grounded::read_facts(&facts_path).unwrap();
+    assert_eq!(facts.len() as u64, v["steps"].as_u64().unwrap());
+    assert!(facts
+        .values()
+        .all(|f| f.episode == "close_drawer/variation2/train/episode0000" && !f.verb.is_empty()));
+    assert!(facts.values().any(|f| f.object.ends_with("drawer")), "{facts:?}");
+    let missing = sim(&[
+        "facts",
+        "--data",
+        root.to_str().unwrap(),
+        "--split",
+        "test",
+        "--out",
+        facts_path.to_str().unwrap(),
+    ]);
+    assert_one_line_error(&missing, "no test episodes");
     let views = out.path().join("views");
     let o = sim(&[
         "render",

@@ -1,55 +1,17 @@
 //! The synthetic references of every (task, verb) pair of the experts name the step's
-//! action and what it acts on. The word lists here are this test's own (not the
-//! generator's lexicon), written from what a person would accept as naming the action.
+//! action and what it acts on. The action is judged by the grounding lexicon of
+//! nrvlm-metrics (`data/grounding-lexicon.json`, not the generator's lexicon), so the
+//! metric and the references agree on what names an action.
 
 use std::collections::BTreeMap;
 
+use nrvlm_metrics::Grounding;
 use nrvlm_sim::episode::read_episode;
 use nrvlm_sim::record::{record_demo, Destination, RecordMode};
 use nrvlm_sim::references::annotators::ANNOTATORS;
-use nrvlm_sim::references::step_facts;
+use nrvlm_sim::references::{grounded_facts, step_facts};
 use nrvlm_sim::rng::Rng;
 use nrvlm_sim::tasks::ALL;
-
-/// Words any of which names the action of a verb: a word of the text starts with it
-/// (so "pulls" and "pulling" count for "pull"), or, with a space, the text contains it.
-fn action_words(verb: &str) -> &'static [&'static str] {
-    match verb {
-        "approach" => &[
-            "mov", "go", "approach", "reach", "bring", "head", "position", "line", "get", "com", "hover",
-            "closer", "nearer",
-        ],
-        "grasp" => &[
-            "grasp",
-            "grab",
-            "grip",
-            "hold",
-            "clamp",
-            "seiz",
-            "pinch",
-            "catch",
-            "close the fingers",
-            "closes the fingers",
-            "close fingers",
-            "close the gripper",
-            "closes the gripper",
-            "close gripper",
-        ],
-        "pull" => &["pull", "draw", "drag", "tug", "yank", "slid", "open"],
-        "push" => &["push", "shov", "press", "slid", "nudg", "shut", "clos"],
-        "press" => &["press", "push", "hit", "tap", "depress", "pok"],
-        "turn" => &["turn", "rotat", "twist", "swing"],
-        "twist" => &["twist", "turn", "rotat", "unscrew", "screw"],
-        "slide" => &["slid", "shift", "push"],
-        "lift" => &["lift", "rais", "pick", "hoist", "up"],
-        "place" => &["put", "set", "plac", "lower"],
-        "retreat" => &["back", "away", "withdraw", "retract", "retreat"],
-        "reach" => &["touch", "contact", "against", "reach"],
-        "close" => &["clos", "shut", "together"],
-        "release" => &["releas", "let go", "lets go", "let", "drop", "free", "open"],
-        other => panic!("no action words for verb '{other}': add them here"),
-    }
-}
 
 /// Words any of which names the object or part (any annotator's synonym), or the
 /// pronoun for the object in hand.
@@ -89,6 +51,7 @@ fn every_reference_names_its_steps_action_and_object() {
     let dir = tempfile::tempdir().unwrap();
     let mut pairs: BTreeMap<(String, String), usize> = BTreeMap::new();
     let mut failures = Vec::new();
+    let lexicon = Grounding::bundled();
     for (t, task) in ALL.iter().enumerate() {
         let dest = Destination {
             root: dir.path().to_path_buf(),
@@ -97,24 +60,16 @@ fn every_reference_names_its_steps_action_and_object() {
         };
         let rec = record_demo(task.name(), 0, 7 + t as u64, RecordMode::None, &dest).unwrap();
         let (meta, low_dim) = read_episode(&rec.dir).unwrap();
-        for f in step_facts(&meta, &low_dim) {
+        let grounded = grounded_facts(&meta, &low_dim);
+        for (f, gf) in step_facts(&meta, &low_dim).into_iter().zip(&grounded) {
             *pairs
                 .entry((task.name().to_string(), f.verb.clone()))
                 .or_default() += 1;
-            let actions = action_words(&f.verb);
             for a in ANNOTATORS {
                 for seed in 0..25 {
                     let text = a.describe(&f, &mut Rng::new(seed));
                     let lower = text.to_lowercase();
-                    let words: Vec<&str> = lower.split(|c: char| !c.is_alphanumeric()).collect();
-                    let mentions = |stem: &&str| {
-                        if stem.contains(' ') {
-                            lower.contains(*stem)
-                        } else {
-                            words.iter().any(|w| w.starts_with(*stem))
-                        }
-                    };
-                    if !actions.iter().any(mentions) {
+                    if !lexicon.score_step(&text, gf).action {
                         failures.push(format!(
                             "{} {} ({}): no action word: {text}",
                             task.name(),

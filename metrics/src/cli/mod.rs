@@ -8,6 +8,7 @@ mod bench;
 mod commands;
 pub use score::{render_rows, score_all, MetricRow};
 mod compare;
+pub mod grounded;
 mod score;
 pub mod source_table;
 
@@ -57,6 +58,9 @@ pub enum MetricsCommand {
     /// The generator-vs-reference table (paper Table II): BLEU, nltk BLEU, ROUGE-L F per source,
     /// train and novel tasks, with bootstrap 95% intervals.
     Table(source_table::TableArgs),
+    /// Grounded step accuracy: does each instruction name its step's action, object, part
+    /// and gripper change (against `nrvlm-sim facts`, not reference text)?
+    Grounded(grounded::GroundedArgs),
 }
 
 /// Hypothesis and reference files.
@@ -96,6 +100,7 @@ pub fn run(cli: &MetricsCli) -> anyhow::Result<String> {
         MetricsCommand::Compare(a) => compare::compare(a),
         MetricsCommand::Bench(a) => bench::bench(a),
         MetricsCommand::Table(a) => source_table::table(a),
+        MetricsCommand::Grounded(a) => grounded::grounded(a),
     }
 }
 

@@ -13,6 +13,7 @@ use clap::{Args, ValueEnum};
 use serde::Serialize;
 
 use super::commands::evaluate;
+use super::grounded::{field_scores, load_grounding, FieldScore};
 use super::ConfidenceArgs;
 use crate::metric::{Corpus, Metric};
 use crate::significance::{ConfidenceInterval, DEFAULT_BOOTSTRAP_SAMPLES, DEFAULT_SEED};
@@ -50,6 +51,13 @@ pub struct TableArgs {
     pub confidence_n: usize,
     #[arg(long, default_value_t = DEFAULT_SEED)]
     pub seed: u64,
+    /// Step facts JSONL (`nrvlm-sim facts`; repeat to add files): adds grounded step accuracy
+    /// (a step whose instruction names its action, object, part and gripper change).
+    #[arg(long = "facts", value_name = "FACTS")]
+    pub facts: Vec<PathBuf>,
+    /// The grounding lexicon (default: the bundled data/grounding-lexicon.json).
+    #[arg(long, value_name = "FILE")]
+    pub lexicon: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -69,6 +77,9 @@ pub struct SourceRow {
     pub bleu: Score,
     pub nltk_bleu: Score,
     pub rouge_l: Score,
+    /// Grounded step accuracy per field, with Wilson intervals (with --facts).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub grounded: Option<Vec<FieldScore>>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -135,6 +146,15 @@ pub fn build(a: &TableArgs) -> Result<SourceTable> {
         }
     }
     let novel = novel_tasks(a)?;
+    let mut facts = crate::grounded::FactsIndex::new();
+    for path in &a.facts {
+        facts.extend(crate::grounded::read_facts(path)?);
+    }
+    let grounding = if a.facts.is_empty() {
+        None
+    } else {
+        Some(load_grounding(a.lexicon.as_deref())?)
+    };
     let conf = ConfidenceArgs {
         confidence: true,
         confidence_n: a.confidence_n,
@@ -203,6 +223,28 @@ pub fn build(a: &TableArgs) -> Result<SourceTable> {
                 .collect();
             let missing = in_group.iter().filter(|k| !hyp.contains_key(**k)).count();
             let references: Vec<Vec<String>> = in_group.iter().map(|k| refs[**k].clone()).collect();
+            let grounded = match &grounding {
+                None => None,
+                Some(g) => {
+                    let mut counts = crate::grounded::GroundedCounts::default();
+                    for (k, text) in in_group.iter().zip(&hypotheses) {
+                        let f = facts.get(**k).ok_or_else(|| {
+                            anyhow::anyhow!(
+                                "no step facts for episode '{}' step {} in {}",
+                                k.0,
+                                k.1,
+                                a.facts
+                                    .iter()
+                                    .map(|p| p.display().to_string())
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            )
+                        })?;
+                        counts.add(&g.score_step(text, f));
+                    }
+                    Some(field_scores(&counts))
+                }
+            };
             let corpus = Corpus {
                 hypotheses,
                 references,
@@ -222,6 +264,7 @@ pub fn build(a: &TableArgs) -> Result<SourceTable> {
                 bleu: score(&Bleu::default(), &corpus, &conf)?,
                 nltk_bleu: score(&NltkCorpusBleu, &corpus, &conf)?,
                 rouge_l: score(&rouge_l, &corpus, &conf)?,
+                grounded,
             });
             any_corpus.get_or_insert(corpus);
         }
@@ -238,6 +281,9 @@ pub fn build(a: &TableArgs) -> Result<SourceTable> {
     signatures.insert("BLEU", with_bs(&Bleu::default()));
     signatures.insert("BLEU (nltk)", with_bs(&NltkCorpusBleu));
     signatures.insert("ROUGE-L F", with_bs(&rouge_l));
+    if let Some(g) = &grounding {
+        signatures.insert("grounded", g.signature().format(false));
+    }
     // Two files from the same source (say, two modes) are told apart by their file names.
     let shared: BTreeSet<String> = rows
         .iter()
@@ -264,9 +310,18 @@ fn cell(s: &Score) -> String {
     format!("{:.2} ± {:.2}", s.score, s.confidence.half_width)
 }
 
+/// The overall grounded score as `score (low-high)`.
+fn grounded_cell(r: &SourceRow) -> String {
+    r.grounded.as_ref().and_then(|g| g.first()).map_or_else(
+        || "-".to_string(),
+        |s| format!("{:.1} ({:.1}-{:.1})", s.score, s.low, s.high),
+    )
+}
+
 pub fn table(a: &TableArgs) -> Result<String> {
     let t = build(a)?;
-    let header = [
+    let with_grounded = !a.facts.is_empty();
+    let mut header = vec![
         "source",
         "tasks",
         "steps",
@@ -275,8 +330,11 @@ pub fn table(a: &TableArgs) -> Result<String> {
         "BLEU (nltk)",
         "ROUGE-L F",
     ];
+    if with_grounded {
+        header.push("grounded");
+    }
     let cells = |r: &SourceRow| {
-        vec![
+        let mut c = vec![
             r.source.clone(),
             r.group.clone(),
             r.steps.to_string(),
@@ -284,12 +342,20 @@ pub fn table(a: &TableArgs) -> Result<String> {
             cell(&r.bleu),
             cell(&r.nltk_bleu),
             cell(&r.rouge_l),
-        ]
+        ];
+        if with_grounded {
+            c.push(grounded_cell(r));
+        }
+        c
     };
     let footer = || {
         let mut names: Vec<_> = t.signatures.iter().collect();
         names.sort();
-        let mut s = String::from("\n95% bootstrap intervals over steps (± half width). Signatures:\n");
+        let mut s = String::from("\n95% bootstrap intervals over steps (± half width)");
+        if with_grounded {
+            s.push_str("; grounded: share of steps naming every fact asked of them (action, object, attributes, part, gripper change), Wilson 95% interval");
+        }
+        s.push_str(". Signatures:\n");
         for (name, sig) in names {
             s.push_str(&format!("  {name}: {sig}\n"));
         }
@@ -302,7 +368,7 @@ pub fn table(a: &TableArgs) -> Result<String> {
             s
         }
         TableFormat::Text => {
-            let mut table = Table::new(header);
+            let mut table = Table::new(header.clone());
             for r in &t.rows {
                 table.row(cells(r));
             }
@@ -321,8 +387,13 @@ pub fn table(a: &TableArgs) -> Result<String> {
         }
         TableFormat::Csv => {
             let mut s = String::from(
-                "source,tasks,steps,missing,bleu,bleu_ci,nltk_bleu,nltk_bleu_ci,rouge_l_f,rouge_l_f_ci\n",
+                "source,tasks,steps,missing,bleu,bleu_ci,nltk_bleu,nltk_bleu_ci,rouge_l_f,rouge_l_f_ci",
             );
+            s.push_str(if with_grounded {
+                ",grounded,grounded_low,grounded_high\n"
+            } else {
+                "\n"
+            });
             let q = |x: &str| {
                 if x.contains([',', '"', '\n']) {
                     format!("\"{}\"", x.replace('"', "\"\""))
@@ -344,6 +415,10 @@ pub fn table(a: &TableArgs) -> Result<String> {
                     r.rouge_l.score,
                     r.rouge_l.confidence.half_width
                 ));
+                if let Some(g) = r.grounded.as_ref().and_then(|g| g.first()) {
+                    s.pop();
+                    s.push_str(&format!(",{:.4},{:.4},{:.4}\n", g.score, g.low, g.high));
+                }
             }
             s
         }

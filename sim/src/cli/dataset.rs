@@ -218,3 +218,38 @@ pub fn stats_command(a: &StatsArgs) -> Result<String> {
         }
     })
 }
+
+#[derive(Debug, Clone, Args)]
+pub struct FactsArgs {
+    /// Dataset folder.
+    #[arg(long, value_name = "DIR")]
+    pub data: PathBuf,
+    /// Split whose episodes are listed.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Comma-separated task names (default: every task).
+    #[arg(long, value_delimiter = ',')]
+    pub tasks: Vec<String>,
+    /// Output JSONL (written atomically; `-` prints to stdout).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+}
+
+/// `nrvlm-sim facts`: the step facts of a split, in episode then step order.
+pub fn facts_command(a: &FactsArgs) -> Result<String> {
+    let episodes = crate::dataset::reader::list_split(&a.data, &a.split, &a.tasks)?;
+    let mut buf = Vec::new();
+    for ep in &episodes {
+        let (meta, low_dim) = crate::episode::read_episode(&ep.dir)
+            .with_context(|| format!("{}: episode", ep.dir.display()))?;
+        for f in crate::references::grounded_facts(&meta, &low_dim) {
+            serde_json::to_writer(&mut buf, &f)?;
+            buf.push(b'\n');
+        }
+    }
+    if a.out.as_os_str() == "-" {
+        return Ok(String::from_utf8(buf)?);
+    }
+    nrvlm_core::fs::write_atomic(&a.out, &buf)?;
+    Ok(String::new())
+}

@@ -50,6 +50,9 @@ pub enum SimCommand {
     Dataset(dataset::DatasetArgs),
     /// Figures of a built dataset (counts, steps, instruction length, diversity).
     Stats(dataset::StatsArgs),
+    /// Each step's facts (verb, object, part, gripper change) as `nrvlm-step-facts/1` JSONL,
+    /// for `nrvlm-metrics grounded` and `table --facts`.
+    Facts(dataset::FactsArgs),
 }
 
 /// The task, variation and seed of an episode.
@@ -91,6 +94,7 @@ pub fn run(cli: &SimCli) -> anyhow::Result<String> {
         SimCommand::Bench(a) => bench::bench(a),
         SimCommand::Dataset(a) => dataset::dataset(a),
         SimCommand::Stats(a) => dataset::stats_command(a),
+        SimCommand::Facts(a) => dataset::facts_command(a),
     }
 }
 

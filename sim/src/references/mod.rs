@@ -100,6 +100,25 @@ pub fn step_facts(meta: &EpisodeMeta, low_dim: &[LowDimRecord]) -> Vec<StepFacts
         .collect()
 }
 
+/// The facts grounded step accuracy asks of each step (`nrvlm-step-facts/1` records),
+/// from the same [`step_facts`] the references are written from.
+pub fn grounded_facts(meta: &EpisodeMeta, low_dim: &[LowDimRecord]) -> Vec<nrvlm_metrics::StepFacts> {
+    let episode = episode_id(meta);
+    step_facts(meta, low_dim)
+        .into_iter()
+        .map(|f| nrvlm_metrics::StepFacts {
+            episode: episode.clone(),
+            step: f.index as u32,
+            verb: f.verb,
+            object: f.object,
+            part: f.part,
+            open_before: f.open_before,
+            open_after: f.open_after,
+            holding: f.holding,
+        })
+        .collect()
+}
+
 /// The id an episode's records carry: its path under the dataset root.
 pub fn episode_id(meta: &EpisodeMeta) -> String {
     crate::episode::episode_path(&meta.task, meta.variation, &meta.split, meta.index)

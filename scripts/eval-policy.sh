@@ -5,8 +5,8 @@
 # controls (wrong variation, wrong task, shuffled, empty step instructions, the generic
 # goal, an unseen spoken phrasing), each report with its per-episode JSONL, then the
 # table with paired tests against the first row. A finished row is not redone, so the
-# script can be run in several sittings; NOPROMPT_RUN "-" skips the w/o-prompt rows and
-# the table (for a sitting before that run has finished).
+# script can be run in several sittings; NOPROMPT_RUN "-" skips the w/o-prompt rows (for
+# a sitting before that run has finished) and the table has the rows there are.
 # Usage: scripts/eval-policy.sh DS PROMPT_RUN NOPROMPT_RUN OUT_DIR
 set -euo pipefail
 [ $# -eq 4 ] || { echo "usage: $0 DS PROMPT_RUN NOPROMPT_RUN OUT_DIR" >&2; exit 2; }
@@ -14,9 +14,11 @@ ds=$1 prompt=$2 noprompt=$3 out=$4
 cd "$(dirname "$0")/.."
 policy=${NRVLM_POLICY:-./target/release/nrvlm-policy}
 [ -x "$policy" ] || cargo build --release -p nrvlm-policy
-mkdir -p "$out"
+# The control files are made again from the dataset and the seed, so they are kept out
+# of git (inputs/ is ignored); the reports and per-episode JSONL are committed.
+mkdir -p "$out/inputs"
 for mode in wrong-variation wrong-task shuffle empty spoken; do
-  [ -f "$out/$mode.jsonl" ] || $policy perturb --data "$ds" --mode "$mode" --out "$out/$mode.jsonl"
+  [ -f "$out/inputs/$mode.jsonl" ] || $policy perturb --data "$ds" --mode "$mode" --out "$out/inputs/$mode.jsonl"
 done
 row() { # label run [eval options...]
   local label=$1 run=$2
@@ -25,18 +27,20 @@ row() { # label run [eval options...]
 }
 row ours "$prompt"
 row ours-peract "$prompt" --retry-ignoring-collisions
-row wrong-variation "$prompt" --instructions "$out/wrong-variation.jsonl"
-row wrong-task "$prompt" --instructions "$out/wrong-task.jsonl"
-row shuffled "$prompt" --instructions "$out/shuffle.jsonl"
-row empty "$prompt" --instructions "$out/empty.jsonl"
+row wrong-variation "$prompt" --instructions "$out/inputs/wrong-variation.jsonl"
+row wrong-task "$prompt" --instructions "$out/inputs/wrong-task.jsonl"
+row shuffled "$prompt" --instructions "$out/inputs/shuffle.jsonl"
+row empty "$prompt" --instructions "$out/inputs/empty.jsonl"
 row generic-goal "$prompt" --generic-goal
-row spoken "$prompt" --instructions "$out/spoken.jsonl"
-[ "$noprompt" != - ] || exit 0
-row wo-prompt "$noprompt"
-row wo-prompt-peract "$noprompt" --retry-ignoring-collisions
+row spoken "$prompt" --instructions "$out/inputs/spoken.jsonl"
+if [ "$noprompt" != - ]; then
+  row wo-prompt "$noprompt"
+  row wo-prompt-peract "$noprompt" --retry-ignoring-collisions
+fi
+# The table of the rows there are, in this order, each paired with the first.
 labels=(ours ours-peract wo-prompt wo-prompt-peract wrong-variation wrong-task shuffled empty generic-goal spoken)
 files=()
-for l in "${labels[@]}"; do files+=("$out/$l.json"); done
+for l in "${labels[@]}"; do [ ! -f "$out/$l.json" ] || files+=("$out/$l.json"); done
 $policy table "${files[@]}" --format markdown --failures > "$out/table.md"
 $policy table "${files[@]}" --format json > "$out/table.json"
 cat "$out/table.md"

@@ -219,8 +219,17 @@ fn word_matches(token: &str, word: &str, prefix: bool) -> bool {
         || doubled.is_some_and(|d| rest == format!("{d}ing") || rest == format!("{d}ed"))
 }
 
+/// Whether `token` is named by one lexicon word: `word*` is a prefix, any other word
+/// matches itself and its regular inflections.
+pub fn token_matches(token: &str, lexicon_word: &str) -> bool {
+    match lexicon_word.strip_suffix('*') {
+        Some(prefix) => token.starts_with(prefix),
+        None => word_matches(token, lexicon_word, false),
+    }
+}
+
 /// Lowercase alphanumeric runs (apostrophes dropped: "don't" -> "dont").
-fn tokens(text: &str) -> Vec<String> {
+pub fn tokens(text: &str) -> Vec<String> {
     text.to_lowercase()
         .replace(['\'', '\u{2019}'], "")
         .split(|c: char| !c.is_alphanumeric())

@@ -15,6 +15,7 @@ pub mod bleu;
 pub mod chrf;
 pub mod cli;
 pub mod coco;
+pub mod correlation;
 pub mod error;
 pub mod grounded;
 pub mod input;

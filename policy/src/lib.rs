@@ -19,6 +19,7 @@ pub mod cli;
 pub mod config;
 pub mod controls;
 pub mod data;
+pub mod degrade;
 pub mod error;
 pub mod eval;
 pub mod losses;

@@ -181,6 +181,16 @@ pub enum PerturbMode {
     /// A phrasing no synthetic annotator uses: plain spoken English with pronouns, from
     /// each step's verb ("grab onto it", "drag it back toward yourself").
     Spoken,
+    /// Degradation (needs --level): each word dropped with probability LEVEL.
+    WordDropout,
+    /// Degradation (needs --level): each object or part word replaced by another of the task's.
+    NounSwap,
+    /// Degradation (needs --level): each action word replaced by another action's verb.
+    VerbSwap,
+    /// Degradation (needs --level): each step trades its instructions with the next one's.
+    OrderSwap,
+    /// Degradation (needs --level): each word with synonyms in the grounding lexicon replaced by one.
+    Paraphrase,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -191,6 +201,9 @@ pub struct PerturbArgs {
     pub split: String,
     #[arg(long, value_enum)]
     pub mode: PerturbMode,
+    /// The degradation level in [0, 1] (the degradation modes only).
+    #[arg(long)]
+    pub level: Option<f64>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     #[arg(long)]
@@ -364,16 +377,45 @@ fn table_cmd(a: &TableArgs) -> Result<String> {
 }
 
 fn perturb_cmd(a: &PerturbArgs) -> Result<String> {
+    use crate::degrade::{check_level, degraded_records, Degradation};
+    let name = a
+        .mode
+        .to_possible_value()
+        .map(|v| v.get_name().to_string())
+        .unwrap_or_default();
+    let degradation = match a.mode {
+        PerturbMode::WordDropout => Some(Degradation::WordDropout),
+        PerturbMode::NounSwap => Some(Degradation::NounSwap),
+        PerturbMode::VerbSwap => Some(Degradation::VerbSwap),
+        PerturbMode::OrderSwap => Some(Degradation::OrderSwap),
+        PerturbMode::Paraphrase => Some(Degradation::Paraphrase),
+        _ => None,
+    };
+    // The flags are checked before the dataset is read.
+    let degradation = match (degradation, a.level) {
+        (Some(d), Some(level)) => Some((d, check_level(level)?)),
+        (Some(_), None) => bail!("--mode {name} needs --level (in [0, 1])"),
+        (None, Some(_)) => bail!("--level applies to the degradation modes only, not to --mode {name}"),
+        (None, None) => None,
+    };
     let eps = crate::data::episodes(&a.data, &a.split, &[])?;
     let refs = crate::data::InstructionSource::references(&eps)?;
-    let mode = match a.mode {
-        PerturbMode::Shuffle => Control::Shuffle,
-        PerturbMode::WrongTask => Control::WrongTask,
-        PerturbMode::WrongVariation => Control::WrongVariation,
-        PerturbMode::Empty => Control::Empty,
-        PerturbMode::Spoken => Control::Spoken,
+    let records = match degradation {
+        Some((d, level)) => {
+            let grounding = nrvlm_metrics::Grounding::bundled();
+            degraded_records(d, level, grounding.lexicon(), &eps, &refs, a.seed)?
+        }
+        None => {
+            let control = match a.mode {
+                PerturbMode::Shuffle => Control::Shuffle,
+                PerturbMode::WrongTask => Control::WrongTask,
+                PerturbMode::WrongVariation => Control::WrongVariation,
+                PerturbMode::Empty => Control::Empty,
+                _ => Control::Spoken,
+            };
+            control_records(control, &eps, &refs, a.seed)?
+        }
     };
-    let records = control_records(mode, &eps, &refs, a.seed)?;
     write_records(&a.out, &records)?;
     Ok(format!(
         "{} instructions for {} episodes written to {}\n",

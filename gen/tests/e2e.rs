@@ -257,6 +257,8 @@ fn score(refs: &[PathBuf], hyps: &[PathBuf]) -> nrvlm_metrics::cli::source_table
         format: TableFormat::Json,
         confidence_n: 100,
         seed: 1,
+        facts: Vec::new(),
+        lexicon: None,
     })
     .unwrap()
 }

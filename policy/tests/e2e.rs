@@ -411,6 +411,51 @@ fn table_and_controls_through_the_command_line() {
         opts.no_rollouts = true;
         evaluate(&opts, &|_, _| {}).unwrap();
     }
+    // A degradation at level 0 gives back the references' texts; at a level it reads.
+    let degraded = |mode: &str, level: &str| {
+        let out = dir.join(format!("{mode}-{level}.jsonl"));
+        let code = run(&[
+            "perturb",
+            "--data",
+            p(dataset()),
+            "--mode",
+            mode,
+            "--level",
+            level,
+            "--out",
+            p(&out),
+        ]);
+        (code, out)
+    };
+    let texts = |path: &std::path::Path| -> Vec<String> {
+        let mut t: Vec<String> = nrvlm_core::records::read_records(path)
+            .unwrap()
+            .into_iter()
+            .map(|(_, r)| r.text)
+            .collect();
+        t.sort();
+        t
+    };
+    let (code, zero) = degraded("word-dropout", "0");
+    assert_eq!(code, 0);
+    let refs: Vec<_> = nrvlm_policy::data::episodes(dataset(), "test", &[]).unwrap();
+    let source = nrvlm_policy::data::InstructionSource::references(&refs).unwrap();
+    let mut want: Vec<String> = source.texts.values().flatten().cloned().collect();
+    want.sort();
+    assert_eq!(texts(&zero), want);
+    let (code, half) = degraded("word-dropout", "0.5");
+    assert_eq!(code, 0);
+    assert_ne!(texts(&half), want);
+    let mut opts = eval_opts(trained());
+    opts.instructions = Some(half);
+    opts.no_rollouts = true;
+    evaluate(&opts, &|_, _| {}).unwrap();
+    // Bad levels and flags: exit 2, nothing written.
+    for (mode, level) in [("noun-swap", "1.5"), ("shuffle", "0.5")] {
+        let (code, out) = degraded(mode, level);
+        assert_eq!(code, 2, "{mode} {level}");
+        assert!(!out.exists());
+    }
 }
 
 #[test]

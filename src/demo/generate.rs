@@ -114,6 +114,8 @@ pub fn generate_and_score(
         format: TableFormat::Json,
         confidence_n,
         seed,
+        facts: Vec::new(),
+        lexicon: None,
     })?;
     // Name files and the bundled model the same way whatever folder the run used.
     for row in &mut table.rows {

@@ -96,6 +96,11 @@ pub struct TrainArgs {
     /// Input points per cloud.
     #[arg(long, default_value_t = 1024)]
     pub points: usize,
+    /// Instruction positions Selection's learnt position key tells apart (later ones share
+    /// the last); 1 gives every instruction the same key, so Selection must tell steps
+    /// apart by their text and the agent state.
+    #[arg(long, default_value_t = PolicyConfig::default().max_instructions)]
+    pub instruction_positions: usize,
     #[arg(long, default_value_t = 100)]
     pub checkpoint_every: u64,
     #[arg(long, default_value_t = 20)]
@@ -248,14 +253,16 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
         || a.log_every == 0
         || a.shards == 0
         || a.val_every == 0
+        || a.instruction_positions == 0
     {
         bail!(
-            "--batch, --steps, --shards, --val-every, --checkpoint-every and --log-every must be \
-             positive and --points at least 64"
+            "--batch, --steps, --shards, --val-every, --checkpoint-every, --log-every and \
+             --instruction-positions must be positive and --points at least 64"
         );
     }
     let mut config = PolicyConfig {
         prompt_module: !a.no_prompt,
+        max_instructions: a.instruction_positions,
         ..PolicyConfig::default()
     };
     config.pointnet.points = a.points;

@@ -50,8 +50,8 @@ fn mean(x: &[f64]) -> f64 {
     x.iter().sum::<f64>() / x.len() as f64
 }
 
-/// Pearson's r (NaN when either side is constant).
-pub fn pearson(x: &[f64], y: &[f64]) -> f64 {
+/// The centred sums of products (sxy, sxx, syy) around the means.
+fn centred_sums(x: &[f64], y: &[f64]) -> (f64, f64, f64) {
     let (mx, my) = (mean(x), mean(y));
     let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
     for (a, b) in x.iter().zip(y) {
@@ -59,6 +59,12 @@ pub fn pearson(x: &[f64], y: &[f64]) -> f64 {
         sxx += (a - mx) * (a - mx);
         syy += (b - my) * (b - my);
     }
+    (sxy, sxx, syy)
+}
+
+/// Pearson's r (NaN when either side is constant).
+pub fn pearson(x: &[f64], y: &[f64]) -> f64 {
+    let (sxy, sxx, syy) = centred_sums(x, y);
     (sxy / (sxx * syy).sqrt()).clamp(-1.0, 1.0)
 }
 
@@ -122,9 +128,10 @@ pub fn kendall(x: &[f64], y: &[f64]) -> Correlation {
             n,
         };
     }
-    let c = discordant.min(concordant) as f64;
-    let p_value = if xtie == 0.0 && ytie == 0.0 && (n <= 33 || c <= 1.0) {
-        kendall_exact_p(n, discordant.min(total as u64 - discordant))
+    // Without ties, concordant = total - discordant: c is scipy's min(dis, tot - dis).
+    let c = discordant.min(concordant);
+    let p_value = if xtie == 0.0 && ytie == 0.0 && (n <= 33 || c <= 1) {
+        kendall_exact_p(n, c)
     } else {
         let (x0, x1) = tie_sums(x);
         let (y0, y1) = tie_sums(y);
@@ -202,13 +209,7 @@ fn kendall_exact_p(n: usize, c: u64) -> f64 {
 pub fn linear_fit(x: &[f64], y: &[f64]) -> Line {
     assert_eq!(x.len(), y.len(), "paired samples");
     let n = x.len();
-    let (mx, my) = (mean(x), mean(y));
-    let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
-    for (a, b) in x.iter().zip(y) {
-        sxy += (a - mx) * (b - my);
-        sxx += (a - mx) * (a - mx);
-        syy += (b - my) * (b - my);
-    }
+    let (sxy, sxx, syy) = centred_sums(x, y);
     let slope = sxy / sxx;
     let r = (sxy / (sxx * syy).sqrt()).clamp(-1.0, 1.0);
     let slope_stderr = if n > 2 {
@@ -218,7 +219,7 @@ pub fn linear_fit(x: &[f64], y: &[f64]) -> Line {
     };
     Line {
         slope,
-        intercept: my - slope * mx,
+        intercept: mean(y) - slope * mean(x),
         r,
         slope_stderr,
         n,

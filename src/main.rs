@@ -3,6 +3,7 @@
 //! `nrvlm-sim ...`, `nrvlm gen ...` is `nrvlm-gen ...`, `nrvlm policy ...` is
 //! `nrvlm-policy ...`.
 
+mod ablate;
 mod demo;
 
 // Scoring allocates many small per-segment buffers; mimalloc serves them faster.
@@ -31,6 +32,8 @@ struct Cli {
 enum Command {
     /// Run the whole pipeline on small embedded defaults and print the table.
     Demo(demo::DemoArgs),
+    /// Swap instruction sources under one policy: quality, success, paired tests, the relation, figures.
+    Ablate(ablate::AblateCli),
     /// Score instructions: BLEU, ROUGE, chrF, TER, significance (same as `nrvlm-metrics`).
     Metrics {
         #[command(subcommand)]
@@ -64,6 +67,7 @@ fn main() {
     let code = match Cli::try_parse() {
         Ok(cli) => match cli.command {
             Command::Demo(a) => finish(demo::demo(&a)),
+            Command::Ablate(a) => finish(ablate::ablate(&a)),
             Command::Metrics { command } => finish(nrvlm_metrics::cli::run(&MetricsCli { command })),
             Command::Sim { command } => finish(nrvlm_sim::cli::run(&SimCli { command })),
             Command::Gen { command } => finish(nrvlm_gen::cli::run(&GenCli { command })),

@@ -56,7 +56,7 @@ fn demo_json_and_out_agree_with_the_library() {
     if encoder.is_some() {
         assert_eq!(
             printed["stages"],
-            serde_json::json!(["simulate", "generate", "policy", "score"])
+            serde_json::json!(["simulate", "generate", "policy", "ablate", "score"])
         );
         let reports = printed["policy"]["reports"].as_array().unwrap();
         assert_eq!(reports.len(), 3);
@@ -65,6 +65,28 @@ fn demo_json_and_out_agree_with_the_library() {
             let following = r["average"]["instruction_following"].as_f64().unwrap();
             assert!((0.0..=1.0).contains(&following));
         }
+        // The ablate stage: its sources, and the report and figures under --out.
+        let sources = printed["ablation"]["sources"].as_array().unwrap();
+        assert_eq!(sources.len(), 4);
+        assert_eq!(sources[1]["spec"], "control:empty");
+        assert_eq!(sources[1]["bleu"].as_f64().unwrap(), 0.0);
+        let ablation = dir.path().join("ablation");
+        let written: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(ablation.join("ablation.json")).unwrap()).unwrap();
+        assert_eq!(written["plan"]["episodes"].as_array().unwrap().len(), 15);
+        // The references source is the policy stage's references row, episode for episode.
+        assert_eq!(
+            written["sources"][0]["success"]["rate"].as_f64().unwrap(),
+            reports[0]["average"]["success_rate"].as_f64().unwrap()
+        );
+        for f in [
+            "success-vs-bleu.png",
+            "success-vs-bleu.svg",
+            "dose-response.png",
+            "task-heatmap.svg",
+        ] {
+            assert!(ablation.join(f).is_file(), "{f}");
+        }
     } else {
         eprintln!("policy stage skipped: NRVLM_MINILM_DIR is not set to the MiniLM folder");
         assert_eq!(
@@ -72,6 +94,7 @@ fn demo_json_and_out_agree_with_the_library() {
             serde_json::json!(["simulate", "generate", "score"])
         );
         assert!(printed["policy"]["skipped"].is_string());
+        assert!(printed["ablation"]["skipped"].is_string());
     }
     // The terse captioner's BLEU, recomputed here from the bundled files (annotator a1 only).
     let refs_dir = tempfile::TempDir::new().unwrap();

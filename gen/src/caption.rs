@@ -27,6 +27,8 @@ pub struct CaptionOptions {
     pub data: PathBuf,
     pub split: String,
     pub tasks: Vec<String>,
+    /// Episode ids to caption (empty: every episode of the split and tasks).
+    pub episodes: Vec<String>,
     pub mode: Mode,
     pub template: PathBuf,
     pub out: PathBuf,
@@ -120,7 +122,20 @@ pub fn caption(
     if opts.frames == 0 {
         return Err(GenError::Invalid("--frames must be at least 1".into()));
     }
-    let eps = episodes::list_split(&opts.data, &opts.split, &opts.tasks)?;
+    let mut eps = episodes::list_split(&opts.data, &opts.split, &opts.tasks)?;
+    if !opts.episodes.is_empty() {
+        let wanted: std::collections::HashSet<&str> = opts.episodes.iter().map(String::as_str).collect();
+        eps.retain(|e| wanted.contains(e.id.as_str()));
+        if eps.len() < wanted.len() {
+            return Err(GenError::Invalid(format!(
+                "{}: {} of the {} episodes asked for are not in the {} split",
+                opts.data.display(),
+                wanted.len() - eps.len(),
+                wanted.len(),
+                opts.split
+            )));
+        }
+    }
     let source = backend.source();
     let mut earlier = previous(&opts.out, &source)?;
     let total_steps: usize = eps.iter().map(RecordedEpisode::steps).sum();

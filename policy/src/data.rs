@@ -229,10 +229,9 @@ impl InstructionSource {
         allow_missing: bool,
         file: &str,
     ) -> Result<Vec<String>> {
-        let pick = derive_seed(seed, &ep.id) as usize;
         (0..ep.steps())
             .map(|k| match self.texts.get(&(ep.id.clone(), k as u32)) {
-                Some(v) if !v.is_empty() => Ok(v[pick % v.len()].clone()),
+                Some(v) if !v.is_empty() => Ok(v[pick_index(seed, &ep.id, v.len())].clone()),
                 _ if allow_missing => Ok(String::new()),
                 _ => Err(PolicyError::Invalid(format!(
                     "{file}: no instruction for {} step {k} (pass --allow-missing to use an empty one)",
@@ -250,6 +249,12 @@ impl InstructionSource {
             .filter(|v| !v.is_empty())
             .ok_or_else(|| PolicyError::Invalid(format!("{}: no reference for step {k}", ep.dir.display())))
     }
+}
+
+/// Which of a step's `n` texts (sorted by annotator, then text) an episode is fed: one
+/// position per episode, from the seed and the episode id.
+pub fn pick_index(seed: u64, episode: &str, n: usize) -> usize {
+    derive_seed(seed, episode) as usize % n.max(1)
 }
 
 /// A task's generic name as a high-level instruction ("open_drawer" -> "open drawer"):

@@ -275,7 +275,10 @@ pub fn selection_accuracy(
     Ok((steps.len(), correct))
 }
 
-fn run_episode(
+/// One episode's rollout and offline Instruction Selection (what `evaluate_episodes` runs
+/// per episode; a result depends only on the options, the policy, the texts and the
+/// episode, so callers may run episodes in any order or process).
+pub fn evaluate_episode(
     opts: &EvalOptions,
     policy: Option<&Policy>,
     source: &InstructionSource,
@@ -423,13 +426,32 @@ pub fn evaluate_episodes(
     let results: Vec<Result<EpisodeResult>> = chosen
         .par_iter()
         .map(|ep| {
-            let r = run_episode(opts, policy, &source, &source_file, ep);
+            let r = evaluate_episode(opts, policy, &source, &source_file, ep);
             let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
             progress(d, total);
             r
         })
         .collect();
     let results: Vec<EpisodeResult> = results.into_iter().collect::<Result<_>>()?;
+    let report = report_from_results(
+        opts,
+        policy.map(|p| p.config.prompt_module),
+        &source.name,
+        &results,
+        start.elapsed().as_secs_f64(),
+    );
+    Ok((report, results))
+}
+
+/// The report of finished episodes (`prompt_module` None for the expert; `source_name`
+/// the instruction file's `source` values).
+pub fn report_from_results(
+    opts: &EvalOptions,
+    prompt_module: Option<bool>,
+    source_name: &str,
+    results: &[EpisodeResult],
+    seconds: f64,
+) -> EvalReport {
     let mut tasks = Vec::new();
     for task in nrvlm_sim::tasks::ALL {
         let rs: Vec<&EpisodeResult> = results.iter().filter(|r| r.task == task.name()).collect();
@@ -466,7 +488,7 @@ pub fn evaluate_episodes(
     };
     let mut outcomes = std::collections::BTreeMap::new();
     if !opts.no_rollouts {
-        for r in &results {
+        for r in results {
             *outcomes
                 .entry(failure_kind(r.failure.as_deref()).to_string())
                 .or_insert(0) += 1;
@@ -486,14 +508,14 @@ pub fn evaluate_episodes(
                 .map_or("policy".into(), |n| n.to_string_lossy().into_owned()),
             _ => "policy".into(),
         });
-    let report = EvalReport {
+    EvalReport {
         format: FORMAT.into(),
         label,
         method: opts.method,
         run: opts.run.as_deref().map(nrvlm_core::fs::portable_path),
-        prompt_module: policy.map(|p| p.config.prompt_module),
+        prompt_module,
         instructions: match &opts.instructions {
-            Some(f) => format!("{} ({})", nrvlm_core::fs::portable_path(f), source.name),
+            Some(f) => format!("{} ({source_name})", nrvlm_core::fs::portable_path(f)),
             None => "reference (one annotator per episode)".into(),
         },
         data: nrvlm_core::fs::portable_path(&opts.data),
@@ -510,7 +532,6 @@ pub fn evaluate_episodes(
         train_tasks: avg(&|t| t.split == "train"),
         novel_tasks: avg(&|t| t.split == "novel"),
         tasks,
-        seconds: start.elapsed().as_secs_f64(),
-    };
-    Ok((report, results))
+        seconds,
+    }
 }

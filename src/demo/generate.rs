@@ -50,10 +50,13 @@ pub fn generate_and_score(
     std::fs::write(&template, TEMPLATE)?;
 
     // Three synthetic references per step, from the same annotators as the dataset's.
+    // Each episode keeps its own as a dataset episode does (`references.jsonl`).
     let mut refs = Vec::new();
     for ep in nrvlm_sim::dataset::reader::list_split(episodes, super::DEMO_SPLIT, &[])? {
         let (meta, low_dim) = nrvlm_sim::episode::read_episode(&ep.dir)?;
-        refs.extend(nrvlm_sim::references::references(&meta, &low_dim, 3));
+        let own = nrvlm_sim::references::references(&meta, &low_dim, 3);
+        write_records(&ep.dir.join("references.jsonl"), &own)?;
+        refs.extend(own);
     }
     let refs_path = out.join("references.jsonl");
     write_records(&refs_path, &refs)?;
@@ -77,6 +80,7 @@ pub fn generate_and_score(
                 data: episodes.to_path_buf(),
                 split: split.to_string(),
                 tasks: Vec::new(),
+                episodes: Vec::new(),
                 mode: Mode::Video,
                 template: template.clone(),
                 out: part.clone(),

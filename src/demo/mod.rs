@@ -1,14 +1,16 @@
 //! `nrvlm demo`: the whole pipeline on small embedded defaults.
 //!
-//! Stages: simulate, generate, policy, score. One expert episode per simulator task
+//! Stages: simulate, generate, policy, ablate, score. One expert episode per simulator task
 //! is recorded with images (kept under `--out`, with a GIF); the `template` baseline
 //! and the bundled `nrvlm` captioner write step instructions for them, scored against
 //! synthetic references (train and novel tasks apart); the bundled NaturalVLM policy
 //! is rolled out on the same scenes with each instruction source (when the MiniLM
-//! text encoder is available); and a bundled corpus of fine-grained step instructions
+//! text encoder is available), and `nrvlm ablate` runs on them with a few sources and
+//! writes its figures; and a bundled corpus of fine-grained step instructions
 //! (two human annotators per step, two illustrative captioner styles) is scored with
 //! every metric.
 
+mod ablation;
 mod generate;
 mod policy;
 
@@ -131,6 +133,15 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
     } else {
         policy::run_policy(&root.join("episodes"), &root.join("generated"), a.seed)?
     };
+    let ablation = match &policy_stage {
+        policy::PolicyStage::Ran(_) => Some(ablation::run(
+            &root.join("episodes"),
+            &root.join("generated").join("nrvlm-policy"),
+            &root.join("ablation"),
+            a.seed,
+        )?),
+        policy::PolicyStage::Skipped(_) => None,
+    };
     if a.out.is_none() {
         // The temporary folder is gone when the command returns: name no paths in it.
         simulated.iter_mut().for_each(|e| e.episode_dir = None);
@@ -171,7 +182,7 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
 
     let (stages, policy_json) = match &policy_stage {
         policy::PolicyStage::Ran(reports) => (
-            json!(["simulate", "generate", "policy", "score"]),
+            json!(["simulate", "generate", "policy", "ablate", "score"]),
             json!({ "reports": reports }),
         ),
         policy::PolicyStage::Skipped(why) => (
@@ -184,6 +195,17 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         "episodes": simulated,
         "generated": generated,
         "policy": policy_json,
+        "ablation": match &ablation {
+            Some(r) => json!({
+                "dir": "ablation",
+                "sources": r.sources.iter().map(|s| json!({
+                    "name": s.name, "spec": s.spec, "bleu": s.quality[0].bleu.score,
+                    "success_rate": s.success.rate, "instruction_following": s.instruction_following.rate,
+                })).collect::<Vec<_>>(),
+                "best_predictor": r.relation.best_predictor.as_ref().map(|b| b.metric),
+            }),
+            None => json!({ "skipped": "the policy stage did not run" }),
+        },
         "reference": "annotator a1",
         "sources": scored.iter().map(|s| json!({
             "source": s.source, "segments": s.segments, "metrics": s.rows,
@@ -230,7 +252,7 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         table.row(cells);
     }
     let mut out = String::from(
-        "nrvlm demo (stages: simulate, generate, policy, score)\n\n\
+        "nrvlm demo (stages: simulate, generate, policy, ablate, score)\n\n\
          simulate: one expert episode per task (rapier3d, Franka Panda, success read from the physics)\n\n",
     );
     out.push_str(&sim_table.render());
@@ -280,6 +302,35 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         }
         policy::PolicyStage::Skipped(why) => {
             out.push_str(&format!("\npolicy: skipped ({why})\n"));
+        }
+    }
+    if let Some(r) = &ablation {
+        out.push_str(&format!(
+            "\nablate: `nrvlm ablate` on those scenes with the bundled policy, {} sources; BLEU of the fed texts\n\
+             against the step's other references, success and IF pooled over the {} episodes\n\n",
+            r.sources.len(),
+            r.plan.episodes.len()
+        ));
+        let mut t = Table::new(["source", "spec", "BLEU", "success", "IF"]);
+        for s in &r.sources {
+            t.row([
+                s.name.clone(),
+                s.spec.clone(),
+                format!("{:.2}", s.quality[0].bleu.score),
+                format!("{:.2}", s.success.rate),
+                format!("{:.2}", s.instruction_following.rate),
+            ]);
+        }
+        out.push_str(&t.render());
+        match &a.out {
+            Some(dir) => {
+                let figures: Vec<String> = ablation::figure_paths(&dir.join("ablation"))
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect();
+                out.push_str(&format!("figures: {}\n", figures.join(", ")));
+            }
+            None => out.push_str("figures: pass --out DIR to keep them (DIR/ablation/*.png, *.svg)\n"),
         }
     }
     out.push_str(&format!(

@@ -45,6 +45,7 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
                 data: a.data.clone(),
                 split: a.split.clone(),
                 tasks: a.tasks.clone(),
+                episodes: Vec::new(),
                 mode: a.mode,
                 template: a.template.clone(),
                 out: out.clone(),

@@ -225,6 +225,7 @@ fn caption_cmd(a: &CaptionArgs) -> Result<String> {
         data: a.data.clone(),
         split: a.split.clone(),
         tasks: a.tasks.clone(),
+        episodes: Vec::new(),
         mode: a.mode,
         template: a.template.clone(),
         out: a.out.clone(),

@@ -147,17 +147,39 @@ pub fn references(
     let mut out = Vec::new();
     for f in &facts {
         for annotator in choose_annotators(meta.seed, f.index, refs_per_step) {
-            let mut rng = Rng::derive(meta.seed ^ annotator.salt, f.index as u64);
-            out.push(InstructionRecord {
-                episode: id.clone(),
-                step: f.index as u32,
-                text: annotator.describe(f, &mut rng),
-                source: "reference".to_string(),
-                annotator: Some(annotator.id.to_string()),
-            });
+            out.push(describe_step(meta, &id, f, annotator));
         }
     }
     out
+}
+
+/// One synthetic annotator's reference of every step of a recorded episode, the text it
+/// writes where the dataset chose it for a step (None for an unknown annotator id), so
+/// one annotator's hand can be read over a whole split.
+pub fn annotator_references(
+    meta: &EpisodeMeta,
+    low_dim: &[LowDimRecord],
+    annotator: &str,
+) -> Option<Vec<InstructionRecord>> {
+    let annotator = ANNOTATORS.iter().find(|a| a.id == annotator)?;
+    let id = episode_id(meta);
+    Some(
+        step_facts(meta, low_dim)
+            .iter()
+            .map(|f| describe_step(meta, &id, f, annotator))
+            .collect(),
+    )
+}
+
+fn describe_step(meta: &EpisodeMeta, id: &str, f: &StepFacts, annotator: &Annotator) -> InstructionRecord {
+    let mut rng = Rng::derive(meta.seed ^ annotator.salt, f.index as u64);
+    InstructionRecord {
+        episode: id.to_string(),
+        step: f.index as u32,
+        text: annotator.describe(f, &mut rng),
+        source: "reference".to_string(),
+        annotator: Some(annotator.id.to_string()),
+    }
 }
 
 #[cfg(test)]

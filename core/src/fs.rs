@@ -112,6 +112,20 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"x");
     }
 
+    #[test]
+    fn lexical_normalisation_folds_dot_dot() {
+        assert_eq!(
+            normalize_lexically(Path::new("cfg/../models/x")),
+            Path::new("models/x")
+        );
+        assert_eq!(normalize_lexically(Path::new("./a/./b")), Path::new("a/b"));
+        assert_eq!(
+            normalize_lexically(Path::new("../a/../../b")),
+            Path::new("../../b")
+        );
+        assert_eq!(normalize_lexically(Path::new("/a/../..")), Path::new("/"));
+    }
+
     #[cfg(unix)]
     #[test]
     fn outputs_are_not_private_to_the_owner() {
@@ -128,6 +142,28 @@ mod tests {
         let err = write_atomic(Path::new("/nonexistent-nrvlm/x.json"), b"").unwrap_err();
         assert!(err.to_string().contains("x.json"), "{err}");
     }
+}
+
+/// `path` with `.` dropped and each `..` taking back the component before it, without
+/// touching the file system (`cfg/../models/x` -> `models/x`), so paths joined onto a
+/// config file's folder read as a user would write them. A leading `..` stays.
+pub fn normalize_lexically(path: &Path) -> std::path::PathBuf {
+    use std::path::Component;
+    let mut out: Vec<Component> = Vec::new();
+    for c in path.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => match out.last() {
+                Some(Component::Normal(_)) => {
+                    out.pop();
+                }
+                Some(Component::RootDir | Component::Prefix(_)) => {}
+                _ => out.push(c),
+            },
+            other => out.push(other),
+        }
+    }
+    out.iter().map(|c| c.as_os_str()).collect()
 }
 
 /// A path as a committed report records it: a relative path as given, an absolute one

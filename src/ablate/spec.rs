@@ -76,7 +76,7 @@ impl SourceSpec {
             if r.is_empty() {
                 bail!("'{text}' names no path");
             }
-            Ok(base.join(r))
+            Ok(nrvlm_core::fs::normalize_lexically(&base.join(r)))
         };
         Ok(match (kind, rest) {
             ("file", Some(r)) => SourceSpec::File(path(r)?),
@@ -97,7 +97,7 @@ impl SourceSpec {
                     let model = if m.starts_with("hub:") || Path::new(m).is_absolute() {
                         m.to_string()
                     } else {
-                        base.join(m).display().to_string()
+                        nrvlm_core::fs::normalize_lexically(&base.join(m)).display().to_string()
                     };
                     SourceSpec::Vlm {
                         backend: b.to_string(),
@@ -235,8 +235,12 @@ pub fn read_config(path: &Path) -> Result<(ConfigFile, Vec<Source>)> {
         }
     }
     let base = path.parent().unwrap_or(Path::new(""));
-    cfg.data = cfg.data.map(|d| base.join(d));
-    cfg.run = cfg.run.map(|r| base.join(r));
+    cfg.data = cfg
+        .data
+        .map(|d| nrvlm_core::fs::normalize_lexically(&base.join(d)));
+    cfg.run = cfg
+        .run
+        .map(|r| nrvlm_core::fs::normalize_lexically(&base.join(r)));
     let mut sources = Vec::new();
     for (i, s) in cfg.sources.iter().enumerate() {
         let what = format!("{}: sources[{i}]", path.display());

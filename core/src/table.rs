@@ -98,6 +98,19 @@ impl Table {
     }
 }
 
+/// A Markdown (GitHub) table: the header, the `---` rule, one line per row.
+pub fn markdown_table(header: &[String], rows: &[Vec<String>]) -> String {
+    let mut s = format!(
+        "| {} |\n|{}|\n",
+        header.join(" | "),
+        vec!["---"; header.len()].join("|")
+    );
+    for r in rows {
+        s.push_str(&format!("| {} |\n", r.join(" | ")));
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::Table;

@@ -6,7 +6,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-use nrvlm_core::records::read_records;
+use nrvlm_core::records::{read_records, InstructionRecord};
 use nrvlm_core::rng::derive_seed;
 use nrvlm_sim::camera::PointCloud;
 use nrvlm_sim::dataset::reader::{list_split, RecordedEpisode};
@@ -180,10 +180,15 @@ pub struct InstructionSource {
 impl InstructionSource {
     /// Reads an instruction JSONL (records of `nrvlm_core::InstructionRecord`).
     pub fn from_file(path: &Path) -> Result<Self> {
-        let records = read_records(path)?;
+        let records: Vec<InstructionRecord> = read_records(path)?.into_iter().map(|(_, r)| r).collect();
+        Ok(Self::from_records(&records))
+    }
+
+    /// Groups records per (episode, step), each step's texts sorted by annotator then text.
+    pub fn from_records(records: &[InstructionRecord]) -> Self {
         let mut grouped: BTreeMap<(String, u32), Vec<(String, String)>> = BTreeMap::new();
         let mut sources: Vec<String> = Vec::new();
-        for (_, r) in records {
+        for r in records {
             if !sources.contains(&r.source) {
                 sources.push(r.source.clone());
             }
@@ -199,10 +204,10 @@ impl InstructionSource {
                 (k, v.into_iter().map(|(_, t)| t).collect())
             })
             .collect();
-        Ok(InstructionSource {
+        InstructionSource {
             name: sources.join("+"),
             texts,
-        })
+        }
     }
 
     /// The references of a split: every episode's `references.jsonl`.

@@ -272,17 +272,7 @@ pub fn rows(reports: &[EvalReport]) -> (Vec<String>, Vec<Vec<String>>) {
     (header, out)
 }
 
-pub fn markdown_table(header: &[String], rows: &[Vec<String>]) -> String {
-    let mut s = format!(
-        "| {} |\n|{}|\n",
-        header.join(" | "),
-        vec!["---"; header.len()].join("|")
-    );
-    for r in rows {
-        s.push_str(&format!("| {} |\n", r.join(" | ")));
-    }
-    s
-}
+pub use nrvlm_core::table::markdown_table;
 
 pub fn markdown(reports: &[EvalReport], paired: &[Paired]) -> String {
     let (header, rows) = rows(reports);

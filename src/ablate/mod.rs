@@ -335,12 +335,7 @@ fn check_run_matches(run: &Path, data: &Path) -> Result<()> {
 fn weights_hash(run: &Path) -> Result<String> {
     let path = run.join("model.safetensors");
     let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    Ok(format!("{h:016x}"))
+    Ok(format!("{:016x}", nrvlm_core::rng::fnv1a_bytes(&bytes)))
 }
 
 fn unit_path(work: &Path, source: &str, episode: &str) -> PathBuf {

@@ -754,12 +754,5 @@ pub fn markdown(r: &AblationReport) -> String {
 }
 
 fn md_table(rows: &[Vec<String>]) -> String {
-    let mut out = String::new();
-    for (i, r) in rows.iter().enumerate() {
-        out.push_str(&format!("| {} |\n", r.join(" | ")));
-        if i == 0 {
-            out.push_str(&format!("|{}\n", "---|".repeat(r.len())));
-        }
-    }
-    out
+    nrvlm_core::table::markdown_table(&rows[0], &rows[1..])
 }

@@ -52,28 +52,7 @@ impl<'a> Inputs<'a> {
 
     /// The references as the policy's reader groups them.
     fn reference_source(&self) -> InstructionSource {
-        group(&self.references)
-    }
-}
-
-/// Records grouped per (episode, step), as `InstructionSource` holds them.
-fn group(records: &[InstructionRecord]) -> InstructionSource {
-    let mut texts: HashMap<(String, u32), Vec<(String, String)>> = HashMap::new();
-    for r in records {
-        texts
-            .entry((r.episode.clone(), r.step))
-            .or_default()
-            .push((r.annotator.clone().unwrap_or_default(), r.text.clone()));
-    }
-    InstructionSource {
-        name: "reference".into(),
-        texts: texts
-            .into_iter()
-            .map(|(k, mut v)| {
-                v.sort();
-                (k, v.into_iter().map(|(_, t)| t).collect())
-            })
-            .collect(),
+        InstructionSource::from_records(&self.references)
     }
 }
 

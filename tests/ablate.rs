@@ -168,7 +168,14 @@ fn report(out: &Path) -> Value {
 }
 
 /// A hand-written instruction file for the chosen episodes: every step "do it".
+/// Written once: tests run in parallel, and a second write would truncate
+/// the file under a reader.
 fn hand_file() -> PathBuf {
+    static PATH: OnceLock<PathBuf> = OnceLock::new();
+    PATH.get_or_init(write_hand_file).clone()
+}
+
+fn write_hand_file() -> PathBuf {
     let path = scratch().join("hand.jsonl");
     let mut lines = String::new();
     for task in ["open_drawer", "close_drawer"] {

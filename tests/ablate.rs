@@ -278,7 +278,7 @@ fn every_source_kind_runs_and_the_statistics_are_right() {
     let text = String::from_utf8(o.stdout).unwrap();
     assert!(text.contains("Does the metric predict success?"), "{text}");
     let r = report(&out);
-    assert_eq!(r["format"], "nrvlm-ablation/1");
+    assert_eq!(r["format"], "nrvlm-ablation/2");
     let rows = r["sources"].as_array().unwrap();
     assert_eq!(rows.len(), ALL_KINDS.len());
     assert_eq!(r["plan"]["baseline"], "refs");
@@ -319,6 +319,9 @@ fn every_source_kind_runs_and_the_statistics_are_right() {
                 let v = g[m]["score"].as_f64().unwrap();
                 assert!((0.0..=100.0).contains(&v), "{m} {v}");
             }
+            // A cosine x 100 (the tiny random BERT's can be below 0).
+            let e = g["embedding"]["score"].as_f64().unwrap();
+            assert!((-100.0..=100.0).contains(&e), "embedding {e}");
         }
         assert!(out.join(s["instructions"].as_str().unwrap()).is_file());
     }
@@ -328,6 +331,16 @@ fn every_source_kind_runs_and_the_statistics_are_right() {
         by_name("empty")["quality"][0]["bleu"]["score"].as_f64().unwrap(),
         0.0
     );
+    assert_eq!(
+        by_name("empty")["quality"][0]["embedding"]["score"]
+            .as_f64()
+            .unwrap(),
+        0.0
+    );
+    assert!(r["signatures"]["embedding"]
+        .as_str()
+        .unwrap()
+        .contains("metric:embedding|model:sha256:"));
     assert_eq!(
         by_name("empty")["quality"][0]["grounded"]["score"]
             .as_f64()
@@ -451,6 +464,8 @@ fn reruns_resumes_and_shards_give_the_same_bytes() {
         "merge",
         "--out",
         p(&merged),
+        "--text-encoder",
+        p(encoder()),
         "--data",
         p(dataset()),
         p(&s0),

@@ -259,6 +259,8 @@ fn score(refs: &[PathBuf], hyps: &[PathBuf]) -> nrvlm_metrics::cli::source_table
         seed: 1,
         facts: Vec::new(),
         lexicon: None,
+        embedding: false,
+        text_encoder: None,
     })
     .unwrap()
 }

@@ -1,6 +1,8 @@
 //! nrvlm-metrics: BLEU, ROUGE, chrF, TER, CIDEr-D and significance tests that
 //! reproduce sacrebleu 2.6.0, nltk 3.10, rouge-score 0.1.2 and pycocoevalcap 1.2
-//! exactly, with signatures that say which one produced a number.
+//! exactly, with signatures that say which one produced a number; plus two that see
+//! meaning rather than wording: sentence-embedding similarity (all-MiniLM-L6-v2) and
+//! grounded step accuracy (against the step's facts).
 //!
 //! ```
 //! use nrvlm_metrics::{corpus_score, Bleu, Corpus};
@@ -16,6 +18,7 @@ pub mod chrf;
 pub mod cli;
 pub mod coco;
 pub mod correlation;
+pub mod embedding;
 pub mod error;
 pub mod grounded;
 pub mod input;
@@ -33,6 +36,7 @@ pub mod tokenize;
 
 pub use bleu::{Bleu, BleuScore, Smoothing};
 pub use chrf::Chrf;
+pub use embedding::EmbeddingSimilarity;
 pub use error::{MetricsError, Result};
 pub use grounded::{GroundedCounts, Grounding, StepFacts, StepGrounding};
 pub use metric::{corpus_score, corpus_statistics, segment_scores, sum_statistics, Corpus, Metric};

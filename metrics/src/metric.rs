@@ -26,6 +26,13 @@ pub trait Metric: Send + Sync {
     fn lower_is_better(&self) -> bool {
         false
     }
+
+    /// Work done once for a corpus before its segments are scored, where batching pays
+    /// (the embedding metric encodes every text in a few batches); errors surface here.
+    /// The default does nothing.
+    fn prepare(&self, _corpus: &Corpus) -> crate::Result<()> {
+        Ok(())
+    }
 }
 
 /// Hypotheses with their references: `references[i]` holds every reference of segment `i`.

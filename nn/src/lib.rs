@@ -6,6 +6,8 @@
 //! - [`layers`]: LayerNorm and softmax with a backward pass (candle-nn's fused ones
 //!   pass no gradient);
 //! - [`run`]: a training run's folder: checkpoint, state guard, log, weights;
+//! - [`text`]: the sentence encoder (MiniLM / any BERT) with an optional soft prompt,
+//!   where it is found (`NRVLM_MINILM_DIR`, the hub), a tiny random one for tests;
 //! - [`hub`]: `hub:ORG/NAME[@REV]` or a local folder, through the Hugging Face cache;
 //! - [`error`]: the error type, with candle errors as one line.
 
@@ -15,6 +17,7 @@ pub mod init;
 pub mod layers;
 pub mod optim;
 pub mod run;
+pub mod text;
 
 pub use error::{candle_message, NnError, Result};
 pub use optim::AdamW;

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::{generic_goal, InstructionSource, StepSample};
 use crate::error::{PolicyError, Result};
 use crate::model::TextTable;
-use crate::text_encoder::TextEncoder;
+use nrvlm_nn::text::TextEncoder;
 
 /// Sample indices grouped by task.
 pub struct Sampler {

@@ -1,7 +1,7 @@
 //! nrvlm-policy: the NaturalVLM policy, trained on the simulator's demos and evaluated
 //! by rollouts, with the instruction source as a plain input.
 //!
-//! - [`text_encoder`]: frozen MiniLM, optionally with a learnable soft prompt; [`bert`]: its encoder
+//! - the text encoder (frozen MiniLM with an optional soft prompt) is [`nrvlm_nn::text`]
 //! - [`pointnet`]: PointNet++ (SSG) per-point and global features
 //! - [`selection`], [`affordance`], [`actor`], [`prompt`]: the networks; [`model`] wires them
 //! - [`losses`]: spatial-softmax CE, Euler-bin CE, masked CE, pairwise L1; [`rotation`]: the bins
@@ -9,12 +9,10 @@
 //! - [`batch`]: the task-balanced sampler, augmentation, the text cache
 //! - [`train`] (with [`validation`]), [`eval`], [`table`]: the commands' work; [`controls`]: control
 //!   instruction files; [`cli`]: `nrvlm-policy`
-//! - [`tiny`]: a tiny random BERT for tests
 
 pub mod actor;
 pub mod affordance;
 pub mod batch;
-pub mod bert;
 pub mod cli;
 pub mod config;
 pub mod controls;
@@ -31,8 +29,6 @@ pub mod prompt;
 pub mod rotation;
 pub mod selection;
 pub mod table;
-pub mod text_encoder;
-pub mod tiny;
 pub mod train;
 pub mod validation;
 

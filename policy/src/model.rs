@@ -16,7 +16,7 @@ use crate::error::{PolicyError, Result};
 use crate::pointnet::{Cloud, Geometry, Mlp, PointNet2};
 use crate::prompt::{Found, Lexicon, PromptBases, PromptConfig};
 use crate::selection::{InstructionSelection, Selection, SelectionConfig};
-use crate::text_encoder::TextEncoder;
+use nrvlm_nn::text::TextEncoder;
 
 /// Points `[x, y, z, r, g, b]` (colour in -0.5..0.5) and the 4-d agent state
 /// `[gripper open, x, y, z]`.

@@ -15,8 +15,8 @@ use crate::error::{read_json, PolicyError, Result};
 use crate::losses::{cross_entropy, l1, pairwise_l1, rotation_cross_entropy, soft_cross_entropy};
 use crate::model::{Forward, Policy};
 use crate::prompt::Lexicon;
-use crate::text_encoder::TextEncoder;
 use crate::train::LogLine;
+use nrvlm_nn::text::TextEncoder;
 
 /// The losses of one forward, weighted, and their values.
 pub struct Losses {
@@ -49,7 +49,7 @@ impl Policy {
             });
         }
         let lexicon: Lexicon = read_json(&run.join("lexicon.json"))?;
-        let encoder = crate::text_encoder::locate(text_encoder)?;
+        let encoder = nrvlm_nn::text::locate(text_encoder)?;
         let mut varmap = VarMap::new();
         let policy = Policy::build(&config, &encoder, lexicon, &varmap, &Device::Cpu)?;
         let weights = run.join("model.safetensors");

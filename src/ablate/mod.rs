@@ -105,7 +105,8 @@ pub struct AblateArgs {
     /// `nrvlm ablate merge` writes the report.
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
-    /// MiniLM folder for the policy (else NRVLM_MINILM_DIR, the HF cache, the hub).
+    /// MiniLM folder for the policy and the embedding metric (else NRVLM_MINILM_DIR, the HF
+    /// cache, the hub).
     #[arg(long, value_name = "DIR")]
     pub text_encoder: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = Format::Text)]
@@ -123,6 +124,10 @@ pub struct MergeArgs {
     /// Dataset folder, when it is not where the plan says.
     #[arg(long, value_name = "DIR")]
     pub data: Option<PathBuf>,
+    /// MiniLM folder for the embedding metric, the one the shards' policy read (else
+    /// NRVLM_MINILM_DIR, the HF cache, the hub).
+    #[arg(long, value_name = "DIR")]
+    pub text_encoder: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
 }
@@ -412,7 +417,7 @@ pub fn run_ablation(a: &AblateArgs) -> Result<(Option<AblationReport>, String)> 
         prepared.push(sources::prepare(source, &inputs)?);
     }
     check_run_matches(&s.run, &s.data)?;
-    let encoder = nrvlm_policy::text_encoder::locate(a.text_encoder.as_deref())?;
+    let encoder = nrvlm_nn::text::locate(a.text_encoder.as_deref())?;
     let policy = Policy::load(&s.run, Some(&encoder))
         .with_context(|| format!("loading the run {}", s.run.display()))?;
     let baseline = s
@@ -519,7 +524,7 @@ pub fn run_ablation(a: &AblateArgs) -> Result<(Option<AblationReport>, String)> 
         rolled += pending.len();
     }
     Ok(
-        match finish_report(&s.out, &plan, &inputs, a.format, rolled, shard)? {
+        match finish_report(&s.out, &plan, &inputs, Some(&encoder), a.format, rolled, shard)? {
             Finished::Written(report, text) => (Some(*report), text),
             Finished::Incomplete(text) => (None, text),
         },
@@ -537,6 +542,7 @@ fn finish_report(
     out: &Path,
     plan: &Plan,
     inputs: &Inputs,
+    text_encoder: Option<&Path>,
     format: Format,
     rolled: usize,
     shard: Option<(usize, usize)>,
@@ -575,7 +581,9 @@ fn finish_report(
                 .collect(),
         );
     }
-    let report = report::build(plan, inputs, &fed, &results)?;
+    // Located only now: an incomplete merge needs no model.
+    let embedding = nrvlm_metrics::EmbeddingSimilarity::locate(text_encoder)?;
+    let report = report::build(plan, inputs, &fed, &results, &embedding)?;
     write_atomic(&out.join("ablation.json"), json_pretty(&report).as_bytes())?;
     let markdown = report::markdown(&report);
     write_atomic(&out.join("ablation.md"), markdown.as_bytes())?;
@@ -655,7 +663,15 @@ fn merge(m: &MergeArgs) -> Result<String> {
         }
     }
     let inputs = Inputs::new(&data, &plan.split, &episodes, plan.seed)?;
-    match finish_report(&m.out, &plan, &inputs, m.format, 0, None)? {
+    match finish_report(
+        &m.out,
+        &plan,
+        &inputs,
+        m.text_encoder.as_deref(),
+        m.format,
+        0,
+        None,
+    )? {
         Finished::Written(_, text) => Ok(text),
         Finished::Incomplete(text) => bail!("{}", text.trim_end()),
     }

@@ -1,7 +1,7 @@
-//! The ablation report (`ablation.json`, format `nrvlm-ablation/1`, and `ablation.md`):
+//! The ablation report (`ablation.json`, format `nrvlm-ablation/2`, and `ablation.md`):
 //! per source, the quality of the instructions the policy was fed (sacrebleu BLEU,
-//! ROUGE-L F, chrF with bootstrap 95% intervals, overall and per task group; grounded
-//! step accuracy against the step facts), rollout success and instruction following
+//! ROUGE-L F, chrF and MiniLM embedding similarity with bootstrap 95% intervals, overall
+//! and per task group; grounded step accuracy against the step facts), rollout success and instruction following
 //! with Wilson intervals, the paired comparison with the baseline (exact sign test on
 //! per-episode success, paired bootstrap on each metric), and the relation between
 //! quality and success (Spearman, Kendall, the fitted slope) across sources and per
@@ -16,7 +16,8 @@ use nrvlm_metrics::correlation::{kendall, linear_fit, spearman, Correlation, Lin
 use nrvlm_metrics::rates::{sign_test, wilson};
 use nrvlm_metrics::significance::{bootstrap_ci, paired_test, PairedTestKind};
 use nrvlm_metrics::{
-    corpus_statistics, sum_statistics, Bleu, Chrf, Corpus, GroundedCounts, Grounding, Metric, RougeF,
+    corpus_statistics, sum_statistics, Bleu, Chrf, Corpus, EmbeddingSimilarity, GroundedCounts, Grounding,
+    Metric, RougeF,
 };
 use nrvlm_policy::eval::{report_from_results, Average, EpisodeResult, TaskResult};
 use serde::Serialize;
@@ -24,10 +25,11 @@ use serde::Serialize;
 use super::sources::{Inputs, ScoringReferences};
 use super::{eval_options_for_report, Plan};
 
-pub const FORMAT: &str = "nrvlm-ablation/1";
+/// `/2` added embedding similarity (`embedding` in quality, episodes and paired metrics).
+pub const FORMAT: &str = "nrvlm-ablation/2";
 
 /// The metrics of every table, in order; `grounded` is not a reference metric.
-pub const METRICS: [&str; 4] = ["BLEU", "ROUGE-L F", "chrF", "grounded"];
+pub const METRICS: [&str; 5] = ["BLEU", "ROUGE-L F", "chrF", "embedding", "grounded"];
 
 #[derive(Clone, Debug, Serialize)]
 pub struct AblationReport {
@@ -83,6 +85,8 @@ pub struct GroupQuality {
     pub bleu: Scored,
     pub rouge_l: Scored,
     pub chrf: Scored,
+    /// Sentence-embedding cosine (all-MiniLM-L6-v2), x 100.
+    pub embedding: Scored,
     /// Grounded step accuracy (0-100) with its Wilson interval.
     pub grounded: FieldScore,
 }
@@ -122,6 +126,7 @@ pub struct EpisodeRow {
     pub bleu: f64,
     pub rouge_l: f64,
     pub chrf: f64,
+    pub embedding: f64,
     pub grounded: f64,
 }
 
@@ -203,6 +208,7 @@ struct SourceStats {
     bleu: Vec<Vec<f64>>,
     rouge: Vec<Vec<f64>>,
     chrf: Vec<Vec<f64>>,
+    embedding: Vec<Vec<f64>>,
     grounded: Vec<nrvlm_metrics::StepGrounding>,
 }
 
@@ -224,6 +230,7 @@ pub fn build(
     inputs: &Inputs,
     fed: &[Vec<InstructionRecord>],
     results: &[Vec<EpisodeResult>],
+    embedding: &EmbeddingSimilarity,
 ) -> Result<AblationReport> {
     let refs = ScoringReferences::new(inputs);
     let grounding = Grounding::bundled();
@@ -239,7 +246,7 @@ pub fn build(
         RougeF::new("rougeL", false).expect("rougeL is known"),
         Chrf::default(),
     );
-    let metrics: [&dyn Metric; 3] = [&bleu, &rouge, &chrf];
+    let metrics: [&dyn Metric; 4] = [&bleu, &rouge, &chrf, embedding];
     let novel = |task: &str| !nrvlm_sim::dataset::reader::is_train_task(task);
     let task_of = |episode: &str| episode.split('/').next().unwrap_or("").to_string();
     let mut all_stats = Vec::new();
@@ -250,6 +257,7 @@ pub fn build(
             references: records.iter().map(|r| refs.for_record(r)).collect(),
         };
         nrefs.get_or_insert(corpus.ref_count());
+        embedding.prepare(&corpus)?;
         let grounded = records
             .iter()
             .map(|r| {
@@ -263,6 +271,7 @@ pub fn build(
             bleu: corpus_statistics(metrics[0], &corpus),
             rouge: corpus_statistics(metrics[1], &corpus),
             chrf: corpus_statistics(metrics[2], &corpus),
+            embedding: corpus_statistics(metrics[3], &corpus),
             grounded,
         });
     }
@@ -302,6 +311,7 @@ pub fn build(
                 bleu: scored(metrics[0], &pick(&st.bleu, &idx), n, seed),
                 rouge_l: scored(metrics[1], &pick(&st.rouge, &idx), n, seed),
                 chrf: scored(metrics[2], &pick(&st.chrf, &idx), n, seed),
+                embedding: scored(metrics[3], &pick(&st.embedding, &idx), n, seed),
                 grounded: field_scores(&counts).swap_remove(0),
             });
         }
@@ -318,21 +328,25 @@ pub fn build(
             let only_baseline = b.iter().zip(rs).filter(|(x, y)| x.success && !y.success).count();
             let only_this = b.iter().zip(rs).filter(|(x, y)| !x.success && y.success).count();
             let bs = &all_stats[baseline];
-            let mut pm: Vec<PairedMetric> =
-                [(&bs.bleu, &st.bleu), (&bs.rouge, &st.rouge), (&bs.chrf, &st.chrf)]
-                    .iter()
-                    .zip(metrics)
-                    .zip(METRICS)
-                    .map(|(((b, s), m), name)| {
-                        let r = paired_test(m, b, s, PairedTestKind::Bs, n, seed);
-                        PairedMetric {
-                            metric: name,
-                            baseline_score: r.baseline_score,
-                            score: r.system_score,
-                            p_value: r.p_value,
-                        }
-                    })
-                    .collect();
+            let mut pm: Vec<PairedMetric> = [
+                (&bs.bleu, &st.bleu),
+                (&bs.rouge, &st.rouge),
+                (&bs.chrf, &st.chrf),
+                (&bs.embedding, &st.embedding),
+            ]
+            .iter()
+            .zip(metrics)
+            .zip(METRICS)
+            .map(|(((b, s), m), name)| {
+                let r = paired_test(m, b, s, PairedTestKind::Bs, n, seed);
+                PairedMetric {
+                    metric: name,
+                    baseline_score: r.baseline_score,
+                    score: r.system_score,
+                    p_value: r.p_value,
+                }
+            })
+            .collect();
             let gb: Vec<bool> = bs.grounded.iter().map(|g| g.grounded()).collect();
             let gs: Vec<bool> = st.grounded.iter().map(|g| g.grounded()).collect();
             let share = |v: &[bool]| 100.0 * v.iter().filter(|&&x| x).count() as f64 / v.len().max(1) as f64;
@@ -373,6 +387,7 @@ pub fn build(
                 bleu: score(metrics[0], &st.bleu),
                 rouge_l: score(metrics[1], &st.rouge),
                 chrf: score(metrics[2], &st.chrf),
+                embedding: score(metrics[3], &st.embedding),
                 grounded,
             });
         }
@@ -432,6 +447,7 @@ pub fn metric_of(s: &SourceReport, metric: &str) -> f64 {
         "BLEU" => q.bleu.score,
         "ROUGE-L F" => q.rouge_l.score,
         "chrF" => q.chrf.score,
+        "embedding" => q.embedding.score,
         _ => q.grounded.score,
     }
 }
@@ -441,6 +457,7 @@ fn episode_metric(e: &EpisodeRow, metric: &str) -> f64 {
         "BLEU" => e.bleu,
         "ROUGE-L F" => e.rouge_l,
         "chrF" => e.chrf,
+        "embedding" => e.embedding,
         _ => e.grounded,
     }
 }
@@ -618,6 +635,7 @@ pub fn markdown(r: &AblationReport) -> String {
         "BLEU".into(),
         "ROUGE-L F".into(),
         "chrF".into(),
+        "EmbSim".into(),
         "grounded".into(),
         "success % (95% CI)".into(),
         "vs baseline".into(),
@@ -640,6 +658,7 @@ pub fn markdown(r: &AblationReport) -> String {
             format!("{:.2} ± {:.2}", q.bleu.score, q.bleu.half_width),
             format!("{:.2} ± {:.2}", q.rouge_l.score, q.rouge_l.half_width),
             format!("{:.2} ± {:.2}", q.chrf.score, q.chrf.half_width),
+            format!("{:.2} ± {:.2}", q.embedding.score, q.embedding.half_width),
             format!("{:.1}", q.grounded.score),
             pct(&s.success),
             delta,

@@ -19,7 +19,7 @@ pub const SOURCES: [&str; 4] = [
 
 /// Runs the ablation into `out` with the policy run the policy stage wrote.
 pub fn run(episodes: &Path, run: &Path, out: &Path, seed: u64) -> Result<AblationReport> {
-    let encoder = nrvlm_policy::text_encoder::locate(None)?;
+    let encoder = nrvlm_nn::text::locate(None)?;
     let args = AblateArgs {
         data: Some(episodes.to_path_buf()),
         run: Some(run.to_path_buf()),

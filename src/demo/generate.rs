@@ -110,6 +110,8 @@ pub fn generate_and_score(
         .filter(|t| t.group() == nrvlm_sim::task::TaskGroup::Novel)
         .map(|t| t.name().to_string())
         .collect();
+    // Embedding similarity when the MiniLM is at hand (as the policy stage needs it).
+    let encoder = nrvlm_nn::text::locate(None).ok();
     let mut table = build(&TableArgs {
         refs: vec![refs_path],
         hyps,
@@ -120,6 +122,8 @@ pub fn generate_and_score(
         seed,
         facts: Vec::new(),
         lexicon: None,
+        embedding: encoder.is_some(),
+        text_encoder: encoder,
     })?;
     // Name files and the bundled model the same way whatever folder the run used.
     for row in &mut table.rows {

@@ -256,23 +256,30 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
          simulate: one expert episode per task (rapier3d, Franka Panda, success read from the physics)\n\n",
     );
     out.push_str(&sim_table.render());
-    let mut gen_table = Table::new(["source", "tasks", "steps", "BLEU", "BLEU (nltk)", "ROUGE-L F"]);
+    let with_embedding = generated.rows.iter().any(|r| r.embedding.is_some());
+    let mut header = vec!["source", "tasks", "steps", "BLEU", "BLEU (nltk)", "ROUGE-L F"];
+    if with_embedding {
+        header.push("EmbSim");
+    }
+    let mut gen_table = Table::new(header);
     for r in &generated.rows {
         let cell = |s: &nrvlm_metrics::cli::source_table::Score| {
             format!("{:.2} ± {:.2}", s.score, s.confidence.half_width)
         };
-        gen_table.row([
+        let mut cells = vec![
             r.source.split('#').next().unwrap_or(&r.source).to_string(),
             r.group.clone(),
             r.steps.to_string(),
             cell(&r.bleu),
             cell(&r.nltk_bleu),
             cell(&r.rouge_l),
-        ]);
+        ];
+        cells.extend(r.embedding.as_ref().map(cell));
+        gen_table.row(cells);
     }
     out.push_str(
         "\ngenerate: video-mode instructions for those episodes from the template baseline and the bundled nrvlm \
-         captioner,\nscored against 3 synthetic references per step (95% bootstrap intervals)\n\n",
+         captioner,\nscored against 3 synthetic references per step (95% bootstrap intervals; EmbSim: all-MiniLM-L6-v2\ncosine, best over references, when the model is at hand)\n\n",
     );
     out.push_str(&gen_table.render());
     match &policy_stage {

@@ -35,7 +35,7 @@ pub enum PolicyStage {
 /// Rolls the bundled policy out on every episode under `episodes` with each of the
 /// instruction files in `generated` (`references.jsonl`, `template.jsonl`, `nrvlm.jsonl`).
 pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<PolicyStage> {
-    let encoder = match nrvlm_policy::text_encoder::locate(None) {
+    let encoder = match nrvlm_nn::text::locate(None) {
         Ok(dir) => dir,
         Err(e) => return Ok(PolicyStage::Skipped(e.to_string())),
     };

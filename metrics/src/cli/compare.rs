@@ -46,15 +46,20 @@ pub struct CompareArgs {
     /// Seed (numpy `default_rng`, as SACREBLEU_SEED).
     #[arg(long, default_value_t = DEFAULT_SEED)]
     pub seed: u64,
-    /// Comma-separated metrics: bleu, chrf, chrf++, ter, rouge1, rouge2, rougeL, rougeLsum.
+    /// Comma-separated metrics: bleu, chrf, chrf++, ter, rouge1, rouge2, rougeL, rougeLsum,
+    /// embedding (all-MiniLM-L6-v2 cosine; see --text-encoder).
     #[arg(long, value_delimiter = ',', default_value = "bleu,chrf,ter")]
     pub metrics: Vec<String>,
+    /// The sentence encoder of `embedding` (else NRVLM_MINILM_DIR, the HF cache, the hub).
+    #[arg(long, value_name = "DIR")]
+    pub text_encoder: Option<PathBuf>,
     #[command(flatten)]
     pub format: FormatArgs,
 }
 
-fn metric_named(name: &str) -> Result<Box<dyn Metric>> {
+fn metric_named(name: &str, text_encoder: Option<&std::path::Path>) -> Result<Box<dyn Metric>> {
     Ok(match name {
+        "embedding" => Box::new(crate::EmbeddingSimilarity::locate(text_encoder)?),
         "bleu" => Box::new(Bleu::default()),
         "chrf" => Box::new(Chrf::default()),
         "chrf++" => Box::new(Chrf::plus_plus()),
@@ -62,14 +67,18 @@ fn metric_named(name: &str) -> Result<Box<dyn Metric>> {
         other => match RougeF::new(other, false) {
             Some(m) => Box::new(m),
             None => bail!(
-                "unknown metric '{other}' (expected one of: bleu, chrf, chrf++, ter, rouge1, rouge2, rougeL, rougeLsum)"
+                "unknown metric '{other}' (expected one of: bleu, chrf, chrf++, ter, rouge1, rouge2, rougeL, rougeLsum, embedding)"
             ),
         },
     })
 }
 
 pub fn compare(a: &CompareArgs) -> Result<String> {
-    let metrics: Vec<Box<dyn Metric>> = a.metrics.iter().map(|m| metric_named(m)).collect::<Result<_>>()?;
+    let metrics: Vec<Box<dyn Metric>> = a
+        .metrics
+        .iter()
+        .map(|m| metric_named(m, a.text_encoder.as_deref()))
+        .collect::<Result<_>>()?;
     let (kind, trials) = match a.test {
         TestArg::Bs => (PairedTestKind::Bs, a.samples.unwrap_or(DEFAULT_BOOTSTRAP_SAMPLES)),
         TestArg::Ar => (PairedTestKind::Ar, a.samples.unwrap_or(DEFAULT_AR_TRIALS)),
@@ -83,6 +92,12 @@ pub fn compare(a: &CompareArgs) -> Result<String> {
         .iter()
         .map(|s| load_system(&baseline, s, &a.refs))
         .collect::<std::result::Result<Vec<_>, _>>()?;
+    for m in &metrics {
+        m.prepare(&baseline.corpus)?;
+        for system in &systems {
+            m.prepare(system)?;
+        }
+    }
     let progress = ProgressBar::new((metrics.len() * systems.len()) as u64);
     progress.set_style(
         ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} {elapsed}").expect("valid template"),

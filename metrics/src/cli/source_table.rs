@@ -1,6 +1,6 @@
 //! `nrvlm-metrics table`: the paper's Table II shape, one row per (source, task group), with
-//! sacrebleu corpus BLEU, nltk corpus BLEU and rouge-score ROUGE-L F, each with a bootstrap 95%
-//! interval over steps.
+//! sacrebleu corpus BLEU, nltk corpus BLEU and rouge-score ROUGE-L F (and, asked for, MiniLM
+//! embedding similarity), each with a bootstrap 95% interval over steps.
 //!
 //! Each hypothesis file is scored on the reference steps of the episodes it covers; a step of a
 //! covered episode with no hypothesis record counts as an empty instruction (`missing`).
@@ -58,6 +58,12 @@ pub struct TableArgs {
     /// The grounding lexicon (default: the bundled data/grounding-lexicon.json).
     #[arg(long, value_name = "FILE")]
     pub lexicon: Option<PathBuf>,
+    /// Adds embedding similarity (the all-MiniLM-L6-v2 cosine, best over references).
+    #[arg(long)]
+    pub embedding: bool,
+    /// The sentence encoder of --embedding (else NRVLM_MINILM_DIR, the HF cache, the hub).
+    #[arg(long, value_name = "DIR")]
+    pub text_encoder: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -77,6 +83,9 @@ pub struct SourceRow {
     pub bleu: Score,
     pub nltk_bleu: Score,
     pub rouge_l: Score,
+    /// Embedding similarity (with --embedding).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub embedding: Option<Score>,
     /// Grounded step accuracy per field, with Wilson intervals (with --facts).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub grounded: Option<Vec<FieldScore>>,
@@ -161,6 +170,11 @@ pub fn build(a: &TableArgs) -> Result<SourceTable> {
         seed: a.seed,
     };
     let rouge_l = RougeF::new("rougeL", false).expect("rougeL is known");
+    let embedding = if a.embedding {
+        Some(crate::EmbeddingSimilarity::locate(a.text_encoder.as_deref())?)
+    } else {
+        None
+    };
     let mut rows = Vec::new();
     let mut any_corpus = None;
     for path in &a.hyps {
@@ -264,6 +278,13 @@ pub fn build(a: &TableArgs) -> Result<SourceTable> {
                 bleu: score(&Bleu::default(), &corpus, &conf)?,
                 nltk_bleu: score(&NltkCorpusBleu, &corpus, &conf)?,
                 rouge_l: score(&rouge_l, &corpus, &conf)?,
+                embedding: match &embedding {
+                    Some(m) => {
+                        m.prepare(&corpus)?;
+                        Some(score(m, &corpus, &conf)?)
+                    }
+                    None => None,
+                },
                 grounded,
             });
             any_corpus.get_or_insert(corpus);
@@ -283,6 +304,9 @@ pub fn build(a: &TableArgs) -> Result<SourceTable> {
     signatures.insert("ROUGE-L F", with_bs(&rouge_l));
     if let Some(g) = &grounding {
         signatures.insert("grounded", g.signature().format(false));
+    }
+    if let Some(m) = &embedding {
+        signatures.insert("EmbSim", with_bs(m));
     }
     // Two files from the same source (say, two modes) are told apart by their file names.
     let shared: BTreeSet<String> = rows
@@ -330,6 +354,9 @@ pub fn table(a: &TableArgs) -> Result<String> {
         "BLEU (nltk)",
         "ROUGE-L F",
     ];
+    if a.embedding {
+        header.push("EmbSim");
+    }
     if with_grounded {
         header.push("grounded");
     }
@@ -343,6 +370,9 @@ pub fn table(a: &TableArgs) -> Result<String> {
             cell(&r.nltk_bleu),
             cell(&r.rouge_l),
         ];
+        if let Some(e) = &r.embedding {
+            c.push(cell(e));
+        }
         if with_grounded {
             c.push(grounded_cell(r));
         }
@@ -389,6 +419,9 @@ pub fn table(a: &TableArgs) -> Result<String> {
             let mut s = String::from(
                 "source,tasks,steps,missing,bleu,bleu_ci,nltk_bleu,nltk_bleu_ci,rouge_l_f,rouge_l_f_ci",
             );
+            if a.embedding {
+                s.push_str(",embedding,embedding_ci");
+            }
             s.push_str(if with_grounded {
                 ",grounded,grounded_low,grounded_high\n"
             } else {
@@ -415,6 +448,10 @@ pub fn table(a: &TableArgs) -> Result<String> {
                     r.rouge_l.score,
                     r.rouge_l.confidence.half_width
                 ));
+                if let Some(e) = &r.embedding {
+                    s.pop();
+                    s.push_str(&format!(",{:.4},{:.4}\n", e.score, e.confidence.half_width));
+                }
                 if let Some(g) = r.grounded.as_ref().and_then(|g| g.first()) {
                     s.pop();
                     s.push_str(&format!(",{:.4},{:.4},{:.4}\n", g.score, g.low, g.high));

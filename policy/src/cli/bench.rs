@@ -155,7 +155,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
         },
         &|_, _, _| {},
     )?;
-    let encoder = crate::text_encoder::locate(a.text_encoder.as_deref())?;
+    let encoder = nrvlm_nn::text::locate(a.text_encoder.as_deref())?;
     let (policy, varmap) = match &a.run {
         Some(run) => (Policy::load(run, a.text_encoder.as_deref())?, None),
         None => {

@@ -272,7 +272,7 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
         l.centroids = l.centroids.min(level / 2).max(1);
         level = l.centroids;
     }
-    let text_encoder = crate::text_encoder::locate(a.text_encoder.as_deref())?;
+    let text_encoder = nrvlm_nn::text::locate(a.text_encoder.as_deref())?;
     let opts = TrainOptions {
         data: a.data.clone(),
         out: a.out.clone(),
@@ -447,7 +447,7 @@ fn tiny_cmd(a: &TinyArgs) -> Result<String> {
     words.sort();
     words.dedup();
     let w: Vec<&str> = words.iter().map(String::as_str).collect();
-    crate::tiny::write_tiny_bert(&a.out, &w, a.seed)?;
+    nrvlm_nn::text::tiny::write_tiny_bert(&a.out, &w, a.seed)?;
     Ok(format!(
         "tiny BERT ({} words) written to {}\n",
         w.len(),

@@ -9,9 +9,8 @@ use candle_core::{Tensor, D};
 use candle_nn::{Linear, Module, VarBuilder};
 use candle_transformers::models::bert::Config as BertConfig;
 
-use nrvlm_nn::layers::LayerNorm;
-
-use crate::error::{PolicyError, Result};
+use crate::error::{NnError, Result};
+use crate::layers::LayerNorm;
 
 fn dense(input: usize, output: usize, vb: VarBuilder) -> Result<Linear> {
     Ok(Linear::new(
@@ -79,7 +78,7 @@ pub struct Encoder {
 impl Encoder {
     pub fn new(cfg: &BertConfig, vb: VarBuilder) -> Result<Encoder> {
         if cfg.num_attention_heads == 0 || !cfg.hidden_size.is_multiple_of(cfg.num_attention_heads) {
-            return Err(PolicyError::Invalid(format!(
+            return Err(NnError::Invalid(format!(
                 "text encoder: hidden size {} is not a multiple of {} heads",
                 cfg.hidden_size, cfg.num_attention_heads
             )));

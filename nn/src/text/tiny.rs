@@ -106,6 +106,6 @@ pub fn write_tiny_bert(dir: &Path, words: &[&str], seed: u64) -> Result<()> {
         );
     }
     let path = dir.join("model.safetensors");
-    nrvlm_nn::run::save_tensors(&tensors, &path)?;
+    crate::run::save_tensors(&tensors, &path)?;
     Ok(())
 }

@@ -2,7 +2,7 @@
 //!
 //! all-MiniLM-L6-v2 is a BERT (its `config.json` is candle-transformers' BERT `Config`).
 //! The embedding layer is rebuilt from the checkpoint's `embeddings.*` tensors and the
-//! encoder ([`crate::bert`]) runs on `[CLS] prompt_1..prompt_P tokens.. [SEP]`; candle's
+//! encoder ([`bert`]) runs on `[CLS] prompt_1..prompt_P tokens.. [SEP]`; candle's
 //! own `BertEncoder` cannot be used because its LayerNorm passes no gradient. Every
 //! checkpoint tensor is a plain `Tensor` (frozen); only the prompt is a `Var`. The
 //! sentence feature is the mean of the last hidden states over the sentence's own
@@ -16,16 +16,22 @@ use candle_nn::{Embedding, Module, VarBuilder};
 use candle_transformers::models::bert::Config as BertConfig;
 use tokenizers::Tokenizer;
 
-use crate::bert::Encoder;
-use crate::error::{PolicyError, Result};
-use nrvlm_nn::layers::LayerNorm;
+use crate::error::{NnError, Result};
+use crate::layers::LayerNorm;
+use bert::Encoder;
+
+pub mod bert;
+pub mod tiny;
 
 /// The hub id of the encoder that stands in for the paper's CLIP text encoder.
 pub const MINILM_HUB: &str = "hub:sentence-transformers/all-MiniLM-L6-v2";
 /// The environment variable naming a local copy of it.
 pub const MINILM_ENV: &str = "NRVLM_MINILM_DIR";
-/// Words beyond this are cut (sentence-transformers uses 256; our instructions are short).
+/// The policy cuts words beyond this (our instructions are short; it bounds padding).
 pub const MAX_WORD_TOKENS: usize = 48;
+/// sentence-transformers' `max_seq_length` for all-MiniLM-L6-v2: 256 tokens with
+/// `[CLS]` and `[SEP]`, so 254 words; the embedding metric cuts there, as that library does.
+pub const SENTENCE_TRANSFORMERS_WORD_TOKENS: usize = 254;
 
 /// The files of an encoder folder.
 pub const ENCODER_FILES: [&str; 3] = ["config.json", "tokenizer.json", "model.safetensors"];
@@ -40,9 +46,9 @@ pub fn locate(explicit: Option<&Path>) -> Result<PathBuf> {
             _ => MINILM_HUB.to_string(),
         },
     };
-    let parsed = nrvlm_nn::hub::ModelSpec::parse(&spec)?;
-    let files = nrvlm_nn::hub::resolve(&parsed, &ENCODER_FILES).map_err(|e| {
-        PolicyError::Invalid(format!(
+    let parsed = crate::hub::ModelSpec::parse(&spec)?;
+    let files = crate::hub::resolve(&parsed, &ENCODER_FILES).map_err(|e| {
+        NnError::Invalid(format!(
             "text encoder: {e} (pass --text-encoder DIR, set {MINILM_ENV}, or run \
              scripts/fetch-minilm.sh)"
         ))
@@ -83,6 +89,8 @@ pub struct TextEncoder {
     tokenizer: Tokenizer,
     /// `(P, hidden)`, the only trainable tensor; `None` when P = 0.
     prompt: Option<Tensor>,
+    /// Word tokens kept per sentence (the rest are cut).
+    max_word_tokens: usize,
     device: Device,
 }
 
@@ -100,16 +108,15 @@ impl TextEncoder {
         } else {
             frozen
         };
-        let mut tokenizer =
-            Tokenizer::from_file(dir.join("tokenizer.json")).map_err(|e| PolicyError::File {
-                path: dir.join("tokenizer.json"),
-                message: e.to_string(),
-            })?;
+        let mut tokenizer = Tokenizer::from_file(dir.join("tokenizer.json")).map_err(|e| NnError::Model {
+            model: dir.join("tokenizer.json").display().to_string(),
+            message: e.to_string(),
+        })?;
         // The checkpoint's file pads every sentence to 128; batches are padded here.
         tokenizer.with_padding(None);
         tokenizer
             .with_truncation(None)
-            .map_err(|e| PolicyError::Invalid(format!("tokenizer: {e}")))?;
+            .map_err(|e| NnError::Invalid(format!("tokenizer: {e}")))?;
         Self::from_parts(config, frozen, tokenizer, prompt_len, trainable)
     }
 
@@ -121,7 +128,7 @@ impl TextEncoder {
         trainable: VarBuilder,
     ) -> Result<Self> {
         let embeddings = Embeddings::new(&config, frozen.pp("embeddings"))
-            .map_err(|e| PolicyError::Invalid(format!("text encoder embeddings: {e}")))?;
+            .map_err(|e| NnError::Invalid(format!("text encoder embeddings: {e}")))?;
         let encoder = Encoder::new(&config, frozen.pp("encoder"))?;
         let prompt = if prompt_len > 0 {
             let init = candle_nn::Init::Randn {
@@ -138,8 +145,22 @@ impl TextEncoder {
             encoder,
             tokenizer,
             prompt,
+            max_word_tokens: MAX_WORD_TOKENS,
             device: trainable.device().clone(),
         })
+    }
+
+    /// The frozen encoder alone (no soft prompt) on the CPU, as a sentence embedder.
+    pub fn load_frozen(dir: &Path) -> Result<Self> {
+        let varmap = candle_nn::VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        Self::load(dir, 0, vb)
+    }
+
+    /// Keeps `n` word tokens per sentence instead of [`MAX_WORD_TOKENS`].
+    pub fn with_max_word_tokens(mut self, n: usize) -> Self {
+        self.max_word_tokens = n.max(1);
+        self
     }
 
     pub fn hidden_size(&self) -> usize {
@@ -150,20 +171,21 @@ impl TextEncoder {
         self.prompt.as_ref().map_or(0, |p| p.dims()[0])
     }
 
-    /// Token ids of a sentence: `[CLS] words.. [SEP]`, words cut at [`MAX_WORD_TOKENS`].
+    /// Token ids of a sentence: `[CLS] words.. [SEP]`, words cut at [`MAX_WORD_TOKENS`]
+    /// (or what [`Self::with_max_word_tokens`] set).
     pub fn tokenize(&self, text: &str) -> Result<Vec<u32>> {
         let enc = self
             .tokenizer
             .encode(text, true)
-            .map_err(|e| PolicyError::Invalid(format!("tokenizing {text:?}: {e}")))?;
+            .map_err(|e| NnError::Invalid(format!("tokenizing {text:?}: {e}")))?;
         let mut ids = enc.get_ids().to_vec();
-        if ids.len() > MAX_WORD_TOKENS + 2 {
+        if ids.len() > self.max_word_tokens + 2 {
             let sep = *ids.last().expect("non-empty");
-            ids.truncate(MAX_WORD_TOKENS + 1);
+            ids.truncate(self.max_word_tokens + 1);
             ids.push(sep);
         }
         if ids.len() < 2 {
-            return Err(PolicyError::Invalid(format!(
+            return Err(NnError::Invalid(format!(
                 "the text encoder's tokenizer adds no [CLS]/[SEP] to {text:?}"
             )));
         }
@@ -212,7 +234,7 @@ impl TextEncoder {
         let words = ids.iter().map(Vec::len).max().unwrap_or(2);
         let len = words + p;
         if len > self.config.max_position_embeddings {
-            return Err(PolicyError::Invalid(format!(
+            return Err(NnError::Invalid(format!(
                 "{len} tokens exceed the text encoder's {} positions",
                 self.config.max_position_embeddings
             )));
@@ -295,7 +317,7 @@ mod tests {
     use candle_nn::VarMap;
 
     fn tiny(dir: &Path) {
-        crate::tiny::write_tiny_bert(dir, &["grasp", "the", "handle", "pull", "drawer", "open"], 3).unwrap();
+        tiny::write_tiny_bert(dir, &["grasp", "the", "handle", "pull", "drawer", "open"], 3).unwrap();
     }
 
     fn encoder(dir: &Path, prompt: usize, varmap: &VarMap) -> TextEncoder {
@@ -312,7 +334,7 @@ mod tests {
         let short = "grasp the handle".to_string();
         let long = "pull the drawer open the drawer the handle".to_string();
         let both = enc.encode(&[short.clone(), long]).unwrap();
-        assert_eq!(both.dims(), &[2, crate::tiny::HIDDEN]);
+        assert_eq!(both.dims(), &[2, tiny::HIDDEN]);
         let norms = both.sqr().unwrap().sum(1).unwrap().to_vec1::<f32>().unwrap();
         assert!(norms.iter().all(|n| (n - 1.0).abs() < 1e-5));
         // A sentence's feature does not depend on what it is batched with (padding is masked).

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
-use nrvlm_policy::text_encoder::{TextEncoder, MINILM_ENV};
+use nrvlm_nn::text::{TextEncoder, MINILM_ENV};
 
 fn weights() -> Option<PathBuf> {
     let dir = PathBuf::from(std::env::var(MINILM_ENV).ok()?);

@@ -74,8 +74,8 @@ impl EmbeddingSimilarity {
         if missing.is_empty() {
             return Ok(());
         }
-        // Batches of texts of one token length: no padding, so a text's embedding does
-        // not depend on what it was batched with (same text, same bytes).
+        // Batches of texts of one token length: no padding; the batch size still moves
+        // an embedding by float rounding (the same inputs give the same bytes).
         let mut by_length: std::collections::BTreeMap<usize, Vec<(String, Vec<u32>)>> = Default::default();
         for text in missing {
             let ids = self.encoder.tokenize(&text).map_err(nn_error)?;

@@ -4,18 +4,11 @@
 //! product. Runs when the weights are present (`NRVLM_MINILM_DIR`, as CI sets it); says
 //! it was skipped otherwise.
 
-use std::path::PathBuf;
-
 use nrvlm_metrics::{corpus_score, Corpus, EmbeddingSimilarity, Metric};
-
-fn weights() -> Option<PathBuf> {
-    let dir = PathBuf::from(std::env::var(nrvlm_nn::text::MINILM_ENV).ok()?);
-    dir.join("model.safetensors").is_file().then_some(dir)
-}
 
 #[test]
 fn cosines_match_sentence_transformers_embeddings() {
-    let Some(dir) = weights() else {
+    let Some(dir) = nrvlm_nn::text::env_dir() else {
         eprintln!("skipped: set NRVLM_MINILM_DIR to the all-MiniLM-L6-v2 folder to run this test");
         return;
     };
@@ -62,7 +55,7 @@ fn cosines_match_sentence_transformers_embeddings() {
 
 #[test]
 fn meaning_outweighs_wording() {
-    let Some(dir) = weights() else {
+    let Some(dir) = nrvlm_nn::text::env_dir() else {
         eprintln!("skipped: set NRVLM_MINILM_DIR to the all-MiniLM-L6-v2 folder to run this test");
         return;
     };

@@ -3,20 +3,13 @@
 //! made by `fixtures/make_minilm_fixture.py`). Runs when the weights are present
 //! (`NRVLM_MINILM_DIR`, as CI sets it); says it was skipped otherwise.
 
-use std::path::PathBuf;
-
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
 use nrvlm_nn::text::{TextEncoder, MINILM_ENV};
 
-fn weights() -> Option<PathBuf> {
-    let dir = PathBuf::from(std::env::var(MINILM_ENV).ok()?);
-    dir.join("model.safetensors").is_file().then_some(dir)
-}
-
 #[test]
 fn minilm_without_prompt_matches_sentence_transformers() {
-    let Some(dir) = weights() else {
+    let Some(dir) = nrvlm_nn::text::env_dir() else {
         eprintln!("skipped: set {MINILM_ENV} to the all-MiniLM-L6-v2 folder to run this test");
         return;
     };
@@ -52,7 +45,7 @@ fn minilm_without_prompt_matches_sentence_transformers() {
 
 #[test]
 fn minilm_with_a_soft_prompt_still_gives_unit_features() {
-    let Some(dir) = weights() else {
+    let Some(dir) = nrvlm_nn::text::env_dir() else {
         eprintln!("skipped: set {MINILM_ENV} to the all-MiniLM-L6-v2 folder to run this test");
         return;
     };

@@ -33,6 +33,13 @@ pub const MAX_WORD_TOKENS: usize = 48;
 /// `[CLS]` and `[SEP]`, so 254 words; the embedding metric cuts there, as that library does.
 pub const SENTENCE_TRANSFORMERS_WORD_TOKENS: usize = 254;
 
+/// The folder `NRVLM_MINILM_DIR` names, if it holds the weights (tests that need the
+/// real MiniLM run only then).
+pub fn env_dir() -> Option<PathBuf> {
+    let dir = PathBuf::from(std::env::var_os(MINILM_ENV)?);
+    dir.join("model.safetensors").is_file().then_some(dir)
+}
+
 /// The files of an encoder folder.
 pub const ENCODER_FILES: [&str; 3] = ["config.json", "tokenizer.json", "model.safetensors"];
 

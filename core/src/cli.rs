@@ -124,3 +124,31 @@ pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
         ProgressBar::hidden()
     }
 }
+
+/// Refuses a count a user passed outside `1..=max`, in one line naming the flag, the
+/// limit and why it is there (so the user can judge whether a larger value makes sense).
+pub fn check_count(flag: &str, value: u64, max: u64, why: &str) -> anyhow::Result<()> {
+    if value == 0 {
+        anyhow::bail!("{flag} must be at least 1");
+    }
+    if value > max {
+        anyhow::bail!("{flag} {value} is over the limit of {max} ({why})");
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod count_tests {
+    use super::check_count;
+
+    #[test]
+    fn counts_outside_the_range_name_the_flag_and_the_limit() {
+        assert!(check_count("--n", 5, 5, "why").is_ok());
+        let zero = check_count("--n", 0, 5, "why").unwrap_err().to_string();
+        assert_eq!(zero, "--n must be at least 1");
+        let big = check_count("--n", 6, 5, "each costs a second")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(big, "--n 6 is over the limit of 5 (each costs a second)");
+    }
+}

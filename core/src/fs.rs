@@ -48,7 +48,8 @@ pub fn write_atomic_via<E: From<crate::CoreError>>(
 }
 
 /// A temporary file in `path`'s folder (so the rename stays on one file system), named
-/// `.NAME.XXXXXX.EXT` so it ends in the target's extension.
+/// `.NAME.tmp-HOST-PID-XXXXXX.EXT` so it ends in the target's extension and a later run
+/// can tell whether its writer is still alive ([`remove_stale_temps`]).
 fn temp_beside(path: &Path) -> Result<tempfile::NamedTempFile> {
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
@@ -62,7 +63,7 @@ fn temp_beside(path: &Path) -> Result<tempfile::NamedTempFile> {
         .extension()
         .map(|e| format!(".{}", e.to_string_lossy()))
         .unwrap_or_default();
-    let prefix = format!(".{name}.");
+    let prefix = format!(".{name}.{}-", temp_tag());
     let mut builder = tempfile::Builder::new();
     builder.prefix(&prefix).suffix(&ext);
     // tempfile makes its files 0600; an output file gets the mode any new file gets
@@ -73,6 +74,66 @@ fn temp_beside(path: &Path) -> Result<tempfile::NamedTempFile> {
         builder.permissions(std::fs::Permissions::from_mode(0o666));
     }
     builder.tempfile_in(dir).map_err(io(path))
+}
+
+/// `tmp-HOST-PID`: what every temporary name of this process carries, so that a
+/// resumed run can remove what a killed one left ([`is_stale_temp`]).
+pub fn temp_tag() -> String {
+    format!("tmp-{}-{}", host_name(), std::process::id())
+}
+
+/// This machine's name (Linux: the kernel's), `-` and `.` replaced so the tag stays parseable.
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|h| h.trim().replace(['-', '.'], "_"))
+        .ok()
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "host".to_string())
+}
+
+/// Whether `name` is a temporary of a process of this machine that no longer runs. A
+/// temporary of another machine (a shard on a shared file system) is never stale here,
+/// nor is anything where processes cannot be looked up (no `/proc`).
+pub fn is_stale_temp(name: &str) -> bool {
+    if !name.starts_with('.') || !Path::new("/proc/self").exists() {
+        return false;
+    }
+    let Some(at) = name.find(".tmp-") else {
+        return false;
+    };
+    let mut fields = name[at + 5..].splitn(3, ['-', '.']);
+    let (Some(host), Some(pid)) = (fields.next(), fields.next()) else {
+        return false;
+    };
+    let Ok(pid) = pid.parse::<u32>() else {
+        return false;
+    };
+    host == host_name() && pid != std::process::id() && !Path::new("/proc").join(pid.to_string()).exists()
+}
+
+/// Removes the stale temporaries ([`is_stale_temp`]) directly in `dir`; returns how many.
+pub fn remove_stale_temps(dir: &Path) -> Result<usize> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(io(dir)(e)),
+    };
+    let mut removed = 0;
+    for entry in entries {
+        let entry = entry.map_err(io(dir))?;
+        if !is_stale_temp(&entry.file_name().to_string_lossy()) {
+            continue;
+        }
+        let path = entry.path();
+        let result = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        result.map_err(io(&path))?;
+        removed += 1;
+    }
+    Ok(removed)
 }
 
 #[cfg(test)]
@@ -194,5 +255,24 @@ mod portable_tests {
         assert_eq!(portable_path(Path::new("/nonexistent/x/ds/full")), "full");
         let inside = std::env::current_dir().unwrap().join("data/models/p");
         assert_eq!(portable_path(&inside), "data/models/p");
+    }
+
+    #[test]
+    fn temporaries_of_dead_processes_are_stale_and_live_ones_are_not() {
+        let mine = format!(".a.json.{}-abc.json", temp_tag());
+        assert!(!is_stale_temp(&mine), "this process is alive");
+        assert!(!is_stale_temp("a.json"));
+        assert!(!is_stale_temp(".a.json.tmp-otherhost-1-abc.json"));
+        if Path::new("/proc/self").exists() {
+            // pid_max is at most 2^22 on Linux: this pid cannot run.
+            let dead = format!(".episode0001.tmp-{}-4194999", host_name());
+            assert!(is_stale_temp(&dead));
+            let dir = tempfile::tempdir().unwrap();
+            std::fs::create_dir(dir.path().join(&dead)).unwrap();
+            std::fs::write(dir.path().join(&mine), b"x").unwrap();
+            std::fs::write(dir.path().join("keep.json"), b"x").unwrap();
+            assert_eq!(remove_stale_temps(dir.path()).unwrap(), 1);
+            assert!(dir.path().join(&mine).exists() && dir.path().join("keep.json").exists());
+        }
     }
 }

@@ -53,6 +53,23 @@ pub struct LoadedCorpus {
     pub keys: Option<SegmentKeys>,
 }
 
+/// Segments longer than this many whitespace-separated words are refused by default:
+/// TER's shift search and ROUGE-L's LCS take time and memory that grow with the square
+/// of a segment's length (a 5 MB line needs tens of GB).
+pub const DEFAULT_MAX_SEGMENT_WORDS: usize = 1000;
+
+/// Standard input can be read once: at most one of the files may be `-`.
+pub fn check_stdin_once<'a>(paths: impl IntoIterator<Item = &'a Path>) -> Result<()> {
+    if paths.into_iter().filter(|p| *p == Path::new("-")).count() > 1 {
+        return Err(MetricsError::Input {
+            message: "standard input can be read once: give `-` for at most one of the hypothesis and \
+                      reference files"
+                .to_string(),
+        });
+    }
+    Ok(())
+}
+
 /// Loads a hypothesis file against one or more reference files.
 pub fn load_corpus(hyp: &Path, refs: &[PathBuf]) -> Result<LoadedCorpus> {
     if refs.is_empty() {
@@ -60,6 +77,7 @@ pub fn load_corpus(hyp: &Path, refs: &[PathBuf]) -> Result<LoadedCorpus> {
             message: "at least one --ref is required".to_string(),
         });
     }
+    check_stdin_once(std::iter::once(hyp).chain(refs.iter().map(PathBuf::as_path)))?;
     let jsonl_refs = refs.iter().filter(|r| is_jsonl(r)).count();
     match (is_jsonl(hyp), jsonl_refs) {
         (false, 0) => load_plain(hyp, refs),
@@ -189,4 +207,41 @@ pub fn load_system(base: &LoadedCorpus, hyp: &Path, refs: &[PathBuf]) -> Result<
         }
         _ => Ok(other.corpus),
     }
+}
+
+/// Refuses a segment (hypothesis or reference) of more than `limit` words, naming its
+/// file and line (plain text) or its episode and step (JSONL).
+pub fn check_segment_words(loaded: &LoadedCorpus, hyp: &Path, refs: &[PathBuf], limit: usize) -> Result<()> {
+    let too_long = |text: &str| {
+        let n = text.split_whitespace().count();
+        (n > limit).then_some(n)
+    };
+    let refuse = |place: String, words: usize| MetricsError::Input {
+        message: format!(
+            "{place}: {words} words, over the limit of {limit} words per segment (TER and ROUGE-L take \
+             time and memory quadratic in a segment's length; --max-segment-words raises it)"
+        ),
+    };
+    let corpus = &loaded.corpus;
+    for (i, h) in corpus.hypotheses.iter().enumerate() {
+        let place = |path: &Path| match &loaded.keys {
+            Some(keys) => format!("{}: episode '{}' step {}", path.display(), keys[i].0, keys[i].1),
+            None => format!("{} line {}", path.display(), i + 1),
+        };
+        if let Some(n) = too_long(h) {
+            return Err(refuse(place(hyp), n));
+        }
+        for (r, text) in corpus.references[i].iter().enumerate() {
+            if let Some(n) = too_long(text) {
+                // Plain text: stream r is file r; JSONL merges the files by key.
+                let path = match &loaded.keys {
+                    None => refs.get(r).map_or(hyp, PathBuf::as_path),
+                    Some(_) if refs.len() == 1 => refs[0].as_path(),
+                    Some(_) => return Err(refuse(format!("{} (a reference of)", place(hyp)), n)),
+                };
+                return Err(refuse(place(path), n));
+            }
+        }
+    }
+    Ok(())
 }

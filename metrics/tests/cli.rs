@@ -409,6 +409,102 @@ fn bad_input_fails_cleanly() {
 }
 
 #[test]
+fn sizes_past_their_limits_are_refused_before_the_work() {
+    let d = TempDir::new().unwrap();
+    let long = "open the drawer ".repeat(400); // 1,200 words: TER was OOM-killed on such lines
+    let hyp = write(d.path(), "long.txt", format!("a b c\n{long}\n").as_bytes());
+    let refs = write(d.path(), "ref.txt", b"a b c\nopen the drawer\n");
+    for cmd in ["ter", "rouge", "score", "bleu"] {
+        assert_clean_failure(
+            &run(&[cmd, "--hyp", s(&hyp), "--ref", s(&refs)]),
+            "long.txt line 2: 1200 words, over the limit of 1000 words per segment",
+        );
+    }
+    assert_clean_failure(
+        &run(&[
+            "compare",
+            "--baseline",
+            s(&refs),
+            "--system",
+            s(&hyp),
+            "--ref",
+            s(&refs),
+        ]),
+        "long.txt line 2: 1200 words",
+    );
+    // The reference side is checked too, and the limit can be raised.
+    assert_clean_failure(
+        &run(&["ter", "--hyp", s(&refs), "--ref", s(&hyp)]),
+        "long.txt line 2",
+    );
+    let raised = run(&[
+        "ter",
+        "--hyp",
+        s(&hyp),
+        "--ref",
+        s(&refs),
+        "--max-segment-words",
+        "2000",
+    ]);
+    assert!(
+        raised.status.success(),
+        "{}",
+        String::from_utf8_lossy(&raised.stderr)
+    );
+    assert_clean_failure(
+        &run(&[
+            "bleu",
+            "--hyp",
+            s(&refs),
+            "--ref",
+            s(&refs),
+            "--confidence",
+            "--confidence-n",
+            "99999999999",
+        ]),
+        "--confidence-n",
+    );
+    assert_clean_failure(
+        &run(&[
+            "compare",
+            "--baseline",
+            s(&refs),
+            "--system",
+            s(&refs),
+            "--ref",
+            s(&refs),
+            "--samples",
+            "2000000",
+        ]),
+        "--samples must be between 1 and 1000000",
+    );
+}
+
+#[test]
+fn stdin_can_be_read_once() {
+    let out = Command::new(env!("CARGO_BIN_EXE_nrvlm-metrics"))
+        .args(["bleu", "--hyp", "-", "--ref", "-"])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .unwrap();
+    assert_clean_failure(&out, "standard input can be read once");
+    let d = TempDir::new().unwrap();
+    let refs = write(d.path(), "ref.txt", b"a b c\n");
+    assert_clean_failure(
+        &run(&[
+            "compare",
+            "--baseline",
+            "-",
+            "--system",
+            s(&refs),
+            "--ref",
+            s(&refs),
+        ]),
+        "none can be standard input",
+    );
+}
+
+#[test]
 fn coco_schema() {
     let d = TempDir::new().unwrap();
     let (h, r1, r2) = readme_files(d.path());

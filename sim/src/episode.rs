@@ -252,7 +252,7 @@ fn write_images(dir: &Path, record: &ImageRecord<'_>) -> Result<(), EpisodeIoErr
     let name = format!("{:04}.png", record.frame);
     let img = record.images;
     let (w, h) = (img.rgb.width, img.rgb.height);
-    for kind in ["rgb", "depth", "mask"] {
+    for kind in IMAGE_KINDS {
         let sub = dir.join(format!("{}_{kind}", record.camera));
         fs::create_dir_all(&sub).map_err(io(&sub))?;
         let path = sub.join(&name);
@@ -313,9 +313,9 @@ pub fn write_episode(
         .to_path_buf();
     fs::create_dir_all(&parent).map_err(io(&parent))?;
     let tmp = parent.join(format!(
-        ".{}.tmp-{}",
+        ".{}.{}",
         target.file_name().and_then(|n| n.to_str()).unwrap_or("episode"),
-        std::process::id()
+        nrvlm_core::fs::temp_tag()
     ));
     if tmp.exists() {
         fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
@@ -345,6 +345,65 @@ pub fn write_episode(
         let _ = fs::remove_dir_all(&tmp);
     }
     result.map(|()| target)
+}
+
+/// The image kinds written per camera and frame (`<camera>_<kind>/<frame:04>.png`).
+pub const IMAGE_KINDS: [&str; 3] = ["rgb", "depth", "mask"];
+
+/// Checks that every image `episode.json` lists is there and is a whole PNG of the
+/// camera's size: the signature, an IHDR of the right width and height, and the IEND
+/// chunk at the end (a deleted, replaced or truncated file fails). Cheap (two small
+/// reads per file), so a resumed build can run it on every kept episode; decoding is
+/// left to the readers.
+pub fn verify_images(dir: &Path, meta: &EpisodeMeta) -> Result<(), EpisodeIoError> {
+    use std::io::{Read, Seek, SeekFrom};
+    const SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
+    const IEND: [u8; 12] = [0, 0, 0, 0, b'I', b'E', b'N', b'D', 0xae, 0x42, 0x60, 0x82];
+    for (camera, frames) in &meta.image_frames {
+        let size = meta
+            .cameras
+            .iter()
+            .find(|c| &c.name == camera)
+            .map(|c| (c.intrinsics.width, c.intrinsics.height))
+            .ok_or_else(|| EpisodeIoError::Invalid {
+                path: dir.join("episode.json"),
+                message: format!("image_frames names camera '{camera}', which is not among its cameras"),
+            })?;
+        for kind in IMAGE_KINDS {
+            for frame in frames {
+                let path = dir
+                    .join(format!("{camera}_{kind}"))
+                    .join(format!("{frame:04}.png"));
+                let invalid = |message: &str| EpisodeIoError::Invalid {
+                    path: path.clone(),
+                    message: message.to_string(),
+                };
+                let mut file = fs::File::open(&path).map_err(io(&path))?;
+                let mut head = [0u8; 24];
+                file.read_exact(&mut head)
+                    .map_err(|_| invalid("too short to be a PNG"))?;
+                if head[..8] != SIGNATURE || &head[12..16] != b"IHDR" {
+                    return Err(invalid("not a PNG"));
+                }
+                let w = u32::from_be_bytes([head[16], head[17], head[18], head[19]]);
+                let h = u32::from_be_bytes([head[20], head[21], head[22], head[23]]);
+                if (w, h) != size {
+                    return Err(invalid(&format!(
+                        "{w}x{h} pixels, the camera's images are {}x{}",
+                        size.0, size.1
+                    )));
+                }
+                let mut tail = [0u8; 12];
+                file.seek(SeekFrom::End(-12))
+                    .and_then(|_| file.read_exact(&mut tail))
+                    .map_err(|_| invalid("truncated PNG"))?;
+                if tail != IEND {
+                    return Err(invalid("truncated PNG (no IEND chunk at the end)"));
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Reads `episode.json` and `low_dim.jsonl`, checking that they agree.

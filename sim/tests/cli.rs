@@ -175,6 +175,23 @@ fn bad_input_is_one_line_exit_2_and_writes_nothing() {
         &sim(&["check", "--task", "nope", "--episodes", "2", "--seed", "0"]),
         "unknown task",
     );
+    // Counts past their limits are refused before any work (they were OOM-killed).
+    assert_one_line_error(
+        &sim(&["check", "--task", "push_button", "--episodes", "4294967295"]),
+        "--episodes 4294967295 is over the limit of 100000",
+    );
+    assert_one_line_error(&sim(&["sanity", "--episodes", "99999999"]), "over the limit");
+    for (flag, value, needle) in [
+        (
+            "--episodes-per-task",
+            "99999999999999",
+            "--episodes-per-task 99999999999999 is over the limit",
+        ),
+        ("--refs-per-step", "99", "--refs-per-step 99 is over the limit"),
+        ("--episodes-per-task", "0", "at least 1"),
+    ] {
+        assert_one_line_error(&sim(&["dataset", "--out", r, flag, value]), needle);
+    }
     assert!(!root.exists(), "a failed demo created {}", root.display());
     // An output path under a regular file cannot be created.
     let file = out.path().join("file");
@@ -202,4 +219,9 @@ fn bad_input_is_one_line_exit_2_and_writes_nothing() {
         "missing",
     );
     assert_one_line_error(&sim(&["gif", bad.to_str().unwrap()]), "episode.json");
+    // A folder of episodes with a corrupt one lists it and fails.
+    let listed = sim(&["replay", out.path().to_str().unwrap()]);
+    assert_eq!(listed.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&listed.stdout).contains("bad"));
+    assert!(String::from_utf8_lossy(&listed.stderr).contains("1 of 1 episodes did not replay"));
 }

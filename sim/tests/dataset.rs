@@ -175,3 +175,77 @@ fn shards_threads_and_resumes_give_the_same_bytes() {
     assert_eq!((resumed.made, resumed.skipped), (1, 5));
     assert_eq!(all_files(whole.path()), expected);
 }
+
+#[test]
+fn a_resume_verifies_images_removes_stale_temporaries_and_refuses_other_options() {
+    let dir = tempfile::TempDir::new().unwrap();
+    let cfg = DatasetConfig {
+        tasks: vec![tasks::by_name("push_button").unwrap()],
+        record: RecordMode::Keyframes,
+        ..config(dir.path(), None)
+    };
+    build(&cfg, &|| {}).unwrap();
+    let expected = all_files(dir.path());
+    let plan = nrvlm_sim::dataset::plan(&cfg.tasks, 3);
+    let image = |k: usize, kind: &str| {
+        let d = plan[k].dir(dir.path()).join(format!("front_{kind}"));
+        let mut files: Vec<_> = std::fs::read_dir(&d)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        files.sort();
+        files[0].clone()
+    };
+    // One image deleted, one replaced by garbage, one truncated.
+    std::fs::remove_file(image(0, "rgb")).unwrap();
+    std::fs::write(image(1, "depth"), b"garbage").unwrap();
+    let t = image(2, "mask");
+    let bytes = std::fs::read(&t).unwrap();
+    std::fs::write(&t, &bytes[..bytes.len() - 5]).unwrap();
+    // What a killed process of this machine left (no process has this pid).
+    let tag = nrvlm_core::fs::temp_tag();
+    let dead = format!(".episode0009.{}-4194000", tag.rsplit_once('-').unwrap().0);
+    let split_dir = plan[0].dir(dir.path()).parent().unwrap().to_path_buf();
+    std::fs::create_dir(split_dir.join(&dead)).unwrap();
+
+    let err = stats(dir.path()).unwrap_err().to_string();
+    assert!(err.contains("3 of 3 episodes are missing or damaged"), "{err}");
+    let r = build(&cfg, &|| {}).unwrap();
+    assert_eq!(
+        (r.made, r.repaired, r.skipped, r.stale_temps_removed),
+        (3, 3, 0, 1)
+    );
+    assert!(!split_dir.join(&dead).exists());
+    assert_eq!(all_files(dir.path()), expected);
+    stats(dir.path()).unwrap();
+
+    // Options that change the bytes are refused, naming the option; nothing changes.
+    for (other, flag) in [
+        (
+            DatasetConfig {
+                seed: 12,
+                ..cfg.clone()
+            },
+            "--seed",
+        ),
+        (
+            DatasetConfig {
+                episodes_per_task: 2,
+                ..cfg.clone()
+            },
+            "--episodes-per-task",
+        ),
+        (
+            DatasetConfig {
+                refs_per_step: 4,
+                ..cfg.clone()
+            },
+            "--refs-per-step",
+        ),
+        (config(dir.path(), None), "--tasks"),
+    ] {
+        let err = build(&other, &|| {}).unwrap_err().to_string();
+        assert!(err.contains(&format!("was built with {flag}")), "{err}");
+    }
+    assert_eq!(all_files(dir.path()), expected);
+}

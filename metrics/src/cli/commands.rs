@@ -7,7 +7,7 @@ use serde_json::{json, Value};
 
 use super::{segment_label, to_json, ConfidenceArgs, Format, FormatArgs, InputArgs};
 use crate::chrf::Chrf;
-use crate::input::{load_corpus, LoadedCorpus};
+use crate::input::{check_segment_words, load_corpus, LoadedCorpus};
 use crate::metric::{corpus_statistics, segment_scores, sum_statistics, Corpus, Metric};
 use crate::rouge::{Prf, Rouge, ROUGE_TYPES};
 use crate::significance::{bootstrap_ci, ConfidenceInterval};
@@ -100,7 +100,9 @@ pub struct TerArgs {
 }
 
 pub(super) fn load(input: &InputArgs) -> Result<LoadedCorpus> {
-    Ok(load_corpus(&input.hyp, &input.refs)?)
+    let loaded = load_corpus(&input.hyp, &input.refs)?;
+    check_segment_words(&loaded, &input.hyp, &input.refs, input.max_segment_words)?;
+    Ok(loaded)
 }
 
 fn ci_json(ci: Option<(ConfidenceInterval, &ConfidenceArgs)>) -> Value {

@@ -9,7 +9,7 @@ use serde_json::json;
 
 use super::{to_json, Format, FormatArgs};
 use crate::chrf::Chrf;
-use crate::input::{load_corpus, load_system};
+use crate::input::{check_segment_words, load_corpus, load_system, LoadedCorpus};
 use crate::metric::{corpus_statistics, Metric};
 use crate::rouge::RougeF;
 use crate::significance::{
@@ -53,6 +53,10 @@ pub struct CompareArgs {
     /// The sentence encoder of `embedding` (else NRVLM_MINILM_DIR, the HF cache, the hub).
     #[arg(long, value_name = "DIR")]
     pub text_encoder: Option<PathBuf>,
+    /// Refuse segments of more words than this (TER and ROUGE-L take time and memory
+    /// quadratic in a segment's length).
+    #[arg(long, value_name = "N", default_value_t = crate::input::DEFAULT_MAX_SEGMENT_WORDS)]
+    pub max_segment_words: usize,
     #[command(flatten)]
     pub format: FormatArgs,
 }
@@ -83,15 +87,32 @@ pub fn compare(a: &CompareArgs) -> Result<String> {
         TestArg::Bs => (PairedTestKind::Bs, a.samples.unwrap_or(DEFAULT_BOOTSTRAP_SAMPLES)),
         TestArg::Ar => (PairedTestKind::Ar, a.samples.unwrap_or(DEFAULT_AR_TRIALS)),
     };
-    if trials < 1 {
-        bail!("--samples must be at least 1");
+    if !(1..=super::MAX_RESAMPLES).contains(&trials) {
+        bail!("--samples must be between 1 and {}", super::MAX_RESAMPLES);
+    }
+    // Every file is read once per system: none of them can be stdin.
+    if let Some(p) = std::iter::once(&a.baseline)
+        .chain(&a.systems)
+        .chain(&a.refs)
+        .find(|p| p.as_path() == std::path::Path::new("-"))
+    {
+        bail!(
+            "{}: compare reads its files more than once, so none can be standard input",
+            p.display()
+        );
     }
     let baseline = load_corpus(&a.baseline, &a.refs)?;
-    let systems = a
-        .systems
-        .iter()
-        .map(|s| load_system(&baseline, s, &a.refs))
-        .collect::<std::result::Result<Vec<_>, _>>()?;
+    check_segment_words(&baseline, &a.baseline, &a.refs, a.max_segment_words)?;
+    let mut systems = Vec::with_capacity(a.systems.len());
+    for s in &a.systems {
+        let corpus = load_system(&baseline, s, &a.refs)?;
+        let loaded = LoadedCorpus {
+            corpus,
+            keys: baseline.keys.clone(),
+        };
+        check_segment_words(&loaded, s, &a.refs, a.max_segment_words)?;
+        systems.push(loaded.corpus);
+    }
     for m in &metrics {
         m.prepare(&baseline.corpus)?;
         for system in &systems {

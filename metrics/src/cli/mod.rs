@@ -72,6 +72,10 @@ pub struct InputArgs {
     /// References (repeat for several reference streams / files).
     #[arg(long = "ref", value_name = "REF", required = true)]
     pub refs: Vec<PathBuf>,
+    /// Refuse segments of more words than this (TER and ROUGE-L take time and memory
+    /// quadratic in a segment's length).
+    #[arg(long, value_name = "N", default_value_t = crate::input::DEFAULT_MAX_SEGMENT_WORDS)]
+    pub max_segment_words: usize,
 }
 
 /// Bootstrap confidence intervals, as sacrebleu's `--confidence`.
@@ -80,13 +84,18 @@ pub struct ConfidenceArgs {
     /// Report a 95% bootstrap confidence interval.
     #[arg(long)]
     pub confidence: bool,
-    /// Bootstrap resamples.
-    #[arg(long, value_name = "N", default_value_t = DEFAULT_BOOTSTRAP_SAMPLES)]
+    /// Bootstrap resamples (at most 1,000,000).
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_BOOTSTRAP_SAMPLES,
+          value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=MAX_RESAMPLES as u64))]
     pub confidence_n: usize,
     /// Seed of the resampling (numpy `default_rng`, as sacrebleu's SACREBLEU_SEED).
     #[arg(long, default_value_t = DEFAULT_SEED)]
     pub seed: u64,
 }
+
+/// The most bootstrap resamples or randomization trials a command runs (each costs a
+/// pass over the corpus' statistics).
+pub const MAX_RESAMPLES: usize = 1_000_000;
 
 /// Runs a parsed command and returns what it prints on stdout.
 pub fn run(cli: &MetricsCli) -> anyhow::Result<String> {

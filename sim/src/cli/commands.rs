@@ -160,6 +160,10 @@ pub struct CheckArgs {
     pub format: FormatArgs,
 }
 
+/// The most episodes `check` runs per variation and `sanity` in all: a day of work on
+/// a few cores, with every result held for the report.
+pub const MAX_CHECK_EPISODES: u64 = 100_000;
+
 /// A progress bar over episodes (on a terminal only).
 pub(super) fn progress(len: u64) -> indicatif::ProgressBar {
     nrvlm_core::cli::progress_bar(len, "episodes")
@@ -174,9 +178,12 @@ pub fn check(a: &CheckArgs) -> Result<String> {
         }
         None => (0..task.variations()).collect(),
     };
-    if a.episodes == 0 {
-        bail!("--episodes must be at least 1");
-    }
+    nrvlm_core::cli::check_count(
+        "--episodes",
+        a.episodes,
+        MAX_CHECK_EPISODES,
+        "episodes per variation; each is a simulated demo of about a second",
+    )?;
     let jobs: Vec<(usize, u64)> = variations
         .iter()
         .flat_map(|&v| (0..a.episodes).map(move |i| (v, a.seed + i)))
@@ -364,7 +371,7 @@ fn replay_dataset(a: &ReplayArgs) -> Result<String> {
         })
         .collect();
     let report = json!({"episodes": reports.len(), "successes": ok, "matches_recording": matches, "failures": failures});
-    Ok(match a.format.format {
+    let text = match a.format.format {
         Format::Json => serde_json::to_string(&report)? + "\n",
         Format::Text => {
             let mut out = format!(
@@ -380,7 +387,17 @@ fn replay_dataset(a: &ReplayArgs) -> Result<String> {
             }
             out
         }
-    })
+    };
+    // A dataset whose episodes do not all replay is not a clean result.
+    if !failures.is_empty() {
+        print!("{text}");
+        bail!(
+            "{} of {} episodes did not replay successfully",
+            failures.len(),
+            reports.len()
+        );
+    }
+    Ok(text)
 }
 
 pub fn replay(a: &ReplayArgs) -> Result<String> {
@@ -453,9 +470,12 @@ pub struct SanityArgs {
 }
 
 pub fn sanity(a: &SanityArgs) -> Result<String> {
-    if a.episodes == 0 {
-        bail!("--episodes must be at least 1");
-    }
+    nrvlm_core::cli::check_count(
+        "--episodes",
+        a.episodes,
+        MAX_CHECK_EPISODES,
+        "each is a simulated episode of about a second",
+    )?;
     let bar = progress(a.episodes);
     let results: Vec<crate::sanity::SanityReport> = (0..a.episodes)
         .into_par_iter()

@@ -3,15 +3,19 @@
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 
 use super::{commands::progress, Format, FormatArgs};
 use crate::dataset::{build, stats, DatasetConfig, SPLITS};
 use crate::record::RecordMode;
+use crate::references::annotators::ANNOTATORS;
 use crate::references::DEFAULT_REFS_PER_STEP;
 use crate::rollout;
 use crate::tasks;
+
+/// The most episodes per task a dataset plans (the paper's size is 300).
+pub const MAX_EPISODES_PER_TASK: u64 = 100_000;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Preset {
@@ -80,12 +84,18 @@ pub fn dataset(a: &DatasetArgs) -> Result<String> {
         Preset::Small => 12,
         Preset::Full => 300,
     });
-    if episodes_per_task == 0 {
-        bail!("--episodes-per-task must be at least 1");
-    }
-    if a.refs_per_step == 0 {
-        bail!("--refs-per-step must be at least 1");
-    }
+    nrvlm_core::cli::check_count(
+        "--episodes-per-task",
+        episodes_per_task as u64,
+        MAX_EPISODES_PER_TASK,
+        "each episode is about 1 MB on disk and a second of simulation",
+    )?;
+    nrvlm_core::cli::check_count(
+        "--refs-per-step",
+        a.refs_per_step as u64,
+        ANNOTATORS.len() as u64,
+        "one reference per synthetic annotator style",
+    )?;
     let cfg = DatasetConfig {
         out: a.out.clone(),
         tasks: chosen,
@@ -123,13 +133,15 @@ pub fn dataset(a: &DatasetArgs) -> Result<String> {
             serde_json::to_string(&v)? + "\n"
         }
         Format::Text => format!(
-            "{}: {} episodes planned, {} in this run: {} made, {} already complete, {} expert failures re-sampled, {:.1} s{}\n",
+            "{}: {} episodes planned, {} in this run: {} made ({} of them replacing a damaged one), {} already complete, {} expert failures re-sampled, {} stale temporaries removed, {:.1} s{}\n",
             a.out.display(),
             report.planned,
             report.in_shard,
             report.made,
+            report.repaired,
             report.skipped,
             report.failed_attempts_resampled,
+            report.stale_temps_removed,
             seconds,
             if report.assembled {
                 "; wrote dataset.json and references/{train,val,test}.jsonl"

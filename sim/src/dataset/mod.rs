@@ -20,13 +20,14 @@ use rayon::prelude::*;
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::episode::{read_episode, EpisodeIoError};
+use crate::episode::{read_episode, verify_images, EpisodeIoError};
 use crate::record::{record_demo, Destination, RecordError, RecordMode};
 use crate::references::references;
 use crate::rng::Rng;
 use crate::task::Task;
 
 mod manifest;
+mod options;
 pub mod reader;
 mod stats;
 
@@ -135,20 +136,44 @@ pub fn plan(tasks: &[&'static dyn Task], episodes_per_task: usize) -> Vec<Planne
     out
 }
 
-/// Whether a successful recording of the episode is at `dir`, and with which attempt
+/// What is at an episode's place.
+enum Found {
+    Nothing,
+    /// A complete, verified recording, made with this attempt.
+    Complete(u64),
+    /// Something that is not a complete recording of this episode (a corrupt file, a
+    /// missing or damaged image, a failed demo): it is recorded again.
+    Broken,
+}
+
+/// Whether a successful, whole recording of the episode is at `dir` (its metadata,
+/// low-dim records and every listed image, [`verify_images`]), and with which attempt
 /// it was made.
-fn completed_attempt(p: &Planned, base: u64, dir: &Path) -> Option<u64> {
-    let (meta, _) = read_episode(dir).ok()?;
-    if !meta.success || meta.task != p.task || meta.variation != p.variation {
-        return None;
+fn find_episode(p: &Planned, base: u64, dir: &Path) -> Found {
+    if !dir.exists() {
+        return Found::Nothing;
     }
-    (0..MAX_ATTEMPTS).find(|&a| p.seed(base, a) == meta.seed)
+    let Ok((meta, _)) = read_episode(dir) else {
+        return Found::Broken;
+    };
+    if !meta.success || meta.task != p.task || meta.variation != p.variation {
+        return Found::Broken;
+    }
+    if verify_images(dir, &meta).is_err() {
+        return Found::Broken;
+    }
+    match (0..MAX_ATTEMPTS).find(|&a| p.seed(base, a) == meta.seed) {
+        Some(a) => Found::Complete(a),
+        None => Found::Broken,
+    }
 }
 
 /// What making (or finding) one episode did.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Made {
     pub skipped: bool,
+    /// Something incomplete or damaged was at its place and was recorded again.
+    pub repaired: bool,
     /// Failed expert attempts before the recorded one.
     pub failed_attempts: u64,
 }
@@ -156,9 +181,11 @@ pub struct Made {
 /// Makes one planned episode (or finds it complete).
 pub fn make_episode(cfg: &DatasetConfig, p: &Planned) -> Result<Made, DatasetError> {
     let dir = p.dir(&cfg.out);
-    if let Some(attempt) = completed_attempt(p, cfg.seed, &dir) {
-        // A run killed between the recording and its references only lacks the latter.
-        if !dir.join(EPISODE_REFERENCES).is_file() {
+    let found = find_episode(p, cfg.seed, &dir);
+    if let Found::Complete(attempt) = found {
+        // A run killed between the recording and its references only lacks the latter
+        // (and a damaged reference file is written again).
+        if read_records(&dir.join(EPISODE_REFERENCES)).is_err() {
             let (meta, low_dim) = read_episode(&dir)?;
             write_records(
                 &dir.join(EPISODE_REFERENCES),
@@ -167,9 +194,11 @@ pub fn make_episode(cfg: &DatasetConfig, p: &Planned) -> Result<Made, DatasetErr
         }
         return Ok(Made {
             skipped: true,
+            repaired: false,
             failed_attempts: attempt,
         });
     }
+    let repaired = matches!(found, Found::Broken);
     let dest = Destination {
         root: cfg.out.clone(),
         split: p.split.to_string(),
@@ -186,6 +215,7 @@ pub fn make_episode(cfg: &DatasetConfig, p: &Planned) -> Result<Made, DatasetErr
             )?;
             return Ok(Made {
                 skipped: false,
+                repaired,
                 failed_attempts: attempt,
             });
         }
@@ -210,6 +240,11 @@ pub struct BuildReport {
     pub made: usize,
     pub skipped: usize,
     pub failed_attempts_resampled: u64,
+    /// Kept episodes found incomplete or damaged (an image missing or not a whole PNG, an
+    /// unreadable episode.json) and recorded again.
+    pub repaired: usize,
+    /// Temporary files and folders of killed runs removed.
+    pub stale_temps_removed: usize,
     /// Whether the manifest and reference files were written (runs without a shard).
     pub assembled: bool,
 }
@@ -217,7 +252,9 @@ pub struct BuildReport {
 /// Builds (or resumes) the dataset; `progress` is called after each episode.
 pub fn build(cfg: &DatasetConfig, progress: &(dyn Fn() + Sync)) -> Result<BuildReport, DatasetError> {
     std::fs::create_dir_all(&cfg.out).map_err(nrvlm_core::error::io(&cfg.out))?;
+    options::check_or_record(cfg)?;
     let all = plan(&cfg.tasks, cfg.episodes_per_task);
+    let stale_temps_removed = remove_stale_temps(cfg, &all)?;
     let mine: Vec<&Planned> = all
         .iter()
         .enumerate()
@@ -242,6 +279,8 @@ pub fn build(cfg: &DatasetConfig, progress: &(dyn Fn() + Sync)) -> Result<BuildR
         made: made.iter().filter(|m| !m.skipped).count(),
         skipped: made.iter().filter(|m| m.skipped).count(),
         failed_attempts_resampled: made.iter().map(|m| m.failed_attempts).sum(),
+        repaired: made.iter().filter(|m| m.repaired).count(),
+        stale_temps_removed,
         assembled: false,
     };
     if cfg.shard.is_none() {
@@ -249,6 +288,24 @@ pub fn build(cfg: &DatasetConfig, progress: &(dyn Fn() + Sync)) -> Result<BuildR
         report.assembled = true;
     }
     Ok(report)
+}
+
+/// Removes what killed runs left: temporary episode folders beside the episodes,
+/// temporary files inside them and at the root ([`nrvlm_core::fs::is_stale_temp`]).
+fn remove_stale_temps(cfg: &DatasetConfig, all: &[Planned]) -> Result<usize, DatasetError> {
+    let mut dirs: std::collections::BTreeSet<PathBuf> = [cfg.out.clone(), cfg.out.join("references")].into();
+    for p in all {
+        let dir = p.dir(&cfg.out);
+        if let Some(parent) = dir.parent() {
+            dirs.insert(parent.to_path_buf());
+        }
+        dirs.insert(dir);
+    }
+    let mut removed = 0;
+    for d in &dirs {
+        removed += nrvlm_core::fs::remove_stale_temps(d)?;
+    }
+    Ok(removed)
 }
 
 /// Writes `references/{split}.jsonl` and `dataset.json` from the complete episodes.

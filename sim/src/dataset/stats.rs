@@ -2,12 +2,14 @@
 //! lengths, vocabulary, self-BLEU between a step's annotators, what each camera sees).
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use nrvlm_core::records::read_records;
+use rayon::prelude::*;
 use serde::Serialize;
 
 use super::{DatasetError, Manifest, SPLITS};
+use crate::episode::{read_episode, verify_images};
 
 /// Summary figures of a built dataset.
 #[derive(Clone, Debug, Serialize)]
@@ -50,9 +52,54 @@ fn min_mean_max(values: &[f64]) -> MinMeanMax {
     }
 }
 
-/// Reads `dir/dataset.json` and the reference files and computes the figures.
+/// The episodes the manifest plans that are missing or damaged (unreadable metadata or
+/// low-dim records, a failed demo, an image missing or not a whole PNG), with why.
+pub fn damaged_episodes(dir: &Path, manifest: &Manifest) -> Result<Vec<(PathBuf, String)>, DatasetError> {
+    let tasks = manifest
+        .tasks
+        .iter()
+        .map(|t| {
+            crate::rollout::task(&t.name).map_err(|e| DatasetError::Invalid {
+                path: dir.join("dataset.json"),
+                message: e.to_string(),
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let planned = super::plan(&tasks, manifest.episodes_per_task);
+    let mut damaged: Vec<(PathBuf, String)> = planned
+        .par_iter()
+        .filter_map(|p| {
+            let ep = p.dir(dir);
+            let why = match read_episode(&ep) {
+                Err(e) => e.to_string(),
+                Ok((meta, _)) if !meta.success => "the recorded demo failed".to_string(),
+                Ok((meta, _)) => verify_images(&ep, &meta).err()?.to_string(),
+            };
+            Some((ep, why))
+        })
+        .collect();
+    damaged.sort();
+    Ok(damaged)
+}
+
+/// Reads `dir/dataset.json`, checks every episode it plans ([`damaged_episodes`]) and
+/// the reference files, and computes the figures. A damaged dataset is an error: its
+/// figures would describe episodes that are not there.
 pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
     let manifest = Manifest::read(dir)?;
+    let damaged = damaged_episodes(dir, &manifest)?;
+    if let Some((first, why)) = damaged.first() {
+        return Err(DatasetError::Invalid {
+            path: dir.to_path_buf(),
+            message: format!(
+                "{} of {} episodes are missing or damaged (first: {}: {why}); run `nrvlm-sim dataset` \
+                 with the dataset's options again to repair them",
+                damaged.len(),
+                manifest.episodes,
+                first.display()
+            ),
+        });
+    }
     let mut episodes: BTreeMap<String, BTreeMap<String, usize>> = BTreeMap::new();
     let mut steps = Vec::new();
     let mut variations = 0;

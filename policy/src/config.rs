@@ -70,6 +70,41 @@ pub struct PolicyConfig {
     pub workspace_min: [f32; 3],
     pub workspace_max: [f32; 3],
     pub weights: LossWeights,
+    /// Which instruction feature the affordance and actor nets read. Runs saved before
+    /// the field existed read Selection's weighted mix.
+    #[serde(default = "HeadsInstruction::weighted")]
+    pub heads_instruction: HeadsInstruction,
+    /// Whether the affordance and actor nets also read the high-level goal (absent:
+    /// true, as runs saved before the field). Without it the heads must take the object
+    /// and part from the step instruction, so what the step says decides the action.
+    #[serde(default = "yes")]
+    pub heads_read_goal: bool,
+    /// Selection's query also reads how many actions the agent has taken (our deviation
+    /// from the paper: the 4-d state cannot tell close_box's three pushes apart). Absent:
+    /// false.
+    #[serde(default)]
+    pub progress_input: bool,
+}
+
+/// What the heads read of the episode's instructions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HeadsInstruction {
+    /// Selection's softmax-weighted mix of the instruction features.
+    Weighted,
+    /// The one instruction Selection picks (in training: the true step's with the
+    /// teacher-forcing probability, as the prompts are keyed).
+    Selected,
+}
+
+impl HeadsInstruction {
+    fn weighted() -> Self {
+        HeadsInstruction::Weighted
+    }
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl PolicyConfig {
@@ -110,6 +145,29 @@ impl Default for PolicyConfig {
             workspace_min: nrvlm_sim::scene::TABLETOP_BOUNDS.min.map(|v| v as f32),
             workspace_max: nrvlm_sim::scene::TABLETOP_BOUNDS.max.map(|v| v as f32),
             weights: LossWeights::default(),
+            heads_instruction: HeadsInstruction::Selected,
+            heads_read_goal: false,
+            progress_input: true,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_saved_before_the_heads_options_load_with_their_old_wiring() {
+        let mut v = serde_json::to_value(PolicyConfig::default()).unwrap();
+        for key in ["heads_instruction", "heads_read_goal", "progress_input"] {
+            v.as_object_mut().unwrap().remove(key);
+        }
+        let old: PolicyConfig = serde_json::from_value(v).unwrap();
+        assert_eq!(old.heads_instruction, HeadsInstruction::Weighted);
+        assert!(old.heads_read_goal);
+        assert!(!old.progress_input);
+        let new = PolicyConfig::default();
+        assert_eq!(new.heads_instruction, HeadsInstruction::Selected);
+        assert!(!new.heads_read_goal && new.progress_input);
     }
 }

@@ -188,7 +188,13 @@ pub struct Decision {
     pub contact: [f32; 3],
 }
 
-pub fn decide(policy: &Policy, texts: &EpisodeTexts, observations: &[&Observation]) -> Result<Vec<Decision>> {
+/// `progress`: per observation, the actions taken before it.
+pub fn decide(
+    policy: &Policy,
+    texts: &EpisodeTexts,
+    observations: &[&Observation],
+    progress: &[usize],
+) -> Result<Vec<Decision>> {
     let b = observations.len();
     let goal = vec![texts.goal; b];
     let instructions = vec![texts.instructions.clone(); b];
@@ -197,6 +203,7 @@ pub fn decide(policy: &Policy, texts: &EpisodeTexts, observations: &[&Observatio
         texts: &texts.table.texts,
         goal: &goal,
         instructions: &instructions,
+        progress,
         encoded: Some(&texts.encoded),
         teacher: None,
     })?;
@@ -266,7 +273,8 @@ pub fn selection_accuracy(
         })
         .collect::<Result<_>>()?;
     let refs: Vec<&Observation> = obs.iter().collect();
-    let decisions = decide(policy, texts, &refs)?;
+    let progress: Vec<usize> = (0..steps.len()).collect();
+    let decisions = decide(policy, texts, &refs, &progress)?;
     let correct = decisions
         .iter()
         .enumerate()
@@ -341,7 +349,7 @@ pub fn evaluate_episode(
                     return None;
                 }
             };
-            match decide(p, t, &[&obs]) {
+            match decide(p, t, &[&obs], &[i]) {
                 Ok(mut d) => {
                     let d = d.remove(0);
                     logs.push(log_action(&d.action, Some(d.selected), Some(d.contact)));

@@ -11,7 +11,7 @@ use rayon::prelude::*;
 
 use crate::actor::{ActorConfig, ActorNet, ActorOutput};
 use crate::affordance::{best_point, Affordance, AffordanceConfig, AffordanceNet};
-use crate::config::PolicyConfig;
+use crate::config::{HeadsInstruction, PolicyConfig};
 use crate::error::{PolicyError, Result};
 use crate::pointnet::{Cloud, Geometry, Mlp, PointNet2};
 use crate::prompt::{Found, Lexicon, PromptBases, PromptConfig};
@@ -33,6 +33,9 @@ pub struct BatchInput<'a> {
     pub texts: &'a [String],
     pub goal: &'a [usize],
     pub instructions: &'a [Vec<usize>],
+    /// Per sample: actions the agent has taken in the episode (read only with
+    /// `progress_input`; in training the sample's step).
+    pub progress: &'a [usize],
     /// The texts' features `(U, hidden)` when already encoded (an episode's at
     /// inference, the frozen encoder's cache in training); None encodes them (training
     /// with a soft prompt, so it gets gradients).
@@ -58,7 +61,8 @@ pub struct Forward {
     pub affordance: Affordance,
     pub actor: ActorOutput,
     pub global: Tensor,
-    /// (B, language): the weighted instruction feature.
+    /// (B, language): the instruction feature the heads read (Selection's weighted mix
+    /// or the labelled instruction's, per `heads_instruction`).
     pub weighted: Tensor,
     /// Per sample: the point the actor read, and its coordinates.
     pub contact_index: Vec<usize>,
@@ -80,6 +84,8 @@ pub struct Policy {
     goal_out: Linear,
     /// Selection's key of an instruction's position in the episode's list.
     position_keys: Embedding,
+    /// Selection's key of the actions taken so far (`progress_input`).
+    progress_keys: Option<Embedding>,
     selection: InstructionSelection,
     affordance: AffordanceNet,
     actor: ActorNet,
@@ -126,6 +132,7 @@ impl Policy {
             None
         };
         let ps = if prompt.is_some() { config.prompt_size } else { 0 };
+        let goal_width = if config.heads_read_goal { l } else { 0 };
         let selection = InstructionSelection::new(
             &SelectionConfig {
                 global: g,
@@ -138,14 +145,14 @@ impl Policy {
         let affordance = AffordanceNet::new(
             &AffordanceConfig {
                 point: p,
-                context: s + 2 * l + ps,
+                context: s + l + goal_width + ps,
                 hidden: config.affordance_hidden,
             },
             vb.pp("affordance"),
         )?;
         let actor = ActorNet::new(
             &ActorConfig {
-                input: p + 3 + g + s + 2 * l + 2 * ps,
+                input: p + 3 + g + s + l + goal_width + 2 * ps,
                 hidden: config.actor_hidden,
                 rotation_bins: config.rotation_bins,
             },
@@ -159,6 +166,15 @@ impl Policy {
             goal_proj: Mlp::new(t, &[2 * l], vb.pp("goal_proj"))?,
             goal_out: linear(2 * l, l, vb.pp("goal_out"))?,
             position_keys: embedding(config.max_instructions.max(1), l, vb.pp("position_keys"))?,
+            progress_keys: if config.progress_input {
+                Some(embedding(
+                    config.max_instructions.max(1),
+                    s,
+                    vb.pp("progress_keys"),
+                )?)
+            } else {
+                None
+            },
             text,
             pointnet,
             selection,
@@ -259,15 +275,29 @@ impl Policy {
             .position_keys
             .forward(&positions_t)?
             .reshape((b, smax, cfg.language))?;
+        if batch.progress.len() != b {
+            return Err(PolicyError::Invalid(format!(
+                "{} progress counts for {b} observations",
+                batch.progress.len()
+            )));
+        }
+        // Selection's state: the agent state, plus the actions taken when it reads them.
+        let selection_state = match &self.progress_keys {
+            Some(keys) => {
+                let last = cfg.max_instructions.max(1) - 1;
+                let done: Vec<u32> = batch.progress.iter().map(|&k| k.min(last) as u32).collect();
+                (&state + keys.forward(&Tensor::from_vec(done, b, &self.device)?)?)?
+            }
+            None => state.clone(),
+        };
         let selection = self.selection.forward(
             &points.global,
             &goal,
-            &state,
+            &selection_state,
             &instructions,
             &position_keys,
             &pad_t,
         )?;
-        let weighted = selection.weighted.clone();
 
         // Which instruction keys the prompts: the selected one (inference), or in
         // training the true one where the schedule says so.
@@ -284,8 +314,20 @@ impl Policy {
                 .collect(),
             None => selected,
         };
+        let weighted = match cfg.heads_instruction {
+            HeadsInstruction::Weighted => selection.weighted.clone(),
+            HeadsInstruction::Selected => {
+                let rows: Vec<u32> = (0..b)
+                    .map(|i| batch.instructions[i][labelled_instruction[i]] as u32)
+                    .collect();
+                instr_all.index_select(&Tensor::from_vec(rows, b, &self.device)?, 0)?
+            }
+        };
         let mut labels = None;
-        let mut afford_ctx = vec![state.clone(), weighted.clone(), goal.clone()];
+        let mut afford_ctx = vec![state.clone(), weighted.clone()];
+        if cfg.heads_read_goal {
+            afford_ctx.push(goal.clone());
+        }
         let mut actor_extra = Vec::new();
         if let Some(prompt) = &self.prompt {
             let text_host = text.detach().to_vec2::<f32>()?;
@@ -347,8 +389,10 @@ impl Policy {
             points.global.clone(),
             state,
             weighted.clone(),
-            goal,
         ];
+        if cfg.heads_read_goal {
+            actor_in.push(goal);
+        }
         actor_in.extend(actor_extra);
         let actor = self.actor.forward(&Tensor::cat(&actor_in, 1)?)?;
         Ok(Forward {

@@ -290,6 +290,7 @@ pub fn batch_gradients(policy: &Policy, b: &Batch, shards: usize) -> Result<(Vec
                 texts: &b.texts.texts,
                 goal: &b.goal[lo..hi],
                 instructions: &b.instructions[lo..hi],
+                progress: &steps,
                 encoded: b.encoded.as_ref(),
                 teacher: Some(Teacher {
                     step: &steps,

@@ -85,6 +85,7 @@ impl ValSet {
                 texts: &c.texts.texts,
                 goal: &c.goal,
                 instructions: &c.instructions,
+                progress: &steps,
                 encoded: Some(&c.encoded),
                 teacher: Some(Teacher {
                     step: &steps,

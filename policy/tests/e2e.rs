@@ -284,6 +284,7 @@ fn selection_reads_the_instructions_content() {
                 texts: &t.table.texts,
                 goal: &vec![t.goal; n],
                 instructions: &vec![t.instructions.clone(); n],
+                progress: &(0..n).collect::<Vec<_>>(),
                 encoded: Some(&t.encoded),
                 teacher: None,
             })

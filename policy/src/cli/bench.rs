@@ -196,11 +196,11 @@ pub fn run(a: &BenchArgs) -> Result<String> {
         obs = observe_scene(&sim.scene, true, cfg.pointnet.points, cfg.min_height, i as u64)?;
         obs_ms.push(ms(t));
     }
-    decide(&policy, &texts, &[&obs])?;
+    decide(&policy, &texts, &[&obs], &[0])?;
     let mut infer_ms = Vec::new();
     for _ in 0..a.repeats {
         let t = Instant::now();
-        decide(&policy, &texts, &[&obs])?;
+        decide(&policy, &texts, &[&obs], &[0])?;
         infer_ms.push(ms(t));
     }
 
@@ -284,6 +284,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
                 texts: &batch.texts.texts,
                 goal: &batch.goal,
                 instructions: &batch.instructions,
+                progress: &steps,
                 encoded: batch.encoded.as_ref(),
                 teacher: Some(Teacher {
                     step: &steps,

@@ -12,7 +12,7 @@ use nrvlm_core::records::write_records;
 
 use crate::controls::{control_records, Control};
 
-use crate::config::PolicyConfig;
+use crate::config::{HeadsInstruction, PolicyConfig};
 use crate::eval::{evaluate, EvalOptions, Method};
 use crate::train::{to_json, train, TrainOptions};
 
@@ -101,6 +101,21 @@ pub struct TrainArgs {
     /// apart by their text and the agent state.
     #[arg(long, default_value_t = PolicyConfig::default().max_instructions)]
     pub instruction_positions: usize,
+    /// What the affordance and actor nets read of the instructions: the one Selection
+    /// picks, or (as runs before this option) Selection's softmax-weighted mix.
+    #[arg(long, value_enum, default_value_t = HeadsArg::Selected)]
+    pub heads: HeadsArg,
+    /// The affordance and actor nets also read the high-level goal (as runs before this
+    /// option); by default only the step instruction tells them the object and part.
+    #[arg(long)]
+    pub heads_read_goal: bool,
+    /// Selection does not read how many actions the agent has taken (as runs before
+    /// this option; the paper's 4-d state only).
+    #[arg(long)]
+    pub no_progress_input: bool,
+    /// Probability that a training sample's high-level goal is the task's generic name.
+    #[arg(long, default_value_t = crate::train::Schedule::default().generic_goal)]
+    pub generic_goal: f64,
     #[arg(long, default_value_t = 100)]
     pub checkpoint_every: u64,
     #[arg(long, default_value_t = 20)]
@@ -153,6 +168,12 @@ pub struct EvalArgs {
     pub out: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum HeadsArg {
+    Selected,
+    Weighted,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -254,15 +275,23 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
         || a.shards == 0
         || a.val_every == 0
         || a.instruction_positions == 0
+        || !(0.0..=1.0).contains(&a.generic_goal)
     {
         bail!(
             "--batch, --steps, --shards, --val-every, --checkpoint-every, --log-every and \
-             --instruction-positions must be positive and --points at least 64"
+             --instruction-positions must be positive, --points at least 64 and \
+             --generic-goal in [0, 1]"
         );
     }
     let mut config = PolicyConfig {
         prompt_module: !a.no_prompt,
         max_instructions: a.instruction_positions,
+        heads_instruction: match a.heads {
+            HeadsArg::Selected => HeadsInstruction::Selected,
+            HeadsArg::Weighted => HeadsInstruction::Weighted,
+        },
+        heads_read_goal: a.heads_read_goal,
+        progress_input: !a.no_progress_input,
         ..PolicyConfig::default()
     };
     config.pointnet.points = a.points;
@@ -280,6 +309,7 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
         schedule: crate::train::Schedule {
             warmup: a.warmup,
             val_every: a.val_every,
+            generic_goal: a.generic_goal,
             stored_points: (2 * a.points).max(crate::train::Schedule::default().stored_points),
             ..crate::train::Schedule::default()
         },

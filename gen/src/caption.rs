@@ -74,6 +74,65 @@ pub struct CaptionMeta {
     pub seconds: f64,
     pub instructions_per_s: f64,
     pub mean_query_ms: f64,
+    /// False while the run is under way (the meta file is written before the first
+    /// query, so a killed run's output says how it was made).
+    pub finished: bool,
+}
+
+/// The meta fields that decide the records' bytes, with the option that sets each: a
+/// resumed run must match them all.
+const RESUME_FIELDS: [(&str, &str); 12] = [
+    ("/backend", "--backend"),
+    ("/source", "--model"),
+    ("/template/text", "--template"),
+    ("/mode", "--mode"),
+    ("/camera", "--camera"),
+    ("/frames", "--frames"),
+    ("/decoding/max_new_tokens", "--max-new-tokens"),
+    ("/decoding/temperature", "--temperature"),
+    ("/decoding/top_p", "--top-p"),
+    ("/seed", "--seed"),
+    ("/split", "--split"),
+    ("/tasks", "--tasks"),
+];
+
+/// Refuses to resume `out` unless its meta file says it was made with the options of
+/// `meta` (this run's).
+fn check_resumable(out: &Path, meta: &CaptionMeta) -> Result<()> {
+    let path = meta_path(out);
+    let text = std::fs::read_to_string(&path).map_err(|_| {
+        GenError::Invalid(format!(
+            "{} holds records but {} is missing, so how they were made is unknown; delete it or write to \
+             another --out",
+            out.display(),
+            path.display()
+        ))
+    })?;
+    let there: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| GenError::Invalid(format!("{}:{}: {e}", path.display(), e.line())))?;
+    let here = serde_json::to_value(meta).expect("the meta serialises");
+    for (pointer, flag) in RESUME_FIELDS {
+        let (a, b) = (there.pointer(pointer), here.pointer(pointer));
+        if a != b {
+            let show = |v: Option<&serde_json::Value>| v.map_or("nothing".to_string(), |v| v.to_string());
+            return Err(GenError::Invalid(format!(
+                "{} was made with {flag} {}, this run has {}: resuming would mix the two runs' records \
+                 (use the same options, or another --out)",
+                out.display(),
+                show(a),
+                show(b)
+            )));
+        }
+    }
+    Ok(())
+}
+
+fn write_meta(out: &Path, meta: &CaptionMeta) -> Result<()> {
+    write_atomic(
+        &meta_path(out),
+        serde_json::to_string_pretty(meta).expect("meta").as_bytes(),
+    )?;
+    Ok(())
 }
 
 /// `gen.jsonl` -> `gen.meta.json`.
@@ -104,7 +163,22 @@ fn previous(out: &Path, source: &str) -> Result<HashMap<String, Vec<InstructionR
     Ok(map)
 }
 
+/// Captions the chosen episodes into `opts.out` (resuming what is there). A run that
+/// fails before writing any record leaves no meta file behind either.
 pub fn caption(
+    opts: &CaptionOptions,
+    backend: &mut dyn Backend,
+    progress: &dyn Fn(u64, u64),
+) -> Result<CaptionMeta> {
+    let existed = opts.out.exists();
+    let result = caption_into(opts, backend, progress);
+    if result.is_err() && !existed && !opts.out.exists() {
+        let _ = std::fs::remove_file(meta_path(&opts.out));
+    }
+    result
+}
+
+fn caption_into(
     opts: &CaptionOptions,
     backend: &mut dyn Backend,
     progress: &dyn Fn(u64, u64),
@@ -119,8 +193,21 @@ pub fn caption(
                 .into(),
         });
     }
-    if opts.frames == 0 {
-        return Err(GenError::Invalid("--frames must be at least 1".into()));
+    if opts.frames == 0 || opts.frames > crate::query::MAX_FRAMES {
+        return Err(GenError::Invalid(format!(
+            "--frames must be in 1..={}",
+            crate::query::MAX_FRAMES
+        )));
+    }
+    if let (Mode::Video, Some(n)) = (opts.mode, backend.trained_frames()) {
+        if n != opts.frames {
+            return Err(GenError::Invalid(format!(
+                "the {} model was trained on {n} frames per step; caption with --frames {n} (or leave \
+                 --frames out), not {}",
+                backend.name(),
+                opts.frames
+            )));
+        }
     }
     let mut eps = episodes::list_split(&opts.data, &opts.split, &opts.tasks)?;
     if !opts.episodes.is_empty() {
@@ -137,8 +224,42 @@ pub fn caption(
         }
     }
     let source = backend.source();
-    let mut earlier = previous(&opts.out, &source)?;
     let total_steps: usize = eps.iter().map(RecordedEpisode::steps).sum();
+    let mut meta = CaptionMeta {
+        format: "nrvlm-gen-meta/1",
+        backend: backend.name().to_string(),
+        source: source.clone(),
+        conversation: backend.family().map(|f| f.name()),
+        template: TemplateMeta {
+            path: template.path.display().to_string(),
+            text: template.text.clone(),
+            placeholders: template.placeholders.clone(),
+        },
+        mode: opts.mode,
+        camera: opts.camera.clone(),
+        frames: if opts.mode == Mode::Video { opts.frames } else { 1 },
+        decoding: opts.decoding.clone(),
+        seed: opts.seed,
+        data: opts.data.display().to_string(),
+        split: opts.split.clone(),
+        tasks: opts.tasks.clone(),
+        episodes: eps.len(),
+        steps: total_steps,
+        resumed_episodes: 0,
+        missing_steps: 0,
+        extra_items: 0,
+        empty_instructions: 0,
+        queries: 0,
+        seconds: 0.0,
+        instructions_per_s: 0.0,
+        mean_query_ms: 0.0,
+        finished: false,
+    };
+    let mut earlier = previous(&opts.out, &source)?;
+    if !earlier.is_empty() {
+        check_resumable(&opts.out, &meta)?;
+    }
+    write_meta(&opts.out, &meta)?;
     let mut records: Vec<InstructionRecord> = Vec::new();
     let (mut resumed, mut missing, mut extra, mut queries) = (0, 0, 0, 0);
     let mut query_seconds = 0.0;
@@ -230,47 +351,23 @@ pub fn caption(
         progress(i as u64 + 1, eps.len() as u64);
     }
     nrvlm_core::records::write_records(&opts.out, &records)?;
-    let seconds = started.elapsed().as_secs_f64();
-    let meta = CaptionMeta {
-        format: "nrvlm-gen-meta/1",
-        backend: backend.name().to_string(),
-        source,
-        conversation: backend.family().map(|f| f.name()),
-        template: TemplateMeta {
-            path: template.path.display().to_string(),
-            text: template.text.clone(),
-            placeholders: template.placeholders.clone(),
-        },
-        mode: opts.mode,
-        camera: opts.camera.clone(),
-        frames: if opts.mode == Mode::Video { opts.frames } else { 1 },
-        decoding: opts.decoding.clone(),
-        seed: opts.seed,
-        data: opts.data.display().to_string(),
-        split: opts.split.clone(),
-        tasks: opts.tasks.clone(),
-        episodes: eps.len(),
-        steps: total_steps,
-        resumed_episodes: resumed,
-        missing_steps: missing,
-        extra_items: extra,
-        empty_instructions: records.iter().filter(|r| r.text.trim().is_empty()).count(),
-        queries,
-        seconds,
-        instructions_per_s: if query_seconds > 0.0 {
-            generated as f64 / query_seconds
-        } else {
-            0.0
-        },
-        mean_query_ms: if queries > 0 {
-            query_seconds * 1e3 / queries as f64
-        } else {
-            0.0
-        },
+    meta.resumed_episodes = resumed;
+    meta.missing_steps = missing;
+    meta.extra_items = extra;
+    meta.empty_instructions = records.iter().filter(|r| r.text.trim().is_empty()).count();
+    meta.queries = queries;
+    meta.seconds = started.elapsed().as_secs_f64();
+    meta.instructions_per_s = if query_seconds > 0.0 {
+        generated as f64 / query_seconds
+    } else {
+        0.0
     };
-    write_atomic(
-        &meta_path(&opts.out),
-        serde_json::to_string_pretty(&meta).expect("meta").as_bytes(),
-    )?;
+    meta.mean_query_ms = if queries > 0 {
+        query_seconds * 1e3 / queries as f64
+    } else {
+        0.0
+    };
+    meta.finished = true;
+    write_meta(&opts.out, &meta)?;
     Ok(meta)
 }

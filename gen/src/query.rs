@@ -7,6 +7,14 @@ use nrvlm_sim::dataset::reader::RecordedEpisode;
 
 use crate::features::DepthMap;
 
+/// The most frames per step a query shows (video models take 8; a step spans a few
+/// dozen recorded frames, so more only repeats them).
+pub const MAX_FRAMES: usize = 64;
+/// The most tokens generated per query.
+pub const MAX_NEW_TOKENS: usize = 4096;
+/// Frames per step when neither the user nor the model says.
+pub const DEFAULT_FRAMES: usize = 8;
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {

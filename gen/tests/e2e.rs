@@ -12,6 +12,7 @@ use nrvlm_sim::record::RecordMode;
 
 const TEMPLATE_IMAGE: &str = "prompts/image-steps.txt";
 const TEMPLATE_VIDEO: &str = "prompts/video-step-history.txt";
+const TEMPLATE_VIDEO_OTHER: &str = "prompts/video-step.txt";
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -420,6 +421,19 @@ fn same_seed_same_checkpoint_bytes_and_captions_and_resume_matches() {
     );
     assert_eq!(x, y);
     assert_ne!(x, z);
+    // Another frame count than the model was trained on is refused, not resampled.
+    fails(
+        caption(
+            "nrvlm",
+            Some(&a),
+            "video",
+            "test",
+            &dir.join("w.jsonl"),
+            &["--frames", "4"],
+        ),
+        "was trained on 8 frames per step",
+    );
+    assert!(!dir.join("w.jsonl").exists() && !dir.join("w.meta.json").exists());
 }
 
 #[test]
@@ -443,6 +457,27 @@ fn caption_resumes_skipping_finished_episodes() {
     );
     // Another backend writing into the same file is refused.
     fails(caption("template", None, "video", "test", &out, &[]), "made by");
+    // So is the same backend with options that change the records, naming the option.
+    let kept = std::fs::read(&out).unwrap();
+    nrvlm_core::records::write_records(&out, &recs[..1]).unwrap();
+    for (flag, value) in [
+        ("--seed", "7"),
+        ("--temperature", "0.5"),
+        ("--template", TEMPLATE_VIDEO_OTHER),
+        ("--frames", "4"),
+    ] {
+        fails(
+            caption("retrieval", None, "video", "test", &out, &[flag, value]),
+            &format!("was made with {flag}"),
+        );
+    }
+    std::fs::write(&out, kept).unwrap();
+    // Records without their meta file cannot be checked, so they are not resumed.
+    std::fs::remove_file(dir.join("gen.meta.json")).unwrap();
+    fails(
+        caption("retrieval", None, "video", "test", &out, &[]),
+        "is missing",
+    );
 }
 
 #[test]
@@ -509,6 +544,46 @@ fn bad_input_is_one_line_exit_2_and_no_output() {
         caption("template", None, "video", "test", &out, &["--tasks", "fly_away"]),
         "unknown task 'fly_away'",
     );
+    fails(
+        caption("template", None, "video", "test", &out, &["--frames", "100000"]),
+        "--frames 100000 is over the limit of 64",
+    );
+    fails(
+        caption("template", None, "video", "test", &out, &["--top-p", "1.5"]),
+        "--top-p must be in (0, 1]",
+    );
+    fails(
+        gen(
+            &[
+                "train",
+                "--data",
+                p(dataset()),
+                "--out",
+                p(&dir.join("nan")),
+                "--lr",
+                "NaN",
+            ],
+            &[],
+        ),
+        "--lr must be",
+    );
+    fails(
+        gen(
+            &[
+                "train",
+                "--data",
+                p(dataset()),
+                "--out",
+                p(&dir.join("nan")),
+                "--lr",
+                "1e30",
+            ],
+            &[],
+        ),
+        "--lr must be",
+    );
+    assert!(!dir.join("nan").exists());
+    assert!(!dir.join("x.meta.json").exists(), "a failed run left a meta file");
     assert!(!out.exists(), "a failed run left output");
 
     // An episode folder recorded without frames.

@@ -29,6 +29,11 @@ pub trait Backend {
         false
     }
     fn generate(&mut self, query: &Query, decoding: &Decoding) -> Result<String>;
+    /// Frames per video-mode query the model was trained on, when it has one fixed
+    /// count (our captioner); a query of another count is refused, not resampled.
+    fn trained_frames(&self) -> Option<usize> {
+        None
+    }
 }
 
 pub const BACKENDS: &[&str] = &["template", "retrieval", "nrvlm", "llava", "moondream", "qwen3-vl"];

@@ -34,6 +34,10 @@ impl Backend for NrvlmBackend {
         self.source.clone()
     }
 
+    fn trained_frames(&self) -> Option<usize> {
+        (self.loaded.config.mode == Mode::Video).then_some(self.loaded.config.frames)
+    }
+
     fn wants_depth(&self) -> bool {
         self.loaded.config.use_depth
     }

@@ -237,8 +237,19 @@ pub fn train(opts: &TrainOptions, progress: &dyn Fn(u64, u64)) -> Result<TrainRe
             let (batch, targets, mask) = data::make_batch(&cfg, &items, &dev)?;
             let logits = model.forward(&batch)?;
             let loss = masked_cross_entropy(&logits, &targets, &mask)?;
+            let value = f64::from(loss.to_scalar::<f32>()?);
+            // A diverged run (a learning rate far too large) must not save a NaN model.
+            if !value.is_finite() {
+                return Err(GenError::Invalid(format!(
+                    "{}: the training loss became {value} at epoch {epoch}, optimizer step {}; lower --lr \
+                     (it is {})",
+                    out.display(),
+                    optimizer.step,
+                    opts.learning_rate
+                )));
+            }
             optimizer.backward_step(&loss)?;
-            sum += f64::from(loss.to_scalar::<f32>()?) * items.len() as f64;
+            sum += value * items.len() as f64;
             n += items.len();
             done += 1;
             progress(done, total);

@@ -76,9 +76,9 @@ pub struct CaptionArgs {
     /// Output instruction JSONL (resumed if it exists); the meta file goes beside it.
     #[arg(long)]
     pub out: PathBuf,
-    /// Frames per step in video mode.
-    #[arg(long, default_value_t = 8)]
-    pub frames: usize,
+    /// Frames per step in video mode (default: what an `nrvlm` model was trained on, else 8).
+    #[arg(long)]
+    pub frames: Option<usize>,
     /// Camera whose RGB frames are shown: front, left_shoulder, right_shoulder, wrist, or
     /// auto (each task's own view, the fixed camera that sees its manipulated parts best;
     /// `nrvlm-sim tasks` lists them). Give a trained `nrvlm` model the camera it was
@@ -211,12 +211,28 @@ fn prompts(a: &PromptsArgs) -> Result<String> {
 }
 
 fn caption_cmd(a: &CaptionArgs) -> Result<String> {
-    if a.max_new_tokens == 0 {
-        bail!("--max-new-tokens must be at least 1");
+    if !a.temperature.is_finite() || a.temperature < 0.0 {
+        bail!("--temperature must be a finite number >= 0");
     }
-    if a.temperature.is_nan() || a.temperature < 0.0 {
-        bail!("--temperature must be >= 0");
+    if let Some(p) = a.top_p {
+        if !(p > 0.0 && p <= 1.0) {
+            bail!("--top-p must be in (0, 1], not {p}");
+        }
     }
+    if let Some(f) = a.frames {
+        nrvlm_core::cli::check_count(
+            "--frames",
+            f as u64,
+            crate::query::MAX_FRAMES as u64,
+            "frames per step shown to the model; a step spans a few dozen recorded frames",
+        )?;
+    }
+    nrvlm_core::cli::check_count(
+        "--max-new-tokens",
+        a.max_new_tokens as u64,
+        crate::query::MAX_NEW_TOKENS as u64,
+        "tokens per instruction",
+    )?;
     // Check the cheap things before loading a model.
     crate::template::Template::load(&a.template)?;
     nrvlm_sim::dataset::reader::check_tasks(&a.tasks)?;
@@ -229,7 +245,10 @@ fn caption_cmd(a: &CaptionArgs) -> Result<String> {
         mode: a.mode,
         template: a.template.clone(),
         out: a.out.clone(),
-        frames: a.frames,
+        frames: a
+            .frames
+            .or_else(|| b.trained_frames())
+            .unwrap_or(crate::query::DEFAULT_FRAMES),
         camera: a.camera.clone(),
         decoding: Decoding {
             max_new_tokens: a.max_new_tokens,
@@ -265,6 +284,15 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
     if a.epochs == 0 || a.batch == 0 {
         bail!("--epochs and --batch must be at least 1");
     }
+    if !(a.lr.is_finite() && a.lr > 0.0 && a.lr <= 1.0) {
+        bail!("--lr must be a number in (0, 1], not {}", a.lr);
+    }
+    nrvlm_core::cli::check_count(
+        "--frames",
+        a.frames as u64,
+        crate::query::MAX_FRAMES as u64,
+        "frames per step; each one is a thumbnail in every training sample",
+    )?;
     let opts = TrainOptions {
         data: a.data.clone(),
         out: a.out.clone(),

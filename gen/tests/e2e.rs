@@ -532,6 +532,60 @@ fn bad_input_is_one_line_exit_2_and_no_output() {
         caption("llava", Some(&wrong), "image", "test", &out, &[]),
         "shape mismatch",
     );
+    // Sizes candle-transformers would panic on (unwrap of a missing layer, a division by
+    // a zero head count, a rotary width past the head) are refused naming the field.
+    for (arch, section, field, value, needle) in [
+        (
+            "llava",
+            "text_config",
+            "num_hidden_layers",
+            3,
+            "text_config.num_hidden_layers: 3 layers, but the weights hold 2",
+        ),
+        (
+            "llava",
+            "text_config",
+            "num_attention_heads",
+            0,
+            "text_config.num_attention_heads: must be at least 1",
+        ),
+        (
+            "llava",
+            "vision_config",
+            "num_hidden_layers",
+            5,
+            "vision_config.num_hidden_layers: 5 layers",
+        ),
+        (
+            "moondream",
+            "phi_config",
+            "rotary_dim",
+            12,
+            "phi_config.rotary_dim: 12 is more than",
+        ),
+        (
+            "moondream",
+            "phi_config",
+            "n_head",
+            0,
+            "phi_config.n_head: must be at least 1",
+        ),
+        (
+            "moondream",
+            "vision_config",
+            "num_heads",
+            0,
+            "vision_config.num_heads: must be at least 1",
+        ),
+    ] {
+        let model = dir.join(format!("bad-{arch}-{field}"));
+        ok(gen(&["tiny-model", "--arch", arch, "--out", p(&model)], &[]));
+        let cfg_path = model.join("config.json");
+        let mut cfg: serde_json::Value = serde_json::from_slice(&std::fs::read(&cfg_path).unwrap()).unwrap();
+        cfg[section][field] = serde_json::json!(value);
+        std::fs::write(&cfg_path, serde_json::to_vec(&cfg).unwrap()).unwrap();
+        fails(caption(arch, Some(&model), "image", "test", &out, &[]), needle);
+    }
     let bad_template = dir.join("bad.txt");
     std::fs::write(&bad_template, "Describe {colour} in {steps_length} steps").unwrap();
     let with_template =

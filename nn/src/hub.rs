@@ -307,3 +307,37 @@ mod tests {
         );
     }
 }
+
+/// The tensor names in safetensors files, read from their headers only (the 8-byte
+/// length and the JSON that follows), so a config can be checked against its weights
+/// before a model is built from them.
+pub fn tensor_names(files: &[PathBuf]) -> Result<std::collections::BTreeSet<String>> {
+    use std::io::Read;
+    let mut names = std::collections::BTreeSet::new();
+    for path in files {
+        let invalid = |message: String| {
+            NnError::Core(nrvlm_core::CoreError::Json {
+                path: path.clone(),
+                message,
+            })
+        };
+        let mut file = std::fs::File::open(path).map_err(nrvlm_core::error::io(path))?;
+        let mut len = [0u8; 8];
+        file.read_exact(&mut len)
+            .map_err(|_| invalid("too short for a safetensors header".into()))?;
+        let len = u64::from_le_bytes(len);
+        let size = file.metadata().map_err(nrvlm_core::error::io(path))?.len();
+        if len > size.saturating_sub(8) || len > 100 << 20 {
+            return Err(invalid(format!(
+                "a safetensors header of {len} bytes in a {size}-byte file"
+            )));
+        }
+        let mut header = vec![0u8; len as usize];
+        file.read_exact(&mut header)
+            .map_err(nrvlm_core::error::io(path))?;
+        let map: serde_json::Map<String, serde_json::Value> =
+            serde_json::from_slice(&header).map_err(|e| invalid(format!("safetensors header: {e}")))?;
+        names.extend(map.into_iter().map(|(k, _)| k).filter(|k| k != "__metadata__"));
+    }
+    Ok(names)
+}

@@ -16,6 +16,7 @@ use candle_transformers::models::llava::config::{
 use candle_transformers::models::llava::LLaVA;
 use tokenizers::Tokenizer;
 
+use super::check::ConfigCheck;
 use super::vlm::{image_tensor, tokenize_around_image, Sampler};
 use super::Backend;
 use crate::conversation::Family;
@@ -49,6 +50,7 @@ impl LlavaBackend {
         };
         let (config, clip, mean, std) = if raw.get("text_config").is_some() {
             let hf: HFLLaVAConfig = read_json(&files.path("config.json"))?;
+            check_hf_config(&files.path("config.json"), &hf, &weights)?;
             let extra = hub::resolve(&spec, &["generation_config.json", "preprocessor_config.json"])?;
             let gen: HFGenerationConfig = read_json(&extra.path("generation_config.json"))?;
             let pre: HFPreProcessorConfig = read_json(&extra.path("preprocessor_config.json"))?;
@@ -60,6 +62,13 @@ impl LlavaBackend {
             (cfg, hf.to_clip_vision_config(), mean, std)
         } else {
             let cfg: LLaVAConfig = read_json(&files.path("config.json"))?;
+            check_text(
+                &ConfigCheck::new(&files.path("config.json"), &weights)?,
+                "",
+                (cfg.hidden_size, cfg.num_attention_heads, cfg.num_key_value_heads),
+                cfg.num_hidden_layers,
+                &["model.layers", "language_model.model.layers"],
+            )?;
             (
                 cfg,
                 ClipVisionConfig::clip_vit_large_patch14_336(),
@@ -87,6 +96,66 @@ impl LlavaBackend {
             source,
         })
     }
+}
+
+/// The language model's sizes: widths divisible by the head counts, every layer in the
+/// weights (`prefixes`: where the layer tensors may live).
+fn check_text(
+    check: &ConfigCheck<'_>,
+    at: &str,
+    (hidden, heads, kv_heads): (usize, usize, usize),
+    layers: usize,
+    prefixes: &[&str],
+) -> Result<()> {
+    let f = |name: &str| format!("{at}{name}");
+    let (hidden_f, heads_f, kv_f, layers_f) = (
+        f("hidden_size"),
+        f("num_attention_heads"),
+        f("num_key_value_heads"),
+        f("num_hidden_layers"),
+    );
+    check.divisible((&hidden_f, hidden), (&heads_f, heads))?;
+    check.divisible((&heads_f, heads), (&kv_f, kv_heads))?;
+    let prefix = prefixes
+        .iter()
+        .find(|p| check.layers((&layers_f, 1), p).is_ok())
+        .unwrap_or(&prefixes[0]);
+    check.layers((&layers_f, layers), prefix)
+}
+
+/// A Hugging Face LLaVA config (`text_config`, `vision_config`) against its weights.
+fn check_hf_config(path: &std::path::Path, hf: &HFLLaVAConfig, weights: &[std::path::PathBuf]) -> Result<()> {
+    let check = ConfigCheck::new(path, weights)?;
+    let t = &hf.text_config;
+    check.positive(&[
+        ("vocab_size", hf.vocab_size),
+        ("text_config.intermediate_size", t.intermediate_size),
+        ("text_config.max_position_embeddings", t.max_position_embeddings),
+    ])?;
+    check_text(
+        &check,
+        "text_config.",
+        (t.hidden_size, t.num_attention_heads, t.num_key_value_heads),
+        t.num_hidden_layers,
+        &["language_model.model.layers"],
+    )?;
+    let v = &hf.vision_config;
+    check.positive(&[
+        ("vision_config.intermediate_size", v.intermediate_size),
+        ("vision_config.projection_dim", v.projection_dim),
+    ])?;
+    check.divisible(
+        ("vision_config.hidden_size", v.hidden_size),
+        ("vision_config.num_attention_heads", v.num_attention_heads),
+    )?;
+    check.divisible(
+        ("vision_config.image_size", v.image_size),
+        ("vision_config.patch_size", v.patch_size),
+    )?;
+    check.layers(
+        ("vision_config.num_hidden_layers", v.num_hidden_layers),
+        "vision_tower.vision_model.encoder.layers",
+    )
 }
 
 impl Backend for LlavaBackend {

@@ -4,6 +4,7 @@
 //! numbered list), in video mode one question about one step's frames (answered as one
 //! instruction). Each backend wraps the question in its own model family's conversation format.
 
+pub mod check;
 pub mod llava;
 pub mod moondream;
 pub mod nrvlm;

@@ -10,6 +10,7 @@ use candle_nn::VarBuilder;
 use candle_transformers::models::moondream::{Config, Model};
 use tokenizers::Tokenizer;
 
+use super::check::ConfigCheck;
 use super::vlm::{image_tensor, tokenize_around_image, Sampler};
 use super::Backend;
 use crate::conversation::Family;
@@ -43,6 +44,7 @@ impl MoondreamBackend {
         } else {
             (Config::v2(), 729)
         };
+        check_config(&files.path("config.json"), &raw, &weights)?;
         let side = (embed_len as f64).sqrt().round() as usize;
         if side * side != embed_len {
             return Err(nrvlm_core::CoreError::Json {
@@ -78,6 +80,61 @@ impl MoondreamBackend {
             source,
         })
     }
+}
+
+/// The sizes candle-transformers' moondream divides by or slices with, and the layer
+/// counts, against the weights; a config without `phi_config` is candle's `Config::v2()`.
+fn r(x: &(String, usize)) -> (&str, usize) {
+    (x.0.as_str(), x.1)
+}
+
+fn check_config(
+    path: &std::path::Path,
+    raw: &serde_json::Value,
+    weights: &[std::path::PathBuf],
+) -> Result<()> {
+    // Config::v2()'s values (its fields are private to candle-transformers).
+    let v2 = serde_json::json!({
+        "phi_config": {"n_embd": 2048, "n_layer": 24, "n_head": 32, "rotary_dim": 32, "vocab_size": 51200},
+        "vision_config": {"embed_dim": 1152, "num_blocks": 27, "num_heads": 16, "model_dim": 2048,
+                          "hidden_dim": 8192, "hidden_features": 4304, "image_embedding_dim": 1152}
+    });
+    let cfg = if raw.get("phi_config").is_some() { raw } else { &v2 };
+    let field = |pointer: &'static str| -> (String, usize) {
+        let name = pointer.trim_start_matches('/').replace('/', ".");
+        // Non-integers were refused when the config was parsed; absent reads as 0.
+        (
+            name,
+            cfg.pointer(pointer)
+                .and_then(serde_json::Value::as_u64)
+                .unwrap_or(0) as usize,
+        )
+    };
+    let check = ConfigCheck::new(path, weights)?;
+    let f = |p: &'static str| field(p);
+    let (embd, head, rotary) = (
+        f("/phi_config/n_embd"),
+        f("/phi_config/n_head"),
+        f("/phi_config/rotary_dim"),
+    );
+    check.positive(&[r(&f("/phi_config/vocab_size")), r(&rotary)])?;
+    check.divisible(r(&embd), r(&head))?;
+    let head_dim = ("phi_config.n_embd / n_head".to_string(), embd.1 / head.1);
+    check.at_most(r(&rotary), r(&head_dim))?;
+    check.even(r(&rotary))?;
+    check.layers(r(&f("/phi_config/n_layer")), "text_model.transformer.h")?;
+    let (dim, heads) = (f("/vision_config/embed_dim"), f("/vision_config/num_heads"));
+    check.divisible(r(&dim), r(&heads))?;
+    check.positive(&[
+        r(&f("/vision_config/model_dim")),
+        r(&f("/vision_config/hidden_dim")),
+        r(&f("/vision_config/hidden_features")),
+        r(&f("/vision_config/image_embedding_dim")),
+    ])?;
+    check.layers(
+        r(&f("/vision_config/num_blocks")),
+        "vision_encoder.encoder.model.visual.blocks",
+    )
 }
 
 impl Backend for MoondreamBackend {

@@ -246,6 +246,17 @@ impl InstructionSource {
             .collect()
     }
 
+    /// How many of the episode's steps have no instruction.
+    pub fn missing(&self, ep: &RecordedEpisode) -> usize {
+        (0..ep.steps())
+            .filter(|&k| {
+                self.texts
+                    .get(&(ep.id.clone(), k as u32))
+                    .is_none_or(|v| v.is_empty())
+            })
+            .count()
+    }
+
     /// Every text of a step (training draws one per batch).
     pub fn all(&self, ep: &RecordedEpisode, k: usize) -> Result<&[String]> {
         self.texts

@@ -27,6 +27,9 @@ use crate::observe::{observe_recorded, observe_scene};
 
 pub const FORMAT: &str = "nrvlm-policy-eval/1";
 
+/// The most actions a rollout may be given (`--max-steps`).
+pub const MAX_ACTIONS_LIMIT: usize = 1000;
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
@@ -83,6 +86,10 @@ pub struct EpisodeResult {
     /// Offline Instruction Selection over the recorded steps.
     pub selection_steps: usize,
     pub selection_correct: usize,
+    /// Steps the instruction file had no record for (fed as empty text; only with
+    /// `--allow-missing`).
+    #[serde(default)]
+    pub missing_instructions: usize,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -130,6 +137,9 @@ pub struct EvalReport {
     /// collision-free path).
     #[serde(default)]
     pub invalid_action_episodes: usize,
+    /// Steps fed an empty instruction because the file had none (`--allow-missing`).
+    #[serde(default)]
+    pub missing_instructions: usize,
     pub tasks: Vec<TaskResult>,
     pub average: Average,
     pub train_tasks: Average,
@@ -304,10 +314,12 @@ pub fn evaluate_episode(
         actions: Vec::new(),
         selection_steps: 0,
         selection_correct: 0,
+        missing_instructions: 0,
     };
     let texts = match policy {
         Some(p) => {
             let instructions = source.for_episode(ep, opts.seed, opts.allow_missing, source_file)?;
+            result.missing_instructions = source.missing(ep);
             let goal = if opts.generic_goal {
                 crate::data::generic_goal(&meta.task)
             } else {
@@ -394,6 +406,11 @@ pub fn evaluate(
         }
         Method::Expert => None,
     };
+    if opts.episodes_per_task == 0 {
+        return Err(PolicyError::Invalid(
+            "--episodes-per-task must be at least 1".into(),
+        ));
+    }
     let all = episodes(&opts.data, &opts.split, &opts.tasks)?;
     // The first `episodes_per_task` episodes of each task, in id order.
     let mut chosen: Vec<RecordedEpisode> = Vec::new();
@@ -415,6 +432,11 @@ pub fn evaluate_episodes(
     chosen: &[RecordedEpisode],
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(EvalReport, Vec<EpisodeResult>)> {
+    if opts.max_steps == 0 || opts.max_steps > MAX_ACTIONS_LIMIT {
+        return Err(PolicyError::Invalid(format!(
+            "--max-steps must be in 1..={MAX_ACTIONS_LIMIT} (RLBench and the paper allow 25 actions)"
+        )));
+    }
     let start = Instant::now();
     let (source, source_file) = match &opts.instructions {
         Some(f) => (InstructionSource::from_file(f)?, f.display().to_string()),
@@ -423,10 +445,21 @@ pub fn evaluate_episodes(
             format!("{}/{}/*/references.jsonl", opts.data.display(), opts.split),
         ),
     };
-    // Every instruction must be there before any rollout starts.
+    // Every instruction must be there before any rollout starts; with --allow-missing
+    // a file that covers none of the chosen steps (another split's) is still an error.
     if policy.is_some() {
+        let (mut steps, mut missing) = (0, 0);
         for ep in chosen {
             source.for_episode(ep, opts.seed, opts.allow_missing, &source_file)?;
+            steps += ep.steps();
+            missing += source.missing(ep);
+        }
+        if steps > 0 && missing == steps {
+            return Err(PolicyError::Invalid(format!(
+                "{source_file}: no instruction for any of the {steps} steps of the chosen {} episodes (is it \
+                 for another split?)",
+                opts.split
+            )));
         }
     }
     let total = chosen.len() as u64;
@@ -528,7 +561,8 @@ pub fn report_from_results(
         },
         data: nrvlm_core::fs::portable_path(&opts.data),
         split: opts.split.clone(),
-        episodes_per_task: opts.episodes_per_task,
+        // What ran, not what was asked: a task may hold fewer episodes.
+        episodes_per_task: tasks.iter().map(|t| t.episodes).max().unwrap_or(0),
         max_steps: opts.max_steps,
         seed: opts.seed,
         rollouts: !opts.no_rollouts,
@@ -536,6 +570,7 @@ pub fn report_from_results(
         generic_goal: opts.generic_goal,
         outcomes,
         invalid_action_episodes,
+        missing_instructions: results.iter().map(|r| r.missing_instructions).sum(),
         average: avg(&|_| true),
         train_tasks: avg(&|t| t.split == "train"),
         novel_tasks: avg(&|t| t.split == "novel"),

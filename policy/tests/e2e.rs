@@ -509,4 +509,50 @@ fn bad_input_is_a_clear_error() {
         ]),
         2
     );
+    // Runs whose result would be empty or not what was asked for are errors.
+    let eval = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--run",
+            p(trained()),
+            "--data",
+            p(dataset()),
+            "--text-encoder",
+            p(encoder()),
+        ];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    assert_eq!(eval(&["--episodes-per-task", "0"]), 2);
+    assert_eq!(eval(&["--max-steps", "0"]), 2);
+    assert_eq!(
+        eval(&["--episodes-per-task", "1000"]),
+        2,
+        "1 test episode per task exists"
+    );
+    // Another split's instructions under --allow-missing leave every step empty.
+    let train_refs = dataset().join("references/train.jsonl");
+    let mut other = eval_opts(trained());
+    other.instructions = Some(train_refs);
+    other.allow_missing = true;
+    other.no_rollouts = true;
+    let err = nrvlm_policy::eval::evaluate(&other, &|_, _| {})
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("is it for another split"), "{err}");
+    // A file missing some steps: counted in the report.
+    let refs = nrvlm_core::records::read_records(&dataset().join("references/test.jsonl")).unwrap();
+    let first = refs[0].1.clone();
+    let partial: Vec<_> = refs
+        .into_iter()
+        .map(|(_, r)| r)
+        .filter(|r| !(r.episode == first.episode && r.step == first.step))
+        .collect();
+    let partial_file = dir.join("partial.jsonl");
+    nrvlm_core::records::write_records(&partial_file, &partial).unwrap();
+    other.instructions = Some(partial_file);
+    let (report, _) = nrvlm_policy::eval::evaluate(&other, &|_, _| {}).unwrap();
+    assert_eq!(report.missing_instructions, 1);
+    assert_eq!(report.episodes_per_task, 1, "the report says what ran");
 }

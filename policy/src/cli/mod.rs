@@ -133,8 +133,11 @@ pub struct EvalArgs {
     pub split: String,
     #[arg(long, value_delimiter = ',')]
     pub tasks: Vec<String>,
-    #[arg(long, default_value_t = 25)]
-    pub episodes_per_task: usize,
+    /// The first N test episodes of each task (default: 25, or all a task has if fewer;
+    /// given explicitly, a task with fewer is an error).
+    #[arg(long)]
+    pub episodes_per_task: Option<usize>,
+    /// Actions per rollout (RLBench and the paper: 25).
     #[arg(long, default_value_t = 25)]
     pub max_steps: usize,
     /// Instruction JSONL (default: the split's references, one annotator per episode).
@@ -347,7 +350,7 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
         data: a.data.clone(),
         split: a.split.clone(),
         tasks: a.tasks.clone(),
-        episodes_per_task: a.episodes_per_task,
+        episodes_per_task: a.episodes_per_task.unwrap_or(25),
         max_steps: a.max_steps,
         instructions: a.instructions.clone(),
         allow_missing: a.allow_missing,
@@ -360,6 +363,21 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
     };
     if opts.method == Method::Policy && opts.run.is_none() {
         bail!("--run is required unless --method expert");
+    }
+    if let Some(n) = a.episodes_per_task {
+        // Asked for explicitly: a report of fewer would not be the experiment asked for.
+        let all = crate::data::episodes(&opts.data, &opts.split, &opts.tasks)?;
+        for task in nrvlm_sim::tasks::ALL {
+            let held = all.iter().filter(|e| e.meta.task == task.name()).count();
+            if held > 0 && held < n {
+                bail!(
+                    "--episodes-per-task {n}, but the {} split holds {held} episodes of {} (leave the flag \
+                     out to take all there are)",
+                    opts.split,
+                    task.name()
+                );
+            }
+        }
     }
     let bar = progress_bar(0, "episodes");
     let (report, episodes) = evaluate(&opts, &|done, total| {

@@ -7,7 +7,8 @@
 //! - [`fs`]: atomic file writes (a temporary sibling, then a rename);
 //! - [`cli`]: what every binary does the same way: one-line errors and exit codes,
 //!   `--format text|json`, JSON printing, progress bars;
-//! - [`table`]: aligned plain-text tables for human output.
+//! - [`table`]: aligned plain-text tables for human output;
+//! - `testing` (feature `testing`): proptest strategies the readers' property tests share.
 
 pub mod cli;
 pub mod error;
@@ -15,6 +16,8 @@ pub mod fs;
 pub mod records;
 pub mod rng;
 pub mod table;
+#[cfg(any(test, feature = "testing"))]
+pub mod testing;
 
 pub use error::CoreError;
 pub use records::InstructionRecord;

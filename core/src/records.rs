@@ -114,3 +114,71 @@ mod tests {
         assert_eq!(serde_json::from_str::<InstructionRecord>(&s).unwrap(), r);
     }
 }
+
+#[cfg(test)]
+mod property_tests {
+    //! The reader on arbitrary bytes and on records with fields of any JSON type: an
+    //! error or records, never a panic.
+    use std::path::Path;
+
+    use proptest::prelude::*;
+
+    use super::{parse_records, read_records, write_records, InstructionRecord};
+    use crate::testing::json_value;
+
+    /// A record-shaped line: the record's keys (some dropped) with values of any type.
+    fn record_line() -> impl Strategy<Value = String> {
+        let keys = ["episode", "step", "text", "source", "annotator"];
+        (
+            prop::collection::vec(prop::option::of(json_value()), 5),
+            prop::collection::vec(any::<bool>(), 5),
+        )
+            .prop_map(move |(values, keep_valid)| {
+                let valid = [
+                    serde_json::json!("t/variation0/test/episode0000"),
+                    serde_json::json!(3),
+                    serde_json::json!("open the drawer"),
+                    serde_json::json!("synthetic"),
+                    serde_json::json!("synth-a01"),
+                ];
+                let mut m = serde_json::Map::new();
+                for (i, k) in keys.iter().enumerate() {
+                    match (&values[i], keep_valid[i]) {
+                        (_, true) => {
+                            m.insert(k.to_string(), valid[i].clone());
+                        }
+                        (Some(v), false) => {
+                            m.insert(k.to_string(), v.clone());
+                        }
+                        (None, false) => {}
+                    }
+                }
+                serde_json::Value::Object(m).to_string()
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn random_bytes_give_an_error_or_records(bytes in prop::collection::vec(any::<u8>(), 0..400)) {
+            let _ = parse_records(&bytes, Path::new("random.jsonl"));
+        }
+
+        #[test]
+        fn records_with_fields_of_any_type_give_an_error_or_records(
+            lines in prop::collection::vec(record_line(), 0..6)
+        ) {
+            let text = lines.join("\n");
+            if let Ok(records) = parse_records(text.as_bytes(), Path::new("r.jsonl")) {
+                // What was read writes back and reads again to the same records.
+                let dir = tempfile::tempdir().unwrap();
+                let p = dir.path().join("back.jsonl");
+                let recs: Vec<InstructionRecord> = records.iter().map(|(_, r)| r.clone()).collect();
+                write_records(&p, &recs).unwrap();
+                let again = read_records(&p).unwrap();
+                prop_assert_eq!(again.len(), recs.len());
+            }
+        }
+    }
+}

@@ -94,3 +94,25 @@ proptest! {
         prop_assert!((nltk - 1.0).abs() < 1e-12);
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(128))]
+
+    /// The plain-text and JSONL readers on arbitrary bytes: an error or a corpus.
+    #[test]
+    fn readers_on_random_bytes_give_an_error_or_a_corpus(
+        hyp in prop::collection::vec(any::<u8>(), 0..300),
+        reference in prop::collection::vec(any::<u8>(), 0..300),
+        jsonl in any::<bool>(),
+    ) {
+        let dir = tempfile::tempdir().unwrap();
+        let ext = if jsonl { "jsonl" } else { "txt" };
+        let (h, r) = (dir.path().join(format!("h.{ext}")), dir.path().join(format!("r.{ext}")));
+        std::fs::write(&h, &hyp).unwrap();
+        std::fs::write(&r, &reference).unwrap();
+        if let Ok(loaded) = nrvlm_metrics::input::load_corpus(&h, &[r.clone()]) {
+            let _ = nrvlm_metrics::input::check_segment_words(&loaded, &h, &[r], 1000);
+            prop_assert_eq!(loaded.corpus.hypotheses.len(), loaded.corpus.references.len());
+        }
+    }
+}

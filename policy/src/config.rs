@@ -107,7 +107,98 @@ fn yes() -> bool {
     true
 }
 
+/// The largest width any layer of a policy may have (a corrupt config must not ask
+/// candle for terabytes).
+pub const MAX_WIDTH: usize = 1 << 14;
+
 impl PolicyConfig {
+    /// Checks every size and constant a model is built from: widths in 1..=[`MAX_WIDTH`]
+    /// (the soft prompt and the prompt module's may be 0), a sane point hierarchy,
+    /// positive finite temperatures and widths, a workspace box with volume. The
+    /// message names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let width = |name: &str, v: usize, zero_ok: bool| -> Result<(), String> {
+            if (v == 0 && !zero_ok) || v > MAX_WIDTH {
+                return Err(format!(
+                    "{name} is {v}, outside {}..={MAX_WIDTH}",
+                    u8::from(!zero_ok)
+                ));
+            }
+            Ok(())
+        };
+        width("soft_prompt", self.soft_prompt, true)?;
+        width("language", self.language, false)?;
+        width("state", self.state, false)?;
+        width("selection_hidden", self.selection_hidden, false)?;
+        width("affordance_hidden", self.affordance_hidden, false)?;
+        width("actor_hidden", self.actor_hidden, false)?;
+        width("prompt_size", self.prompt_size, !self.prompt_module)?;
+        width("max_instructions", self.max_instructions, false)?;
+        if !(2..=3600).contains(&self.rotation_bins) {
+            return Err(format!(
+                "rotation_bins is {}, outside 2..=3600",
+                self.rotation_bins
+            ));
+        }
+        for (name, v) in [
+            ("temperature", self.temperature),
+            ("affordance_sigma", f64::from(self.affordance_sigma)),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name} is {v}, not a positive number"));
+            }
+        }
+        if !self.min_height.is_finite() || self.rotation_frame.iter().any(|v| !v.is_finite()) {
+            return Err("min_height and rotation_frame must be finite".into());
+        }
+        for i in 0..3 {
+            let (lo, hi) = (self.workspace_min[i], self.workspace_max[i]);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(format!(
+                    "workspace_min[{i}] {lo} is not below workspace_max[{i}] {hi}"
+                ));
+            }
+        }
+        let pn = &self.pointnet;
+        if !(64..=1 << 16).contains(&pn.points) {
+            return Err(format!("pointnet.points is {}, outside 64..=65536", pn.points));
+        }
+        width("pointnet.in_features", pn.in_features, false)?;
+        if pn.levels.is_empty() || pn.fp_mlps.len() != pn.levels.len() || pn.global_mlp.is_empty() {
+            return Err("pointnet needs levels, one fp_mlps entry per level and a global_mlp".into());
+        }
+        let mut below = pn.points;
+        for (k, l) in pn.levels.iter().enumerate() {
+            if l.centroids == 0 || l.centroids > below || l.neighbours == 0 || l.neighbours > below {
+                return Err(format!(
+                    "pointnet.levels[{k}]: {} centroids and {} neighbours from {below} points",
+                    l.centroids, l.neighbours
+                ));
+            }
+            if !(l.radius.is_finite() && l.radius > 0.0) || l.mlp.is_empty() {
+                return Err(format!(
+                    "pointnet.levels[{k}]: radius must be positive and mlp non-empty"
+                ));
+            }
+            for &w in &l.mlp {
+                width(&format!("pointnet.levels[{k}].mlp"), w, false)?;
+            }
+            below = l.centroids;
+        }
+        for (k, mlp) in pn.fp_mlps.iter().enumerate() {
+            if mlp.is_empty() {
+                return Err(format!("pointnet.fp_mlps[{k}] is empty"));
+            }
+            for &w in mlp {
+                width(&format!("pointnet.fp_mlps[{k}]"), w, false)?;
+            }
+        }
+        for &w in &pn.global_mlp {
+            width("pointnet.global_mlp", w, false)?;
+        }
+        Ok(())
+    }
+
     pub fn euler_bins(&self) -> crate::rotation::EulerBins {
         crate::rotation::EulerBins::new(self.rotation_bins, self.rotation_frame)
     }
@@ -169,5 +260,38 @@ mod tests {
         let new = PolicyConfig::default();
         assert_eq!(new.heads_instruction, HeadsInstruction::Selected);
         assert!(!new.heads_read_goal && new.progress_input);
+    }
+
+    #[test]
+    fn the_default_and_the_bundled_runs_validate() {
+        PolicyConfig::default().validate().unwrap();
+        for run in ["nrvlm-policy", "nrvlm-policy-next"] {
+            let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../data/models")
+                .join(run)
+                .join("config.json");
+            let cfg: PolicyConfig = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+            cfg.validate().unwrap();
+        }
+        let bad = PolicyConfig {
+            language: usize::MAX,
+            ..PolicyConfig::default()
+        };
+        assert!(bad.validate().unwrap_err().starts_with("language is"));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+
+        /// A nearly valid config.json (a value replaced or removed) reads and validates
+        /// or fails, never panics.
+        #[test]
+        fn nearly_valid_configs_read_and_validate_or_fail(
+            v in nrvlm_core::testing::mutated(serde_json::to_value(PolicyConfig::default()).unwrap(), 4)
+        ) {
+            if let Ok(cfg) = serde_json::from_value::<PolicyConfig>(v) {
+                let _ = cfg.validate();
+            }
+        }
     }
 }

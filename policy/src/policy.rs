@@ -48,6 +48,10 @@ impl Policy {
                 message: format!("format {:?}, expected {:?}", config.format, crate::config::FORMAT),
             });
         }
+        config.validate().map_err(|message| PolicyError::File {
+            path: run.join("config.json"),
+            message,
+        })?;
         let lexicon: Lexicon = read_json(&run.join("lexicon.json"))?;
         let encoder = nrvlm_nn::text::locate(text_encoder)?;
         let mut varmap = VarMap::new();

@@ -14,9 +14,6 @@ use crate::references::DEFAULT_REFS_PER_STEP;
 use crate::rollout;
 use crate::tasks;
 
-/// The most episodes per task a dataset plans (the paper's size is 300).
-pub const MAX_EPISODES_PER_TASK: u64 = 100_000;
-
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Preset {
     /// 12 episodes per task (10 / 1 / 1): demos and tests.
@@ -87,7 +84,7 @@ pub fn dataset(a: &DatasetArgs) -> Result<String> {
     nrvlm_core::cli::check_count(
         "--episodes-per-task",
         episodes_per_task as u64,
-        MAX_EPISODES_PER_TASK,
+        crate::dataset::MAX_EPISODES_PER_TASK as u64,
         "each episode is about 1 MB on disk and a second of simulation",
     )?;
     nrvlm_core::cli::check_count(

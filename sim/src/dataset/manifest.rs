@@ -146,6 +146,17 @@ impl Manifest {
                 message: format!("format is not '{FORMAT}'"),
             });
         }
+        // Readers plan every episode from this count: a corrupt one must not allocate.
+        if manifest.episodes_per_task == 0 || manifest.episodes_per_task > super::MAX_EPISODES_PER_TASK {
+            return Err(DatasetError::Invalid {
+                path,
+                message: format!(
+                    "episodes_per_task {} is outside 1..={}",
+                    manifest.episodes_per_task,
+                    super::MAX_EPISODES_PER_TASK
+                ),
+            });
+        }
         Ok(manifest)
     }
 }

@@ -32,12 +32,14 @@ pub mod reader;
 mod stats;
 
 pub use manifest::{Manifest, SplitCounts, TaskEntry};
-pub use stats::{stats, MinMeanMax, Stats};
+pub use stats::{damaged_episodes, stats, MinMeanMax, Stats};
 
 /// The manifest's format tag.
 pub const FORMAT: &str = "nrvlm-dataset/1";
 /// The split folders, in order.
 pub const SPLITS: [&str; 3] = ["train", "val", "test"];
+/// The most episodes per task a dataset plans (the paper's size is 300).
+pub const MAX_EPISODES_PER_TASK: usize = 100_000;
 /// Attempts (seeds) per episode before giving up on it.
 pub const MAX_ATTEMPTS: u64 = 10;
 /// The per-episode reference file.

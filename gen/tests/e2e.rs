@@ -391,6 +391,28 @@ fn same_seed_same_checkpoint_bytes_and_captions_and_resume_matches() {
     // Interrupted after one epoch and resumed: the same bytes as the uninterrupted run.
     train(&c, "1");
     assert_ne!(bytes(&c), bytes(&a));
+    // A resume with an option that shapes the model is refused, naming it.
+    fails(
+        gen(
+            &[
+                "train",
+                "--data",
+                p(dataset()),
+                "--out",
+                p(&c),
+                "--epochs",
+                "2",
+                "--seed",
+                "5",
+                "--hidden",
+                "32",
+                "--layers",
+                "2",
+            ],
+            &[],
+        ),
+        "has --layers 1, this command --layers 2",
+    );
     train(&c, "2");
     assert_eq!(bytes(&c), bytes(&a), "resumed training differs");
     assert_eq!(

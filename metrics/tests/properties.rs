@@ -110,7 +110,7 @@ proptest! {
         let (h, r) = (dir.path().join(format!("h.{ext}")), dir.path().join(format!("r.{ext}")));
         std::fs::write(&h, &hyp).unwrap();
         std::fs::write(&r, &reference).unwrap();
-        if let Ok(loaded) = nrvlm_metrics::input::load_corpus(&h, &[r.clone()]) {
+        if let Ok(loaded) = nrvlm_metrics::input::load_corpus(&h, std::slice::from_ref(&r)) {
             let _ = nrvlm_metrics::input::check_segment_words(&loaded, &h, &[r], 1000);
             prop_assert_eq!(loaded.corpus.hypotheses.len(), loaded.corpus.references.len());
         }

@@ -282,32 +282,6 @@ pub fn weight_files(files: &ModelFiles) -> Result<Vec<PathBuf>> {
     Ok(names.iter().map(|n| dir.join(n)).collect())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn parses_specs() {
-        assert_eq!(
-            ModelSpec::parse("hub:org/name@v1").unwrap(),
-            ModelSpec::Hub {
-                repo: "org/name".into(),
-                revision: "v1".into()
-            }
-        );
-        assert_eq!(
-            ModelSpec::parse("hub:org/name").unwrap().display(),
-            "hub:org/name@main"
-        );
-        assert!(ModelSpec::parse("hub:name").is_err());
-        assert!(ModelSpec::parse("hub:org/name@").is_err());
-        assert_eq!(
-            ModelSpec::parse("models/x").unwrap(),
-            ModelSpec::Local("models/x".into())
-        );
-    }
-}
-
 /// The tensor names in safetensors files, read from their headers only (the 8-byte
 /// length and the JSON that follows), so a config can be checked against its weights
 /// before a model is built from them.
@@ -340,4 +314,30 @@ pub fn tensor_names(files: &[PathBuf]) -> Result<std::collections::BTreeSet<Stri
         names.extend(map.into_iter().map(|(k, _)| k).filter(|k| k != "__metadata__"));
     }
     Ok(names)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_specs() {
+        assert_eq!(
+            ModelSpec::parse("hub:org/name@v1").unwrap(),
+            ModelSpec::Hub {
+                repo: "org/name".into(),
+                revision: "v1".into()
+            }
+        );
+        assert_eq!(
+            ModelSpec::parse("hub:org/name").unwrap().display(),
+            "hub:org/name@main"
+        );
+        assert!(ModelSpec::parse("hub:name").is_err());
+        assert!(ModelSpec::parse("hub:org/name@").is_err());
+        assert_eq!(
+            ModelSpec::parse("models/x").unwrap(),
+            ModelSpec::Local("models/x".into())
+        );
+    }
 }

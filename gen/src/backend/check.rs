@@ -43,7 +43,7 @@ impl<'a> ConfigCheck<'a> {
     /// `num` (a width) is a multiple of `den` (a head count, at least 1).
     pub fn divisible(&self, num: Field<'_>, den: Field<'_>) -> Result<()> {
         self.positive(&[num, den])?;
-        if num.1 % den.1 != 0 {
+        if !num.1.is_multiple_of(den.1) {
             return Err(self.fail(den.0, format!("{} does not divide {} ({})", den.1, num.0, num.1)));
         }
         Ok(())
@@ -51,7 +51,7 @@ impl<'a> ConfigCheck<'a> {
 
     /// `value` is even (and at least 2).
     pub fn even(&self, value: Field<'_>) -> Result<()> {
-        if value.1 == 0 || value.1 % 2 != 0 {
+        if value.1 == 0 || !value.1.is_multiple_of(2) {
             return Err(self.fail(value.0, format!("{} must be an even number", value.1)));
         }
         Ok(())

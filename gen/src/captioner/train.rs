@@ -171,6 +171,38 @@ pub fn train(opts: &TrainOptions, progress: &dyn Fn(u64, u64)) -> Result<TrainRe
                 cfg.mode.name()
             )));
         }
+        // Every other option that shapes the model must match too: a resume that
+        // silently kept the saved ones would not be the run the command asks for.
+        let frames = if opts.mode == Mode::Video { opts.frames } else { 1 };
+        let differs = [
+            ("--frames", cfg.frames.to_string(), frames.to_string()),
+            (
+                "--frame-size",
+                cfg.frame_size.to_string(),
+                opts.frame_size.to_string(),
+            ),
+            ("--depth", cfg.use_depth.to_string(), opts.use_depth.to_string()),
+            (
+                "--hidden",
+                cfg.hidden_size.to_string(),
+                opts.hidden_size.to_string(),
+            ),
+            (
+                "--layers",
+                cfg.num_hidden_layers.to_string(),
+                opts.layers.to_string(),
+            ),
+            ("--camera", cfg.camera.clone(), opts.camera.clone()),
+        ]
+        .into_iter()
+        .find(|(_, there, here)| there != here);
+        if let Some((flag, there, here)) = differs {
+            return Err(GenError::Invalid(format!(
+                "{}: the run there has {flag} {there}, this command {flag} {here}; resume with the same \
+                 settings or use another --out",
+                out.display()
+            )));
+        }
         (cfg, tokenizer::load(&out.join("tokenizer.json"))?)
     } else {
         let tok = train_tokenizer(&opts.data)?;

@@ -371,9 +371,10 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
             let held = all.iter().filter(|e| e.meta.task == task.name()).count();
             if held > 0 && held < n {
                 bail!(
-                    "--episodes-per-task {n}, but the {} split holds {held} episodes of {} (leave the flag \
-                     out to take all there are)",
+                    "--episodes-per-task {n}, but the {} split holds {held} episode{} of {} (leave the \
+                     flag out to take all there are)",
                     opts.split,
+                    if held == 1 { "" } else { "s" },
                     task.name()
                 );
             }

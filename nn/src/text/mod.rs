@@ -367,16 +367,28 @@ mod tests {
         // The only trainable tensor of the text encoder is the prompt.
         let names: Vec<String> = varmap.data().lock().unwrap().keys().cloned().collect();
         assert_eq!(names, vec!["text.soft_prompt".to_string()]);
+        // Seeded, as training does (candle's own init draws from an unseeded RNG).
+        crate::init::init_varmap(&varmap, 7).unwrap();
         let out = enc
             .encode(&["grasp the handle".to_string(), "pull".to_string()])
             .unwrap();
-        let target = Tensor::ones(out.dims(), DType::F32, &Device::Cpu).unwrap();
+        // Not a constant target: the rows come out of a LayerNorm (zero mean), so the
+        // sum of their entries is 0 whatever the prompt, and its gradient is round-off.
+        let (n, h) = out.dims2().unwrap();
+        let target = Tensor::arange(0f32, (n * h) as f32, &Device::Cpu)
+            .unwrap()
+            .reshape((n, h))
+            .unwrap();
         let loss = (out * target).unwrap().sum_all().unwrap();
         let grads = loss.backward().unwrap();
         let g = grads
             .get(enc.soft_prompt().unwrap())
             .expect("the prompt gets a gradient");
-        assert!(g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0);
+        let g_sum = g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(
+            g_sum > 1e-4,
+            "gradient of the prompt: {g_sum} (round-off, not a gradient)"
+        );
         assert!(grads.get(enc.word_embeddings()).is_none());
         // Changing the prompt changes the features.
         let before = enc.encode(&["grasp".to_string()]).unwrap();

@@ -46,6 +46,34 @@ fn open(arch: &str, folder: &Path) {
     let _ = nrvlm_gen::backend::open(arch, Some(folder.to_str().unwrap()), Path::new("."));
 }
 
+/// A config whose sizes pass every check of its own but do not fit its weights (a wider
+/// MLP) is refused with the config file and the first tensor that does not fit named,
+/// where candle-transformers would panic.
+#[test]
+fn a_config_that_does_not_fit_its_weights_is_named() {
+    for (arch, pointer) in [
+        ("llava", "/text_config/intermediate_size"),
+        ("moondream", "/vision_config/hidden_features"),
+        ("qwen3-vl", "/text_config/intermediate_size"),
+    ] {
+        let mut config = config_of(arch);
+        let size = config.pointer_mut(pointer).unwrap();
+        *size = serde_json::json!(size.as_u64().unwrap() * 2);
+        let (_keep, folder) = with_config(arch, config.to_string().as_bytes());
+        let message = match nrvlm_gen::backend::open(arch, Some(folder.to_str().unwrap()), Path::new(".")) {
+            Ok(_) => panic!("{arch}: a config that does not fit its weights loaded"),
+            Err(e) => e.to_string(),
+        };
+        assert!(
+            message.contains("config.json")
+                && message.contains("does not fit the weights")
+                && message.contains("the weights hold"),
+            "{arch}: {message}"
+        );
+        assert!(!message.contains('\n'), "{arch}: {message}");
+    }
+}
+
 fn arch() -> impl Strategy<Value = &'static str> {
     prop::sample::select(vec!["llava", "moondream", "qwen3-vl", "nrvlm"])
 }

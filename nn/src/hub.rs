@@ -6,6 +6,7 @@
 //! the cache is read (hf-hub itself does not read that variable) and a missing file is an error.
 //! A local folder is read as is, without any network.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use sha2::{Digest, Sha256};
@@ -286,8 +287,13 @@ pub fn weight_files(files: &ModelFiles) -> Result<Vec<PathBuf>> {
 /// length and the JSON that follows), so a config can be checked against its weights
 /// before a model is built from them.
 pub fn tensor_names(files: &[PathBuf]) -> Result<std::collections::BTreeSet<String>> {
+    Ok(tensor_shapes(files)?.into_keys().collect())
+}
+
+/// Each tensor's shape in safetensors files, from their headers only.
+pub fn tensor_shapes(files: &[PathBuf]) -> Result<BTreeMap<String, Vec<usize>>> {
     use std::io::Read;
-    let mut names = std::collections::BTreeSet::new();
+    let mut shapes = BTreeMap::new();
     for path in files {
         let invalid = |message: String| {
             NnError::Core(nrvlm_core::CoreError::Json {
@@ -311,9 +317,116 @@ pub fn tensor_names(files: &[PathBuf]) -> Result<std::collections::BTreeSet<Stri
             .map_err(nrvlm_core::error::io(path))?;
         let map: serde_json::Map<String, serde_json::Value> =
             serde_json::from_slice(&header).map_err(|e| invalid(format!("safetensors header: {e}")))?;
-        names.extend(map.into_iter().map(|(k, _)| k).filter(|k| k != "__metadata__"));
+        for (name, entry) in map {
+            if name == "__metadata__" {
+                continue;
+            }
+            let shape = entry
+                .get("shape")
+                .and_then(|s| s.as_array())
+                .and_then(|dims| {
+                    dims.iter()
+                        .map(|d| d.as_u64().map(|d| d as usize))
+                        .collect::<Option<Vec<_>>>()
+                })
+                .ok_or_else(|| invalid(format!("safetensors header: {name} has no shape")))?;
+            shapes.insert(name, shape);
+        }
     }
-    Ok(names)
+    Ok(shapes)
+}
+
+/// The first tensor a model would ask of weights holding `held` (name to shape) that is
+/// missing or has another shape, found by building the model on placeholders: every
+/// tensor is a broadcast zero of its shape in the weights, so nothing the size of the
+/// weights is allocated. candle-transformers `unwrap`s a failed tensor read inside its
+/// loaders, so a config that does not fit its weights has to be found before the real
+/// build; the dry build stops at the first misfit (an unwind that skips the panic hook,
+/// so nothing is printed) before a loader can use a tensor of the wrong shape.
+pub fn first_misfit<T>(
+    held: &BTreeMap<String, Vec<usize>>,
+    build: impl FnOnce(candle_nn::VarBuilder<'_>) -> candle_core::Result<T>,
+) -> Option<String> {
+    let dry = DryRun {
+        held,
+        misfit: std::sync::Mutex::new(None),
+    };
+    let built = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let vb = candle_nn::VarBuilder::from_backend(
+            Box::new(&dry),
+            candle_core::DType::F32,
+            candle_core::Device::Cpu,
+        );
+        build(vb).map(|_| ())
+    }));
+    let misfit = dry.misfit.lock().ok().and_then(|m| m.clone());
+    match built {
+        Err(payload) if !payload.is::<StopBuild>() => std::panic::resume_unwind(payload),
+        Err(_) => misfit,
+        Ok(Err(e)) => misfit.or_else(|| Some(crate::candle_message(&e))),
+        Ok(Ok(())) => misfit,
+    }
+}
+
+/// The unwind payload that ends a dry build at its first misfit.
+struct StopBuild;
+
+struct DryRun<'a> {
+    held: &'a BTreeMap<String, Vec<usize>>,
+    misfit: std::sync::Mutex<Option<String>>,
+}
+
+impl DryRun<'_> {
+    fn stop(&self, misfit: String) -> ! {
+        if let Ok(mut m) = self.misfit.lock() {
+            *m = Some(misfit);
+        }
+        std::panic::resume_unwind(Box::new(StopBuild))
+    }
+
+    fn placeholder(
+        dims: &[usize],
+        dtype: candle_core::DType,
+        dev: &candle_core::Device,
+    ) -> candle_core::Result<candle_core::Tensor> {
+        candle_core::Tensor::zeros((), dtype, dev)?.broadcast_as(dims)
+    }
+}
+
+impl candle_nn::var_builder::SimpleBackend for &DryRun<'_> {
+    fn get(
+        &self,
+        s: candle_core::Shape,
+        name: &str,
+        _: candle_nn::Init,
+        dtype: candle_core::DType,
+        dev: &candle_core::Device,
+    ) -> candle_core::Result<candle_core::Tensor> {
+        match self.held.get(name) {
+            None => self.stop(format!("the model needs {name}, which the weights do not hold")),
+            Some(dims) if dims.as_slice() != s.dims() => self.stop(format!(
+                "the config makes {name} {:?}, the weights hold {dims:?}",
+                s.dims()
+            )),
+            Some(dims) => DryRun::placeholder(dims, dtype, dev),
+        }
+    }
+
+    fn get_unchecked(
+        &self,
+        name: &str,
+        dtype: candle_core::DType,
+        dev: &candle_core::Device,
+    ) -> candle_core::Result<candle_core::Tensor> {
+        match self.held.get(name) {
+            Some(dims) => DryRun::placeholder(dims, dtype, dev),
+            None => self.stop(format!("the model needs {name}, which the weights do not hold")),
+        }
+    }
+
+    fn contains_tensor(&self, name: &str) -> bool {
+        self.held.contains_key(name)
+    }
 }
 
 #[cfg(test)]

@@ -90,3 +90,22 @@ impl<'a> ConfigCheck<'a> {
         Ok(())
     }
 }
+
+/// The model `build` makes from `config`'s sizes fits `weights`: every tensor it asks for
+/// is there, in the shape it asks for. Run before the real build, which would panic
+/// inside candle-transformers on the first misfit.
+pub fn weights_fit<T>(
+    config: &Path,
+    weights: &[PathBuf],
+    build: impl FnOnce(candle_nn::VarBuilder<'_>) -> candle_core::Result<T>,
+) -> Result<()> {
+    let held = nrvlm_nn::hub::tensor_shapes(weights)?;
+    match nrvlm_nn::hub::first_misfit(&held, build) {
+        None => Ok(()),
+        Some(misfit) => Err(nrvlm_core::CoreError::Json {
+            path: config.to_path_buf(),
+            message: format!("does not fit the weights: {misfit}"),
+        }
+        .into()),
+    }
+}

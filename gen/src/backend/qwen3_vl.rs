@@ -109,6 +109,10 @@ impl Qwen3VlBackend {
             .collect();
         let dev = Device::Cpu;
         // SAFETY: the weight files are not modified while mapped.
+        super::check::weights_fit(&files.path("config.json"), &weights, |vb| {
+            VisionModel::new(&config.vision_config, vb.pp("model.visual"))?;
+            TextModel::new(&config, vb)
+        })?;
         let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
         let err = |e: candle_core::Error| GenError::Model {
             model: spec.display(),

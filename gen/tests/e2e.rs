@@ -552,7 +552,7 @@ fn bad_input_is_one_line_exit_2_and_no_output() {
     std::fs::write(&cfg_path, serde_json::to_vec(&cfg).unwrap()).unwrap();
     fails(
         caption("llava", Some(&wrong), "image", "test", &out, &[]),
-        "shape mismatch",
+        "does not fit the weights: the config makes",
     );
     // Sizes candle-transformers would panic on (unwrap of a missing layer, a division by
     // a zero head count, a rotary width past the head) are refused naming the field.

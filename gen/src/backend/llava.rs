@@ -78,10 +78,10 @@ impl LlavaBackend {
         };
         let tokenizer = crate::tokenizer::load(&files.path("tokenizer.json"))?;
         let dev = Device::Cpu;
-        // SAFETY: the weight files are not modified while mapped.
         super::check::weights_fit(&files.path("config.json"), &weights, |vb| {
             LLaVA::load(vb, &config, Some(clip.clone()))
         })?;
+        // SAFETY: the weight files are not modified while mapped.
         let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
         let image_size = clip.image_size;
         let llava = LLaVA::load(vb, &config, Some(clip))

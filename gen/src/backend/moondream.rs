@@ -64,8 +64,8 @@ impl MoondreamBackend {
         let mut eos = vec![bos];
         eos.extend(token("<END>"));
         let dev = Device::Cpu;
-        // SAFETY: the weight files are not modified while mapped.
         super::check::weights_fit(&files.path("config.json"), &weights, |vb| Model::new(&config, vb))?;
+        // SAFETY: the weight files are not modified while mapped.
         let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
         let model = Model::new(&config, vb).map_err(|e| GenError::Model {
             model: spec.display(),

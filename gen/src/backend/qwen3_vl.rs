@@ -108,11 +108,11 @@ impl Qwen3VlBackend {
             .filter_map(|t| tokenizer.token_to_id(t))
             .collect();
         let dev = Device::Cpu;
-        // SAFETY: the weight files are not modified while mapped.
         super::check::weights_fit(&files.path("config.json"), &weights, |vb| {
             VisionModel::new(&config.vision_config, vb.pp("model.visual"))?;
             TextModel::new(&config, vb)
         })?;
+        // SAFETY: the weight files are not modified while mapped.
         let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
         let err = |e: candle_core::Error| GenError::Model {
             model: spec.display(),

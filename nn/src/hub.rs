@@ -347,10 +347,7 @@ pub fn first_misfit<T>(
     held: &BTreeMap<String, Vec<usize>>,
     build: impl FnOnce(candle_nn::VarBuilder<'_>) -> candle_core::Result<T>,
 ) -> Option<String> {
-    let dry = DryRun {
-        held,
-        misfit: std::sync::Mutex::new(None),
-    };
+    let dry = DryRun { held };
     let built = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         let vb = candle_nn::VarBuilder::from_backend(
             Box::new(&dry),
@@ -359,29 +356,26 @@ pub fn first_misfit<T>(
         );
         build(vb).map(|_| ())
     }));
-    let misfit = dry.misfit.lock().ok().and_then(|m| m.clone());
     match built {
-        Err(payload) if !payload.is::<StopBuild>() => std::panic::resume_unwind(payload),
-        Err(_) => misfit,
-        Ok(Err(e)) => misfit.or_else(|| Some(crate::candle_message(&e))),
-        Ok(Ok(())) => misfit,
+        Ok(Ok(())) => None,
+        Ok(Err(e)) => Some(crate::candle_message(&e)),
+        Err(payload) => match payload.downcast::<Misfit>() {
+            Ok(misfit) => Some(misfit.0),
+            Err(other) => std::panic::resume_unwind(other),
+        },
     }
 }
 
-/// The unwind payload that ends a dry build at its first misfit.
-struct StopBuild;
+/// The unwind payload that ends a dry build at its first misfit, saying what it was.
+struct Misfit(String);
 
 struct DryRun<'a> {
     held: &'a BTreeMap<String, Vec<usize>>,
-    misfit: std::sync::Mutex<Option<String>>,
 }
 
 impl DryRun<'_> {
     fn stop(&self, misfit: String) -> ! {
-        if let Ok(mut m) = self.misfit.lock() {
-            *m = Some(misfit);
-        }
-        std::panic::resume_unwind(Box::new(StopBuild))
+        std::panic::resume_unwind(Box::new(Misfit(misfit)))
     }
 
     fn placeholder(

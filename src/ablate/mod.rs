@@ -109,6 +109,7 @@ pub struct AblateArgs {
     /// cache, the hub).
     #[arg(long, value_name = "DIR")]
     pub text_encoder: Option<PathBuf>,
+    /// text: the ablation table; json: ablation.json's contents.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
 }
@@ -128,6 +129,7 @@ pub struct MergeArgs {
     /// NRVLM_MINILM_DIR, the HF cache, the hub).
     #[arg(long, value_name = "DIR")]
     pub text_encoder: Option<PathBuf>,
+    /// text: the ablation table; json: ablation.json's contents.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
 }

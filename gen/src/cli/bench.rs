@@ -11,20 +11,25 @@ use crate::query::{Decoding, Mode};
 
 #[derive(Debug, Clone, Args)]
 pub struct BenchArgs {
+    /// Dataset folder (made by `nrvlm-sim dataset`).
     #[arg(long, value_name = "DS")]
     pub data: PathBuf,
+    /// Split whose episodes are captioned: train, val or test.
     #[arg(long, default_value = "test")]
     pub split: String,
     /// Backends to time, each as NAME or NAME=MODEL (comma-separated).
     #[arg(long, value_delimiter = ',', required = true)]
     pub backend: Vec<String>,
+    /// image: one query per episode; video: one query per step (as `caption --mode`).
     #[arg(long, value_enum, default_value_t = Mode::Video)]
     pub mode: Mode,
+    /// Question template file.
     #[arg(long)]
     pub template: PathBuf,
     /// Tasks to caption (default: every task).
     #[arg(long, value_delimiter = ',')]
     pub tasks: Vec<String>,
+    /// Most tokens generated per query.
     #[arg(long, default_value_t = 32)]
     pub max_new_tokens: usize,
 }

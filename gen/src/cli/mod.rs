@@ -47,6 +47,7 @@ pub struct PromptsArgs {
     /// Template folder.
     #[arg(long, default_value = "prompts")]
     pub dir: PathBuf,
+    /// text: a table of templates and placeholders; json: the same as records.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
 }
@@ -68,6 +69,7 @@ pub struct CaptionArgs {
     /// hub:ORG/NAME[@REVISION] or a local folder (retrieval: the dataset to search, default --data).
     #[arg(long)]
     pub model: Option<String>,
+    /// image: one query per episode on its first frame, answers split into steps; video: one query per step on its frames.
     #[arg(long, value_enum)]
     pub mode: Mode,
     /// Question template file.
@@ -153,8 +155,10 @@ pub struct TinyArgs {
     /// llava | moondream | qwen3-vl | nrvlm
     #[arg(long)]
     pub arch: String,
+    /// Model folder to write (config.json, model.safetensors, tokenizer.json).
     #[arg(long)]
     pub out: PathBuf,
+    /// Seed of the random weights.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// For nrvlm: the mode the model reads.

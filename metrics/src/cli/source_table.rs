@@ -44,11 +44,13 @@ pub struct TableArgs {
     /// Novel task names, instead of a dataset.json.
     #[arg(long, value_delimiter = ',')]
     pub novel_tasks: Vec<String>,
+    /// text: an aligned table; markdown; json: every cell with its interval.
     #[arg(long, value_enum, default_value_t = TableFormat::Text)]
     pub format: TableFormat,
     /// Bootstrap resamples for the 95% intervals.
     #[arg(long, default_value_t = DEFAULT_BOOTSTRAP_SAMPLES)]
     pub confidence_n: usize,
+    /// Seed of the bootstrap resamples (as sacrebleu's --paired-bs-seed).
     #[arg(long, default_value_t = DEFAULT_SEED)]
     pub seed: u64,
     /// Step facts JSONL (`nrvlm-sim facts`; repeat to add files): adds grounded step accuracy

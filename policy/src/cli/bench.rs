@@ -34,6 +34,7 @@ pub struct BenchArgs {
     /// training steps.
     #[arg(long)]
     pub data: PathBuf,
+    /// The sentence encoder folder (default: $NRVLM_MINILM_DIR, then the HF cache / hub).
     #[arg(long)]
     pub text_encoder: Option<PathBuf>,
     /// Timed inference calls.
@@ -42,6 +43,7 @@ pub struct BenchArgs {
     /// Timed training steps.
     #[arg(long, default_value_t = 10)]
     pub train_steps: usize,
+    /// Samples per timed training step.
     #[arg(long, default_value_t = 32)]
     pub batch: usize,
     /// Data-parallel shards of a training batch (as `train --shards`).
@@ -50,8 +52,10 @@ pub struct BenchArgs {
     /// Train episodes to draw from (per task, the first of the split).
     #[arg(long, default_value_t = 4)]
     pub episodes_per_task: usize,
+    /// Time the policy without the prompt module.
     #[arg(long)]
     pub no_prompt: bool,
+    /// text: a table of phases; json: the report.
     #[arg(long, value_enum, default_value_t = super::Format::Text)]
     pub format: super::Format,
 }

@@ -55,8 +55,10 @@ pub enum Format {
 
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
+    /// Dataset folder (made by `nrvlm-sim dataset`); training reads its train split, validation its val split.
     #[arg(long)]
     pub data: PathBuf,
+    /// Run folder: config.json, model.safetensors, train-log.jsonl, checkpoint/ (resumed if it holds one).
     #[arg(long)]
     pub out: PathBuf,
     /// Without the prompt module (the paper's "w/o Pr").
@@ -68,6 +70,7 @@ pub struct TrainArgs {
     /// Samples (steps of demos, drawn i.i.d., balanced across tasks) per optimizer step.
     #[arg(long, default_value_t = 32)]
     pub batch: usize,
+    /// Seed of the initial weights, the batch draws, the augmentation and the point subsets.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Peak learning rate (after the warmup; cosine decay to 2% of it at the end).
@@ -116,8 +119,10 @@ pub struct TrainArgs {
     /// Probability that a training sample's high-level goal is the task's generic name.
     #[arg(long, default_value_t = crate::train::Schedule::default().generic_goal)]
     pub generic_goal: f64,
+    /// Write checkpoint/ (weights, optimizer moments, state) every this many steps.
     #[arg(long, default_value_t = 100)]
     pub checkpoint_every: u64,
+    /// Append a line to train-log.jsonl every this many steps.
     #[arg(long, default_value_t = 20)]
     pub log_every: u64,
 }
@@ -127,10 +132,13 @@ pub struct EvalArgs {
     /// The trained run folder (not needed with --method expert).
     #[arg(long)]
     pub run: Option<PathBuf>,
+    /// Dataset folder (made by `nrvlm-sim dataset`).
     #[arg(long)]
     pub data: PathBuf,
+    /// Split whose episodes are rolled out: train, val or test.
     #[arg(long, default_value = "test")]
     pub split: String,
+    /// Comma-separated task names (default: every task of the split).
     #[arg(long, value_delimiter = ',')]
     pub tasks: Vec<String>,
     /// The first N test episodes of each task (default: 25, or all a task has if fewer;
@@ -146,10 +154,13 @@ pub struct EvalArgs {
     /// Use an empty instruction where the file has none (else an error).
     #[arg(long)]
     pub allow_missing: bool,
+    /// policy: the trained run; expert: the recorded demo's actions replayed (an upper bound).
     #[arg(long, value_enum, default_value_t = MethodArg::Policy)]
     pub method: MethodArg,
+    /// Seed of the point subsets the policy sees and of which annotator gives each episode's references.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The sentence encoder folder (default: $NRVLM_MINILM_DIR, then the HF cache / hub).
     #[arg(long)]
     pub text_encoder: Option<PathBuf>,
     /// Only the instruction-following accuracy on the recorded steps.
@@ -169,6 +180,7 @@ pub struct EvalArgs {
     /// Write the report here and one line per episode to <stem>.episodes.jsonl.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// text: a summary table; json: the report; markdown: the table for a README.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
 }
@@ -193,6 +205,7 @@ pub struct TableArgs {
     /// Also each report's outcomes by task: failure kinds and the failing action's index.
     #[arg(long)]
     pub failures: bool,
+    /// text: an aligned table; json: every row with its intervals and tests; markdown.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
 }
@@ -224,28 +237,35 @@ pub enum PerturbMode {
 
 #[derive(Debug, Clone, Args)]
 pub struct PerturbArgs {
+    /// Dataset folder whose references are perturbed.
     #[arg(long)]
     pub data: PathBuf,
+    /// Split whose episodes get instructions: train, val or test.
     #[arg(long, default_value = "test")]
     pub split: String,
+    /// What is done to the references.
     #[arg(long, value_enum)]
     pub mode: PerturbMode,
     /// The degradation level in [0, 1] (the degradation modes only).
     #[arg(long)]
     pub level: Option<f64>,
+    /// Seed of every random choice of the perturbation.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Instruction JSONL to write (for `eval --instructions`).
     #[arg(long)]
     pub out: PathBuf,
 }
 
 #[derive(Debug, Clone, Args)]
 pub struct TinyArgs {
+    /// Folder to write (config.json, model.safetensors, tokenizer.json).
     #[arg(long)]
     pub out: PathBuf,
     /// The dataset whose references give the vocabulary.
     #[arg(long)]
     pub data: PathBuf,
+    /// Seed of the random weights.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }

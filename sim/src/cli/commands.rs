@@ -460,6 +460,7 @@ pub struct SanityArgs {
     /// Random episodes to run (tasks and variations drawn at random).
     #[arg(long, default_value_t = 1000)]
     pub episodes: u64,
+    /// Seed of the drawn tasks, variations and episode seeds.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Largest penetration allowed between two colliders (m).

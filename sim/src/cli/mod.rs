@@ -72,6 +72,7 @@ pub struct EpisodeArgs {
 /// Output folder.
 #[derive(Debug, Clone, Args)]
 pub struct OutArgs {
+    /// Folder to write to (created if missing).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
 }

@@ -54,6 +54,20 @@ enum Command {
         #[command(subcommand)]
         command: PolicyCommand,
     },
+    /// Print a shell completion script, e.g. `nrvlm completions bash > ~/.local/share/bash-completion/completions/nrvlm`.
+    Completions {
+        /// The shell the script is for.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+}
+
+/// The completion script of the whole command tree (the mounted tools' subcommands too).
+fn completions(shell: clap_complete::Shell) -> anyhow::Result<String> {
+    use clap::CommandFactory;
+    let mut script = Vec::new();
+    clap_complete::generate(shell, &mut Cli::command(), "nrvlm", &mut script);
+    Ok(String::from_utf8(script)?)
 }
 
 /// mimalloc's `mi_option_purge_delay` (the crate names no constant for it).
@@ -72,6 +86,7 @@ fn main() {
             Command::Sim { command } => finish(nrvlm_sim::cli::run(&SimCli { command })),
             Command::Gen { command } => finish(nrvlm_gen::cli::run(&GenCli { command })),
             Command::Policy { command } => finish(nrvlm_policy::cli::run(&PolicyCli { command })),
+            Command::Completions { shell } => finish(completions(shell)),
         },
         Err(e) => exit_for_clap_error(e),
     };
@@ -113,5 +128,24 @@ mod tests {
             missing.len(),
             missing.join("\n")
         );
+    }
+
+    #[test]
+    fn completion_scripts_reach_the_mounted_tools_options() {
+        for shell in [
+            clap_complete::Shell::Bash,
+            clap_complete::Shell::Zsh,
+            clap_complete::Shell::Fish,
+        ] {
+            let script = super::completions(shell).unwrap();
+            for word in [
+                "ablate",
+                "episodes-per-task",
+                "retry-ignoring-collisions",
+                "max-new-tokens",
+            ] {
+                assert!(script.contains(word), "{shell:?} completions lack {word}");
+            }
+        }
     }
 }

@@ -35,7 +35,7 @@ fn demo_prints_the_table_for_every_source() {
 #[test]
 fn demo_json_and_out_agree_with_the_library() {
     let dir = tempfile::TempDir::new().unwrap();
-    let out = nrvlm(&["demo", "--json", "--out", dir.path().to_str().unwrap()]);
+    let out = nrvlm(&["demo", "--format", "json", "--out", dir.path().to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let written: serde_json::Value =
@@ -161,7 +161,7 @@ fn demo_simulates_one_expert_episode_per_task_and_writes_them_with_out() {
         assert!(episode_dir.join("episode.json").exists() && episode_dir.join("front.gif").exists());
     }
     // Without --out nothing is written and the same episodes and generated scores come out.
-    let plain = nrvlm(&["demo", "--json", "--no-policy", "--seed", "7"]);
+    let plain = nrvlm(&["demo", "--format", "json", "--no-policy", "--seed", "7"]);
     let p: serde_json::Value = serde_json::from_slice(&plain.stdout).unwrap();
     for (a, b) in p["episodes"].as_array().unwrap().iter().zip(episodes) {
         assert_eq!(

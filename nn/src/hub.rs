@@ -4,9 +4,13 @@
 //! else `$HF_HOME/hub`, else `$XDG_CACHE_HOME/huggingface/hub`, else `~/.cache/huggingface/hub`,
 //! laid out as `models--ORG--NAME/{refs/REV, snapshots/SHA/FILE}`. With `HF_HUB_OFFLINE=1` only
 //! the cache is read (hf-hub itself does not read that variable) and a missing file is an error.
-//! A local folder is read as is, without any network.
+//! A local folder is read as is, without any network. Downloads go to `HF_ENDPOINT` (default
+//! `https://huggingface.co`) with the token of `HF_TOKEN`, else the token file
+//! (`HF_TOKEN_PATH`, else `$HF_HOME/token`, else `~/.cache/huggingface/token`), as
+//! `huggingface_hub` does; a progress bar shows on a terminal only.
 
 use std::collections::BTreeMap;
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use sha2::{Digest, Sha256};
@@ -97,6 +101,39 @@ pub fn cache_dir() -> PathBuf {
         })
 }
 
+/// Where downloads come from: `HF_ENDPOINT` (a mirror, a proxy), else the Hugging Face hub.
+pub fn endpoint() -> String {
+    std::env::var("HF_ENDPOINT")
+        .ok()
+        .map(|e| e.trim().trim_end_matches('/').to_string())
+        .filter(|e| !e.is_empty())
+        .unwrap_or_else(|| "https://huggingface.co".into())
+}
+
+/// The access token for gated and private models: `HF_TOKEN`, else the token file
+/// `huggingface-cli login` writes (`HF_TOKEN_PATH`, else `$HF_HOME/token`, else
+/// `$XDG_CACHE_HOME/huggingface/token`, else `~/.cache/huggingface/token`).
+pub fn token() -> Option<String> {
+    let var = |k: &str| {
+        std::env::var(k)
+            .ok()
+            .map(|v| v.trim().to_string())
+            .filter(|v| !v.is_empty())
+    };
+    if let Some(t) = var("HF_TOKEN") {
+        return Some(t);
+    }
+    let file = var("HF_TOKEN_PATH")
+        .map(PathBuf::from)
+        .or_else(|| var("HF_HOME").map(|h| PathBuf::from(h).join("token")))
+        .or_else(|| var("XDG_CACHE_HOME").map(|x| PathBuf::from(x).join("huggingface").join("token")))
+        .or_else(|| var("HOME").map(|h| PathBuf::from(h).join(".cache").join("huggingface").join("token")))?;
+    std::fs::read_to_string(file)
+        .ok()
+        .map(|t| t.trim().to_string())
+        .filter(|t| !t.is_empty())
+}
+
 pub fn offline() -> bool {
     std::env::var("HF_HUB_OFFLINE")
         .is_ok_and(|v| matches!(v.trim(), "1" | "true" | "TRUE" | "yes" | "ON" | "on"))
@@ -173,7 +210,9 @@ fn resolve_hub(spec: &ModelSpec, repo: &str, revision: &str, files: &[&str]) -> 
         });
     }
     let api = hf_hub::api::sync::ApiBuilder::from_cache(hf_hub::Cache::new(cache.clone()))
-        .with_progress(false)
+        .with_endpoint(endpoint())
+        .with_token(token())
+        .with_progress(std::io::stderr().is_terminal())
         .build()
         .map_err(|e| NnError::Model {
             model: model.clone(),

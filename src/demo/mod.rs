@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
+use nrvlm_core::cli::{Format, FormatArgs};
 use nrvlm_core::fs::write_atomic;
 use nrvlm_core::records::{parse_records, InstructionRecord};
 use nrvlm_core::Table;
@@ -42,8 +43,10 @@ pub struct DemoArgs {
     /// Seed of the simulated episodes (task i uses seed + i) and of the bootstrap.
     #[arg(long, default_value_t = DEFAULT_SEED)]
     pub seed: u64,
-    /// Print JSON instead of the table.
-    #[arg(long)]
+    #[command(flatten)]
+    pub format: FormatArgs,
+    /// The same as `--format json` (the flag this command had before `--format`).
+    #[arg(long, hide = true)]
     pub json: bool,
     /// Skip the policy stage (the rollouts take most of the demo's time).
     #[arg(long)]
@@ -216,7 +219,7 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         text.push('\n');
         write_atomic(&dir.join("demo-scores.json"), text.as_bytes())?;
     }
-    if a.json {
+    if a.json || a.format.format == Format::Json {
         let mut s = serde_json::to_string_pretty(&value)?;
         s.push('\n');
         return Ok(s);

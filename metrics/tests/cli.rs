@@ -728,3 +728,76 @@ fn grounded_bad_input_fails_cleanly() {
         "lex.json",
     );
 }
+
+/// `--format sacrebleu-json` prints what `sacrebleu -f json` prints, byte for byte
+/// (fixture from sacrebleu 2.6.0: fixtures/make_sacrebleu_json_fixture.py).
+#[test]
+fn sacrebleu_json_is_sacrebleus_own_output() {
+    let fixture: Value =
+        serde_json::from_str(include_str!("fixtures/sacrebleu-json.json")).expect("fixture parses");
+    let d = TempDir::new().unwrap();
+    let lines = |v: &Value| -> String {
+        let mut s: String = v
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|l| l.as_str().unwrap())
+            .collect::<Vec<_>>()
+            .join("\n");
+        s.push('\n');
+        s
+    };
+    let hyp = write(d.path(), "hyp.txt", lines(&fixture["hypotheses"]).as_bytes());
+    let refs: Vec<PathBuf> = (0..2)
+        .map(|k| {
+            write(
+                d.path(),
+                &format!("r{k}.txt"),
+                lines(&fixture["references"][k]).as_bytes(),
+            )
+        })
+        .collect();
+    let cases = fixture["cases"].as_array().unwrap();
+    assert!(cases.len() >= 10);
+    for case in cases {
+        let mut args = vec![case["command"].as_str().unwrap(), "--hyp", s(&hyp)];
+        for r in refs.iter().take(case["references"].as_u64().unwrap() as usize) {
+            args.extend(["--ref", s(r)]);
+        }
+        args.extend(["--format", "sacrebleu-json"]);
+        args.extend(
+            case["options"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|o| o.as_str().unwrap()),
+        );
+        let out = run(&args);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert_eq!(
+            String::from_utf8(out.stdout).unwrap(),
+            case["stdout"].as_str().unwrap(),
+            "nrvlm-metrics {} against sacrebleu {:?}",
+            args.join(" "),
+            case["sacrebleu"]
+        );
+    }
+    // sacrebleu prints segments as text even with -f json: refused, not mixed.
+    let out = run(&[
+        "bleu",
+        "--hyp",
+        s(&hyp),
+        "--ref",
+        s(&refs[0]),
+        "--format",
+        "sacrebleu-json",
+        "--per-segment",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(out.stdout.is_empty());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--per-segment"));
+}

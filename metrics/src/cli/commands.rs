@@ -33,8 +33,77 @@ pub struct ScoringArgs {
     pub per_segment: bool,
     #[command(flatten)]
     pub confidence: ConfidenceArgs,
-    #[command(flatten)]
-    pub format: FormatArgs,
+    /// text: sacrebleu's score line; json: score, signature, interval, segments;
+    /// sacrebleu-json: sacrebleu's own `-f json` object, key for key.
+    #[arg(long, value_enum, default_value_t = ScoreFormat::Text)]
+    pub format: ScoreFormat,
+    /// Decimals of the score in --format sacrebleu-json (sacrebleu's `-w`).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(0..=10))]
+    pub width: u8,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ScoreFormat {
+    Text,
+    Json,
+    SacrebleuJson,
+}
+
+/// sacrebleu's `Score.format(is_json=True)`: name, score and the interval rounded to
+/// `width` decimals, the signature, BLEU's verbose line, then each signature field as a
+/// string; printed as `json.dumps(indent=1, ensure_ascii=False)`.
+fn sacrebleu_json(
+    name: &str,
+    score: f64,
+    signature: &Signature,
+    ci: Option<ConfidenceInterval>,
+    verbose: &str,
+    width: u8,
+) -> String {
+    let w = usize::from(width);
+    let rounded = |x: f64| -> Value {
+        let text = format!("{x:.w$}");
+        match serde_json::Number::from_f64(text.parse::<f64>().unwrap_or(x)) {
+            Some(n) => Value::Number(n),
+            None => Value::Null,
+        }
+    };
+    let sig = signature.format(false);
+    let mut v = serde_json::Map::new();
+    v.insert("name".into(), json!(name));
+    v.insert("score".into(), rounded(score));
+    v.insert("signature".into(), json!(sig));
+    if let Some(ci) = ci {
+        v.insert("confidence_mean".into(), rounded(ci.mean));
+        v.insert("confidence_var".into(), rounded(ci.half_width));
+        v.insert(
+            "confidence".into(),
+            json!(format!("μ = {:.w$} ± {:.w$}", ci.mean, ci.half_width)),
+        );
+    }
+    if !verbose.is_empty() {
+        v.insert("verbose_score".into(), json!(verbose));
+    }
+    for field in sig.split('|') {
+        if let Some((key, value)) = field.split_once(':') {
+            v.insert(key.into(), json!(value));
+        }
+    }
+    let mut out = Vec::new();
+    let formatter = serde_json::ser::PrettyFormatter::with_indent(b" ");
+    let mut ser = serde_json::Serializer::with_formatter(&mut out, formatter);
+    serde::Serialize::serialize(&Value::Object(v), &mut ser).expect("a JSON value serialises");
+    out.push(b'\n');
+    String::from_utf8(out).expect("serde_json writes UTF-8")
+}
+
+/// sacrebleu prints per-segment scores as text lines even with `-f json`; this tool
+/// keeps them in `--format json`.
+fn check_sacrebleu_json(common: &ScoringArgs) -> Result<()> {
+    if common.format == ScoreFormat::SacrebleuJson && common.per_segment {
+        bail!("--per-segment is not available with --format sacrebleu-json (sacrebleu prints segments as text); use --format json");
+    }
+    Ok(())
 }
 
 #[derive(Debug, Clone, Args)]
@@ -179,6 +248,7 @@ pub fn bleu(a: &BleuArgs) -> Result<String> {
 }
 
 fn sacrebleu_bleu(a: &BleuArgs) -> Result<String> {
+    check_sacrebleu_json(&a.common)?;
     if a.nltk_smoothing.is_some() {
         bail!("--nltk-smoothing applies to --flavor nltk only");
     }
@@ -226,8 +296,16 @@ struct BleuReport {
 
 impl BleuReport {
     fn render(&self, loaded: &LoadedCorpus, a: &BleuArgs) -> String {
-        match a.common.format.format {
-            Format::Json => {
+        match a.common.format {
+            ScoreFormat::SacrebleuJson => sacrebleu_json(
+                "BLEU",
+                self.score,
+                &self.signature,
+                self.ci,
+                &self.verbose,
+                a.common.width,
+            ),
+            ScoreFormat::Json => {
                 let mut v = json!({
                     "name": "BLEU",
                     "score": self.score,
@@ -246,7 +324,7 @@ impl BleuReport {
                 }
                 to_json(&v)
             }
-            Format::Text => {
+            ScoreFormat::Text => {
                 let mut out = String::new();
                 if let Some(s) = &self.segments {
                     out.push_str(&segments_table(loaded, s));
@@ -270,6 +348,9 @@ fn nltk_bleu(a: &BleuArgs) -> Result<String> {
     }
     if a.common.confidence.confidence {
         bail!("--confidence is not available for --flavor nltk (its corpus smoothing is not a sum over segments)");
+    }
+    if a.common.format == ScoreFormat::SacrebleuJson {
+        bail!("--format sacrebleu-json describes sacrebleu's BLEU; --flavor nltk has --format json");
     }
     let nltk = NltkBleu::new(a.nltk_smoothing.unwrap_or(0))?;
     let loaded = load(&a.common.input)?;
@@ -394,11 +475,12 @@ pub fn rouge(a: &RougeArgs) -> Result<String> {
 }
 
 fn simple_metric(metric: &dyn Metric, common: &ScoringArgs) -> Result<String> {
+    check_sacrebleu_json(common)?;
     let (input, per_segment, conf, format) = (
         &common.input,
         common.per_segment,
         &common.confidence,
-        common.format.format,
+        common.format,
     );
     let loaded = load(input)?;
     let corpus = &loaded.corpus;
@@ -406,7 +488,8 @@ fn simple_metric(metric: &dyn Metric, common: &ScoringArgs) -> Result<String> {
     let segments = per_segment.then(|| segment_scores(metric, corpus));
     let name = metric.name();
     Ok(match format {
-        Format::Json => {
+        ScoreFormat::SacrebleuJson => sacrebleu_json(&name, ev.score, &ev.signature, ev.ci, "", common.width),
+        ScoreFormat::Json => {
             let mut v = json!({
                 "name": name,
                 "score": ev.score,
@@ -421,7 +504,7 @@ fn simple_metric(metric: &dyn Metric, common: &ScoringArgs) -> Result<String> {
             }
             to_json(&v)
         }
-        Format::Text => {
+        ScoreFormat::Text => {
             let mut out = String::new();
             if let Some(s) = &segments {
                 out.push_str(&segments_table(&loaded, s));

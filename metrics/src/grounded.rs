@@ -34,7 +34,7 @@ use crate::signature::Signature;
 /// The lexicon's format string.
 pub const LEXICON_FORMAT: &str = "nrvlm-grounding-lexicon/1";
 /// The lexicon bundled with the toolkit.
-pub const BUNDLED_LEXICON: &str = include_str!("../../data/grounding-lexicon.json");
+pub const BUNDLED_LEXICON: &str = include_str!("../data/grounding-lexicon.json");
 /// The step-facts records' format string (JSONL, one record per step).
 pub const FACTS_FORMAT: &str = "nrvlm-step-facts/1";
 

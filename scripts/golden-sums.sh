@@ -2,7 +2,7 @@
 # Fixed-seed runs of every stage and the sha256 of what they write, so a refactoring
 # can show that nothing a user sees changed: a small dataset, a few captioner epochs,
 # captions from it, a tiny text encoder, a few policy steps, an evaluation, and the
-# metrics of the demo corpus. Timing fields (`*_s`, `seconds`, `elapsed`...) and the
+# metrics of the demo corpus. Timing fields (`*_s`, `seconds`, `elapsed`...), `provenance` and the
 # scratch folder's path are dropped from JSON before hashing; everything else is hashed
 # byte for byte.
 #
@@ -41,7 +41,7 @@ q "$B/nrvlm-policy" eval --run "$W/policy" --data "$W/ds" --max-steps 3 --text-e
 python3 - "$W" > "$W/sums.txt" <<'EOF'
 import hashlib, json, os, re, sys
 root = sys.argv[1]
-TIMING = re.compile(r"(_s|_ms|seconds|elapsed|per_s|wall|time)$")
+TIMING = re.compile(r"(_s|_ms|seconds|elapsed|per_s|wall|time|^provenance)$")
 def scrub(v):
     if isinstance(v, dict):
         return {k: scrub(x) for k, x in v.items() if not TIMING.search(k)}

@@ -78,6 +78,7 @@ fn main() {
     // returning them to the OS made a third of its time page faults (as in nrvlm-policy).
     // Safety: sets a global option before any thread starts.
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
+    nrvlm_core::provenance::set_build_commit(option_env!("NRVLM_BUILD_COMMIT"));
     let code = match Cli::try_parse() {
         Ok(cli) => match cli.command {
             Command::Demo(a) => finish(demo::demo(&a)),

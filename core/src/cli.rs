@@ -32,8 +32,10 @@ where
     I: IntoIterator<Item = T>,
     T: Into<std::ffi::OsString> + Clone,
 {
+    let args: Vec<std::ffi::OsString> = args.into_iter().map(Into::into).collect();
+    let words = args.iter().map(|a| a.to_string_lossy().into_owned()).collect();
     match C::try_parse_from(args) {
-        Ok(cli) => finish(run(&cli)),
+        Ok(cli) => crate::provenance::with_command(words, || finish(run(&cli))),
         Err(e) => exit_for_clap_error(e),
     }
 }

@@ -8,11 +8,13 @@
 //! - [`cli`]: what every binary does the same way: one-line errors and exit codes,
 //!   `--format text|json`, JSON printing, progress bars;
 //! - [`table`]: aligned plain-text tables for human output;
+//! - [`provenance`]: what produced a report (tool, version, commit, command line);
 //! - `testing` (feature `testing`): proptest strategies the readers' property tests share.
 
 pub mod cli;
 pub mod error;
 pub mod fs;
+pub mod provenance;
 pub mod records;
 pub mod rng;
 pub mod table;
@@ -20,6 +22,7 @@ pub mod table;
 pub mod testing;
 
 pub use error::CoreError;
+pub use provenance::Provenance;
 pub use records::InstructionRecord;
 pub use rng::Rng;
 pub use table::Table;

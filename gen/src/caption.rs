@@ -77,6 +77,8 @@ pub struct CaptionMeta {
     /// False while the run is under way (the meta file is written before the first
     /// query, so a killed run's output says how it was made).
     pub finished: bool,
+    /// What wrote this file: tool, version, commit, command line.
+    pub provenance: nrvlm_core::Provenance,
 }
 
 /// The meta fields that decide the records' bytes, with the option that sets each: a
@@ -226,6 +228,7 @@ fn caption_into(
     let source = backend.source();
     let total_steps: usize = eps.iter().map(RecordedEpisode::steps).sum();
     let mut meta = CaptionMeta {
+        provenance: nrvlm_core::Provenance::current(env!("CARGO_PKG_NAME"), env!("CARGO_PKG_VERSION")),
         format: "nrvlm-gen-meta/1",
         backend: backend.name().to_string(),
         source: source.clone(),

@@ -167,6 +167,13 @@ fn every_backend_runs_from_a_folder_and_from_an_offline_hub_cache() {
                     .unwrap();
             assert_eq!(meta["steps"].as_u64().unwrap() as usize, recs.len());
             assert_eq!(meta["mode"], *mode);
+            let command = meta["provenance"]["command"].as_str().unwrap();
+            assert!(
+                command.starts_with("nrvlm-gen caption --data ")
+                    && command.contains(&format!("--backend {arch} ")),
+                "{command}"
+            );
+            assert_eq!(meta["provenance"]["tool"], "nrvlm-gen");
         }
         // The same files laid out as a hub cache, read with HF_HUB_OFFLINE=1 and no network.
         let files: Vec<String> = std::fs::read_dir(&model)

@@ -145,6 +145,10 @@ pub struct EvalReport {
     pub train_tasks: Average,
     pub novel_tasks: Average,
     pub seconds: f64,
+    /// What wrote this report: tool, version, commit, command line (absent in reports
+    /// written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<nrvlm_core::Provenance>,
 }
 
 /// How an episode ended, in a few kinds: "success", the invalid actions (RLBench's
@@ -550,6 +554,10 @@ pub fn report_from_results(
             _ => "policy".into(),
         });
     EvalReport {
+        provenance: Some(nrvlm_core::Provenance::current(
+            env!("CARGO_PKG_NAME"),
+            env!("CARGO_PKG_VERSION"),
+        )),
         format: FORMAT.into(),
         label,
         method: opts.method,

@@ -172,6 +172,10 @@ pub struct TrainReport {
     /// Median distance (m) of a sample's contact target from its nearest stored point.
     pub contact_target_median_distance_m: f64,
     pub schedule: Schedule,
+    /// What wrote this report: tool, version, commit, command line (absent in reports
+    /// written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<nrvlm_core::Provenance>,
 }
 
 /// The training tasks: `--tasks` or every task of the registry's train split.
@@ -521,6 +525,10 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
     let train_seconds = train_start.elapsed().as_secs_f64();
     let trainable_parameters = varmap.all_vars().iter().map(|v| v.elem_count()).sum();
     let report = TrainReport {
+        provenance: Some(nrvlm_core::Provenance::current(
+            env!("CARGO_PKG_NAME"),
+            env!("CARGO_PKG_VERSION"),
+        )),
         data: nrvlm_core::fs::portable_path(&opts.data),
         tasks,
         episodes: data.episodes.len(),

@@ -382,6 +382,18 @@ fn table_and_controls_through_the_command_line() {
     assert!(dir.join("eval.episodes.jsonl").is_file());
     let parsed: EvalReport = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(parsed.label, "ours");
+    // The report says what wrote it: the command as given, quoted for a shell.
+    let provenance = parsed.provenance.expect("eval reports carry their provenance");
+    assert_eq!(provenance.tool, "nrvlm-policy");
+    assert_eq!(provenance.version, env!("CARGO_PKG_VERSION"));
+    assert!(
+        provenance
+            .command
+            .starts_with(&format!("nrvlm-policy eval --run {}", p(trained())))
+            && provenance.command.ends_with("--label ours"),
+        "{}",
+        provenance.command
+    );
     assert_eq!(
         run(&[
             "table",

@@ -35,6 +35,10 @@ pub const METRICS: [&str; 5] = ["BLEU", "ROUGE-L F", "chrF", "embedding", "groun
 pub struct AblationReport {
     pub format: &'static str,
     pub version: &'static str,
+    /// The git commit of the build, when known (`nrvlm_core::provenance`).
+    pub commit: Option<String>,
+    /// The ablation as one canonical command (the same whichever shard, resume or config
+    /// file ran it, so the report's bytes are too).
     pub command: String,
     pub plan: Plan,
     /// How each metric was computed (sacrebleu-style signatures).
@@ -427,6 +431,7 @@ pub fn build(
     Ok(AblationReport {
         format: FORMAT,
         version: env!("CARGO_PKG_VERSION"),
+        commit: nrvlm_core::provenance::build_commit(),
         command: plan.command(),
         plan: plan.clone(),
         signatures,

@@ -72,6 +72,8 @@ pub struct TrainReport {
     pub samples_per_s: Option<f64>,
     pub parameters: usize,
     pub seconds: f64,
+    /// What ran the training: tool, version, commit, command line.
+    pub provenance: nrvlm_core::Provenance,
 }
 
 fn train_tokenizer(data: &Path) -> Result<Tokenizer> {
@@ -314,6 +316,7 @@ pub fn train(opts: &TrainOptions, progress: &dyn Fn(u64, u64)) -> Result<TrainRe
     }
     let last = log.last();
     Ok(TrainReport {
+        provenance: nrvlm_core::Provenance::current(env!("CARGO_PKG_NAME"), env!("CARGO_PKG_VERSION")),
         out: out.display().to_string(),
         examples: train_examples.len(),
         samples_per_epoch,

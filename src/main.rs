@@ -5,6 +5,8 @@
 
 mod ablate;
 mod demo;
+mod figure;
+mod plot;
 
 // Scoring allocates many small per-segment buffers; mimalloc serves them faster.
 #[global_allocator]
@@ -34,6 +36,8 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Swap instruction sources under one policy: quality, success, paired tests, the relation, figures.
     Ablate(ablate::AblateCli),
+    /// Figures (PNG + SVG) from training logs, eval reports and metrics tables.
+    Plot(plot::PlotArgs),
     /// Score instructions: BLEU, ROUGE, chrF, TER, significance (same as `nrvlm-metrics`).
     Metrics {
         #[command(subcommand)]
@@ -83,6 +87,7 @@ fn main() {
         Ok(cli) => match cli.command {
             Command::Demo(a) => finish(demo::demo(&a)),
             Command::Ablate(a) => finish(ablate::ablate(&a)),
+            Command::Plot(a) => finish(plot::plot(&a)),
             Command::Metrics { command } => finish(nrvlm_metrics::cli::run(&MetricsCli { command })),
             Command::Sim { command } => finish(nrvlm_sim::cli::run(&SimCli { command })),
             Command::Gen { command } => finish(nrvlm_gen::cli::run(&GenCli { command })),

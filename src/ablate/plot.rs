@@ -1,5 +1,4 @@
-//! The ablation's figures, each as PNG and SVG (plotters; the PNG's text is drawn with
-//! the bundled DejaVu Sans, so no system font is looked up):
+//! The ablation's figures, each as PNG and SVG (`crate::figure`):
 //! - `success-vs-bleu`: one point per source, BLEU with its bootstrap interval against
 //!   success with its Wilson interval, and the least-squares line;
 //! - `dose-response`: success (solid, with intervals) and IF (dashed) against the
@@ -7,99 +6,61 @@
 //! - `task-heatmap`: success per task (rows) and source (columns).
 
 use std::path::Path;
-use std::sync::Once;
 
-use anyhow::{anyhow, Result};
+use anyhow::Result;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 
 use super::report::AblationReport;
-
-const FONT: &[u8] = include_bytes!("../../data/fonts/DejaVuSans.ttf");
-const FAMILY: &str = "sans-serif";
-
-fn register_font() {
-    static ONCE: Once = Once::new();
-    ONCE.call_once(|| {
-        // The bundled file is a valid TrueType font; a failure would show as missing text.
-        let _ = plotters::style::register_font(FAMILY, FontStyle::Normal, FONT);
-    });
-}
-
-const PALETTE: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-];
-
-type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
+use crate::figure::{padded, write_png_svg, DrawResult, FAMILY, PALETTE};
 
 #[derive(Clone, Copy)]
-enum Figure {
+enum Kind {
     SuccessVsBleu,
     DoseResponse,
     Heatmap,
 }
 
-fn draw<DB: DrawingBackend>(fig: Figure, root: &DrawingArea<DB, Shift>, r: &AblationReport) -> DrawResult
-where
-    DB::ErrorType: 'static,
-{
-    match fig {
-        Figure::SuccessVsBleu => success_vs_bleu(root, r),
-        Figure::DoseResponse => dose_response(root, r),
-        Figure::Heatmap => heatmap(root, r),
-    }
-}
+struct Figure<'a>(Kind, &'a AblationReport);
 
-/// Draws a figure into `dir/name.png` and `dir/name.svg`, each written atomically.
-fn both(dir: &Path, name: &str, size: (u32, u32), fig: Figure, r: &AblationReport) -> Result<()> {
-    register_font();
-    let png = dir.join(format!("{name}.png"));
-    nrvlm_core::fs::write_atomic_via(&png, |tmp| -> Result<()> {
-        let root = BitMapBackend::new(tmp, size).into_drawing_area();
-        draw(fig, &root, r).map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
-        root.present()
-            .map_err(|e| anyhow!("writing {}: {e}", png.display()))?;
-        Ok(())
-    })?;
-    let mut svg = String::new();
+impl crate::figure::Figure for Figure<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult
+    where
+        DB::ErrorType: 'static,
     {
-        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
-        draw(fig, &root, r).map_err(|e| anyhow!("drawing {name}.svg: {e}"))?;
-        root.present().map_err(|e| anyhow!("drawing {name}.svg: {e}"))?;
+        match self.0 {
+            Kind::SuccessVsBleu => success_vs_bleu(root, self.1),
+            Kind::DoseResponse => dose_response(root, self.1),
+            Kind::Heatmap => heatmap(root, self.1),
+        }
     }
-    nrvlm_core::fs::write_atomic(&dir.join(format!("{name}.svg")), svg.as_bytes())?;
-    Ok(())
 }
 
 /// Writes every figure of the report into `dir`.
 pub fn figures(report: &AblationReport, dir: &Path) -> Result<()> {
-    both(dir, "success-vs-bleu", (960, 640), Figure::SuccessVsBleu, report)?;
+    write_png_svg(
+        dir,
+        "success-vs-bleu",
+        (960, 640),
+        &Figure(Kind::SuccessVsBleu, report),
+    )?;
     if !report.dose_response.is_empty() {
-        both(dir, "dose-response", (960, 640), Figure::DoseResponse, report)?;
+        write_png_svg(
+            dir,
+            "dose-response",
+            (960, 640),
+            &Figure(Kind::DoseResponse, report),
+        )?;
     }
     let rows = report.sources.first().map_or(0, |s| s.tasks.len()) as u32;
     let cols = report.sources.len() as u32;
-    both(
+    write_png_svg(
         dir,
         "task-heatmap",
         (310 + 70 * cols, 200 + 30 * rows),
-        Figure::Heatmap,
-        report,
+        &Figure(Kind::Heatmap, report),
     )?;
     Ok(())
-}
-
-fn padded(lo: f64, hi: f64) -> (f64, f64) {
-    let span = (hi - lo).max(1.0);
-    ((lo - 0.08 * span).max(0.0), hi + 0.08 * span)
 }
 
 fn success_vs_bleu<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, r: &AblationReport) -> DrawResult

@@ -53,6 +53,21 @@ fn demo_json_and_out_agree_with_the_library() {
     let encoder = std::env::var("NRVLM_MINILM_DIR")
         .ok()
         .filter(|d| std::path::Path::new(d).join("model.safetensors").is_file());
+    // Its figures, as `nrvlm plot` draws them: the sources' scores always, success and IF
+    // per source when the policy ran.
+    let figures = dir.path().join("figures");
+    let mut expected = vec!["generated-scores"];
+    if encoder.is_some() {
+        expected.push("eval-success");
+    }
+    for stem in expected {
+        for ext in ["png", "svg"] {
+            assert!(
+                figures.join(format!("{stem}.{ext}")).is_file(),
+                "no figures/{stem}.{ext}"
+            );
+        }
+    }
     if encoder.is_some() {
         assert_eq!(
             printed["stages"],

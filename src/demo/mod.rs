@@ -214,10 +214,20 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
             "source": s.source, "segments": s.segments, "metrics": s.rows,
         })).collect::<Vec<_>>(),
     });
+    // With --out, the figures `nrvlm plot` draws from the same reports: the sources'
+    // BLEU / ROUGE-L with intervals and, when the policy ran, success and IF per source.
+    let mut figures = Vec::new();
     if let Some(dir) = &a.out {
         let mut text = serde_json::to_string_pretty(&value)?;
         text.push('\n');
         write_atomic(&dir.join("demo-scores.json"), text.as_bytes())?;
+        let mut docs = vec![(PathBuf::from("generated.json"), serde_json::to_value(&generated)?)];
+        if let policy::PolicyStage::Ran(reports) = &policy_stage {
+            for r in reports {
+                docs.push((PathBuf::from("policy.json"), serde_json::to_value(r)?));
+            }
+        }
+        figures = crate::plot::draw_values(docs, &dir.join("figures"))?;
     }
     if a.json || a.format.format == Format::Json {
         let mut s = serde_json::to_string_pretty(&value)?;
@@ -361,11 +371,16 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
     }
     if let Some(dir) = &a.out {
         out.push_str(&format!(
-            "\nwrote {}, {} episodes under {} and the generated instructions under {}\n",
+            "\nwrote {}, {} episodes under {}, the generated instructions under {} and the figures {}\n",
             dir.join("demo-scores.json").display(),
             simulated.len(),
             dir.join("episodes").display(),
-            dir.join("generated").display()
+            dir.join("generated").display(),
+            figures
+                .iter()
+                .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+                .collect::<Vec<_>>()
+                .join(", ")
         ));
     }
     Ok(out)

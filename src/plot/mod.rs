@@ -50,7 +50,26 @@ struct EvalBar {
 
 pub fn plot(a: &PlotArgs) -> Result<String> {
     let inputs: Vec<Input> = a.files.iter().map(|f| read(f)).collect::<Result<_>>()?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let written = draw_inputs(inputs, &a.out)?;
+    let paths: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+    Ok(match a.format.format {
+        Format::Json => json_pretty(&serde_json::json!({ "written": paths })),
+        Format::Text => paths.iter().map(|p| format!("{p}\n")).collect(),
+    })
+}
+
+/// The figures of documents already in memory (`nrvlm demo`'s reports), each named by
+/// `origin` as if read from that file; returns the files written.
+pub fn draw_values(values: Vec<(PathBuf, Value)>, out: &Path) -> Result<Vec<PathBuf>> {
+    let inputs = values
+        .into_iter()
+        .map(|(origin, v)| classify(&origin, v))
+        .collect::<Result<Vec<_>>>()?;
+    draw_inputs(inputs, out)
+}
+
+fn draw_inputs(inputs: Vec<Input>, out: &Path) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut written = Vec::new();
     let mut evals = Vec::new();
     let mut names = std::collections::BTreeSet::new();
@@ -73,12 +92,12 @@ pub fn plot(a: &PlotArgs) -> Result<String> {
                     lines,
                 };
                 let file = unique(format!("{}-training", slug(&name)));
-                written.extend(write_png_svg(&a.out, &file, (960, 600), &curve)?);
+                written.extend(write_png_svg(out, &file, (960, 600), &curve)?);
             }
             Input::Evals(bars) => evals.extend(bars),
             Input::Metrics { name, bars } => {
                 let file = unique(format!("{}-scores", slug(&name)));
-                written.extend(write_png_svg(&a.out, &file, bars.size(), &bars)?);
+                written.extend(write_png_svg(out, &file, bars.size(), &bars)?);
             }
         }
     }
@@ -110,13 +129,9 @@ pub fn plot(a: &PlotArgs) -> Result<String> {
             x_max: Some(100.0),
         };
         let file = unique("eval-success".into());
-        written.extend(write_png_svg(&a.out, &file, bars.size(), &bars)?);
+        written.extend(write_png_svg(out, &file, bars.size(), &bars)?);
     }
-    let paths: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
-    Ok(match a.format.format {
-        Format::Json => json_pretty(&serde_json::json!({ "written": paths })),
-        Format::Text => paths.iter().map(|p| format!("{p}\n")).collect(),
-    })
+    Ok(written)
 }
 
 /// A file name part from a label: letters, digits, `-`, `_` and `.`, others as `-`.
@@ -146,6 +161,11 @@ fn read(path: &Path) -> Result<Input> {
     }
     let v: Value = serde_json::from_str(&text)
         .map_err(|e| anyhow::anyhow!("{}: line {}: not JSON ({e})", path.display(), e.line()))?;
+    classify(path, v)
+}
+
+/// What a JSON document is, by its `format` (or, for a metrics table, its shape).
+fn classify(path: &Path, v: Value) -> Result<Input> {
     let format = v.get("format").and_then(Value::as_str).unwrap_or("");
     if format.starts_with("nrvlm-policy-eval/") {
         return Ok(Input::Evals(vec![eval_bar(path, &v)?]));

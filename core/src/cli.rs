@@ -127,6 +127,18 @@ pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
     }
 }
 
+/// `--shard I/N` (0 <= I < N): a run that takes every N-th item starting at the I-th, so
+/// N such runs (a Slurm array) split the work and a `merge` puts it back together.
+pub fn parse_shard(text: &str) -> anyhow::Result<(usize, usize)> {
+    let parsed = text
+        .split_once('/')
+        .and_then(|(i, n)| Some((i.parse::<usize>().ok()?, n.parse::<usize>().ok()?)));
+    match parsed {
+        Some((i, n)) if n > 0 && i < n => Ok((i, n)),
+        _ => anyhow::bail!("--shard '{text}': expected I/N with 0 <= I < N"),
+    }
+}
+
 /// Refuses a count a user passed outside `1..=max`, in one line naming the flag, the
 /// limit and why it is there (so the user can judge whether a larger value makes sense).
 pub fn check_count(flag: &str, value: u64, max: u64, why: &str) -> anyhow::Result<()> {

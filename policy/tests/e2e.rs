@@ -568,3 +568,81 @@ fn bad_input_is_a_clear_error() {
     assert_eq!(report.missing_instructions, 1);
     assert_eq!(report.episodes_per_task, 1, "the report says what ran");
 }
+
+/// `eval --shard I/N` runs and `merge` give the whole run's report and the same episode
+/// lines byte for byte; a missing, doubled or foreign shard is refused.
+#[test]
+fn shards_merge_into_the_whole_run() {
+    let dir = scratch().join("shards");
+    std::fs::create_dir_all(&dir).unwrap();
+    let eval = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--run",
+            p(trained()),
+            "--data",
+            p(dataset()),
+            "--max-steps",
+            "2",
+            "--text-encoder",
+            p(encoder()),
+            "--out",
+            p(out),
+        ];
+        args.extend_from_slice(extra);
+        assert_eq!(run(&args), 0, "{args:?}");
+    };
+    let whole = dir.join("whole.json");
+    eval(&whole, &[]);
+    let shards: Vec<PathBuf> = (0..3).map(|i| dir.join(format!("s{i}.json"))).collect();
+    for (i, s) in shards.iter().enumerate() {
+        eval(s, &["--shard", &format!("{i}/3")]);
+    }
+    let merged = dir.join("merged.json");
+    assert_eq!(
+        run(&[
+            "merge",
+            p(&shards[2]),
+            p(&shards[0]),
+            p(&shards[1]),
+            "--out",
+            p(&merged)
+        ]),
+        0
+    );
+    let episodes = |r: &Path| std::fs::read(nrvlm_policy::table::episodes_path(r)).unwrap();
+    assert_eq!(episodes(&whole), episodes(&merged));
+    let strip = |r: &Path| {
+        let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(r).unwrap()).unwrap();
+        let o = v.as_object_mut().unwrap();
+        o.remove("seconds");
+        o.remove("provenance");
+        v
+    };
+    assert_eq!(strip(&whole), strip(&merged));
+    let shard0: serde_json::Value = serde_json::from_slice(&std::fs::read(&shards[0]).unwrap()).unwrap();
+    assert_eq!(shard0["shard"], "0/3");
+    // Refused: a shard missing, one given twice, one of another evaluation.
+    let bad = dir.join("bad.json");
+    assert_eq!(run(&["merge", p(&shards[0]), p(&shards[1]), "--out", p(&bad)]), 2);
+    assert_eq!(
+        run(&[
+            "merge",
+            p(&shards[0]),
+            p(&shards[0]),
+            p(&shards[1]),
+            p(&shards[2]),
+            "--out",
+            p(&bad)
+        ]),
+        2
+    );
+    let other = dir.join("other.json");
+    eval(&other, &["--shard", "1/3", "--seed", "5"]);
+    assert_eq!(
+        run(&["merge", p(&shards[0]), p(&other), p(&shards[2]), "--out", p(&bad)]),
+        2
+    );
+    assert_eq!(run(&["merge", p(&whole), "--out", p(&bad)]), 2);
+    assert!(!bad.exists());
+}

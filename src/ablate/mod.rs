@@ -281,17 +281,6 @@ fn settings(a: &AblateArgs) -> Result<Settings> {
     })
 }
 
-/// `i/n` with `i < n`.
-fn parse_shard(text: &str) -> Result<(usize, usize)> {
-    let parsed = text
-        .split_once('/')
-        .and_then(|(i, n)| Some((i.parse::<usize>().ok()?, n.parse::<usize>().ok()?)));
-    match parsed {
-        Some((i, n)) if n > 0 && i < n => Ok((i, n)),
-        _ => bail!("--shard '{text}': expected I/N with 0 <= I < N"),
-    }
-}
-
 /// The first `per_task` episodes of each task of the split by episode index (the
 /// dataset cycles variations over the index, so a few episodes cover the variations),
 /// tasks in the registry's order.
@@ -405,7 +394,7 @@ fn run(a: &AblateArgs) -> Result<String> {
 pub fn run_ablation(a: &AblateArgs) -> Result<(Option<AblationReport>, String)> {
     // Every check first: nothing is written before the inputs are known good.
     let s = settings(a)?;
-    let shard = a.shard.as_deref().map(parse_shard).transpose()?;
+    let shard = a.shard.as_deref().map(nrvlm_core::cli::parse_shard).transpose()?;
     let jobs = match a.jobs {
         Some(0) => bail!("--jobs must be at least 1"),
         Some(j) => j,

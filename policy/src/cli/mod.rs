@@ -13,7 +13,7 @@ use nrvlm_core::records::write_records;
 use crate::controls::{control_records, Control};
 
 use crate::config::{HeadsInstruction, PolicyConfig};
-use crate::eval::{evaluate, EvalOptions, Method};
+use crate::eval::{evaluate_shard, EpisodeResult, EvalOptions, EvalReport, Method};
 use crate::train::{to_json, train, TrainOptions};
 
 pub mod bench;
@@ -37,6 +37,8 @@ pub enum PolicyCommand {
     Eval(EvalArgs),
     /// The paper's Table I layout from eval JSON files.
     Table(TableArgs),
+    /// Join the reports of `eval --shard` runs into the report of the whole evaluation.
+    Merge(MergeArgs),
     /// Write a control instruction file: references shuffled within episodes, from another
     /// task or variation, empty, or in an unseen spoken style.
     Perturb(PerturbArgs),
@@ -180,6 +182,10 @@ pub struct EvalArgs {
     /// Write the report here and one line per episode to <stem>.episodes.jsonl.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Run only episodes I, I+N, ... of the evaluation (0 <= I < N), e.g. one task of a
+    /// Slurm array; `merge` joins the N reports into the whole run's.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
     /// text: a summary table; json: the report; markdown: the table for a README.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -206,6 +212,19 @@ pub struct TableArgs {
     #[arg(long)]
     pub failures: bool,
     /// text: an aligned table; json: every row with its intervals and tests; markdown.
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct MergeArgs {
+    /// The shards' reports (`eval --shard I/N --out FILE`), each with its episodes JSONL beside it.
+    #[arg(required = true, value_name = "REPORT")]
+    pub reports: Vec<PathBuf>,
+    /// Write the merged report here and its episodes to <stem>.episodes.jsonl.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// text: a summary table; json: the report; markdown: the table for a README.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
 }
@@ -283,6 +302,7 @@ pub fn run(cli: &PolicyCli) -> Result<String> {
         PolicyCommand::Train(a) => train_cmd(a),
         PolicyCommand::Eval(a) => eval_cmd(a),
         PolicyCommand::Table(a) => table_cmd(a),
+        PolicyCommand::Merge(a) => merge_cmd(a),
         PolicyCommand::Perturb(a) => perturb_cmd(a),
         PolicyCommand::TinyEncoder(a) => tiny_cmd(a),
         PolicyCommand::Bench(a) => bench::run(a),
@@ -400,24 +420,64 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
             }
         }
     }
+    let shard = a.shard.as_deref().map(nrvlm_core::cli::parse_shard).transpose()?;
     let bar = progress_bar(0, "episodes");
-    let (report, episodes) = evaluate(&opts, &|done, total| {
+    let (report, episodes) = evaluate_shard(&opts, shard, &|done, total| {
         bar.set_length(total);
         bar.set_position(done);
     })?;
     bar.finish_and_clear();
     if let Some(out) = &a.out {
-        let lines: String = episodes
-            .iter()
-            .map(|e| format!("{}\n", serde_json::to_string(e).expect("serialises")))
-            .collect();
-        nrvlm_core::fs::write_atomic(&crate::table::episodes_path(out), lines.as_bytes())?;
-        nrvlm_core::fs::write_atomic(out, &to_json(&report)?)?;
+        write_report(out, &report, &episodes)?;
     }
-    Ok(match a.format {
-        Format::Json => String::from_utf8(to_json(&report)?)?,
-        Format::Markdown => crate::table::markdown(std::slice::from_ref(&report), &[]),
-        Format::Text => crate::table::text(std::slice::from_ref(&report), &[]),
+    print_report(&report, a.format)
+}
+
+/// The report and, beside it, one line per episode (each written atomically).
+fn write_report(out: &std::path::Path, report: &EvalReport, episodes: &[EpisodeResult]) -> Result<()> {
+    let lines: String = episodes
+        .iter()
+        .map(|e| format!("{}\n", serde_json::to_string(e).expect("serialises")))
+        .collect();
+    nrvlm_core::fs::write_atomic(&crate::table::episodes_path(out), lines.as_bytes())?;
+    nrvlm_core::fs::write_atomic(out, &to_json(report)?)?;
+    Ok(())
+}
+
+fn merge_cmd(a: &MergeArgs) -> Result<String> {
+    let mut shards = Vec::new();
+    let mut lines = Vec::new();
+    for path in &a.reports {
+        let report: EvalReport = nrvlm_core::fs::read_json(path)?;
+        let Some(episodes) = crate::table::load_episodes(path)? else {
+            bail!(
+                "{}: no per-episode results beside it ({})",
+                path.display(),
+                crate::table::episodes_path(path).display()
+            );
+        };
+        // The lines as written (re-printing parsed floats could change their last digit).
+        let text = std::fs::read_to_string(crate::table::episodes_path(path))?;
+        lines.push(
+            text.lines()
+                .filter(|l| !l.trim().is_empty())
+                .map(str::to_string)
+                .collect::<Vec<_>>(),
+        );
+        shards.push((report, episodes));
+    }
+    let (report, order) = crate::eval::merge(shards)?;
+    let merged: String = order.iter().map(|&(s, i)| format!("{}\n", lines[s][i])).collect();
+    nrvlm_core::fs::write_atomic(&crate::table::episodes_path(&a.out), merged.as_bytes())?;
+    nrvlm_core::fs::write_atomic(&a.out, &to_json(&report)?)?;
+    print_report(&report, a.format)
+}
+
+fn print_report(report: &EvalReport, format: Format) -> Result<String> {
+    Ok(match format {
+        Format::Json => String::from_utf8(to_json(report)?)?,
+        Format::Markdown => crate::table::markdown(std::slice::from_ref(report), &[]),
+        Format::Text => crate::table::text(std::slice::from_ref(report), &[]),
     })
 }
 

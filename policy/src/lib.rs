@@ -31,5 +31,6 @@ pub mod selection;
 pub mod table;
 pub mod train;
 pub mod validation;
+pub mod video;
 
 pub use error::{PolicyError, Result};

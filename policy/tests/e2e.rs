@@ -133,6 +133,7 @@ fn eval_opts(run: &Path) -> EvalOptions {
         label: None,
         retry_ignoring_collisions: false,
         generic_goal: false,
+        videos: None,
     }
 }
 
@@ -572,7 +573,7 @@ fn bad_input_is_a_clear_error() {
 /// `eval --shard I/N` runs and `merge` give the whole run's report and the same episode
 /// lines byte for byte; a missing, doubled or foreign shard is refused.
 #[test]
-fn shards_merge_into_the_whole_run() {
+fn shards_merge_into_the_whole_run_and_filming_changes_nothing() {
     let dir = scratch().join("shards");
     std::fs::create_dir_all(&dir).unwrap();
     let eval = |out: &Path, extra: &[&str]| {
@@ -622,6 +623,35 @@ fn shards_merge_into_the_whole_run() {
     assert_eq!(strip(&whole), strip(&merged));
     let shard0: serde_json::Value = serde_json::from_slice(&std::fs::read(&shards[0]).unwrap()).unwrap();
     assert_eq!(shard0["shard"], "0/3");
+    // Filmed rollouts: one GIF per task (its first episode), front | wrist, and the same
+    // results as without the cameras.
+    let filmed = dir.join("filmed.json");
+    eval(&filmed, &["--videos", "1"]);
+    assert_eq!(episodes(&whole), episodes(&filmed));
+    let whole_report: EvalReport = serde_json::from_slice(&std::fs::read(&whole).unwrap()).unwrap();
+    let gifs: Vec<PathBuf> = std::fs::read_dir(dir.join("filmed.videos"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(gifs.len(), whole_report.tasks.len(), "{gifs:?}");
+    for g in &gifs {
+        let b = std::fs::read(g).unwrap();
+        assert_eq!(&b[..6], b"GIF89a", "{}", g.display());
+        let (w, h) = (u16::from_le_bytes([b[6], b[7]]), u16::from_le_bytes([b[8], b[9]]));
+        assert_eq!(w, 2 * h, "front and wrist side by side: {w}x{h}");
+    }
+    assert_eq!(
+        run(&[
+            "eval",
+            "--run",
+            p(trained()),
+            "--data",
+            p(dataset()),
+            "--videos",
+            "1"
+        ]),
+        2
+    );
     // Refused: a shard missing, one given twice, one of another evaluation.
     let bad = dir.join("bad.json");
     assert_eq!(run(&["merge", p(&shards[0]), p(&shards[1]), "--out", p(&bad)]), 2);

@@ -147,13 +147,25 @@ pub fn execute_policy(
     executor: &Executor,
     next: &mut dyn FnMut(usize, &Scene, &Frame) -> Option<Action>,
 ) -> Outcome {
+    execute_policy_watched(episode, max_actions, executor, next, &mut |_, _| {})
+}
+
+/// [`execute_policy`] with `on_tick(scene, frame)` after every control tick (a video of
+/// the rollout renders from it).
+pub fn execute_policy_watched(
+    episode: &mut LiveEpisode,
+    max_actions: usize,
+    executor: &Executor,
+    next: &mut dyn FnMut(usize, &Scene, &Frame) -> Option<Action>,
+    on_tick: &mut dyn FnMut(&Scene, &Frame),
+) -> Outcome {
     execute_with(
         episode,
         max_actions,
         &mut |i, scene, _, frame| next(i, scene, frame),
         executor,
         true,
-        &mut |_, _| {},
+        on_tick,
     )
 }
 

@@ -356,6 +356,7 @@ fn eval_options_for_report(plan: &Plan) -> EvalOptions {
         label: None,
         retry_ignoring_collisions: plan.protocol == Protocol::Peract,
         generic_goal: false,
+        videos: None,
     }
 }
 
@@ -376,6 +377,7 @@ fn eval_options(s: &Settings, instructions: &Path, encoder: &Path) -> EvalOption
         label: None,
         retry_ignoring_collisions: s.protocol == Protocol::Peract,
         generic_goal: false,
+        videos: None,
     }
 }
 

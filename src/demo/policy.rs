@@ -74,6 +74,7 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
             label: Some(label.to_string()),
             retry_ignoring_collisions: false,
             generic_goal: false,
+            videos: None,
         };
         let (mut report, _) = evaluate_episodes(&opts, Some(&policy), &chosen, &|_, _| {})?;
         // Name files the same way whatever folder the run used.

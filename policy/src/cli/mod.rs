@@ -186,6 +186,10 @@ pub struct EvalArgs {
     /// Slurm array; `merge` joins the N reports into the whole run's.
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
+    /// Also film the rollouts of the first N episodes of each task: the front and wrist
+    /// cameras side by side, 10 Hz, one GIF per episode in <out stem>.videos/ (needs --out).
+    #[arg(long, value_name = "N")]
+    pub videos: Option<usize>,
     /// text: a summary table; json: the report; markdown: the table for a README.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -400,6 +404,15 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
         label: a.label.clone(),
         retry_ignoring_collisions: a.retry_ignoring_collisions,
         generic_goal: a.generic_goal,
+        videos: match (a.videos, &a.out) {
+            (None, _) => None,
+            (Some(0), _) => bail!("--videos must be at least 1"),
+            (Some(_), None) => bail!("--videos needs --out (the videos go to <out stem>.videos/)"),
+            (Some(n), Some(out)) => Some(crate::video::Videos {
+                per_task: n,
+                dir: PathBuf::from(format!("{}.videos", out.with_extension("").display())),
+            }),
+        },
     };
     if opts.method == Method::Policy && opts.run.is_none() {
         bail!("--run is required unless --method expert");

@@ -77,6 +77,8 @@ pub struct OutArgs {
     pub out: PathBuf,
 }
 
+pub use gif_writer::{write_rgb_gif, RgbFrame};
+
 /// Writes the animated GIF of a recorded episode's front video to `out`.
 pub fn write_front_gif(episode_dir: &std::path::Path, out: &std::path::Path) -> anyhow::Result<()> {
     commands::gif_of(episode_dir, out)

@@ -25,12 +25,18 @@ fn main() {
         return;
     }
     // A commit moves HEAD's ref (or packed-refs); staging changes the index; the sources
-    // are what a dirty build differs in.
-    println!("cargo:rerun-if-changed=.git/HEAD");
-    println!("cargo:rerun-if-changed=.git/index");
-    println!("cargo:rerun-if-changed=.git/packed-refs");
+    // are what a dirty build differs in. Only files that exist are named: cargo reruns a
+    // build script for a missing one on every build (a worktree's `.git` is a file).
+    let watch = |rel: &str| {
+        if root.join(rel).is_file() {
+            println!("cargo:rerun-if-changed={rel}");
+        }
+    };
+    watch(".git/HEAD");
+    watch(".git/index");
+    watch(".git/packed-refs");
     if let Some(reference) = git(&["symbolic-ref", "-q", "HEAD"]) {
-        println!("cargo:rerun-if-changed=.git/{reference}");
+        watch(&format!(".git/{reference}"));
     }
     for dir in [
         "src",

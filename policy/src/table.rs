@@ -20,6 +20,12 @@ pub fn episodes_path(report: &Path) -> PathBuf {
 
 /// The per-episode results of a report (None when its JSONL is not there).
 pub fn load_episodes(report: &Path) -> Result<Option<Vec<EpisodeResult>>> {
+    Ok(load_episode_lines(report)?.map(|rows| rows.into_iter().map(|(r, _)| r).collect()))
+}
+
+/// [`load_episodes`] with each result's line as written (`merge` copies the lines, since
+/// re-printing parsed floats can change a last digit).
+pub fn load_episode_lines(report: &Path) -> Result<Option<Vec<(EpisodeResult, String)>>> {
     let path = episodes_path(report);
     if !path.is_file() {
         return Ok(None);
@@ -29,10 +35,12 @@ pub fn load_episodes(report: &Path) -> Result<Option<Vec<EpisodeResult>>> {
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            serde_json::from_str(l).map_err(|e| PolicyError::File {
-                path: path.clone(),
-                message: format!("line {}: {e}", i + 1),
-            })
+            serde_json::from_str(l)
+                .map(|r| (r, l.to_string()))
+                .map_err(|e| PolicyError::File {
+                    path: path.clone(),
+                    message: format!("line {}: {e}", i + 1),
+                })
         })
         .collect::<Result<Vec<_>>>()
         .map(Some)

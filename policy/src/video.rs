@@ -20,16 +20,7 @@ impl Videos {
     /// The GIF of an episode (`close_door/variation3/test/episode0019` becomes
     /// `close_door-variation3-test-episode0019.gif`).
     pub fn path(&self, episode_id: &str) -> PathBuf {
-        let name: String = episode_id
-            .chars()
-            .map(|c| {
-                if c.is_ascii_alphanumeric() || "-_.".contains(c) {
-                    c
-                } else {
-                    '-'
-                }
-            })
-            .collect();
+        let name = nrvlm_core::fs::file_name_part(episode_id);
         self.dir.join(format!("{name}.gif"))
     }
 }

@@ -136,16 +136,7 @@ fn draw_inputs(inputs: Vec<Input>, out: &Path) -> Result<Vec<PathBuf>> {
 
 /// A file name part from a label: letters, digits, `-`, `_` and `.`, others as `-`.
 fn slug(name: &str) -> String {
-    let s: String = name
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || "-_.".contains(c) {
-                c
-            } else {
-                '-'
-            }
-        })
-        .collect();
+    let s = nrvlm_core::fs::file_name_part(name);
     if s.is_empty() {
         "figure".into()
     } else {

@@ -462,21 +462,15 @@ fn merge_cmd(a: &MergeArgs) -> Result<String> {
     let mut lines = Vec::new();
     for path in &a.reports {
         let report: EvalReport = nrvlm_core::fs::read_json(path)?;
-        let Some(episodes) = crate::table::load_episodes(path)? else {
+        let Some(rows) = crate::table::load_episode_lines(path)? else {
             bail!(
                 "{}: no per-episode results beside it ({})",
                 path.display(),
                 crate::table::episodes_path(path).display()
             );
         };
-        // The lines as written (re-printing parsed floats could change their last digit).
-        let text = std::fs::read_to_string(crate::table::episodes_path(path))?;
-        lines.push(
-            text.lines()
-                .filter(|l| !l.trim().is_empty())
-                .map(str::to_string)
-                .collect::<Vec<_>>(),
-        );
+        let (episodes, written): (Vec<_>, Vec<_>) = rows.into_iter().unzip();
+        lines.push(written);
         shards.push((report, episodes));
     }
     let (report, order) = crate::eval::merge(shards)?;

@@ -36,6 +36,9 @@ pub struct CaptionOptions {
     pub camera: String,
     pub decoding: Decoding,
     pub seed: u64,
+    /// Caption only episodes i, i + n, ... of the chosen ones (`--shard i/n`);
+    /// [`merge`] joins the shards' outputs into the unsharded run's.
+    pub shard: Option<(usize, usize)>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -61,6 +64,10 @@ pub struct CaptionMeta {
     pub data: String,
     pub split: String,
     pub tasks: Vec<String>,
+    /// `i/n` for a shard's output (its episodes are i, i + n, ... of the chosen ones).
+    pub shard: Option<String>,
+    /// Episodes chosen before sharding.
+    pub episodes_chosen: usize,
     pub episodes: usize,
     pub steps: usize,
     /// Episodes found complete in an earlier output and kept.
@@ -83,7 +90,7 @@ pub struct CaptionMeta {
 
 /// The meta fields that decide the records' bytes, with the option that sets each: a
 /// resumed run must match them all.
-const RESUME_FIELDS: [(&str, &str); 12] = [
+const RESUME_FIELDS: [(&str, &str); 13] = [
     ("/backend", "--backend"),
     ("/source", "--model"),
     ("/template/text", "--template"),
@@ -96,6 +103,7 @@ const RESUME_FIELDS: [(&str, &str); 12] = [
     ("/seed", "--seed"),
     ("/split", "--split"),
     ("/tasks", "--tasks"),
+    ("/shard", "--shard"),
 ];
 
 /// Refuses to resume `out` unless its meta file says it was made with the options of
@@ -225,6 +233,10 @@ fn caption_into(
             )));
         }
     }
+    let chosen = eps.len();
+    if let Some((i, n)) = opts.shard {
+        eps = eps.into_iter().skip(i).step_by(n).collect();
+    }
     let source = backend.source();
     let total_steps: usize = eps.iter().map(RecordedEpisode::steps).sum();
     let mut meta = CaptionMeta {
@@ -246,6 +258,8 @@ fn caption_into(
         data: opts.data.display().to_string(),
         split: opts.split.clone(),
         tasks: opts.tasks.clone(),
+        shard: opts.shard.map(|(i, n)| format!("{i}/{n}")),
+        episodes_chosen: chosen,
         episodes: eps.len(),
         steps: total_steps,
         resumed_episodes: 0,
@@ -372,5 +386,156 @@ fn caption_into(
     };
     meta.finished = true;
     write_meta(&opts.out, &meta)?;
+    Ok(meta)
+}
+
+/// Joins `shards` (the outputs of `caption --shard i/n` for every i of one n, made with
+/// the same options) into `out`: the records in the order the unsharded run writes them
+/// (episode j came from shard j mod n), and a meta file that sums the shards' counts.
+pub fn merge(shards: &[PathBuf], out: &Path) -> Result<serde_json::Value> {
+    use serde_json::Value;
+    if shards.is_empty() {
+        return Err(GenError::Invalid("merge needs the shards' outputs".into()));
+    }
+    let mut metas: Vec<(usize, usize, &PathBuf, Value)> = Vec::new();
+    for path in shards {
+        let mp = meta_path(path);
+        let text =
+            std::fs::read_to_string(&mp).map_err(|e| GenError::Invalid(format!("{}: {e}", mp.display())))?;
+        let v: Value = serde_json::from_str(&text)
+            .map_err(|e| GenError::Invalid(format!("{}:{}: {e}", mp.display(), e.line())))?;
+        if v["finished"] != Value::Bool(true) {
+            return Err(GenError::Invalid(format!(
+                "{}: the shard has not finished (rerun it to complete it)",
+                mp.display()
+            )));
+        }
+        let shard = v["shard"]
+            .as_str()
+            .and_then(|s| nrvlm_core::cli::parse_shard(s).ok())
+            .ok_or_else(|| {
+                GenError::Invalid(format!(
+                    "{}: not a shard's output (made without --shard)",
+                    mp.display()
+                ))
+            })?;
+        metas.push((shard.0, shard.1, path, v));
+    }
+    metas.sort_by_key(|m| m.0);
+    let n = metas[0].1;
+    let first = &metas[0].3;
+    for (i, (k, nk, path, v)) in metas.iter().enumerate() {
+        if *nk != n || *k != i {
+            return Err(GenError::Invalid(format!(
+                "{}: shard {k}/{nk}, but merge needs shards 0/{n} .. {}/{n} once each",
+                path.display(),
+                n - 1
+            )));
+        }
+        for (pointer, flag) in RESUME_FIELDS
+            .iter()
+            .filter(|(p, _)| *p != "/shard")
+            .chain(&[("/data", "--data"), ("/episodes_chosen", "the episodes")])
+        {
+            if v.pointer(pointer) != first.pointer(pointer) {
+                return Err(GenError::Invalid(format!(
+                    "{}: made with another {flag} than {} ({} vs {})",
+                    path.display(),
+                    metas[0].2.display(),
+                    v.pointer(pointer).unwrap_or(&Value::Null),
+                    first.pointer(pointer).unwrap_or(&Value::Null)
+                )));
+            }
+        }
+    }
+    if metas.len() != n {
+        return Err(GenError::Invalid(format!(
+            "{} shards given, the run has {n}",
+            metas.len()
+        )));
+    }
+    // Each shard's records, grouped by episode in file order.
+    let mut per_shard: Vec<Vec<Vec<InstructionRecord>>> = Vec::new();
+    for (_, _, path, v) in &metas {
+        let mut groups: Vec<Vec<InstructionRecord>> = Vec::new();
+        for (_, r) in nrvlm_core::records::read_records(path)? {
+            match groups.last_mut() {
+                Some(g) if g[0].episode == r.episode => g.push(r),
+                _ => groups.push(vec![r]),
+            }
+        }
+        if groups.len() as u64 != v["episodes"].as_u64().unwrap_or(0) {
+            return Err(GenError::Invalid(format!(
+                "{}: {} episodes of records, its meta file says {}",
+                path.display(),
+                groups.len(),
+                v["episodes"]
+            )));
+        }
+        per_shard.push(groups);
+    }
+    let chosen = first["episodes_chosen"].as_u64().unwrap_or(0) as usize;
+    let mut records = Vec::new();
+    let mut iters: Vec<_> = per_shard.into_iter().map(Vec::into_iter).collect();
+    for j in 0..chosen {
+        let group = iters[j % n].next().ok_or_else(|| {
+            GenError::Invalid(format!(
+                "{}: fewer episodes than a shard {}/{n} of {chosen} has",
+                metas[j % n].2.display(),
+                j % n
+            ))
+        })?;
+        records.extend(group);
+    }
+    let mut meta = first.clone();
+    let sum = |k: &str| metas.iter().map(|m| m.3[k].as_f64().unwrap_or(0.0)).sum::<f64>();
+    let query_s: f64 = metas
+        .iter()
+        .map(|m| m.3["mean_query_ms"].as_f64().unwrap_or(0.0) * m.3["queries"].as_f64().unwrap_or(0.0) / 1e3)
+        .sum();
+    let generated: f64 = metas
+        .iter()
+        .map(|m| {
+            m.3["instructions_per_s"].as_f64().unwrap_or(0.0)
+                * m.3["mean_query_ms"].as_f64().unwrap_or(0.0)
+                * m.3["queries"].as_f64().unwrap_or(0.0)
+                / 1e3
+        })
+        .sum();
+    for k in [
+        "episodes",
+        "steps",
+        "resumed_episodes",
+        "missing_steps",
+        "extra_items",
+        "empty_instructions",
+        "queries",
+    ] {
+        meta[k] = Value::from(sum(k) as u64);
+    }
+    meta["seconds"] = Value::from(sum("seconds"));
+    meta["instructions_per_s"] = Value::from(if query_s > 0.0 { generated / query_s } else { 0.0 });
+    meta["mean_query_ms"] = Value::from(if sum("queries") > 0.0 {
+        query_s * 1e3 / sum("queries")
+    } else {
+        0.0
+    });
+    meta["shard"] = Value::Null;
+    meta["merged_from"] = Value::from(
+        metas
+            .iter()
+            .map(|m| m.2.display().to_string())
+            .collect::<Vec<_>>(),
+    );
+    meta["provenance"] = serde_json::to_value(nrvlm_core::Provenance::current(
+        env!("CARGO_PKG_NAME"),
+        env!("CARGO_PKG_VERSION"),
+    ))
+    .expect("provenance serialises");
+    nrvlm_core::records::write_records(out, &records)?;
+    write_atomic(
+        &meta_path(out),
+        serde_json::to_string_pretty(&meta).expect("meta").as_bytes(),
+    )?;
     Ok(meta)
 }

@@ -466,6 +466,111 @@ fn same_seed_same_checkpoint_bytes_and_captions_and_resume_matches() {
 }
 
 #[test]
+fn caption_shards_merge_into_the_unsharded_output() {
+    let dir = scratch().join("shards");
+    std::fs::create_dir_all(&dir).unwrap();
+    let whole = dir.join("whole.jsonl");
+    ok(caption("retrieval", None, "video", "test", &whole, &[]));
+    let shard = |i: usize| dir.join(format!("s{i}.jsonl"));
+    for i in 0..3 {
+        ok(caption(
+            "retrieval",
+            None,
+            "video",
+            "test",
+            &shard(i),
+            &["--shard", &format!("{i}/3")],
+        ));
+    }
+    // Shards hold episodes i, i + 3, ...: together every episode once.
+    let eps = |path: &Path| -> Vec<String> {
+        let mut e: Vec<String> = records(path).into_iter().map(|r| r.episode).collect();
+        e.dedup();
+        e
+    };
+    let all = eps(&whole);
+    assert_eq!(
+        eps(&shard(1)),
+        all.iter().skip(1).step_by(3).cloned().collect::<Vec<_>>()
+    );
+    let merged = dir.join("merged.jsonl");
+    // In any order on the command line.
+    let out = ok(gen(
+        &[
+            "merge",
+            p(&shard(2)),
+            p(&shard(0)),
+            p(&shard(1)),
+            "--out",
+            p(&merged),
+            "--format",
+            "json",
+        ],
+        &[],
+    ));
+    assert_eq!(std::fs::read(&merged).unwrap(), std::fs::read(&whole).unwrap());
+    let meta: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let whole_meta: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("whole.meta.json")).unwrap()).unwrap();
+    for k in ["episodes", "steps", "queries", "episodes_chosen"] {
+        assert_eq!(meta[k], whole_meta[k], "{k}");
+    }
+    assert_eq!(meta["shard"], serde_json::Value::Null);
+    // A missing shard, a repeated one, an unsharded output and a shard made with other
+    // options are refused, naming the file.
+    fails(
+        gen(&["merge", p(&shard(0)), p(&shard(1)), "--out", p(&merged)], &[]),
+        "2 shards given, the run has 3",
+    );
+    fails(
+        gen(
+            &[
+                "merge",
+                p(&shard(0)),
+                p(&shard(0)),
+                p(&shard(1)),
+                "--out",
+                p(&merged),
+            ],
+            &[],
+        ),
+        "once each",
+    );
+    fails(
+        gen(&["merge", p(&whole), "--out", p(&merged)], &[]),
+        "made without --shard",
+    );
+    let other = dir.join("other.jsonl");
+    ok(caption(
+        "retrieval",
+        None,
+        "video",
+        "test",
+        &other,
+        &["--shard", "1/3", "--seed", "9"],
+    ));
+    fails(
+        gen(
+            &[
+                "merge",
+                p(&shard(0)),
+                p(&other),
+                p(&shard(2)),
+                "--out",
+                p(&merged),
+            ],
+            &[],
+        ),
+        "another --seed",
+    );
+    // A shard resumes only as the same shard.
+    fails(
+        caption("retrieval", None, "video", "test", &shard(1), &["--shard", "2/3"]),
+        "was made with --shard",
+    );
+}
+
+#[test]
 fn caption_resumes_skipping_finished_episodes() {
     let dir = scratch().join("resume");
     std::fs::create_dir_all(&dir).unwrap();

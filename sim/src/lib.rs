@@ -18,6 +18,7 @@ pub mod cli;
 pub mod convert;
 pub mod dataset;
 pub mod episode;
+pub mod export;
 pub mod keyframes;
 pub mod motion;
 pub mod objects;

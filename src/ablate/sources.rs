@@ -242,6 +242,7 @@ pub fn generate(
                 top_p: None,
             },
             seed: inputs.seed,
+            shard: None,
         },
         b.as_mut(),
         &|_, _| {},

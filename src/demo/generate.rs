@@ -92,6 +92,7 @@ pub fn generate_and_score(
                     top_p: None,
                 },
                 seed,
+                shard: None,
             },
             b.as_mut(),
             &|_, _| {},

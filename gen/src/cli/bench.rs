@@ -62,6 +62,7 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
                     top_p: None,
                 },
                 seed: 0,
+                shard: None,
             },
             b.as_mut(),
             &|_, _| {},

@@ -34,6 +34,8 @@ pub enum GenCommand {
     Prompts(PromptsArgs),
     /// Write instructions for a dataset split with one backend.
     Caption(CaptionArgs),
+    /// Join the outputs of `caption --shard i/n` into the unsharded run's output.
+    Merge(MergeArgs),
     /// Train the `nrvlm` captioner on a dataset's train split (resumes from --out).
     Train(TrainArgs),
     /// Write a tiny random model of an architecture (for tests and users without weights).
@@ -99,7 +101,24 @@ pub struct CaptionArgs {
     /// Seed of the sampling (each query's seed derives from it, the episode and the step).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Caption only episodes i, i + n, ... of the chosen ones (`i/n`, 0-based), for a
+    /// batch array; `nrvlm-gen merge` joins the shards.
+    #[arg(long, value_parser = nrvlm_core::cli::parse_shard)]
+    pub shard: Option<(usize, usize)>,
     /// text: a summary line; json: the meta file's contents.
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// The shards' outputs (`caption --shard i/n --out FILE` for every i), meta files beside them.
+    #[arg(required = true, value_name = "SHARD_JSONL")]
+    pub shards: Vec<PathBuf>,
+    /// The merged instruction JSONL (the unsharded run's bytes); its meta file goes beside it.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// text: a summary line; json: the merged meta file.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
 }
@@ -260,6 +279,7 @@ fn caption_cmd(a: &CaptionArgs) -> Result<String> {
             top_p: a.top_p,
         },
         seed: a.seed,
+        shard: a.shard,
     };
     let bar = progress_bar(0, "episodes");
     let meta = caption(&opts, b.as_mut(), &|done, total| {
@@ -281,6 +301,20 @@ fn caption_cmd(a: &CaptionArgs) -> Result<String> {
         meta.extra_items,
         meta.empty_instructions,
         meta.instructions_per_s
+    ))
+}
+
+fn merge_cmd(a: &MergeArgs) -> Result<String> {
+    let meta = crate::caption::merge(&a.shards, &a.out)?;
+    if a.format == Format::Json {
+        return Ok(json(&meta));
+    }
+    Ok(format!(
+        "{} shards -> {} instructions for {} episodes -> {}\n",
+        a.shards.len(),
+        meta["steps"],
+        meta["episodes"],
+        a.out.display()
     ))
 }
 
@@ -350,6 +384,7 @@ pub fn run(cli: &GenCli) -> Result<String> {
     match &cli.command {
         GenCommand::Prompts(a) => prompts(a),
         GenCommand::Caption(a) => caption_cmd(a),
+        GenCommand::Merge(a) => merge_cmd(a),
         GenCommand::Train(a) => train_cmd(a),
         GenCommand::TinyModel(a) => tiny_cmd(a),
         GenCommand::Bench(a) => bench::bench(a),

@@ -61,6 +61,16 @@ pub enum Record {
     None,
 }
 
+impl Record {
+    pub fn mode(self) -> RecordMode {
+        match self {
+            Record::Keyframes => RecordMode::Keyframes,
+            Record::All => RecordMode::All,
+            Record::None => RecordMode::None,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Args)]
 pub struct DemoArgs {
     #[command(flatten)]
@@ -98,11 +108,7 @@ fn episode_json(meta: &crate::episode::EpisodeMeta, dir: &std::path::Path) -> se
 }
 
 pub fn demo(a: &DemoArgs) -> Result<String> {
-    let mode = match a.record {
-        Record::Keyframes => RecordMode::Keyframes,
-        Record::All => RecordMode::All,
-        Record::None => RecordMode::None,
-    };
+    let mode = a.record.mode();
     if a.gif && mode == RecordMode::None {
         bail!("--gif needs images: use --record keyframes or all");
     }

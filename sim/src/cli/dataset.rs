@@ -8,7 +8,6 @@ use clap::{Args, ValueEnum};
 
 use super::{commands::progress, Format, FormatArgs};
 use crate::dataset::{build, stats, DatasetConfig, SPLITS};
-use crate::record::RecordMode;
 use crate::references::annotators::ANNOTATORS;
 use crate::references::DEFAULT_REFS_PER_STEP;
 use crate::rollout;
@@ -43,29 +42,18 @@ pub struct DatasetArgs {
     #[arg(long)]
     pub jobs: Option<usize>,
     /// Make only episodes i, i + n, i + 2n, ... of the plan (`i/n`, 0-based).
-    #[arg(long, value_parser = parse_shard)]
+    #[arg(long, value_parser = nrvlm_core::cli::parse_shard)]
     pub shard: Option<(usize, usize)>,
     /// Reference instructions per step (distinct synthetic annotators).
     #[arg(long, default_value_t = DEFAULT_REFS_PER_STEP)]
     pub refs_per_step: usize,
+    /// Which frames get images: keyframes (four cameras at frame 0 and each keyframe, the
+    /// front and right-shoulder cameras at 10 Hz; what training needs) or all (every camera at
+    /// every tick, ~5x the disk; what `export` needs).
+    #[arg(long, value_enum, default_value_t = super::commands::Record::Keyframes)]
+    pub record: super::commands::Record,
     #[command(flatten)]
     pub format: FormatArgs,
-}
-
-fn parse_shard(s: &str) -> Result<(usize, usize), String> {
-    let (i, n) = s.split_once('/').ok_or_else(|| format!("'{s}' is not i/n"))?;
-    let i: usize = i
-        .trim()
-        .parse()
-        .map_err(|_| format!("'{s}': i is not a number"))?;
-    let n: usize = n
-        .trim()
-        .parse()
-        .map_err(|_| format!("'{s}': n is not a number"))?;
-    if n == 0 || i >= n {
-        return Err(format!("'{s}': need 0 <= i < n"));
-    }
-    Ok((i, n))
 }
 
 pub fn dataset(a: &DatasetArgs) -> Result<String> {
@@ -99,7 +87,7 @@ pub fn dataset(a: &DatasetArgs) -> Result<String> {
         episodes_per_task,
         seed: a.seed,
         refs_per_step: a.refs_per_step,
-        record: RecordMode::Keyframes,
+        record: a.record.mode(),
         shard: a.shard,
         command: std::env::args().collect::<Vec<_>>().join(" "),
     };

@@ -7,6 +7,7 @@ mod bench;
 mod commands;
 mod dataset;
 mod gif_writer;
+mod interchange;
 
 use std::path::PathBuf;
 
@@ -20,8 +21,9 @@ pub use nrvlm_core::cli::{exit_for_clap_error, finish, Format, FormatArgs};
     about = "Tabletop simulator (rapier3d) with a Franka Panda, four RGB-D cameras and keyframe demos",
     long_about = "Tabletop simulator (rapier3d) with a Franka Panda, four 128x128 RGB-D cameras (front, \
                   left_shoulder, right_shoulder, wrist) and scripted expert demos split into steps at \
-                  PerAct's keyframes. Episodes are written in RLBench's layout: \
-                  <out>/<task>/variation<k>/<split>/episode<nnnn>/ (see ARCHITECTURE.md)."
+                  PerAct's keyframes. Episodes are written in nrvlm's RLBench-like layout \
+                  <out>/<task>/variation<k>/<split>/episode<nnnn>/ (see ARCHITECTURE.md); \
+                  `export` writes LeRobot v3.0 or RLBench / PerAct folders."
 )]
 pub struct SimCli {
     #[command(subcommand)]
@@ -53,6 +55,11 @@ pub enum SimCommand {
     /// Each step's facts (verb, object, part, gripper change) as `nrvlm-step-facts/1` JSONL,
     /// for `nrvlm-metrics grounded` and `table --facts`.
     Facts(dataset::FactsArgs),
+    /// Write a dataset in another toolkit's format: LeRobot v3.0 or RLBench / PerAct folders.
+    Export(interchange::ExportArgs),
+    /// Real step annotations (CSV / TSV / JSONL by step or time span, or a LeRobot dataset's
+    /// subtasks) into an instruction JSONL, checked against the dataset.
+    Import(interchange::ImportArgs),
 }
 
 /// The task, variation and seed of an episode.
@@ -98,6 +105,8 @@ pub fn run(cli: &SimCli) -> anyhow::Result<String> {
         SimCommand::Dataset(a) => dataset::dataset(a),
         SimCommand::Stats(a) => dataset::stats_command(a),
         SimCommand::Facts(a) => dataset::facts_command(a),
+        SimCommand::Export(a) => interchange::export_command(a),
+        SimCommand::Import(a) => interchange::import_command(a),
     }
 }
 

@@ -70,7 +70,12 @@ enum Command {
 fn completions(shell: clap_complete::Shell) -> anyhow::Result<String> {
     use clap::CommandFactory;
     let mut script = Vec::new();
-    clap_complete::generate(shell, &mut Cli::command(), "nrvlm", &mut script);
+    clap_complete::generate(
+        shell,
+        &mut nrvlm_core::log::with_flags(Cli::command()),
+        "nrvlm",
+        &mut script,
+    );
     Ok(String::from_utf8(script)?)
 }
 
@@ -83,17 +88,24 @@ fn main() {
     // Safety: sets a global option before any thread starts.
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
     nrvlm_core::provenance::set_build_commit(option_env!("NRVLM_BUILD_COMMIT"));
-    let code = match Cli::try_parse() {
-        Ok(cli) => match cli.command {
-            Command::Demo(a) => finish(demo::demo(&a)),
-            Command::Ablate(a) => finish(ablate::ablate(&a)),
-            Command::Plot(a) => finish(plot::plot(&a)),
-            Command::Metrics { command } => finish(nrvlm_metrics::cli::run(&MetricsCli { command })),
-            Command::Sim { command } => finish(nrvlm_sim::cli::run(&SimCli { command })),
-            Command::Gen { command } => finish(nrvlm_gen::cli::run(&GenCli { command })),
-            Command::Policy { command } => finish(nrvlm_policy::cli::run(&PolicyCli { command })),
-            Command::Completions { shell } => finish(completions(shell)),
-        },
+    use clap::{CommandFactory, FromArgMatches};
+    let parsed = nrvlm_core::log::with_flags(Cli::command())
+        .try_get_matches()
+        .and_then(|m| Ok((Cli::from_arg_matches(&m)?, nrvlm_core::log::level_of(&m))));
+    let code = match parsed {
+        Ok((cli, level)) => {
+            nrvlm_core::log::init(level);
+            match cli.command {
+                Command::Demo(a) => finish(demo::demo(&a)),
+                Command::Ablate(a) => finish(ablate::ablate(&a)),
+                Command::Plot(a) => finish(plot::plot(&a)),
+                Command::Metrics { command } => finish(nrvlm_metrics::cli::run(&MetricsCli { command })),
+                Command::Sim { command } => finish(nrvlm_sim::cli::run(&SimCli { command })),
+                Command::Gen { command } => finish(nrvlm_gen::cli::run(&GenCli { command })),
+                Command::Policy { command } => finish(nrvlm_policy::cli::run(&PolicyCli { command })),
+                Command::Completions { shell } => finish(completions(shell)),
+            }
+        }
         Err(e) => exit_for_clap_error(e),
     };
     std::process::exit(code);
@@ -127,7 +139,7 @@ mod tests {
             }
         }
         let mut missing = Vec::new();
-        walk(&Cli::command(), "", &mut missing);
+        walk(&nrvlm_core::log::with_flags(Cli::command()), "", &mut missing);
         assert!(
             missing.is_empty(),
             "{} without help text:\n{}",
@@ -149,6 +161,7 @@ mod tests {
                 "episodes-per-task",
                 "retry-ignoring-collisions",
                 "max-new-tokens",
+                "verbose",
             ] {
                 assert!(script.contains(word), "{shell:?} completions lack {word}");
             }

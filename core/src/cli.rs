@@ -34,8 +34,15 @@ where
 {
     let args: Vec<std::ffi::OsString> = args.into_iter().map(Into::into).collect();
     let words = args.iter().map(|a| a.to_string_lossy().into_owned()).collect();
-    match C::try_parse_from(args) {
-        Ok(cli) => crate::provenance::with_command(words, || finish(run(&cli))),
+    // Every command gets `-q` / `-v` (crate::log); the command's own parser ignores them.
+    let parsed = crate::log::with_flags(C::command())
+        .try_get_matches_from(args)
+        .and_then(|m| Ok((C::from_arg_matches(&m)?, crate::log::level_of(&m))));
+    match parsed {
+        Ok((cli, level)) => {
+            crate::log::init(level);
+            crate::provenance::with_command(words, || finish(run(&cli)))
+        }
         Err(e) => exit_for_clap_error(e),
     }
 }
@@ -113,7 +120,7 @@ pub fn json_pretty(v: &impl serde::Serialize) -> String {
 
 /// A progress bar on a TTY, hidden in pipes.
 pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
-    if std::io::stderr().is_terminal() {
+    if std::io::stderr().is_terminal() && !crate::log::quiet() {
         let bar = ProgressBar::new(len);
         bar.set_style(
             ProgressStyle::with_template(&format!(

@@ -14,6 +14,7 @@
 pub mod cli;
 pub mod error;
 pub mod fs;
+pub mod log;
 pub mod provenance;
 pub mod records;
 pub mod rng;

@@ -365,6 +365,7 @@ fn caption_into(
             });
         }
         nrvlm_core::records::write_records(&opts.out, &records)?;
+        tracing::debug!(episode = %ep.id, steps = ep.steps(), "captioned");
         progress(i as u64 + 1, eps.len() as u64);
     }
     nrvlm_core::records::write_records(&opts.out, &records)?;

@@ -212,7 +212,7 @@ fn resolve_hub(spec: &ModelSpec, repo: &str, revision: &str, files: &[&str]) -> 
     let api = hf_hub::api::sync::ApiBuilder::from_cache(hf_hub::Cache::new(cache.clone()))
         .with_endpoint(endpoint())
         .with_token(token())
-        .with_progress(std::io::stderr().is_terminal())
+        .with_progress(std::io::stderr().is_terminal() && !nrvlm_core::log::quiet())
         .build()
         .map_err(|e| NnError::Model {
             model: model.clone(),
@@ -225,6 +225,7 @@ fn resolve_hub(spec: &ModelSpec, repo: &str, revision: &str, files: &[&str]) -> 
     ));
     let mut dir = None;
     for f in files {
+        tracing::info!(model = %model, file = f, endpoint = %endpoint(), "fetching (from the cache when there)");
         let path = api_repo.get(f).map_err(|e| NnError::Model {
             model: model.clone(),
             message: format!("downloading {f}: {e}"),

@@ -144,7 +144,9 @@ impl RunFolder {
         } else {
             String::new()
         };
-        text.push_str(&serde_json::to_string(line).expect("a log line serialises"));
+        let json = serde_json::to_string(line).expect("a log line serialises");
+        tracing::info!(run = %self.dir.display(), "{json}");
+        text.push_str(&json);
         text.push('\n');
         Ok(nrvlm_core::fs::write_atomic(&path, text.as_bytes())?)
     }

@@ -495,8 +495,10 @@ pub fn run_ablation(a: &AblateArgs) -> Result<(Option<AblationReport>, String)> 
             .filter(|ep| !unit_path(&work, &source.name, &ep.id).exists())
             .collect();
         if pending.is_empty() {
+            tracing::debug!(source = %source.name, "every unit already on disk");
             continue;
         }
+        tracing::info!(source = %source.name, spec = ?source.spec, units = pending.len(), "rolling out");
         let file = instructions_path(&work, &source.name);
         let fed = InstructionSource::from_file(&file)?;
         let opts = eval_options(&s, &file, &encoder);

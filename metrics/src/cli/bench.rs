@@ -226,7 +226,11 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
     let corpus = generate_corpus(a.segments, a.seed);
     let cores = std::thread::available_parallelism().map_or(1, usize::from);
     let tasks = tasks();
-    let progress = ProgressBar::new((tasks.len() * 2 + 6) as u64);
+    let progress = if nrvlm_core::log::quiet() {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new((tasks.len() * 2 + 6) as u64)
+    };
 
     let mut rust = Vec::new();
     for (name, _, f) in &tasks {

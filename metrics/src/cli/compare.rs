@@ -119,7 +119,11 @@ pub fn compare(a: &CompareArgs) -> Result<String> {
             m.prepare(system)?;
         }
     }
-    let progress = ProgressBar::new((metrics.len() * systems.len()) as u64);
+    let progress = if nrvlm_core::log::quiet() {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new((metrics.len() * systems.len()) as u64)
+    };
     progress.set_style(
         ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} {elapsed}").expect("valid template"),
     );

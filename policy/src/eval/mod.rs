@@ -230,7 +230,15 @@ pub fn evaluate_episode(
     source_file: &str,
     ep: &RecordedEpisode,
 ) -> Result<EpisodeResult> {
-    evaluate_episode_filmed(opts, policy, source, source_file, ep, None)
+    let r = evaluate_episode_filmed(opts, policy, source, source_file, ep, None)?;
+    tracing::debug!(
+        episode = %r.episode,
+        success = r.success,
+        actions = r.actions.len(),
+        failure = r.failure.as_deref().unwrap_or(""),
+        "rolled out"
+    );
+    Ok(r)
 }
 
 /// [`evaluate_episode`], writing the rollout's video to `video` when given (the result

@@ -194,6 +194,7 @@ pub fn make_episode(cfg: &DatasetConfig, p: &Planned) -> Result<Made, DatasetErr
                 &references(&meta, &low_dim, cfg.refs_per_step),
             )?;
         }
+        tracing::debug!(episode = %dir.display(), "complete; skipped");
         return Ok(Made {
             skipped: true,
             repaired: false,
@@ -210,6 +211,7 @@ pub fn make_episode(cfg: &DatasetConfig, p: &Planned) -> Result<Made, DatasetErr
     for attempt in 0..MAX_ATTEMPTS {
         let rec = record_demo(p.task, p.variation, p.seed(cfg.seed, attempt), cfg.record, &dest)?;
         if rec.meta.success {
+            tracing::debug!(episode = %rec.dir.display(), attempt, repaired, "recorded");
             let (meta, low_dim) = read_episode(&rec.dir)?;
             write_records(
                 &rec.dir.join(EPISODE_REFERENCES),
@@ -222,6 +224,7 @@ pub fn make_episode(cfg: &DatasetConfig, p: &Planned) -> Result<Made, DatasetErr
             });
         }
         last_reason = rec.meta.failure.unwrap_or_default();
+        tracing::info!(task = p.task, variation = p.variation, attempt, reason = %last_reason, "expert demo failed; re-sampling its seed");
     }
     let _ = std::fs::remove_dir_all(&dir);
     Err(DatasetError::Unsolvable {

@@ -273,6 +273,7 @@ pub fn export(opts: &ExportOptions, tick: &(dyn Fn() + Sync)) -> Result<ExportSu
         Vec::new()
     };
     let staging = Staging::new(&opts.out)?;
+    tracing::info!(episodes = episodes.len(), cameras = ?cameras, out = %opts.out.display(), "exporting");
     match opts.format {
         ExportFormat::Lerobot => lerobot::write(&episodes, &cameras, &staging.tmp, tick)?,
         ExportFormat::Rlbench => rlbench::write(&episodes, &cameras, &staging.tmp, tick)?,

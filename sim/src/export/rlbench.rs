@@ -227,6 +227,7 @@ pub fn write(
         .zip(&places)
         .try_for_each(|(ep, place)| -> Result<()> {
             write_episode(ep, cameras, &root.join(place))?;
+            tracing::debug!(episode = %ep.episode.id, to = %place, "exported");
             tick();
             Ok(())
         })?;

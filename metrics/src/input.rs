@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use crate::error::{MetricsError, Result};
 use crate::metric::Corpus;
 use nrvlm_core::error::io;
-use nrvlm_core::records::{read_records, split_lines, InstructionRecord};
+use nrvlm_core::records::{read_records, InstructionRecord};
 use nrvlm_core::CoreError;
 
 fn is_jsonl(path: &Path) -> bool {
@@ -28,19 +28,20 @@ pub fn read_lines(path: &Path) -> Result<Vec<String>> {
     } else {
         std::fs::read(path).map_err(io(path))?
     };
-    split_lines(&bytes)
-        .into_iter()
-        .enumerate()
-        .map(|(i, l)| {
-            String::from_utf8(l.to_vec()).map_err(|_| {
-                CoreError::InvalidUtf8 {
-                    path: path.to_path_buf(),
-                    line: i + 1,
-                }
-                .into()
-            })
-        })
-        .collect()
+    // One UTF-8 check of the whole file (the first bad byte's line is the error's), then
+    // lines as `split_lines` cuts them.
+    let text = std::str::from_utf8(&bytes).map_err(|e| CoreError::InvalidUtf8 {
+        path: path.to_path_buf(),
+        line: bytes[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count() + 1,
+    })?;
+    if text.is_empty() {
+        return Ok(Vec::new());
+    }
+    let body = text.strip_suffix('\n').unwrap_or(text);
+    Ok(body
+        .split('\n')
+        .map(|l| l.strip_suffix('\r').unwrap_or(l).to_string())
+        .collect())
 }
 
 /// Segment keys of a JSONL corpus, in hypothesis order.
@@ -212,7 +213,12 @@ pub fn load_system(base: &LoadedCorpus, hyp: &Path, refs: &[PathBuf]) -> Result<
 /// Refuses a segment (hypothesis or reference) of more than `limit` words, naming its
 /// file and line (plain text) or its episode and step (JSONL).
 pub fn check_segment_words(loaded: &LoadedCorpus, hyp: &Path, refs: &[PathBuf], limit: usize) -> Result<()> {
+    // A text of at most `limit` bytes cannot hold more than `limit` words: only longer
+    // ones are counted (the check then costs next to nothing on ordinary corpora).
     let too_long = |text: &str| {
+        if text.len() <= limit {
+            return None;
+        }
         let n = text.split_whitespace().count();
         (n > limit).then_some(n)
     };
@@ -244,4 +250,34 @@ pub fn check_segment_words(loaded: &LoadedCorpus, hyp: &Path, refs: &[PathBuf], 
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::read_lines;
+
+    #[test]
+    fn lines_are_cut_as_split_lines_and_bad_utf8_names_its_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let cases: [(&[u8], Vec<&str>); 4] = [
+            (b"a\nb\n", vec!["a", "b"]),
+            (b"a\r\n\nb", vec!["a", "", "b"]),
+            (b"", vec![]),
+            (b"\n", vec![""]),
+        ];
+        for (bytes, want) in cases {
+            let p = dir.path().join("t.txt");
+            std::fs::write(&p, bytes).unwrap();
+            assert_eq!(read_lines(&p).unwrap(), want);
+            let split: Vec<String> = nrvlm_core::records::split_lines(bytes)
+                .into_iter()
+                .map(|l| String::from_utf8(l.to_vec()).unwrap())
+                .collect();
+            assert_eq!(read_lines(&p).unwrap(), split);
+        }
+        let p = dir.path().join("bad.txt");
+        std::fs::write(&p, b"ok\nfine\nbad \xff here\nok\n").unwrap();
+        let e = read_lines(&p).unwrap_err().to_string();
+        assert!(e.contains(":3"), "{e}");
+    }
 }

@@ -49,9 +49,20 @@ impl Corpus {
     /// If a reference stream is shorter than the hypotheses (`input::load_corpus`
     /// checks this for files and reports it as an error).
     pub fn from_streams(hypotheses: Vec<String>, reference_streams: Vec<Vec<String>>) -> Self {
-        let references = (0..hypotheses.len())
-            .map(|i| reference_streams.iter().map(|s| s[i].clone()).collect())
+        // Moved, not cloned: stream r's line i becomes reference r of segment i.
+        let n = hypotheses.len();
+        let mut references: Vec<Vec<String>> = (0..n)
+            .map(|_| Vec::with_capacity(reference_streams.len()))
             .collect();
+        for stream in reference_streams {
+            assert!(
+                stream.len() >= n,
+                "a reference stream shorter than the hypotheses"
+            );
+            for (segment, r) in references.iter_mut().zip(stream) {
+                segment.push(r);
+            }
+        }
         Corpus {
             hypotheses,
             references,

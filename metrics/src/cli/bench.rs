@@ -229,7 +229,7 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
     let progress = if nrvlm_core::log::quiet() {
         ProgressBar::hidden()
     } else {
-        ProgressBar::new((tasks.len() * 2 + 6) as u64)
+        ProgressBar::new((tasks.len() * 2 + 7) as u64)
     };
 
     let mut rust = Vec::new();
@@ -256,20 +256,24 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
         }
     }
 
+    // The corpus as files: for the whole command (a process reading, tokenizing, scoring
+    // and printing, one thread) and for the Python side.
+    let dir: PathBuf = std::env::temp_dir().join(format!("nrvlm-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let hyp = dir.join("hyp.txt");
+    let reference = dir.join("ref.txt");
+    write_lines(&hyp, corpus.hypotheses.iter().cloned())?;
+    write_lines(&reference, corpus.references.iter().map(|r| r[0].clone()))?;
+    let process = time_bleu_process(&hyp, &reference, a.repeat);
+    progress.inc(1);
     let python = if a.no_python {
         Err(anyhow::anyhow!("skipped (--no-python)"))
     } else {
-        let dir: PathBuf = std::env::temp_dir().join(format!("nrvlm-bench-{}", std::process::id()));
-        std::fs::create_dir_all(&dir)?;
-        let hyp = dir.join("hyp.txt");
-        let reference = dir.join("ref.txt");
-        write_lines(&hyp, corpus.hypotheses.iter().cloned())?;
-        write_lines(&reference, corpus.references.iter().map(|r| r[0].clone()))?;
-        let r = run_python(&a.python, &hyp, &reference);
-        let _ = std::fs::remove_dir_all(&dir);
-        r
+        run_python(&a.python, &hyp, &reference)
     };
+    let _ = std::fs::remove_dir_all(&dir);
     progress.finish_and_clear();
+    let process = process?;
 
     let targets = |name: &str| match name {
         "bleu" => Some(50.0),
@@ -293,8 +297,13 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
                 .iter()
                 .map(|(m, n, s)| json!({"metric": m, "segments": n, "seconds": s, "us_per_segment": s * 1e6 / *n as f64}))
                 .collect();
+            let py = py_secs("bleu");
+            let whole = json!({
+                "command": "nrvlm-metrics bleu --hyp FILE --ref FILE", "threads": 1, "seconds": process,
+                "python_s": py, "speedup": py.map(|p| p / process), "target_speedup": 50.0,
+            });
             to_json(&json!({
-                "segments": a.segments, "seed": a.seed, "rows": rows, "growth": growth,
+                "segments": a.segments, "seed": a.seed, "rows": rows, "whole_command": whole, "growth": growth,
                 "python": python.as_ref().map_or_else(|e| json!({"error": e.to_string()}), |v| v["versions"].clone()),
             }))
         }
@@ -318,11 +327,25 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
                     targets(name).map_or("-".to_string(), |x| format!(">= {x:.0}x")),
                 ]);
             }
+            let py = py_secs("bleu");
+            t.row([
+                "nrvlm-metrics bleu, whole process".to_string(),
+                format!("{:.1}", process * 1e3),
+                "-".to_string(),
+                py.map_or("-".to_string(), |p| format!("{:.0}", p * 1e3)),
+                py.map_or("-".to_string(), |p| format!("{:.0}x", p / process)),
+                ">= 50x".to_string(),
+            ]);
             let mut out = format!(
                 "{} generated segments (seed {}), best of {}\n\n",
                 a.segments, a.seed, a.repeat
             );
             out.push_str(&t.render());
+            out.push_str(
+                "\n(whole process: `nrvlm-metrics bleu --hyp FILE --ref FILE` run as a command with \
+                 RAYON_NUM_THREADS=1, reading, tokenizing, scoring and printing, against sacrebleu's \
+                 in-process corpus BLEU)\n",
+            );
             let mut g = Table::new(["metric", "segments", "ms (1 thread)", "µs / segment"]);
             for (m, n, s) in &growth {
                 g.row([
@@ -341,6 +364,34 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
             out
         }
     })
+}
+
+/// The fastest of `repeat` runs of the `bleu` command as its own process on one thread:
+/// this binary (`nrvlm-metrics`, or `nrvlm metrics` when run from the umbrella).
+fn time_bleu_process(hyp: &Path, reference: &Path, repeat: usize) -> Result<f64> {
+    let exe = std::env::current_exe().context("finding this binary")?;
+    let umbrella = exe.file_stem().is_some_and(|n| n.to_string_lossy() == "nrvlm");
+    let mut best = f64::INFINITY;
+    for _ in 0..repeat.max(1) {
+        let mut cmd = Command::new(&exe);
+        if umbrella {
+            cmd.arg("metrics");
+        }
+        cmd.arg("bleu").arg("--hyp").arg(hyp).arg("--ref").arg(reference);
+        cmd.env("RAYON_NUM_THREADS", "1");
+        let t = Instant::now();
+        let out = cmd
+            .output()
+            .with_context(|| format!("running {}", exe.display()))?;
+        let secs = t.elapsed().as_secs_f64();
+        anyhow::ensure!(
+            out.status.success(),
+            "the bleu command failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+        best = best.min(secs);
+    }
+    Ok(best)
 }
 
 #[cfg(test)]

@@ -169,8 +169,16 @@ pub struct TerArgs {
 }
 
 pub(super) fn load(input: &InputArgs) -> Result<LoadedCorpus> {
+    let t = std::time::Instant::now();
     let loaded = load_corpus(&input.hyp, &input.refs)?;
+    tracing::debug!(
+        ms = t.elapsed().as_secs_f64() * 1e3,
+        segments = loaded.corpus.hypotheses.len(),
+        "read"
+    );
+    let t = std::time::Instant::now();
     check_segment_words(&loaded, &input.hyp, &input.refs, input.max_segment_words)?;
+    tracing::debug!(ms = t.elapsed().as_secs_f64() * 1e3, "segment length check");
     Ok(loaded)
 }
 
@@ -220,8 +228,10 @@ pub(super) struct Evaluated {
 }
 
 pub(super) fn evaluate(metric: &dyn Metric, corpus: &Corpus, conf: &ConfidenceArgs) -> Result<Evaluated> {
+    let t = std::time::Instant::now();
     let stats = corpus_statistics(metric, corpus);
     let total = sum_statistics(&stats);
+    tracing::debug!(ms = t.elapsed().as_secs_f64() * 1e3, "tokenize and count");
     let mut signature = metric.signature(corpus.ref_count());
     let ci = if conf.confidence {
         if conf.confidence_n < 1 {
@@ -277,7 +287,10 @@ fn sacrebleu_bleu(a: &BleuArgs) -> Result<String> {
         ci: ev.ci,
         segments,
     };
-    Ok(report.render(&loaded, a))
+    let t = std::time::Instant::now();
+    let out = report.render(&loaded, a);
+    tracing::debug!(ms = t.elapsed().as_secs_f64() * 1e3, "render");
+    Ok(out)
 }
 
 /// What `bleu` prints, whichever flavour computed it.

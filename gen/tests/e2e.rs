@@ -466,6 +466,79 @@ fn same_seed_same_checkpoint_bytes_and_captions_and_resume_matches() {
 }
 
 #[test]
+fn device_and_dtype_choose_where_a_vlm_runs_or_say_what_is_missing() {
+    let dir = scratch().join("placement");
+    std::fs::create_dir_all(&dir).unwrap();
+    let moondream = dir.join("moondream");
+    ok(gen(
+        &["tiny-model", "--arch", "moondream", "--out", p(&moondream)],
+        &[],
+    ));
+    let qwen = dir.join("qwen3-vl");
+    ok(gen(&["tiny-model", "--arch", "qwen3-vl", "--out", p(&qwen)], &[]));
+    let tasks = ["--tasks", "push_button"];
+    // bf16 weights and activations on the CPU (candle's CPU kernels have bf16 for
+    // moondream's ops); the captions still come out, one per step.
+    let f32_out = dir.join("f32.jsonl");
+    ok(caption(
+        "moondream",
+        Some(&moondream),
+        "image",
+        "test",
+        &f32_out,
+        &tasks,
+    ));
+    let bf16_out = dir.join("bf16.jsonl");
+    ok(caption(
+        "moondream",
+        Some(&moondream),
+        "image",
+        "test",
+        &bf16_out,
+        &[tasks[0], tasks[1], "--dtype", "bf16"],
+    ));
+    assert_eq!(records(&bf16_out).len(), records(&f32_out).len());
+    // What this build lacks, a bad name, and our own model code off CPU f32: one line each.
+    let nowhere = dir.join("never.jsonl");
+    if !candle_core::utils::cuda_is_available() {
+        fails(
+            caption(
+                "moondream",
+                Some(&moondream),
+                "image",
+                "test",
+                &nowhere,
+                &["--device", "cuda:0"],
+            ),
+            "--features cuda",
+        );
+    }
+    fails(
+        caption(
+            "moondream",
+            Some(&moondream),
+            "image",
+            "test",
+            &nowhere,
+            &["--dtype", "f64"],
+        ),
+        "expected f32, bf16 or f16",
+    );
+    fails(
+        caption(
+            "qwen3-vl",
+            Some(&qwen),
+            "image",
+            "test",
+            &nowhere,
+            &["--dtype", "f16"],
+        ),
+        "CPU in f32 only",
+    );
+    assert!(!nowhere.exists());
+}
+
+#[test]
 fn caption_shards_merge_into_the_unsharded_output() {
     let dir = scratch().join("shards");
     std::fs::create_dir_all(&dir).unwrap();

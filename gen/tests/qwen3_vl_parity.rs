@@ -76,7 +76,8 @@ fn tiny_qwen3_vl_matches_transformers() {
         fx["weights_sha256"].as_str().unwrap(),
         "tiny weights changed: regenerate the fixture"
     );
-    let backend = Qwen3VlBackend::load(dir.path().to_str().unwrap()).unwrap();
+    let backend =
+        Qwen3VlBackend::load(dir.path().to_str().unwrap(), &nrvlm_nn::Placement::default()).unwrap();
     let cfg = backend.config().clone();
 
     // The processor: no resizing at 32x32, so the patch order and normalisation must agree.

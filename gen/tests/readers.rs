@@ -43,7 +43,12 @@ fn with_config(arch: &str, config: &[u8]) -> (tempfile::TempDir, PathBuf) {
 }
 
 fn open(arch: &str, folder: &Path) {
-    let _ = nrvlm_gen::backend::open(arch, Some(folder.to_str().unwrap()), Path::new("."));
+    let _ = nrvlm_gen::backend::open(
+        arch,
+        Some(folder.to_str().unwrap()),
+        Path::new("."),
+        &nrvlm_nn::Placement::default(),
+    );
 }
 
 /// A config whose sizes pass every check of its own but do not fit its weights (a wider
@@ -60,7 +65,12 @@ fn a_config_that_does_not_fit_its_weights_is_named() {
         let size = config.pointer_mut(pointer).unwrap();
         *size = serde_json::json!(size.as_u64().unwrap() * 2);
         let (_keep, folder) = with_config(arch, config.to_string().as_bytes());
-        let message = match nrvlm_gen::backend::open(arch, Some(folder.to_str().unwrap()), Path::new(".")) {
+        let message = match nrvlm_gen::backend::open(
+            arch,
+            Some(folder.to_str().unwrap()),
+            Path::new("."),
+            &nrvlm_nn::Placement::default(),
+        ) {
             Ok(_) => panic!("{arch}: a config that does not fit its weights loaded"),
             Err(e) => e.to_string(),
         };

@@ -11,6 +11,7 @@
 //! - [`hub`]: `hub:ORG/NAME[@REV]` or a local folder, through the Hugging Face cache;
 //! - [`error`]: the error type, with candle errors as one line.
 
+pub mod device;
 pub mod error;
 pub mod hub;
 pub mod init;
@@ -19,6 +20,7 @@ pub mod optim;
 pub mod run;
 pub mod text;
 
+pub use device::Placement;
 pub use error::{candle_message, NnError, Result};
 pub use optim::AdamW;
 pub use run::RunFolder;

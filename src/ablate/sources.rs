@@ -224,7 +224,12 @@ pub fn generate(
         SourceSpec::Vlm { backend, model } => (backend.as_str(), Some(model.clone()), "auto".into()),
         _ => unreachable!("only generators are generated"),
     };
-    let mut b = nrvlm_gen::backend::open(backend, model.as_deref(), inputs.data)?;
+    let mut b = nrvlm_gen::backend::open(
+        backend,
+        model.as_deref(),
+        inputs.data,
+        &nrvlm_nn::Placement::default(),
+    )?;
     caption(
         &CaptionOptions {
             data: inputs.data.to_path_buf(),

@@ -70,7 +70,7 @@ pub fn generate_and_score(
     )
     .with_context(|| format!("{}: not a captioner config", config_path.display()))?;
     for (name, spec) in [("template", None), ("nrvlm", Some(model.as_str()))] {
-        let mut b = backend::open(name, spec, episodes)?;
+        let mut b = backend::open(name, spec, episodes, &nrvlm_nn::Placement::default())?;
         let mut all = Vec::new();
         let split = super::DEMO_SPLIT;
         let part = out.join(format!("{name}-{split}.jsonl"));

@@ -6,7 +6,7 @@
 //! square input; LLaVA 1.6's extra high-resolution crops ("anyres") are not used. In video mode
 //! the step's last frame is the image.
 
-use candle_core::{DType, Device, Tensor};
+use candle_core::Tensor;
 use candle_nn::VarBuilder;
 use candle_transformers::models::clip::vision_model::ClipVisionConfig;
 use candle_transformers::models::llama::{Cache, Config as LlamaConfig};
@@ -23,11 +23,13 @@ use crate::conversation::Family;
 use crate::error::{read_json, GenError, Result};
 use crate::query::{Decoding, Mode, Query};
 use nrvlm_nn::hub::{self, ModelSpec};
+use nrvlm_nn::Placement;
 
 const CLIP_MEAN: [f32; 3] = [0.481_454_66, 0.457_827_5, 0.408_210_73];
 const CLIP_STD: [f32; 3] = [0.268_629_54, 0.261_302_6, 0.275_777_1];
 
 pub struct LlavaBackend {
+    place: Placement,
     model: LLaVA,
     llama_config: LlamaConfig,
     config: LLaVAConfig,
@@ -39,7 +41,7 @@ pub struct LlavaBackend {
 }
 
 impl LlavaBackend {
-    pub fn load(model: &str) -> Result<LlavaBackend> {
+    pub fn load(model: &str, place: &Placement) -> Result<LlavaBackend> {
         let spec = ModelSpec::parse(model)?;
         let files = hub::resolve(&spec, &["config.json", "tokenizer.json"])?;
         let weights = hub::weight_files(&files)?;
@@ -77,18 +79,18 @@ impl LlavaBackend {
             )
         };
         let tokenizer = crate::tokenizer::load(&files.path("tokenizer.json"))?;
-        let dev = Device::Cpu;
         super::check::weights_fit(&files.path("config.json"), &weights, |vb| {
             LLaVA::load(vb, &config, Some(clip.clone()))
         })?;
         // SAFETY: the weight files are not modified while mapped.
-        let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
+        let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, place.dtype, &place.device)? };
         let image_size = clip.image_size;
         let llava = LLaVA::load(vb, &config, Some(clip))
             .map_err(|e| model_err(format!("loading weights: {}", nrvlm_nn::candle_message(&e))))?;
         let llama_config = config.to_llama_config();
         let source = format!("llava:{}", files.source_id(&weights[0])?);
         Ok(LlavaBackend {
+            place: place.clone(),
             model: llava,
             llama_config,
             config,
@@ -175,12 +177,14 @@ impl Backend for LlavaBackend {
     }
 
     fn generate(&mut self, q: &Query, d: &Decoding) -> Result<String> {
-        let dev = Device::Cpu;
+        let dev = self.place.device.clone();
         let frame = match q.mode {
             Mode::Image => &q.frames[0],
             Mode::Video => &q.frames[q.frames.len() - 1],
         };
-        let image = image_tensor(frame, self.image_size, self.mean, self.std, &dev)?.unsqueeze(0)?;
+        let image = image_tensor(frame, self.image_size, self.mean, self.std, &dev)?
+            .to_dtype(self.place.dtype)?
+            .unsqueeze(0)?;
         let (before, after) = tokenize_around_image(&self.tokenizer, Family::Llava, q.question, false)?;
         let mut ids: Vec<i64> = vec![self.config.bos_token_id as i64];
         ids.extend(before.iter().map(|&t| i64::from(t)));
@@ -192,7 +196,7 @@ impl Backend for LlavaBackend {
             .model
             .prepare_inputs_labels_for_multimodal(&input_ids, &[image], &[(w, h)])?;
         let prompt_len = embeds.dim(1)?;
-        let mut cache = Cache::new(true, DType::F32, &self.llama_config, &dev)?;
+        let mut cache = Cache::new(true, self.place.dtype, &self.llama_config, &dev)?;
         let first = self.model.forward(&embeds, 0, &mut cache)?;
         let eos = [self.config.eos_token_id as u32];
         let model = &self.model;

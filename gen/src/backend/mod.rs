@@ -15,6 +15,7 @@ pub(crate) mod vlm;
 
 use crate::error::{GenError, Result};
 use crate::query::{Decoding, Query};
+use nrvlm_nn::Placement;
 
 pub trait Backend {
     /// The backend's name (`--backend`).
@@ -37,11 +38,28 @@ pub trait Backend {
     }
 }
 
+/// Refuses another placement than the CPU in f32 for a backend whose model code is our
+/// own (Qwen3-VL, the captioner): it computes in f32 and is tested on the CPU only.
+fn cpu_f32_only(backend: &str, place: &Placement) -> Result<()> {
+    if !place.is_cpu_f32() {
+        return Err(GenError::Invalid(format!(
+            "--backend {backend} runs on the CPU in f32 only (our own model code, tested there); \
+             --device and --dtype are for llava and moondream"
+        )));
+    }
+    Ok(())
+}
+
 pub const BACKENDS: &[&str] = &["template", "retrieval", "nrvlm", "llava", "moondream", "qwen3-vl"];
 
 /// Opens a backend by name. `model` is a `hub:ORG/NAME[@REV]` or a folder (for `retrieval`, the
 /// dataset whose train split is searched; default the captioned dataset).
-pub fn open(name: &str, model: Option<&str>, data: &std::path::Path) -> Result<Box<dyn Backend>> {
+pub fn open(
+    name: &str,
+    model: Option<&str>,
+    data: &std::path::Path,
+    place: &Placement,
+) -> Result<Box<dyn Backend>> {
     let need_model = || {
         model.ok_or_else(|| {
             GenError::Invalid(format!(
@@ -54,10 +72,10 @@ pub fn open(name: &str, model: Option<&str>, data: &std::path::Path) -> Result<B
         "retrieval" => Box::new(retrieval::Retrieval::build(
             model.map(std::path::Path::new).unwrap_or(data),
         )?),
-        "nrvlm" => Box::new(nrvlm::NrvlmBackend::load(need_model()?)?),
-        "llava" => Box::new(llava::LlavaBackend::load(need_model()?)?),
-        "moondream" => Box::new(moondream::MoondreamBackend::load(need_model()?)?),
-        "qwen3-vl" => Box::new(qwen3_vl::Qwen3VlBackend::load(need_model()?)?),
+        "nrvlm" => Box::new(nrvlm::NrvlmBackend::load(need_model()?, place)?),
+        "llava" => Box::new(llava::LlavaBackend::load(need_model()?, place)?),
+        "moondream" => Box::new(moondream::MoondreamBackend::load(need_model()?, place)?),
+        "qwen3-vl" => Box::new(qwen3_vl::Qwen3VlBackend::load(need_model()?, place)?),
         other => {
             return Err(GenError::Invalid(format!(
                 "unknown backend '{other}' (known: {})",

@@ -5,7 +5,7 @@
 //! example does. The prompt is `<image>\n\nQuestion: ...\n\nAnswer:` with the image embeddings
 //! after the BOS token. In video mode the step's last frame is the image.
 
-use candle_core::{DType, Device, Module, Tensor};
+use candle_core::{Module, Tensor};
 use candle_nn::VarBuilder;
 use candle_transformers::models::moondream::{Config, Model};
 use tokenizers::Tokenizer;
@@ -17,8 +17,10 @@ use crate::conversation::Family;
 use crate::error::{read_json, GenError, Result};
 use crate::query::{Decoding, Mode, Query};
 use nrvlm_nn::hub::{self, ModelSpec};
+use nrvlm_nn::Placement;
 
 pub struct MoondreamBackend {
+    place: Placement,
     model: Model,
     tokenizer: Tokenizer,
     image_size: usize,
@@ -28,7 +30,7 @@ pub struct MoondreamBackend {
 }
 
 impl MoondreamBackend {
-    pub fn load(model: &str) -> Result<MoondreamBackend> {
+    pub fn load(model: &str, place: &Placement) -> Result<MoondreamBackend> {
         let spec = ModelSpec::parse(model)?;
         let files = hub::resolve(&spec, &["config.json", "tokenizer.json"])?;
         let weights = hub::weight_files(&files)?;
@@ -63,16 +65,16 @@ impl MoondreamBackend {
         })?;
         let mut eos = vec![bos];
         eos.extend(token("<END>"));
-        let dev = Device::Cpu;
         super::check::weights_fit(&files.path("config.json"), &weights, |vb| Model::new(&config, vb))?;
         // SAFETY: the weight files are not modified while mapped.
-        let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, DType::F32, &dev)? };
+        let vb = unsafe { VarBuilder::from_mmaped_safetensors(&weights, place.dtype, &place.device)? };
         let model = Model::new(&config, vb).map_err(|e| GenError::Model {
             model: spec.display(),
             message: format!("loading weights: {}", nrvlm_nn::candle_message(&e)),
         })?;
         let source = format!("moondream:{}", files.source_id(&weights[0])?);
         Ok(MoondreamBackend {
+            place: place.clone(),
             model,
             tokenizer,
             image_size: side * 14,
@@ -152,12 +154,14 @@ impl Backend for MoondreamBackend {
     }
 
     fn generate(&mut self, q: &Query, d: &Decoding) -> Result<String> {
-        let dev = Device::Cpu;
+        let dev = self.place.device.clone();
         let frame = match q.mode {
             Mode::Image => &q.frames[0],
             Mode::Video => &q.frames[q.frames.len() - 1],
         };
-        let image = image_tensor(frame, self.image_size, [0.5; 3], [0.5; 3], &dev)?.unsqueeze(0)?;
+        let image = image_tensor(frame, self.image_size, [0.5; 3], [0.5; 3], &dev)?
+            .to_dtype(self.place.dtype)?
+            .unsqueeze(0)?;
         let img_embeds = self.model.vision_encoder.forward(&image)?;
         let (_, after) = tokenize_around_image(&self.tokenizer, Family::Moondream, q.question, false)?;
         let prompt_len = 1 + img_embeds.dim(1)? + after.len();

@@ -2,13 +2,12 @@
 //! and the high-level instruction directly; the question template only decides the mode's
 //! output shape (it has no language model to read a question with).
 
-use candle_core::Device;
-
 use super::Backend;
 use crate::captioner::{self, data};
 use crate::error::{GenError, Result};
 use crate::query::{Decoding, Mode, Query};
 use nrvlm_nn::hub::{self, ModelSpec};
+use nrvlm_nn::Placement;
 
 pub struct NrvlmBackend {
     loaded: captioner::Loaded,
@@ -16,10 +15,11 @@ pub struct NrvlmBackend {
 }
 
 impl NrvlmBackend {
-    pub fn load(model: &str) -> Result<NrvlmBackend> {
+    pub fn load(model: &str, place: &Placement) -> Result<NrvlmBackend> {
+        super::cpu_f32_only("nrvlm", place)?;
         let spec = ModelSpec::parse(model)?;
         let files = hub::resolve(&spec, &["config.json", "model.safetensors", "tokenizer.json"])?;
-        let loaded = captioner::load(&files, &Device::Cpu)?;
+        let loaded = captioner::load(&files, &place.device)?;
         let source = format!("nrvlm:{}", files.source_id(&files.path("model.safetensors"))?);
         Ok(NrvlmBackend { loaded, source })
     }

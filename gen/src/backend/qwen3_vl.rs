@@ -22,11 +22,13 @@ use crate::models::qwen3_vl::vision::VisionModel;
 use crate::models::qwen3_vl::Config;
 use crate::query::{Decoding, Mode, Query};
 use nrvlm_nn::hub::{self, ModelSpec};
+use nrvlm_nn::Placement;
 
 /// Default cap of the KV cache (prompt + answer), far below the 262,144 positions of the config.
 pub const DEFAULT_CACHE_CAP: usize = 8192;
 
 pub struct Qwen3VlBackend {
+    device: Device,
     config: Config,
     vision: VisionModel,
     text: TextModel,
@@ -88,7 +90,8 @@ pub fn layout(
 }
 
 impl Qwen3VlBackend {
-    pub fn load(model: &str) -> Result<Qwen3VlBackend> {
+    pub fn load(model: &str, place: &Placement) -> Result<Qwen3VlBackend> {
+        super::cpu_f32_only("qwen3-vl", place)?;
         let spec = ModelSpec::parse(model)?;
         let files = hub::resolve(&spec, &["config.json", "tokenizer.json"])?;
         let weights = hub::weight_files(&files)?;
@@ -107,7 +110,7 @@ impl Qwen3VlBackend {
             .iter()
             .filter_map(|t| tokenizer.token_to_id(t))
             .collect();
-        let dev = Device::Cpu;
+        let dev = place.device.clone();
         super::check::weights_fit(&files.path("config.json"), &weights, |vb| {
             VisionModel::new(&config.vision_config, vb.pp("model.visual"))?;
             TextModel::new(&config, vb)
@@ -123,6 +126,7 @@ impl Qwen3VlBackend {
         let cache_cap = DEFAULT_CACHE_CAP.min(config.text_config.max_position_embeddings);
         let source = format!("qwen3-vl:{}", files.source_id(&weights[0])?);
         Ok(Qwen3VlBackend {
+            device: dev.clone(),
             config,
             vision,
             text,
@@ -155,7 +159,7 @@ impl Qwen3VlBackend {
         stamps: &[Vec<u32>],
         after: &[u32],
     ) -> Result<Prefill> {
-        let dev = Device::Cpu;
+        let dev = self.device.clone();
         let video = !stamps.is_empty();
         let (embeds, deep) = self.vision.forward(patches, grid)?;
         let m = self.config.vision_config.spatial_merge_size;
@@ -246,7 +250,7 @@ impl Backend for Qwen3VlBackend {
     }
 
     fn generate(&mut self, q: &Query, d: &Decoding) -> Result<String> {
-        let dev = Device::Cpu;
+        let dev = self.device.clone();
         let video = q.mode == Mode::Video;
         let vc = &self.config.vision_config;
         let pc = if video {

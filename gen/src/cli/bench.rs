@@ -42,7 +42,7 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
             Some((n, m)) => (n, Some(m)),
             None => (spec.as_str(), None),
         };
-        let mut b = backend::open(name, model, &a.data)?;
+        let mut b = backend::open(name, model, &a.data, &nrvlm_nn::Placement::default())?;
         let out = dir.join(format!("{name}.jsonl"));
         let _ = std::fs::remove_file(&out);
         let meta = caption(

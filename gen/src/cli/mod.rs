@@ -101,6 +101,14 @@ pub struct CaptionArgs {
     /// Seed of the sampling (each query's seed derives from it, the episode and the step).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Where the model runs: cpu, cuda[:I] or metal[:I] (the latter two in builds with
+    /// `--features cuda` / `metal`; llava and moondream).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+    /// Weights and activations: f32, bf16 or f16 (llava and moondream; the others run in
+    /// f32). bf16 halves a 7B LLaVA's ~28 GB.
+    #[arg(long, default_value = "f32")]
+    pub dtype: String,
     /// Caption only episodes i, i + n, ... of the chosen ones (`i/n`, 0-based), for a
     /// batch array; `nrvlm-gen merge` joins the shards.
     #[arg(long, value_parser = nrvlm_core::cli::parse_shard)]
@@ -259,7 +267,8 @@ fn caption_cmd(a: &CaptionArgs) -> Result<String> {
     // Check the cheap things before loading a model.
     crate::template::Template::load(&a.template)?;
     nrvlm_sim::dataset::reader::check_tasks(&a.tasks)?;
-    let mut b = backend::open(&a.backend, a.model.as_deref(), &a.data)?;
+    let place = nrvlm_nn::Placement::parse(&a.device, &a.dtype)?;
+    let mut b = backend::open(&a.backend, a.model.as_deref(), &a.data, &place)?;
     let opts = CaptionOptions {
         data: a.data.clone(),
         split: a.split.clone(),

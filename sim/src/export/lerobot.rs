@@ -25,7 +25,7 @@ use std::path::Path;
 use serde_json::{json, Value};
 
 use super::parquet::{self, Table, Values};
-use super::{create_parent, read_bytes, ExportEpisode, ExportError, Result};
+use super::{create_parent, read_bytes, write_file, ExportEpisode, ExportError, Result};
 
 pub const CODEBASE_VERSION: &str = "v3.0";
 /// LeRobot's default size limit of one data file.
@@ -491,14 +491,8 @@ pub fn write(
         "video_path": null,
         "features": features,
     });
-    let write_json = |rel: &str, v: &Value| -> Result<()> {
-        let path = root.join(rel);
-        create_parent(&path)?;
-        Ok(nrvlm_core::fs::write_atomic(
-            &path,
-            nrvlm_core::cli::json_pretty(v).as_bytes(),
-        )?)
-    };
+    let write_json =
+        |rel: &str, v: &Value| write_file(&root.join(rel), nrvlm_core::cli::json_pretty(v).as_bytes());
     write_json("meta/info.json", &info)?;
     write_json("meta/stats.json", &Value::Object(stats))?;
     Ok(())

@@ -259,6 +259,12 @@ pub(crate) fn create_parent(path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Writes `path` atomically, creating its folders.
+pub(crate) fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    create_parent(path)?;
+    Ok(nrvlm_core::fs::write_atomic(path, bytes)?)
+}
+
 /// Reads a file's bytes.
 pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
     Ok(std::fs::read(path).map_err(nrvlm_core::error::io(path))?)

@@ -24,7 +24,7 @@ use nalgebra::Isometry3;
 use serde_json::json;
 
 use super::pickle::{dumps, matrix, vector, Py};
-use super::{create_parent, read_bytes, ExportEpisode, Result};
+use super::{read_bytes, write_file, ExportEpisode, Result};
 use crate::camera::Image;
 use crate::episode::{read_depth_png, read_mask_png, write_rgb_png, Pose};
 
@@ -135,11 +135,6 @@ fn observation(ep: &ExportEpisode, frame: usize) -> Py {
         name: "Observation".into(),
         state,
     }
-}
-
-fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    create_parent(path)?;
-    Ok(nrvlm_core::fs::write_atomic(path, bytes)?)
 }
 
 fn write_episode(ep: &ExportEpisode, cameras: &[String], dir: &Path) -> Result<()> {

@@ -54,6 +54,7 @@ fn dataset() -> &'static Path {
             seed: 0,
             refs_per_step: 3,
             record: RecordMode::Keyframes,
+            splits: nrvlm_sim::dataset::SPLITS.to_vec(),
             shard: None,
             command: "ablate e2e test".into(),
         };
@@ -94,6 +95,7 @@ fn run() -> &'static Path {
             },
             shards: 1,
             stop_after: None,
+            device: nrvlm_nn::Device::Cpu,
             steps: 6,
             batch: 4,
             seed: 3,

@@ -42,6 +42,7 @@ fn dataset() -> &'static Path {
             seed: 0,
             refs_per_step: 3,
             record: RecordMode::Keyframes,
+            splits: nrvlm_sim::dataset::SPLITS.to_vec(),
             shard: None,
             command: "gen e2e test".into(),
         };

@@ -107,15 +107,16 @@ impl AdamW {
 
     pub fn load(&mut self, path: &Path, step: u64) -> Result<()> {
         let map = candle_core::safetensors::load(path, &candle_core::Device::Cpu)?;
-        for (i, (name, _)) in self.vars.iter().enumerate() {
+        for (i, (name, var)) in self.vars.iter().enumerate() {
             let get = |k: String| {
                 map.get(&k).cloned().ok_or_else(|| nrvlm_core::CoreError::Json {
                     path: path.to_path_buf(),
                     message: format!("optimizer state lacks {k}"),
                 })
             };
-            self.m[i] = get(format!("m.{name}"))?;
-            self.v[i] = get(format!("v.{name}"))?;
+            // The moments live where their parameter does.
+            self.m[i] = get(format!("m.{name}"))?.to_device(var.device())?;
+            self.v[i] = get(format!("v.{name}"))?.to_device(var.device())?;
         }
         self.step = step;
         Ok(())

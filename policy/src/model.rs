@@ -231,7 +231,8 @@ impl Policy {
         let state = self.state_mlp.forward(&self.state_tensor(batch.observations)?)?;
 
         let text = match batch.encoded {
-            Some(t) => t.clone(),
+            // A cache's features are made on the host (a no-op on the CPU).
+            Some(t) => t.to_device(&self.device)?,
             None => self.text.encode(batch.texts)?, // (U, T)
         };
         let instr_all = self

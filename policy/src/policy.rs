@@ -39,8 +39,8 @@ impl Policy {
         Policy::new(config, text, lexicon, vb)
     }
 
-    /// Loads a trained run (`config.json`, `lexicon.json`, `model.safetensors`).
-    pub fn load(run: &Path, text_encoder: Option<&Path>) -> Result<Policy> {
+    /// Loads a trained run (`config.json`, `lexicon.json`, `model.safetensors`) onto `device`.
+    pub fn load(run: &Path, text_encoder: Option<&Path>, device: &Device) -> Result<Policy> {
         let config: PolicyConfig = read_json(&run.join("config.json"))?;
         if config.format != crate::config::FORMAT {
             return Err(PolicyError::File {
@@ -55,7 +55,7 @@ impl Policy {
         let lexicon: Lexicon = read_json(&run.join("lexicon.json"))?;
         let encoder = nrvlm_nn::text::locate(text_encoder)?;
         let mut varmap = VarMap::new();
-        let policy = Policy::build(&config, &encoder, lexicon, &varmap, &Device::Cpu)?;
+        let policy = Policy::build(&config, &encoder, lexicon, &varmap, device)?;
         let weights = run.join("model.safetensors");
         if !weights.is_file() {
             return Err(PolicyError::File {

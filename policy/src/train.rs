@@ -108,6 +108,8 @@ pub struct TrainOptions {
     /// Stop (with a checkpoint) once this many steps of the run are done; a later call
     /// without it resumes. `steps` stays the run's length (the schedule spans it).
     pub stop_after: Option<u64>,
+    /// Where the policy trains (`--device`); a checkpoint resumes on any device.
+    pub device: Device,
 }
 
 /// `checkpoint/state.json`.
@@ -360,7 +362,7 @@ pub fn load_data(
 
 pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) -> Result<TrainReport> {
     let start = Instant::now();
-    let device = Device::Cpu;
+    let device = opts.device.clone();
     let tasks = train_tasks(&opts.tasks);
     let mut config = opts.config.clone();
     let cfg = &mut config;

@@ -33,6 +33,7 @@ fn dataset() -> &'static Path {
             seed: 0,
             refs_per_step: 3,
             record: RecordMode::Keyframes,
+            splits: nrvlm_sim::dataset::SPLITS.to_vec(),
             shard: None,
             command: "policy e2e test".into(),
         };
@@ -93,6 +94,7 @@ fn train_opts(out: &Path, prompt: bool, steps: u64) -> TrainOptions {
         },
         shards: 2,
         stop_after: None,
+        device: candle_core::Device::Cpu,
         steps,
         batch: 4,
         seed: 7,
@@ -134,6 +136,7 @@ fn eval_opts(run: &Path) -> EvalOptions {
         retry_ignoring_collisions: false,
         generic_goal: false,
         videos: None,
+        device: candle_core::Device::Cpu,
     }
 }
 
@@ -267,7 +270,8 @@ fn selection_reads_the_instructions_content() {
     use nrvlm_policy::data::{episodes, InstructionSource};
     use nrvlm_policy::eval::encode_episode;
     use nrvlm_policy::model::BatchInput;
-    let policy = nrvlm_policy::model::Policy::load(trained(), Some(encoder())).unwrap();
+    let policy =
+        nrvlm_policy::model::Policy::load(trained(), Some(encoder()), &candle_core::Device::Cpu).unwrap();
     let eps = episodes(dataset(), "test", &["open_drawer".to_string()]).unwrap();
     let ep = &eps[0];
     let refs = InstructionSource::references(std::slice::from_ref(ep)).unwrap();
@@ -538,6 +542,24 @@ fn bad_input_is_a_clear_error() {
     };
     assert_eq!(eval(&["--episodes-per-task", "0"]), 2);
     assert_eq!(eval(&["--max-steps", "0"]), 2);
+    // --device / --dtype: a device this build lacks names its feature; the policy is f32.
+    let place = |device: &str, dtype: &str| {
+        nrvlm_policy::cli::DeviceArgs {
+            device: device.into(),
+            dtype: dtype.into(),
+        }
+        .device()
+    };
+    assert!(place("cpu", "f32").unwrap().is_cpu());
+    if !candle_core::utils::cuda_is_available() {
+        let e = place("cuda:0", "f32").unwrap_err().to_string();
+        assert!(e.contains("--features cuda"), "{e}");
+    }
+    let e = place("cpu", "bf16").unwrap_err().to_string();
+    assert!(e.contains("f32 only") && e.contains("nrvlm-gen caption"), "{e}");
+    assert!(place("tpu", "f32").is_err());
+    assert_eq!(eval(&["--dtype", "bf16"]), 2);
+    assert_eq!(eval(&["--device", "metal:x"]), 2);
     assert_eq!(
         eval(&["--episodes-per-task", "1000"]),
         2,

@@ -25,6 +25,7 @@ fn config(out: &Path, shard: Option<(usize, usize)>) -> DatasetConfig {
         seed: 11,
         refs_per_step: 3,
         record: RecordMode::None,
+        splits: nrvlm_sim::dataset::SPLITS.to_vec(),
         shard,
         command: "test".into(),
     }
@@ -143,6 +144,58 @@ fn a_small_dataset_has_its_manifest_references_and_episodes() {
     assert_eq!(s.episodes["test"]["push_button"], 1);
     assert!(s.steps_per_episode.min >= 2.0 && s.words_per_instruction.mean > 3.0);
     assert!(s.annotators >= 3 && s.self_bleu > 0.0 && s.self_bleu < 100.0);
+}
+
+#[test]
+fn one_split_alone_is_the_full_builds_split_and_grows_into_the_full_build() {
+    let whole = tempfile::TempDir::new().unwrap();
+    build(&config(whole.path(), None), &|| {}).unwrap();
+    let expected = all_files(whole.path());
+
+    let part = tempfile::TempDir::new().unwrap();
+    let only_test = DatasetConfig {
+        splits: vec!["test"],
+        ..config(part.path(), None)
+    };
+    let r = build(&only_test, &|| {}).unwrap();
+    assert_eq!((r.planned, r.made), (2, 2));
+    let got = all_files(part.path());
+    let episodes: Vec<&String> = got.keys().filter(|k| k.contains("/episode")).collect();
+    assert!(!episodes.is_empty());
+    for k in episodes {
+        assert!(k.contains("/test/"), "{k} is not a test episode");
+        assert_eq!(got.get(k), expected.get(k), "{k} differs from the full build's");
+    }
+    assert_eq!(got["references/test.jsonl"], expected["references/test.jsonl"]);
+    assert!(got["references/train.jsonl"].is_empty());
+    let m: serde_json::Value = serde_json::from_slice(&got["dataset.json"]).unwrap();
+    validate_manifest(&m, 2);
+    assert_eq!(
+        (m["splits"]["train"].as_u64(), m["splits"]["test"].as_u64()),
+        (Some(0), Some(1))
+    );
+    assert_eq!(m["episodes"], 2);
+    assert_eq!(m["tasks"][0]["episodes"]["train"], 0);
+    stats(part.path()).unwrap();
+    let err = nrvlm_sim::dataset::reader::list_split(part.path(), "train", &[]).unwrap_err();
+    assert!(err.to_string().contains("no train episodes"), "{err}");
+
+    // Adding the other splits resumes into exactly the full build; dropping one is refused.
+    let r = build(&config(part.path(), None), &|| {}).unwrap();
+    assert_eq!((r.made, r.skipped), (4, 2));
+    assert_eq!(all_files(part.path()), expected);
+    let err = build(&only_test, &|| {}).unwrap_err().to_string();
+    assert!(
+        err.contains("was built with --splits train,val,test, this run has --splits test"),
+        "{err}"
+    );
+    assert_eq!(all_files(part.path()), expected);
+
+    assert!(nrvlm_sim::dataset::parse_splits(&["val".into(), "x".into()]).is_err());
+    assert_eq!(
+        nrvlm_sim::dataset::parse_splits(&["test".into(), "train".into(), "test".into()]).unwrap(),
+        vec!["train", "test"]
+    );
 }
 
 #[test]

@@ -31,6 +31,7 @@ fn dataset() -> &'static Path {
             seed: 5,
             refs_per_step: 3,
             record: RecordMode::All,
+            splits: nrvlm_sim::dataset::SPLITS.to_vec(),
             shard: None,
             command: "test".into(),
         };
@@ -106,9 +107,19 @@ fn f64s(v: &Value) -> Vec<f64> {
 fn rlbench_export_loads_as_rlbench_reads_it() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("rlbench");
-    let summary = export::export(&options(ExportFormat::Rlbench, &out), &|| {}).unwrap();
+    let calls = std::sync::Mutex::new(Vec::new());
+    let summary = export::export(&options(ExportFormat::Rlbench, &out), &|d, t| {
+        calls.lock().unwrap().push((d, t))
+    })
+    .unwrap();
     let episodes = all_episodes();
     assert_eq!(summary.episodes, episodes.len());
+    // Progress: the total once loaded, then every episode once (in any order across threads).
+    let mut calls = calls.into_inner().unwrap();
+    let n = episodes.len() as u64;
+    assert_eq!(calls[0], (0, n));
+    calls.sort();
+    assert_eq!(calls, (0..=n).map(|d| (d, n)).collect::<Vec<_>>());
     let Some(read) = check_with_python("python3", "rlbench", &out) else {
         return;
     };
@@ -180,7 +191,7 @@ fn rlbench_export_loads_as_rlbench_reads_it() {
 fn lerobot_export_reads_back_frame_by_frame() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("lerobot");
-    let summary = export::export(&options(ExportFormat::Lerobot, &out), &|| {}).unwrap();
+    let summary = export::export(&options(ExportFormat::Lerobot, &out), &|_, _| {}).unwrap();
     let episodes = all_episodes();
     let total: usize = episodes.iter().map(|e| e.meta.frames).sum();
     assert_eq!(summary.frames, total);
@@ -351,7 +362,7 @@ fn import_maps_steps_and_spans_and_round_trips_a_lerobot_export() {
     let lr = tmp.path().join("lr");
     let mut opts = options(ExportFormat::Lerobot, &lr);
     opts.images = false;
-    export::export(&opts, &|| {}).unwrap();
+    export::export(&opts, &|_, _| {}).unwrap();
     let back = import::to_records(&import::read_annotations(&lr).unwrap(), &eps, "human", "lerobot").unwrap();
     let mut want: Vec<(String, u32, String)> = Vec::new();
     for e in all_episodes() {
@@ -415,13 +426,13 @@ fn bad_input_is_one_line_naming_what_is_wrong_and_writes_nothing() {
     let out = tmp.path().join("never");
     let mut opts = options(ExportFormat::Lerobot, &out);
     opts.instructions = Some(partial);
-    let e = export::export(&opts, &|| {}).unwrap_err().to_string();
+    let e = export::export(&opts, &|_, _| {}).unwrap_err().to_string();
     assert!(
         e.contains("partial.jsonl") && e.contains("no instruction for"),
         "{e}"
     );
     assert!(!out.exists());
-    let e = export::export(&options(ExportFormat::Rlbench, tmp.path()), &|| {})
+    let e = export::export(&options(ExportFormat::Rlbench, tmp.path()), &|_, _| {})
         .unwrap_err()
         .to_string();
     assert!(e.contains("already exists"), "{e}");
@@ -445,6 +456,7 @@ fn a_keyframes_only_dataset_exports_without_images_or_says_how_to_record_them() 
         seed: 5,
         refs_per_step: 3,
         record: RecordMode::Keyframes,
+        splits: nrvlm_sim::dataset::SPLITS.to_vec(),
         shard: None,
         command: "test".into(),
     };

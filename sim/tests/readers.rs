@@ -24,6 +24,7 @@ fn dataset() -> &'static Path {
             seed: 2,
             refs_per_step: 2,
             record: RecordMode::Keyframes,
+            splits: nrvlm_sim::dataset::SPLITS.to_vec(),
             shard: None,
             command: "readers test".into(),
         };

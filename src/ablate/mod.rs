@@ -109,6 +109,8 @@ pub struct AblateArgs {
     /// cache, the hub).
     #[arg(long, value_name = "DIR")]
     pub text_encoder: Option<PathBuf>,
+    #[command(flatten)]
+    pub place: nrvlm_policy::cli::DeviceArgs,
     /// text: the ablation table; json: ablation.json's contents.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -224,6 +226,8 @@ struct Settings {
     max_steps: usize,
     confidence_n: usize,
     sources: Vec<Source>,
+    /// Where the policy runs (not part of the plan: a resume may use another device).
+    device: nrvlm_nn::Device,
 }
 
 fn settings(a: &AblateArgs) -> Result<Settings> {
@@ -278,6 +282,7 @@ fn settings(a: &AblateArgs) -> Result<Settings> {
         max_steps,
         confidence_n,
         sources,
+        device: a.place.device()?,
     })
 }
 
@@ -357,6 +362,7 @@ fn eval_options_for_report(plan: &Plan) -> EvalOptions {
         retry_ignoring_collisions: plan.protocol == Protocol::Peract,
         generic_goal: false,
         videos: None,
+        device: nrvlm_nn::Device::Cpu,
     }
 }
 
@@ -378,6 +384,7 @@ fn eval_options(s: &Settings, instructions: &Path, encoder: &Path) -> EvalOption
         retry_ignoring_collisions: s.protocol == Protocol::Peract,
         generic_goal: false,
         videos: None,
+        device: s.device.clone(),
     }
 }
 
@@ -411,7 +418,7 @@ pub fn run_ablation(a: &AblateArgs) -> Result<(Option<AblationReport>, String)> 
     }
     check_run_matches(&s.run, &s.data)?;
     let encoder = nrvlm_nn::text::locate(a.text_encoder.as_deref())?;
-    let policy = Policy::load(&s.run, Some(&encoder))
+    let policy = Policy::load(&s.run, Some(&encoder), &s.device)
         .with_context(|| format!("loading the run {}", s.run.display()))?;
     let baseline = s
         .sources

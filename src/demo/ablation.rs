@@ -35,6 +35,7 @@ pub fn run(episodes: &Path, run: &Path, out: &Path, seed: u64) -> Result<Ablatio
         jobs: None,
         shard: None,
         text_encoder: Some(encoder),
+        place: Default::default(),
         format: Format::Json,
     };
     let (report, _) = run_ablation(&args)?;

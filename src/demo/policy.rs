@@ -45,7 +45,7 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
         std::fs::write(run.join(name), bytes)
             .with_context(|| format!("writing {}", run.join(name).display()))?;
     }
-    let policy = Policy::load(&run, Some(&encoder))?;
+    let policy = Policy::load(&run, Some(&encoder), &nrvlm_nn::Device::Cpu)?;
     let mut chosen = Vec::new();
     chosen.extend(nrvlm_sim::dataset::reader::list_split(
         episodes,
@@ -75,6 +75,7 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
             retry_ignoring_collisions: false,
             generic_goal: false,
             videos: None,
+            device: nrvlm_nn::Device::Cpu,
         };
         let (mut report, _) = evaluate_episodes(&opts, Some(&policy), &chosen, &|_, _| {})?;
         // Name files the same way whatever folder the run used.

@@ -161,7 +161,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     )?;
     let encoder = nrvlm_nn::text::locate(a.text_encoder.as_deref())?;
     let (policy, varmap) = match &a.run {
-        Some(run) => (Policy::load(run, a.text_encoder.as_deref())?, None),
+        Some(run) => (Policy::load(run, a.text_encoder.as_deref(), &Device::Cpu)?, None),
         None => {
             let mut examples = Vec::new();
             for s in &samples {

@@ -48,6 +48,43 @@ pub enum PolicyCommand {
     Bench(bench::BenchArgs),
 }
 
+/// Where `train` and `eval` run the policy.
+#[derive(Debug, Clone, Args)]
+pub struct DeviceArgs {
+    /// cpu, cuda[:I] or metal[:I] (the latter two in builds with `--features cuda` /
+    /// `metal`); weights and checkpoints made on one device load on any other.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+    /// f32 only: the policy keeps its point coordinates, heatmaps and AdamW moments in f32
+    /// on every device (bf16 and f16 are for the VLM captioners, `nrvlm-gen caption`).
+    #[arg(long, default_value = "f32")]
+    pub dtype: String,
+}
+
+impl Default for DeviceArgs {
+    fn default() -> Self {
+        DeviceArgs {
+            device: "cpu".into(),
+            dtype: "f32".into(),
+        }
+    }
+}
+
+impl DeviceArgs {
+    pub fn device(&self) -> Result<candle_core::Device> {
+        let place = nrvlm_nn::Placement::parse(&self.device, &self.dtype)?;
+        if place.dtype != candle_core::DType::F32 {
+            bail!(
+                "--dtype {}: the NaturalVLM policy trains and runs in f32 only (its point coordinates \
+                 and AdamW moments need f32; a 3 M-parameter net gains little from halving); bf16 and \
+                 f16 are for the VLM captioners (nrvlm-gen caption)",
+                self.dtype
+            );
+        }
+        Ok(place.device)
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Format {
     Text,
@@ -98,6 +135,8 @@ pub struct TrainArgs {
     /// Training tasks (default: the eight train tasks).
     #[arg(long, value_delimiter = ',')]
     pub tasks: Vec<String>,
+    #[command(flatten)]
+    pub place: DeviceArgs,
     /// Input points per cloud.
     #[arg(long, default_value_t = 1024)]
     pub points: usize,
@@ -190,6 +229,8 @@ pub struct EvalArgs {
     /// cameras side by side, 10 Hz, one GIF per episode in <out stem>.videos/ (needs --out).
     #[arg(long, value_name = "N")]
     pub videos: Option<usize>,
+    #[command(flatten)]
+    pub place: DeviceArgs,
     /// text: a summary table; json: the report; markdown: the table for a README.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -362,6 +403,7 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
         },
         shards: a.shards,
         stop_after: a.stop_after,
+        device: a.place.device()?,
         steps: a.steps,
         batch: a.batch,
         seed: a.seed,
@@ -413,6 +455,7 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
                 dir: PathBuf::from(format!("{}.videos", out.with_extension("").display())),
             }),
         },
+        device: a.place.device()?,
     };
     if opts.method == Method::Policy && opts.run.is_none() {
         bail!("--run is required unless --method expert");

@@ -64,6 +64,8 @@ pub struct EvalOptions {
     pub generic_goal: bool,
     /// Rollout videos of the first episodes of each task (`--videos N`).
     pub videos: Option<crate::video::Videos>,
+    /// Where the policy runs (`--device`).
+    pub device: candle_core::Device,
 }
 
 /// One executed action of an episode.
@@ -381,7 +383,7 @@ pub fn evaluate_shard(
                 .run
                 .as_ref()
                 .ok_or_else(|| PolicyError::Invalid("--run is required for the policy method".into()))?;
-            Some(Policy::load(run, opts.text_encoder.as_deref())?)
+            Some(Policy::load(run, opts.text_encoder.as_deref(), &opts.device)?)
         }
         Method::Expert => None,
     };

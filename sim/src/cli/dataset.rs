@@ -38,6 +38,10 @@ pub struct DatasetArgs {
     /// Base seed of every episode's seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Comma-separated splits to make (an evaluation or ablation needs only `test`); a later
+    /// run into the same folder may add splits.
+    #[arg(long, value_delimiter = ',', default_value = "train,val,test")]
+    pub splits: Vec<String>,
     /// Worker threads (default: every core).
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -88,10 +92,14 @@ pub fn dataset(a: &DatasetArgs) -> Result<String> {
         seed: a.seed,
         refs_per_step: a.refs_per_step,
         record: a.record.mode(),
+        splits: crate::dataset::parse_splits(&a.splits).map_err(|e| anyhow::anyhow!("--splits: {e}"))?,
         shard: a.shard,
         command: std::env::args().collect::<Vec<_>>().join(" "),
     };
-    let total = crate::dataset::plan(&cfg.tasks, episodes_per_task).len() as u64;
+    let total = crate::dataset::plan(&cfg.tasks, episodes_per_task)
+        .iter()
+        .filter(|p| cfg.splits.contains(&p.split))
+        .count() as u64;
     let share = match a.shard {
         Some((i, n)) => (total + (n - 1 - i) as u64) / n as u64,
         None => total,

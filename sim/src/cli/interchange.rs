@@ -66,24 +66,15 @@ pub fn export_command(a: &ExportArgs) -> Result<String> {
         annotator: a.annotator.clone(),
         images: !a.no_images,
     };
+    // The bar's length is known once export has listed the episodes.
     let bar = std::sync::Mutex::new(None::<indicatif::ProgressBar>);
-    let tick = || {
-        if let Ok(b) = bar.lock() {
-            if let Some(b) = b.as_ref() {
-                b.inc(1);
-            }
+    let progress = |done: u64, total: u64| {
+        if let Ok(mut b) = bar.lock() {
+            b.get_or_insert_with(|| progress_bar(total, "episodes exported"))
+                .set_position(done);
         }
     };
-    // The bar's length is known once the episodes are listed; export lists them first.
-    let total = {
-        let mut n = 0u64;
-        for s in &opts.splits {
-            n += crate::dataset::reader::list_split(&opts.data, s, &opts.tasks)?.len() as u64;
-        }
-        n
-    };
-    *bar.lock().expect("not poisoned") = Some(progress_bar(total, "episodes exported"));
-    let summary = export::export(&opts, &tick)?;
+    let summary = export::export(&opts, &progress)?;
     if let Some(b) = bar.lock().expect("not poisoned").take() {
         b.finish_and_clear();
     }

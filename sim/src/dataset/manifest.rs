@@ -88,7 +88,13 @@ pub struct Manifest {
 impl Manifest {
     /// The manifest of a dataset built with `cfg` of `episodes` episodes.
     pub fn new(cfg: &DatasetConfig, episodes: usize, failed_attempts: u64) -> Manifest {
-        let counts = split_counts(cfg.episodes_per_task);
+        // A split the build did not make counts 0 episodes (its reference file is empty).
+        let mut counts = split_counts(cfg.episodes_per_task);
+        for (count, split) in counts.iter_mut().zip(super::SPLITS) {
+            if !cfg.splits.contains(&split) {
+                *count = 0;
+            }
+        }
         let tasks = cfg
             .tasks
             .iter()

@@ -75,6 +75,9 @@ pub struct DatasetConfig {
     pub seed: u64,
     pub refs_per_step: usize,
     pub record: RecordMode,
+    /// Which of [`SPLITS`] to make, in that order (an evaluation needs only the test split;
+    /// every episode's seed is its own, so a split's episodes are the same bytes either way).
+    pub splits: Vec<&'static str>,
     /// (i, n): make episodes whose plan position is i modulo n.
     pub shard: Option<(usize, usize)>,
     /// The command line, for the manifest.
@@ -117,6 +120,23 @@ impl Planned {
         let key = h ^ (split << 56) ^ ((self.variation as u64) << 40) ^ ((self.index as u64) << 8) ^ attempt;
         Rng::derive(base, key).next_u64()
     }
+}
+
+/// The splits named in `names` (each one of [`SPLITS`]), in [`SPLITS`] order and each once.
+pub fn parse_splits(names: &[String]) -> Result<Vec<&'static str>, String> {
+    for n in names {
+        if !SPLITS.contains(&n.as_str()) {
+            return Err(format!("unknown split '{n}' (splits: {})", SPLITS.join(", ")));
+        }
+    }
+    let chosen: Vec<&'static str> = SPLITS
+        .into_iter()
+        .filter(|s| names.iter().any(|n| n == s))
+        .collect();
+    if chosen.is_empty() {
+        return Err("no split chosen".to_string());
+    }
+    Ok(chosen)
 }
 
 /// Every episode of the dataset, in a fixed order (task, split, index).
@@ -258,7 +278,10 @@ pub struct BuildReport {
 pub fn build(cfg: &DatasetConfig, progress: &(dyn Fn() + Sync)) -> Result<BuildReport, DatasetError> {
     std::fs::create_dir_all(&cfg.out).map_err(nrvlm_core::error::io(&cfg.out))?;
     options::check_or_record(cfg)?;
-    let all = plan(&cfg.tasks, cfg.episodes_per_task);
+    let all: Vec<Planned> = plan(&cfg.tasks, cfg.episodes_per_task)
+        .into_iter()
+        .filter(|p| cfg.splits.contains(&p.split))
+        .collect();
     let stale_temps_removed = remove_stale_temps(cfg, &all)?;
     let mine: Vec<&Planned> = all
         .iter()

@@ -1,7 +1,8 @@
 //! `build-options.json`: the options of a dataset build that change its bytes, written by
 //! the first run into a folder and checked by every later one (resumes and shards), so a
 //! run with another `--seed`, another task list or size, or another reference count is
-//! refused instead of silently overwriting or orphaning what is there.
+//! refused instead of silently overwriting or orphaning what is there. A run may add
+//! splits (`--splits test`, later `--splits train,val,test`), never drop one.
 
 use std::path::Path;
 
@@ -23,6 +24,13 @@ struct BuildOptions {
     tasks: Vec<String>,
     refs_per_step: usize,
     images: String,
+    /// Files written before `--splits` existed made every split.
+    #[serde(default = "every_split")]
+    splits: Vec<String>,
+}
+
+fn every_split() -> Vec<String> {
+    super::SPLITS.iter().map(|s| s.to_string()).collect()
 }
 
 impl BuildOptions {
@@ -39,6 +47,7 @@ impl BuildOptions {
                 RecordMode::None => "none",
             }
             .to_string(),
+            splits: cfg.splits.iter().map(|s| s.to_string()).collect(),
         }
     }
 
@@ -51,6 +60,11 @@ impl BuildOptions {
             tasks: m.tasks.iter().map(|t| t.name.clone()).collect(),
             refs_per_step: m.refs_per_step,
             images: images.to_string(),
+            splits: super::SPLITS
+                .iter()
+                .filter(|s| m.splits.get(s) > 0)
+                .map(|s| s.to_string())
+                .collect(),
         }
     }
 
@@ -71,6 +85,17 @@ impl BuildOptions {
                 run.refs_per_step.to_string(),
             ),
             ("images", self.images.clone(), run.images.clone()),
+            // Adding splits is a resume that makes more (every episode's seed is its own);
+            // dropping one would leave its episodes out of the manifest.
+            (
+                "--splits",
+                self.splits.join(","),
+                if self.splits.iter().all(|s| run.splits.contains(s)) {
+                    self.splits.join(",")
+                } else {
+                    run.splits.join(",")
+                },
+            ),
         ];
         pairs
             .into_iter()
@@ -107,7 +132,7 @@ pub fn check_or_record(cfg: &DatasetConfig) -> Result<(), DatasetError> {
     } else {
         None
     };
-    if let Some(there) = there {
+    if let Some(there) = &there {
         if let Some(message) = there.difference(&run) {
             return Err(DatasetError::Invalid {
                 path: cfg.out.clone(),
@@ -115,7 +140,7 @@ pub fn check_or_record(cfg: &DatasetConfig) -> Result<(), DatasetError> {
             });
         }
     }
-    if !path.is_file() {
+    if !path.is_file() || there.is_some_and(|t| t.splits != run.splits) {
         write(&path, &run)?;
     }
     Ok(())

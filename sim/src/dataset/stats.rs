@@ -65,7 +65,10 @@ pub fn damaged_episodes(dir: &Path, manifest: &Manifest) -> Result<Vec<(PathBuf,
             })
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let planned = super::plan(&tasks, manifest.episodes_per_task);
+    let planned: Vec<super::Planned> = super::plan(&tasks, manifest.episodes_per_task)
+        .into_iter()
+        .filter(|p| manifest.splits.get(p.split) > 0)
+        .collect();
     let mut damaged: Vec<(PathBuf, String)> = planned
         .par_iter()
         .filter_map(|p| {

@@ -270,9 +270,15 @@ pub(crate) fn read_bytes(path: &Path) -> Result<Vec<u8>> {
     Ok(std::fs::read(path).map_err(nrvlm_core::error::io(path))?)
 }
 
-/// Exports the dataset; `tick` is called once per episode written.
-pub fn export(opts: &ExportOptions, tick: &(dyn Fn() + Sync)) -> Result<ExportSummary> {
+/// Exports the dataset; `progress(done, total)` is called once the episodes are loaded
+/// (`done` 0) and after each episode written.
+pub fn export(opts: &ExportOptions, progress: &(dyn Fn(u64, u64) + Sync)) -> Result<ExportSummary> {
     let episodes = load(opts)?;
+    let total = episodes.len() as u64;
+    progress(0, total);
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let tick = || progress(done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, total);
+    let tick = &tick;
     let cameras = if opts.images || opts.format == ExportFormat::Rlbench {
         check_every_frame_imaged(&episodes)?
     } else {

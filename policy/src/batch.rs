@@ -25,13 +25,19 @@ pub struct Sampler {
 
 impl Sampler {
     pub fn new(samples: &[StepSample], episodes: &[RecordedEpisode]) -> Result<Sampler> {
+        let of: Vec<usize> = samples.iter().map(|s| s.episode).collect();
+        Self::by_episode(&of, episodes)
+    }
+
+    /// Over samples whose episodes (indices into `episodes`) are `sample_episodes`.
+    pub fn by_episode(sample_episodes: &[usize], episodes: &[RecordedEpisode]) -> Result<Sampler> {
         let mut tasks: Vec<&str> = episodes.iter().map(|e| e.meta.task.as_str()).collect();
         tasks.sort_unstable();
         tasks.dedup();
         let mut by_task = vec![Vec::new(); tasks.len()];
-        for (i, s) in samples.iter().enumerate() {
+        for (i, &e) in sample_episodes.iter().enumerate() {
             let t = tasks
-                .binary_search(&episodes[s.episode].meta.task.as_str())
+                .binary_search(&episodes[e].meta.task.as_str())
                 .expect("every task listed");
             by_task[t].push(i);
         }

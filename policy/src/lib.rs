@@ -7,6 +7,8 @@
 //! - [`losses`]: spatial-softmax CE, Euler-bin CE, masked CE, pairwise L1; [`rotation`]: the bins
 //! - [`observe`]: point clouds from recorded or rendered cameras; [`data`]: samples, instruction sources
 //! - [`batch`]: the task-balanced sampler, augmentation, the text cache
+//! - [`ibc`]: the I-BC (+ F) baseline model, [`images`] its RGB-D observations (issue 18; not yet
+//!   trained or wired to the commands)
 //! - [`train`] (with [`validation`]), [`eval`], [`table`]: the commands' work; [`controls`]: control
 //!   instruction files; [`cli`]: `nrvlm-policy`
 
@@ -20,6 +22,10 @@ pub mod data;
 pub mod degrade;
 pub mod error;
 pub mod eval;
+pub mod ibc;
+pub mod ibc_run;
+pub mod ibc_train;
+pub mod images;
 pub mod losses;
 pub mod model;
 pub mod observe;

@@ -25,8 +25,7 @@ use nrvlm_core::cli::{json_pretty, progress_bar, Format};
 use nrvlm_core::fs::{portable_path, write_atomic};
 use nrvlm_core::records::write_records;
 use nrvlm_policy::data::InstructionSource;
-use nrvlm_policy::eval::{evaluate_episode, EpisodeResult, EvalOptions, Method};
-use nrvlm_policy::model::Policy;
+use nrvlm_policy::eval::{evaluate_episode, Agent, EpisodeResult, EvalOptions, Method};
 use nrvlm_sim::dataset::reader::RecordedEpisode;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -418,7 +417,7 @@ pub fn run_ablation(a: &AblateArgs) -> Result<(Option<AblationReport>, String)> 
     }
     check_run_matches(&s.run, &s.data)?;
     let encoder = nrvlm_nn::text::locate(a.text_encoder.as_deref())?;
-    let policy = Policy::load(&s.run, Some(&encoder), &s.device)
+    let policy = Agent::load(&s.run, Some(&encoder), &s.device)
         .with_context(|| format!("loading the run {}", s.run.display()))?;
     let baseline = s
         .sources
@@ -432,7 +431,7 @@ pub fn run_ablation(a: &AblateArgs) -> Result<(Option<AblationReport>, String)> 
         data: portable_path(&s.data),
         run: portable_path(&s.run),
         run_weights: weights_hash(&s.run)?,
-        prompt_module: policy.config.prompt_module,
+        prompt_module: policy.prompt_module(),
         split: s.split.clone(),
         episodes_per_task: s.episodes_per_task,
         seed: s.seed,

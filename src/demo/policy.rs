@@ -1,5 +1,6 @@
-//! The demo's policy stage: the bundled NaturalVLM policy (trained on the full dataset's
-//! train split; see the README) rolled out on the simulated episodes' scenes, once per
+//! The demo's policy stage: the bundled NaturalVLM policy, the step-text run (trained on
+//! the full dataset's train split; its heads read the selected step instruction, so its
+//! success depends on the instructions; see the README) rolled out on the simulated episodes' scenes, once per
 //! instruction source (the synthetic references, the template baseline, the bundled
 //! captioner), so the table shows what the instruction source does to task success.
 //! It needs the MiniLM text encoder; without one the stage is skipped with a note.
@@ -7,22 +8,22 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use nrvlm_policy::eval::{evaluate_episodes, EvalOptions, EvalReport, Method};
+use nrvlm_policy::eval::{evaluate_episodes, Agent, EvalOptions, EvalReport, Method};
 use nrvlm_policy::model::Policy;
 
 /// The bundled policy, written out and loaded like any run folder.
 const RUN_FILES: &[(&str, &[u8])] = &[
     (
         "config.json",
-        include_bytes!("../../data/models/nrvlm-policy/config.json"),
+        include_bytes!("../../data/models/nrvlm-policy-steptext/config.json"),
     ),
     (
         "lexicon.json",
-        include_bytes!("../../data/models/nrvlm-policy/lexicon.json"),
+        include_bytes!("../../data/models/nrvlm-policy-steptext/lexicon.json"),
     ),
     (
         "model.safetensors",
-        include_bytes!("../../data/models/nrvlm-policy/model.safetensors"),
+        include_bytes!("../../data/models/nrvlm-policy-steptext/model.safetensors"),
     ),
 ];
 
@@ -45,7 +46,7 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
         std::fs::write(run.join(name), bytes)
             .with_context(|| format!("writing {}", run.join(name).display()))?;
     }
-    let policy = Policy::load(&run, Some(&encoder), &nrvlm_nn::Device::Cpu)?;
+    let policy = Agent::NaturalVlm(Box::new(Policy::load(&run, Some(&encoder), &nrvlm_nn::Device::Cpu)?));
     let mut chosen = Vec::new();
     chosen.extend(nrvlm_sim::dataset::reader::list_split(
         episodes,
@@ -79,7 +80,7 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
         };
         let (mut report, _) = evaluate_episodes(&opts, Some(&policy), &chosen, &|_, _| {})?;
         // Name files the same way whatever folder the run used.
-        report.run = Some("data/models/nrvlm-policy".into());
+        report.run = Some("data/models/nrvlm-policy-steptext".into());
         report.data = "episodes".into();
         report.instructions = format!("generated/{file}");
         reports.push(report);

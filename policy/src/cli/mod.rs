@@ -17,6 +17,7 @@ use crate::eval::{evaluate_shard, EpisodeResult, EvalOptions, EvalReport, Method
 use crate::train::{to_json, train, TrainOptions};
 
 pub mod bench;
+mod bench_ibc;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -92,11 +93,29 @@ pub enum Format {
     Markdown,
 }
 
+/// Which model `train` trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TrainMethod {
+    /// The NaturalVLM policy (point clouds, Instruction Selection, affordance, prompts).
+    Naturalvlm,
+    /// I-BC, the BC-Z-like baseline: a FiLM CNN over the four RGB-D images and the goal.
+    Ibc,
+    /// I-BC + F: I-BC with the step instructions through Instruction Selection.
+    IbcF,
+}
+
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
     /// Dataset folder (made by `nrvlm-sim dataset`); training reads its train split, validation its val split.
     #[arg(long)]
     pub data: PathBuf,
+    /// The model: naturalvlm, or the paper's baselines ibc / ibc-f (these read the
+    /// cameras' RGB-D images at --image-size; the NaturalVLM-only options do not apply).
+    #[arg(long, value_enum, default_value_t = TrainMethod::Naturalvlm)]
+    pub method: TrainMethod,
+    /// I-BC: the side the 128 x 128 camera images are resampled to.
+    #[arg(long, default_value_t = 128)]
+    pub image_size: usize,
     /// Run folder: config.json, model.safetensors, train-log.jsonl, checkpoint/ (resumed if it holds one).
     #[arg(long)]
     pub out: PathBuf,
@@ -354,6 +373,46 @@ pub fn run(cli: &PolicyCli) -> Result<String> {
     }
 }
 
+fn train_ibc_cmd(a: &TrainArgs) -> Result<String> {
+    let config = crate::ibc::IbcConfig {
+        image_size: a.image_size,
+        fine_grained: a.method == TrainMethod::IbcF,
+        max_instructions: a.instruction_positions,
+        ..crate::ibc::IbcConfig::default()
+    };
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--image-size {}: {e}", a.image_size))?;
+    let opts = crate::ibc_train::IbcTrainOptions {
+        data: a.data.clone(),
+        out: a.out.clone(),
+        config,
+        steps: a.steps,
+        batch: a.batch,
+        seed: a.seed,
+        learning_rate: a.lr,
+        warmup: a.warmup,
+        text_encoder: nrvlm_nn::text::locate(a.text_encoder.as_deref())?,
+        tasks: a.tasks.clone(),
+        checkpoint_every: a.checkpoint_every,
+        log_every: a.log_every,
+        stop_after: a.stop_after,
+        device: a.place.device()?,
+        episodes_per_task: None,
+    };
+    let bar = progress_bar(a.steps, "steps");
+    let report = crate::ibc_train::train_ibc(&opts, &|stage, done, total| {
+        if stage == "training" {
+            bar.set_length(total);
+            bar.set_position(done);
+        } else {
+            bar.set_message(format!("{stage} {done}/{total}"));
+        }
+    })?;
+    bar.finish_and_clear();
+    Ok(String::from_utf8(to_json(&report)?)?)
+}
+
 fn train_cmd(a: &TrainArgs) -> Result<String> {
     if a.batch == 0
         || a.steps == 0
@@ -370,6 +429,9 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
              --instruction-positions must be positive, --points at least 64 and \
              --generic-goal in [0, 1]"
         );
+    }
+    if a.method != TrainMethod::Naturalvlm {
+        return train_ibc_cmd(a);
     }
     let mut config = PolicyConfig {
         prompt_module: !a.no_prompt,

@@ -23,9 +23,11 @@ use serde::{Deserialize, Serialize};
 use crate::data::{cloud_seed, episodes, observation_frame, InstructionSource};
 use crate::error::{PolicyError, Result};
 use crate::model::{BatchInput, Observation, Policy, TextTable};
-use crate::observe::{observe_recorded, observe_scene};
+use crate::observe::observe_recorded;
 
+mod agent;
 mod report;
+pub use agent::{Agent, AgentDecision, AgentTexts};
 pub use report::{failure_kind, merge, report_from_results, Average, EvalReport, TaskResult};
 
 pub const FORMAT: &str = "nrvlm-policy-eval/1";
@@ -227,7 +229,7 @@ pub fn selection_accuracy(
 /// episode, so callers may run episodes in any order or process).
 pub fn evaluate_episode(
     opts: &EvalOptions,
-    policy: Option<&Policy>,
+    policy: Option<&Agent>,
     source: &InstructionSource,
     source_file: &str,
     ep: &RecordedEpisode,
@@ -247,7 +249,7 @@ pub fn evaluate_episode(
 /// is the same: rendering reads the scene, it does not change it).
 pub fn evaluate_episode_filmed(
     opts: &EvalOptions,
-    policy: Option<&Policy>,
+    policy: Option<&Agent>,
     source: &InstructionSource,
     source_file: &str,
     ep: &RecordedEpisode,
@@ -275,12 +277,12 @@ pub fn evaluate_episode_filmed(
             } else {
                 meta.description.clone()
             };
-            Some(encode_episode(p, &goal, &instructions)?)
+            Some(p.encode(&goal, &instructions)?)
         }
         None => None,
     };
     if let (Some(p), Some(t)) = (policy, &texts) {
-        let (n, c) = selection_accuracy(p, ep, t, opts.seed)?;
+        let (n, c) = p.selection_accuracy(ep, t, opts.seed)?;
         result.selection_steps = n;
         result.selection_correct = c;
     }
@@ -306,31 +308,14 @@ pub fn evaluate_episode_filmed(
             &mut sim,
             opts.max_steps,
             &executor,
-            &mut |i, scene, frame| {
-                let seed = cloud_seed(opts.seed, &format!("{}#rollout", ep.id), i);
-                let obs = match observe_scene(
-                    scene,
-                    frame.gripper_open,
-                    p.config.pointnet.points,
-                    p.config.min_height,
-                    seed,
-                ) {
-                    Ok(o) => o,
-                    Err(e) => {
-                        error = Some(e);
-                        return None;
-                    }
-                };
-                match decide(p, t, &[&obs], &[i]) {
-                    Ok(mut d) => {
-                        let d = d.remove(0);
-                        logs.push(log_action(&d.action, Some(d.selected), Some(d.contact)));
-                        Some(d.action)
-                    }
-                    Err(e) => {
-                        error = Some(e);
-                        None
-                    }
+            &mut |i, scene, frame| match p.decide_live(t, scene, frame, i, (opts.seed, &ep.id)) {
+                Ok(d) => {
+                    logs.push(log_action(&d.action, d.selected, d.contact));
+                    Some(d.action)
+                }
+                Err(e) => {
+                    error = Some(e);
+                    None
                 }
             },
             &mut on_tick,
@@ -383,7 +368,7 @@ pub fn evaluate_shard(
                 .run
                 .as_ref()
                 .ok_or_else(|| PolicyError::Invalid("--run is required for the policy method".into()))?;
-            Some(Policy::load(run, opts.text_encoder.as_deref(), &opts.device)?)
+            Some(Agent::load(run, opts.text_encoder.as_deref(), &opts.device)?)
         }
         Method::Expert => None,
     };
@@ -433,7 +418,7 @@ fn filmed_episodes(opts: &EvalOptions, chosen: &[RecordedEpisode]) -> std::colle
 /// Evaluates `policy` (None: the expert replay) on the given episodes.
 pub fn evaluate_episodes(
     opts: &EvalOptions,
-    policy: Option<&Policy>,
+    policy: Option<&Agent>,
     chosen: &[RecordedEpisode],
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(EvalReport, Vec<EpisodeResult>)> {
@@ -442,7 +427,7 @@ pub fn evaluate_episodes(
 
 fn evaluate_chosen(
     opts: &EvalOptions,
-    policy: Option<&Policy>,
+    policy: Option<&Agent>,
     chosen: &[RecordedEpisode],
     filmed: &std::collections::BTreeSet<String>,
     progress: &(dyn Fn(u64, u64) + Sync),
@@ -494,12 +479,16 @@ fn evaluate_chosen(
         })
         .collect();
     let results: Vec<EpisodeResult> = results.into_iter().collect::<Result<_>>()?;
-    let report = report_from_results(
+    let mut report = report_from_results(
         opts,
-        policy.map(|p| p.config.prompt_module),
+        policy.map(|p| p.prompt_module()),
         &source.name,
         &results,
         start.elapsed().as_secs_f64(),
     );
+    report.model = policy
+        .map(Agent::model_name)
+        .filter(|m| *m != "naturalvlm")
+        .map(String::from);
     Ok((report, results))
 }

@@ -42,6 +42,10 @@ pub struct EvalReport {
     pub label: String,
     pub method: Method,
     pub run: Option<String>,
+    /// The trained model when it is a baseline (`ibc`, `ibc-f`); absent for the
+    /// NaturalVLM policy and the expert.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<String>,
     pub prompt_module: Option<bool>,
     pub instructions: String,
     pub data: String,
@@ -149,7 +153,7 @@ pub fn merge(shards: Vec<(EvalReport, Vec<EpisodeResult>)>) -> Result<(EvalRepor
             (
                 a.label.clone(),
                 a.method,
-                a.run.clone(),
+                (a.run.clone(), a.model.clone()),
                 a.prompt_module,
                 a.instructions.clone(),
                 a.data.clone(),
@@ -289,6 +293,7 @@ pub fn report_from_results(
         label,
         method: opts.method,
         run: opts.run.as_deref().map(nrvlm_core::fs::portable_path),
+        model: None,
         prompt_module,
         instructions: match &opts.instructions {
             Some(f) => format!("{} ({source_name})", nrvlm_core::fs::portable_path(f)),

@@ -1,0 +1,173 @@
+//! A trained I-BC run ([`crate::ibc`]) loaded for evaluation: `config.json` (format
+//! `nrvlm-ibc/1`) and `model.safetensors`, the frozen sentence encoder for the goal and
+//! the step instructions, and the decision at a rollout step (the live cameras' RGB-D
+//! images, the agent state and the progress in, the keyframe action out).
+
+use std::path::Path;
+
+use candle_core::{Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use nalgebra::{Isometry3, Translation3};
+use nrvlm_nn::text::TextEncoder;
+use nrvlm_sim::motion::Action;
+
+use crate::error::{read_json, PolicyError, Result};
+use crate::ibc::{Ibc, IbcConfig, IbcForward, IbcInput, FORMAT};
+use crate::images::RgbdImages;
+use crate::rotation::EulerBins;
+
+pub struct IbcRun {
+    pub model: Ibc,
+    encoder: TextEncoder,
+    device: Device,
+    _varmap: VarMap,
+}
+
+/// An episode's texts as the model reads them: the goal `(1, L)` and the step
+/// instructions `(1, S, L)` with their padding `(1, S)`.
+pub struct IbcTexts {
+    goal: Tensor,
+    instructions: Tensor,
+    pad: Tensor,
+}
+
+/// What the model decided at one step.
+pub struct IbcDecision {
+    pub action: Action,
+    /// + F: the step instruction it was conditioned on.
+    pub selected: Option<usize>,
+}
+
+/// Whether the run folder holds an I-BC run (its `config.json`'s format).
+pub fn is_ibc_run(run: &Path) -> bool {
+    #[derive(serde::Deserialize)]
+    struct Tag {
+        format: String,
+    }
+    read_json::<Tag>(&run.join("config.json")).is_ok_and(|t| t.format == FORMAT)
+}
+
+impl IbcRun {
+    pub fn load(run: &Path, text_encoder: &Path, device: &Device) -> Result<IbcRun> {
+        let cfg: IbcConfig = read_json(&run.join("config.json"))?;
+        cfg.validate().map_err(|message| PolicyError::File {
+            path: run.join("config.json"),
+            message,
+        })?;
+        let mut varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, candle_core::DType::F32, device);
+        let model = Ibc::new(&cfg, vb.pp("ibc"))?;
+        let weights = run.join("model.safetensors");
+        if !weights.is_file() {
+            return Err(PolicyError::File {
+                path: weights,
+                message: "no such file (train the run first)".into(),
+            });
+        }
+        varmap.load(&weights).map_err(|e| PolicyError::File {
+            path: weights.clone(),
+            message: nrvlm_nn::candle_message(&e),
+        })?;
+        let encoder = TextEncoder::load_frozen(text_encoder)?;
+        if encoder.hidden_size() != cfg.language {
+            return Err(PolicyError::Invalid(format!(
+                "{}: the run reads {}-wide sentence features, the encoder {} gives {}",
+                run.display(),
+                cfg.language,
+                text_encoder.display(),
+                encoder.hidden_size()
+            )));
+        }
+        Ok(IbcRun {
+            model,
+            encoder,
+            device: device.clone(),
+            _varmap: varmap,
+        })
+    }
+
+    pub fn config(&self) -> &IbcConfig {
+        &self.model.config
+    }
+
+    /// The goal's and the step instructions' features, encoded once per episode.
+    pub fn encode(&self, goal: &str, instructions: &[String]) -> Result<IbcTexts> {
+        let goal = self
+            .encoder
+            .encode_plain(&[goal.to_string()])?
+            .to_device(&self.device)?;
+        let s = instructions.len().max(1);
+        let (texts, pad): (Vec<String>, Vec<f32>) = if instructions.is_empty() {
+            (vec![String::new()], vec![-1e4])
+        } else {
+            (instructions.to_vec(), vec![0.0; s])
+        };
+        let features = self.encoder.encode_plain(&texts)?.to_device(&self.device)?;
+        let width = features.dim(1)?;
+        Ok(IbcTexts {
+            goal,
+            instructions: features.reshape((1, s, width))?,
+            pad: Tensor::from_vec(pad, (1, s), &self.device)?,
+        })
+    }
+
+    /// The forward pass on one observation: `state` is gripper open then its position
+    /// (metres), `progress` the actions taken before it.
+    pub fn forward(
+        &self,
+        texts: &IbcTexts,
+        images: &RgbdImages,
+        state: [f32; 4],
+        progress: usize,
+    ) -> Result<IbcForward> {
+        let cfg = self.config();
+        let images = RgbdImages::batch(&[images], &self.device)?;
+        let state = crate::ibc_train::state_input(cfg, state);
+        let state = Tensor::from_vec(state.to_vec(), (1, 4), &self.device)?;
+        let progress = Tensor::from_vec(
+            vec![progress as f32 / cfg.max_instructions as f32],
+            (1, 1),
+            &self.device,
+        )?;
+        self.model.forward(&IbcInput {
+            images: &images,
+            goal: &texts.goal,
+            state: &state,
+            instructions: Some((&texts.instructions, &texts.pad, &progress)),
+            teacher: None,
+        })
+    }
+
+    /// The keyframe action the model predicts.
+    pub fn decide(
+        &self,
+        texts: &IbcTexts,
+        images: &RgbdImages,
+        state: [f32; 4],
+        progress: usize,
+    ) -> Result<IbcDecision> {
+        let cfg = self.config();
+        let fwd = self.forward(texts, images, state, progress)?;
+        let p = fwd.position.to_vec2::<f32>()?[0].clone();
+        let p = cfg.denormalise([p[0], p[1], p[2]]);
+        let bins = fwd.rotation.argmax(2)?.to_vec2::<u32>()?[0].clone();
+        let rot = EulerBins::new(cfg.rotation_bins, cfg.rotation_frame).decode([
+            bins[0] as usize,
+            bins[1] as usize,
+            bins[2] as usize,
+        ]);
+        let gripper = fwd.gripper.argmax(1)?.to_vec1::<u32>()?[0];
+        let collision = fwd.collision.argmax(1)?.to_vec1::<u32>()?[0];
+        Ok(IbcDecision {
+            action: Action {
+                pose: Isometry3::from_parts(
+                    Translation3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])),
+                    rot,
+                ),
+                gripper_open: gripper == 1,
+                ignore_collisions: collision == 1,
+            },
+            selected: fwd.selection.map(|(_, chosen)| chosen[0]),
+        })
+    }
+}

@@ -1,0 +1,193 @@
+//! The I-BC baseline end to end on a tiny dataset (one train task) with a tiny random
+//! BERT: training reduces the loss for I-BC and I-BC + F, is deterministic, and a run
+//! stopped at a checkpoint resumes to the uninterrupted run's bytes.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use nrvlm_policy::cli::main_with_args;
+use nrvlm_policy::ibc::IbcConfig;
+use nrvlm_policy::ibc_train::{train_ibc, IbcLogLine, IbcTrainOptions};
+use nrvlm_sim::dataset::DatasetConfig;
+use nrvlm_sim::record::RecordMode;
+
+fn scratch() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| tempfile::tempdir().unwrap().keep())
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+/// push_button, 6 episodes (4 / 1 / 1).
+fn dataset() -> &'static Path {
+    static DATA: OnceLock<PathBuf> = OnceLock::new();
+    DATA.get_or_init(|| {
+        let out = scratch().join("ds");
+        let cfg = DatasetConfig {
+            out: out.clone(),
+            tasks: vec![nrvlm_sim::tasks::by_name("push_button").unwrap()],
+            episodes_per_task: 6,
+            seed: 0,
+            refs_per_step: 3,
+            record: RecordMode::Keyframes,
+            splits: nrvlm_sim::dataset::SPLITS.to_vec(),
+            shard: None,
+            command: "ibc test".into(),
+        };
+        nrvlm_sim::dataset::build(&cfg, &|| {}).unwrap();
+        out
+    })
+}
+
+fn encoder() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = scratch().join("tiny-bert");
+        let code = main_with_args([
+            "nrvlm-policy",
+            "tiny-encoder",
+            "--data",
+            p(dataset()),
+            "--out",
+            p(&dir),
+        ]);
+        assert_eq!(code, 0);
+        dir
+    })
+}
+
+fn opts(out: &Path, fine_grained: bool, steps: u64) -> IbcTrainOptions {
+    IbcTrainOptions {
+        data: dataset().to_path_buf(),
+        out: out.to_path_buf(),
+        config: IbcConfig {
+            image_size: 32,
+            channels: vec![8, 16, 16],
+            hidden: 32,
+            rotation_bins: 16,
+            fine_grained,
+            ..IbcConfig::default()
+        },
+        steps,
+        batch: 8,
+        seed: 5,
+        learning_rate: 3e-3,
+        warmup: 5,
+        text_encoder: encoder().to_path_buf(),
+        tasks: vec!["push_button".into()],
+        checkpoint_every: 1000,
+        log_every: 10,
+        stop_after: None,
+        device: candle_core::Device::Cpu,
+        episodes_per_task: None,
+    }
+}
+
+fn log(dir: &Path) -> Vec<IbcLogLine> {
+    std::fs::read_to_string(dir.join("train-log.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: IbcLogLine = serde_json::from_str(l).unwrap();
+            v.samples_per_s = 0.0;
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn training_reduces_the_loss_of_both_variants() {
+    for fine_grained in [false, true] {
+        let dir = scratch().join(format!("fit-{fine_grained}"));
+        let report = train_ibc(&opts(&dir, fine_grained, 60), &|_, _, _| {}).unwrap();
+        assert_eq!(report.method, if fine_grained { "ibc-f" } else { "ibc" });
+        let lines = log(&dir);
+        assert_eq!(lines.len(), 6);
+        let (first, last) = (&lines[0], &lines[5]);
+        assert!(
+            last.loss < 0.7 * first.loss,
+            "{fine_grained}: {} -> {}",
+            first.loss,
+            last.loss
+        );
+        assert_eq!(first.selection > 0.0, fine_grained);
+        for f in [
+            "config.json",
+            "model.safetensors",
+            "train.json",
+            "checkpoint/state.json",
+        ] {
+            assert!(dir.join(f).is_file(), "{f}");
+        }
+        let cfg: IbcConfig =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+        assert_eq!(
+            (cfg.format.as_str(), cfg.fine_grained),
+            (nrvlm_policy::ibc::FORMAT, fine_grained)
+        );
+    }
+}
+
+#[test]
+fn a_stopped_run_resumes_to_the_uninterrupted_runs_bytes() {
+    let a = scratch().join("whole");
+    let b = scratch().join("stopped");
+    train_ibc(&opts(&a, true, 20), &|_, _, _| {}).unwrap();
+    let mut half = opts(&b, true, 20);
+    half.stop_after = Some(10);
+    half.checkpoint_every = 10;
+    train_ibc(&half, &|_, _, _| {}).unwrap();
+    assert!(!b.join("train.json").is_file());
+    train_ibc(&opts(&b, true, 20), &|_, _, _| {}).unwrap();
+    let bytes = |d: &Path| std::fs::read(d.join("model.safetensors")).unwrap();
+    assert_eq!(bytes(&a), bytes(&b));
+    assert_eq!(log(&a), log(&b));
+    let mut other = opts(&b, true, 20);
+    other.seed = 6;
+    let err = train_ibc(&other, &|_, _, _| {}).err().unwrap().to_string();
+    assert!(err.contains("other options"), "{err}");
+}
+
+/// Rollouts of both variants through `nrvlm-policy eval`: the run's config chooses the
+/// model, + F reports Instruction Selection's accuracy, plain I-BC none, and the same
+/// command gives the same episode results.
+#[test]
+fn eval_rolls_out_both_variants_through_the_command_line() {
+    for fine_grained in [false, true] {
+        let run = scratch().join(format!("eval-run-{fine_grained}"));
+        train_ibc(&opts(&run, fine_grained, 20), &|_, _, _| {}).unwrap();
+        let eval = |name: &str| {
+            let out = scratch().join(format!("{name}-{fine_grained}.json"));
+            let code = main_with_args([
+                "nrvlm-policy",
+                "eval",
+                "--run",
+                p(&run),
+                "--data",
+                p(dataset()),
+                "--text-encoder",
+                p(encoder()),
+                "--max-steps",
+                "4",
+                "--out",
+                p(&out),
+            ]);
+            assert_eq!(code, 0);
+            let report: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+            let episodes = std::fs::read_to_string(out.with_extension("episodes.jsonl")).unwrap();
+            (report, episodes)
+        };
+        let (report, episodes) = eval("a");
+        assert_eq!(report["model"], if fine_grained { "ibc-f" } else { "ibc" });
+        assert_eq!(report["prompt_module"], false);
+        let task = &report["tasks"][0];
+        assert_eq!(task["episodes"], 1);
+        let steps = task["selection_steps"].as_u64().unwrap();
+        assert_eq!(steps > 0, fine_grained, "{task}");
+        assert!(episodes.contains("\"actions\""));
+        assert_eq!(eval("b").1, episodes, "the same command, the same rollouts");
+    }
+}

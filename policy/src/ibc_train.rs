@@ -42,6 +42,10 @@ pub struct IbcTrainOptions {
     pub checkpoint_every: u64,
     pub log_every: u64,
     pub stop_after: Option<u64>,
+    /// Validation every this many steps (and at the run's end), on the val split's first
+    /// `val_episodes_per_task` episodes of each training task.
+    pub val_every: u64,
+    pub val_episodes_per_task: usize,
     pub device: Device,
     /// Only the first N train episodes of each task (`bench`); None: all.
     pub episodes_per_task: Option<usize>,
@@ -73,6 +77,79 @@ pub struct IbcLogLine {
     pub selection: f64,
     pub learning_rate: f64,
     pub samples_per_s: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val: Option<IbcValidation>,
+}
+
+/// The validation figures logged every `val_every` steps: the val split's first episodes
+/// of each training task, texts drawn once, the model as at inference (+ F: the arg-max
+/// instruction).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct IbcValidation {
+    pub samples: usize,
+    pub loss: f64,
+    pub selection_accuracy: f64,
+    pub position_error_m: f64,
+    pub rotation_error_deg: f64,
+    pub gripper_accuracy: f64,
+    pub collision_accuracy: f64,
+}
+
+fn validate(model: &Ibc, d: &Data<'_>, seed: u64) -> Result<IbcValidation> {
+    let mut v = IbcValidation::default();
+    let mut loss_sum = 0.0;
+    for (c, chunk) in d.samples.chunks(32).enumerate() {
+        let chosen: Vec<&IbcSample> = chunk.iter().collect();
+        let mut rng = Rng::named(seed, &format!("ibc-validation{c}"));
+        let b = assemble(d, &chosen, &mut rng)?;
+        let fwd = model.forward(&IbcInput {
+            images: &b.images,
+            goal: &b.goal,
+            state: &b.state,
+            instructions: b.instructions.as_ref().map(|(i, p, g)| (i, p, g)),
+            teacher: None,
+        })?;
+        let losses = model.loss(
+            &fwd,
+            &IbcTargets {
+                position: &b.position,
+                rotation: &b.rotation,
+                gripper_open: &b.gripper,
+                ignore_collisions: &b.collision,
+                step: &b.step,
+            },
+        )?;
+        loss_sum += f64::from(losses.total.to_scalar::<f32>()?) * chosen.len() as f64;
+        let position = fwd.position.to_vec2::<f32>()?;
+        let bins = fwd.rotation.argmax(2)?.to_vec2::<u32>()?;
+        let gripper = fwd.gripper.argmax(1)?.to_vec1::<u32>()?;
+        let collision = fwd.collision.argmax(1)?.to_vec1::<u32>()?;
+        for (i, s) in chosen.iter().enumerate() {
+            let p = d
+                .cfg
+                .denormalise([position[i][0], position[i][1], position[i][2]]);
+            let err: f32 = (0..3).map(|j| (p[j] - s.position[j]).powi(2)).sum();
+            v.position_error_m += f64::from(err.sqrt());
+            let q = d
+                .euler
+                .decode([bins[i][0] as usize, bins[i][1] as usize, bins[i][2] as usize]);
+            v.rotation_error_deg += q.angle_to(&unit(s.quaternion)).to_degrees();
+            v.gripper_accuracy += f64::from(u8::from(gripper[i] == b.gripper[i]));
+            v.collision_accuracy += f64::from(u8::from(collision[i] == b.collision[i]));
+            if let Some((_, sel)) = &fwd.selection {
+                v.selection_accuracy += f64::from(u8::from(sel[i] == s.step));
+            }
+        }
+        v.samples += chosen.len();
+    }
+    let n = v.samples.max(1) as f64;
+    v.loss = loss_sum / n;
+    v.position_error_m /= n;
+    v.rotation_error_deg /= n;
+    v.gripper_accuracy /= n;
+    v.collision_accuracy /= n;
+    v.selection_accuracy /= n;
+    Ok(v)
 }
 
 /// What `train --method ibc|ibc-f` prints and writes as `train.json`.
@@ -183,7 +260,7 @@ struct Data<'a> {
     episodes: &'a [RecordedEpisode],
     refs: &'a InstructionSource,
     samples: &'a [IbcSample],
-    sampler: &'a Sampler,
+    sampler: Option<&'a Sampler>,
     texts: &'a TextCache,
     euler: &'a EulerBins,
     device: &'a Device,
@@ -191,19 +268,26 @@ struct Data<'a> {
 
 fn make_batch(d: &Data<'_>, n: usize, seed: u64, step: u64) -> Result<Batch> {
     let mut rng = Rng::named(seed, &format!("ibc-batch{step}"));
-    let chosen: Vec<&IbcSample> = d
+    let sampler = d
         .sampler
+        .ok_or_else(|| PolicyError::Invalid("no sampler for this data".into()))?;
+    let chosen: Vec<&IbcSample> = sampler
         .draw(&mut rng, n)
         .into_iter()
         .map(|i| &d.samples[i])
         .collect();
+    assemble(d, &chosen, &mut rng)
+}
+
+/// The batch of `chosen`, its texts drawn from `rng`.
+fn assemble(d: &Data<'_>, chosen: &[&IbcSample], rng: &mut Rng) -> Result<Batch> {
     let b = chosen.len();
     let images = RgbdImages::batch(&chosen.iter().map(|s| &s.images).collect::<Vec<_>>(), d.device)?;
     let goals: Vec<String> = chosen
         .iter()
         .map(|s| d.episodes[s.episode].meta.description.clone())
         .collect();
-    let goal = d.texts.tensor(&goals, 0.0, &mut rng, d.device)?;
+    let goal = d.texts.tensor(&goals, 0.0, rng, d.device)?;
     let state: Vec<f32> = chosen.iter().flat_map(|s| state_input(d.cfg, s.state)).collect();
     let instructions = if d.cfg.fine_grained {
         // One reference of each of the episode's steps, drawn per sample.
@@ -214,7 +298,7 @@ fn make_batch(d: &Data<'_>, n: usize, seed: u64, step: u64) -> Result<Batch> {
             .unwrap_or(1);
         let mut texts = Vec::with_capacity(b * most);
         let mut pad = Vec::with_capacity(b * most);
-        for s in &chosen {
+        for s in chosen {
             let ep = &d.episodes[s.episode];
             for k in 0..most {
                 if k < ep.steps() {
@@ -227,7 +311,7 @@ fn make_batch(d: &Data<'_>, n: usize, seed: u64, step: u64) -> Result<Batch> {
                 }
             }
         }
-        let features = d.texts.tensor(&texts, 0.0, &mut rng, d.device)?;
+        let features = d.texts.tensor(&texts, 0.0, rng, d.device)?;
         let width = features.dim(1)?;
         let progress: Vec<f32> = chosen
             .iter()
@@ -288,6 +372,13 @@ pub fn train_ibc(
             eps[s.episode].id, s.step, cfg.max_instructions
         )));
     }
+    let mut val_eps = Vec::new();
+    for t in &tasks {
+        let all = episodes(&opts.data, "val", std::slice::from_ref(t))?;
+        val_eps.extend(all.into_iter().take(opts.val_episodes_per_task));
+    }
+    let val_refs = InstructionSource::references(&val_eps)?;
+    let val_samples = load_ibc_samples(&val_eps, &cfg, &|| {})?;
     let rotations: Vec<_> = samples.iter().map(|s| unit(s.quaternion)).collect();
     cfg.rotation_frame = to_xyzw(&EulerBins::fit(&rotations));
     let euler = EulerBins::new(cfg.rotation_bins, cfg.rotation_frame);
@@ -295,11 +386,19 @@ pub fn train_ibc(
     let run = RunFolder::open(&opts.out)?;
     let encoder = TextEncoder::load_frozen(&opts.text_encoder)?;
     cfg.language = encoder.hidden_size();
-    let mut texts: Vec<String> = eps.iter().map(|e| e.meta.description.clone()).collect();
+    let mut texts: Vec<String> = eps
+        .iter()
+        .chain(&val_eps)
+        .map(|e| e.meta.description.clone())
+        .collect();
     if cfg.fine_grained {
-        for e in &eps {
+        for (e, source) in eps
+            .iter()
+            .map(|e| (e, &refs))
+            .chain(val_eps.iter().map(|e| (e, &val_refs)))
+        {
             for k in 0..e.steps() {
-                texts.extend(refs.all(e, k)?.iter().cloned());
+                texts.extend(source.all(e, k)?.iter().cloned());
             }
         }
     }
@@ -361,7 +460,17 @@ pub fn train_ibc(
         episodes: &eps,
         refs: &refs,
         samples: &samples,
-        sampler: &sampler,
+        sampler: Some(&sampler),
+        texts: &cache,
+        euler: &euler,
+        device: &opts.device,
+    };
+    let val_data = Data {
+        cfg: &cfg,
+        episodes: &val_eps,
+        refs: &val_refs,
+        samples: &val_samples,
+        sampler: None,
         texts: &cache,
         euler: &euler,
         device: &opts.device,
@@ -414,7 +523,7 @@ pub fn train_ibc(
         sums.selection += f64::from(losses.selection);
         last_loss = loss;
         let now = step + 1;
-        if now % opts.log_every == 0 || now == end {
+        if now % opts.log_every == 0 || now == end || now % opts.val_every == 0 {
             let k = 1.0 / in_window as f64;
             let line = IbcLogLine {
                 step: now,
@@ -427,6 +536,12 @@ pub fn train_ibc(
                 learning_rate: optim.lr,
                 samples_per_s: (in_window as usize * opts.batch) as f64
                     / window.elapsed().as_secs_f64().max(1e-9),
+                val: if now % opts.val_every == 0 || now == opts.steps {
+                    progress("validating", now, opts.steps);
+                    Some(validate(&model, &val_data, opts.seed)?)
+                } else {
+                    None
+                },
             };
             run.append_log(&line)?;
             sums = IbcLogLine::default();

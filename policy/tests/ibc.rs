@@ -80,6 +80,8 @@ fn opts(out: &Path, fine_grained: bool, steps: u64) -> IbcTrainOptions {
         checkpoint_every: 1000,
         log_every: 10,
         stop_after: None,
+        val_every: 10,
+        val_episodes_per_task: 10,
         device: candle_core::Device::Cpu,
         episodes_per_task: None,
     }
@@ -113,6 +115,11 @@ fn training_reduces_the_loss_of_both_variants() {
             last.loss
         );
         assert_eq!(first.selection > 0.0, fine_grained);
+        // Validation at every 10th step: the val split's episode, the model as at inference.
+        let val = last.val.as_ref().expect("a validation line at the end");
+        assert!(val.samples > 0 && val.position_error_m.is_finite() && val.loss.is_finite());
+        assert!((0.0..=1.0).contains(&val.gripper_accuracy));
+        assert!(val.selection_accuracy > 0.0 || !fine_grained, "{val:?}");
         for f in [
             "config.json",
             "model.safetensors",

@@ -46,7 +46,11 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
         std::fs::write(run.join(name), bytes)
             .with_context(|| format!("writing {}", run.join(name).display()))?;
     }
-    let policy = Agent::NaturalVlm(Box::new(Policy::load(&run, Some(&encoder), &nrvlm_nn::Device::Cpu)?));
+    let policy = Agent::NaturalVlm(Box::new(Policy::load(
+        &run,
+        Some(&encoder),
+        &nrvlm_nn::Device::Cpu,
+    )?));
     let mut chosen = Vec::new();
     chosen.extend(nrvlm_sim::dataset::reader::list_split(
         episodes,

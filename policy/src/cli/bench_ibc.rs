@@ -61,6 +61,8 @@ pub fn run(a: &BenchArgs, fine_grained: bool) -> Result<String> {
         checkpoint_every: u64::MAX,
         log_every: u64::MAX,
         stop_after: None,
+        val_every: u64::MAX,
+        val_episodes_per_task: 1,
         device: Device::Cpu,
         episodes_per_task: Some(a.episodes_per_task),
     };
@@ -80,7 +82,10 @@ pub fn run(a: &BenchArgs, fine_grained: bool) -> Result<String> {
     let test = episodes(&a.data, "test", &[])?;
     let ep = &test[0];
     let refs = InstructionSource::references(std::slice::from_ref(ep))?;
-    let texts = run.encode(&ep.meta.description, &refs.for_episode(ep, 0, false, "references")?)?;
+    let texts = run.encode(
+        &ep.meta.description,
+        &refs.for_episode(ep, 0, false, "references")?,
+    )?;
     let sim = nrvlm_sim::rollout::LiveEpisode::spawn(&ep.meta.task, ep.meta.variation, ep.meta.seed)?;
     let mut obs_ms = Vec::new();
     let mut images = RgbdImages::live(&sim.scene, &cfg.cameras, cfg.image_size)?;
@@ -119,7 +124,10 @@ pub fn run(a: &BenchArgs, fine_grained: bool) -> Result<String> {
                 ("training samples/s", format!("{:.1}", bench.train_samples_per_s)),
                 ("training ms/step", format!("{:.0}", bench.train_ms_per_step)),
                 ("inference ms/step", format!("{:.1}", bench.inference_ms_per_step)),
-                ("rendering the cameras ms/step", format!("{:.1}", bench.observation_ms_per_step)),
+                (
+                    "rendering the cameras ms/step",
+                    format!("{:.1}", bench.observation_ms_per_step),
+                ),
                 (
                     "peak memory MB",
                     bench.peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}")),

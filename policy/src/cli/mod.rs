@@ -397,6 +397,8 @@ fn train_ibc_cmd(a: &TrainArgs) -> Result<String> {
         checkpoint_every: a.checkpoint_every,
         log_every: a.log_every,
         stop_after: a.stop_after,
+        val_every: a.val_every,
+        val_episodes_per_task: crate::train::Schedule::default().val_episodes_per_task,
         device: a.place.device()?,
         episodes_per_task: None,
     };

@@ -43,7 +43,11 @@ impl Agent {
             let encoder = nrvlm_nn::text::locate(text_encoder)?;
             return Ok(Agent::Ibc(Box::new(IbcRun::load(run, &encoder, device)?)));
         }
-        Ok(Agent::NaturalVlm(Box::new(Policy::load(run, text_encoder, device)?)))
+        Ok(Agent::NaturalVlm(Box::new(Policy::load(
+            run,
+            text_encoder,
+            device,
+        )?)))
     }
 
     /// Whether the run has the prompt module (only the NaturalVLM policy has one).

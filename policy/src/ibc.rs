@@ -64,8 +64,9 @@ impl Default for IbcConfig {
             rotation_bins: 72,
             fine_grained: false,
             max_instructions: 16,
-            bounds_min: [-0.3, -0.5, 0.75],
-            bounds_max: [0.7, 0.5, 1.75],
+            // The simulator's table-top box, as the NaturalVLM policy's workspace.
+            bounds_min: nrvlm_sim::scene::TABLETOP_BOUNDS.min.map(|v| v as f32),
+            bounds_max: nrvlm_sim::scene::TABLETOP_BOUNDS.max.map(|v| v as f32),
             rotation_frame: [0.0, 0.0, 0.0, 1.0],
         }
     }

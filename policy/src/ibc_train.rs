@@ -379,6 +379,16 @@ pub fn train_ibc(
     }
     let val_refs = InstructionSource::references(&val_eps)?;
     let val_samples = load_ibc_samples(&val_eps, &cfg, &|| {})?;
+    // The position head ends in tanh: a target outside the bounds could never be reached.
+    if let Some(s) = samples
+        .iter()
+        .find(|s| (0..3).any(|i| !(cfg.bounds_min[i]..=cfg.bounds_max[i]).contains(&s.position[i])))
+    {
+        return Err(PolicyError::Invalid(format!(
+            "{} step {}: the target position {:?} is outside the model's bounds {:?}..{:?}",
+            eps[s.episode].id, s.step, s.position, cfg.bounds_min, cfg.bounds_max
+        )));
+    }
     let rotations: Vec<_> = samples.iter().map(|s| unit(s.quaternion)).collect();
     cfg.rotation_frame = to_xyzw(&EulerBins::fit(&rotations));
     let euler = EulerBins::new(cfg.rotation_bins, cfg.rotation_frame);

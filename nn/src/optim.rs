@@ -83,8 +83,11 @@ impl AdamW {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
-            let m = ((&self.m[i] * b1)? + (g * (1.0 - b1))?)?;
-            let v = ((&self.v[i] * b2)? + (g.sqr()? * (1.0 - b2))?)?;
+            // candle leaves a variable's gradient attached to the forward graph (products
+            // with activations); moments built on it would keep every step's graph alive.
+            let g = g.detach();
+            let m = ((&self.m[i] * b1)? + (&g * (1.0 - b1))?)?.detach();
+            let v = ((&self.v[i] * b2)? + (g.sqr()? * (1.0 - b2))?)?.detach();
             let update = ((&m / c1)? / ((&v / c2)?.sqrt()? + self.eps)?)?;
             let decayed = (var.as_tensor() * (1.0 - self.lr * self.weight_decay))?;
             var.set(&(decayed - (update * self.lr)?)?)?;

@@ -7,8 +7,8 @@
 //! - [`losses`]: spatial-softmax CE, Euler-bin CE, masked CE, pairwise L1; [`rotation`]: the bins
 //! - [`observe`]: point clouds from recorded or rendered cameras; [`data`]: samples, instruction sources
 //! - [`batch`]: the task-balanced sampler, augmentation, the text cache
-//! - [`ibc`]: the I-BC (+ F) baseline model, [`images`] its RGB-D observations (issue 18; not yet
-//!   trained or wired to the commands)
+//! - [`ibc`]: the I-BC (+ F) baseline model, [`images`] its RGB-D observations, [`ibc_train`]
+//!   its training, [`ibc_run`] a trained run for evaluation (`train --method ibc|ibc-f`)
 //! - [`train`] (with [`validation`]), [`eval`], [`table`]: the commands' work; [`controls`]: control
 //!   instruction files; [`cli`]: `nrvlm-policy`
 

@@ -57,17 +57,7 @@ impl IbcRun {
         let mut varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, candle_core::DType::F32, device);
         let model = Ibc::new(&cfg, vb.pp("ibc"))?;
-        let weights = run.join("model.safetensors");
-        if !weights.is_file() {
-            return Err(PolicyError::File {
-                path: weights,
-                message: "no such file (train the run first)".into(),
-            });
-        }
-        varmap.load(&weights).map_err(|e| PolicyError::File {
-            path: weights.clone(),
-            message: nrvlm_nn::candle_message(&e),
-        })?;
+        crate::policy::load_run_weights(&mut varmap, run)?;
         let encoder = TextEncoder::load_frozen(text_encoder)?;
         if encoder.hidden_size() != cfg.language {
             return Err(PolicyError::Invalid(format!(

@@ -95,6 +95,33 @@ pub struct IbcValidation {
     pub collision_accuracy: f64,
 }
 
+/// The forward pass and losses of a batch; `teacher`: + F conditions on the true steps
+/// (training) rather than its own selection (inference, validation).
+fn forward_and_loss(
+    model: &Ibc,
+    b: &Batch,
+    teacher: bool,
+) -> Result<(crate::ibc::IbcForward, crate::ibc::IbcLosses)> {
+    let fwd = model.forward(&IbcInput {
+        images: &b.images,
+        goal: &b.goal,
+        state: &b.state,
+        instructions: b.instructions.as_ref().map(|(i, p, g)| (i, p, g)),
+        teacher: teacher.then_some(b.teacher.as_slice()),
+    })?;
+    let losses = model.loss(
+        &fwd,
+        &IbcTargets {
+            position: &b.position,
+            rotation: &b.rotation,
+            gripper_open: &b.gripper,
+            ignore_collisions: &b.collision,
+            step: &b.step,
+        },
+    )?;
+    Ok((fwd, losses))
+}
+
 fn validate(model: &Ibc, d: &Data<'_>, seed: u64) -> Result<IbcValidation> {
     let mut v = IbcValidation::default();
     let mut loss_sum = 0.0;
@@ -102,23 +129,7 @@ fn validate(model: &Ibc, d: &Data<'_>, seed: u64) -> Result<IbcValidation> {
         let chosen: Vec<&IbcSample> = chunk.iter().collect();
         let mut rng = Rng::named(seed, &format!("ibc-validation{c}"));
         let b = assemble(d, &chosen, &mut rng)?;
-        let fwd = model.forward(&IbcInput {
-            images: &b.images,
-            goal: &b.goal,
-            state: &b.state,
-            instructions: b.instructions.as_ref().map(|(i, p, g)| (i, p, g)),
-            teacher: None,
-        })?;
-        let losses = model.loss(
-            &fwd,
-            &IbcTargets {
-                position: &b.position,
-                rotation: &b.rotation,
-                gripper_open: &b.gripper,
-                ignore_collisions: &b.collision,
-                step: &b.step,
-            },
-        )?;
+        let (fwd, losses) = forward_and_loss(model, &b, false)?;
         loss_sum += f64::from(losses.total.to_scalar::<f32>()?) * chosen.len() as f64;
         let position = fwd.position.to_vec2::<f32>()?;
         let bins = fwd.rotation.argmax(2)?.to_vec2::<u32>()?;
@@ -206,18 +217,12 @@ pub fn load_ibc_samples(
                     path: ep.dir.join("low_dim.jsonl"),
                     message: format!("no line for frame {frame}"),
                 })?;
-                let g = rec.gripper_pose.position;
                 let (p, q) = (s.action.pose.position, s.action.pose.quaternion);
                 out.push(IbcSample {
                     episode: e,
                     step: k,
                     images: RgbdImages::recorded(ep, frame, &cfg.cameras, cfg.image_size)?,
-                    state: [
-                        if rec.gripper_open { 1.0 } else { 0.0 },
-                        g[0] as f32,
-                        g[1] as f32,
-                        g[2] as f32,
-                    ],
+                    state: crate::observe::state(rec.gripper_open, &(&rec.gripper_pose).into()),
                     position: [p[0] as f32, p[1] as f32, p[2] as f32],
                     quaternion: [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32],
                     gripper_open: s.action.gripper_open,
@@ -498,23 +503,7 @@ pub fn train_ibc(
     let end = opts.stop_after.map_or(opts.steps, |s| s.min(opts.steps));
     for step in steps_done..end {
         let b = make_batch(&data, opts.batch, opts.seed, step)?;
-        let fwd = model.forward(&IbcInput {
-            images: &b.images,
-            goal: &b.goal,
-            state: &b.state,
-            instructions: b.instructions.as_ref().map(|(i, p, g)| (i, p, g)),
-            teacher: Some(&b.teacher),
-        })?;
-        let losses = model.loss(
-            &fwd,
-            &IbcTargets {
-                position: &b.position,
-                rotation: &b.rotation,
-                gripper_open: &b.gripper,
-                ignore_collisions: &b.collision,
-                step: &b.step,
-            },
-        )?;
+        let (_, losses) = forward_and_loss(&model, &b, true)?;
         let loss = f64::from(losses.total.to_scalar::<f32>()?);
         if !loss.is_finite() {
             return Err(PolicyError::Invalid(format!(

@@ -40,7 +40,8 @@ pub fn sample_cloud(cloud: &PointCloud, min_height: f32, n: usize, seed: u64) ->
         .collect())
 }
 
-fn state(open: bool, tcp: &Isometry3<f64>) -> [f32; 4] {
+/// The agent state: gripper open (1 or 0), then the gripper's position (metres).
+pub fn state(open: bool, tcp: &Isometry3<f64>) -> [f32; 4] {
     let t = tcp.translation.vector;
     [if open { 1.0 } else { 0.0 }, t.x as f32, t.y as f32, t.z as f32]
 }

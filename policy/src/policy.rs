@@ -24,6 +24,21 @@ pub struct Losses {
     pub line: LogLine,
 }
 
+/// Loads a run folder's `model.safetensors` into `varmap` (any trained model's weights).
+pub(crate) fn load_run_weights(varmap: &mut VarMap, run: &Path) -> Result<()> {
+    let weights = run.join("model.safetensors");
+    if !weights.is_file() {
+        return Err(PolicyError::File {
+            path: weights,
+            message: "no such file (train the run first)".into(),
+        });
+    }
+    varmap.load(&weights).map_err(|e| PolicyError::File {
+        path: weights.clone(),
+        message: nrvlm_nn::candle_message(&e),
+    })
+}
+
 impl Policy {
     /// Builds a policy: text encoder from `encoder_dir`, the rest from `varmap` (fresh, or
     /// to be overwritten by loaded weights).
@@ -56,17 +71,7 @@ impl Policy {
         let encoder = nrvlm_nn::text::locate(text_encoder)?;
         let mut varmap = VarMap::new();
         let policy = Policy::build(&config, &encoder, lexicon, &varmap, device)?;
-        let weights = run.join("model.safetensors");
-        if !weights.is_file() {
-            return Err(PolicyError::File {
-                path: weights,
-                message: "no such file (train the run first)".into(),
-            });
-        }
-        varmap.load(&weights).map_err(|e| PolicyError::File {
-            path: weights.clone(),
-            message: nrvlm_nn::candle_message(&e),
-        })?;
+        load_run_weights(&mut varmap, run)?;
         Ok(policy)
     }
 

@@ -373,6 +373,16 @@ pub fn run(cli: &PolicyCli) -> Result<String> {
     }
 }
 
+/// A trainer's progress on the bar: the steps of training, a message for the stages before.
+fn show_training(bar: &indicatif::ProgressBar, stage: &str, done: u64, total: u64) {
+    if stage == "training" {
+        bar.set_length(total);
+        bar.set_position(done);
+    } else {
+        bar.set_message(format!("{stage} {done}/{total}"));
+    }
+}
+
 fn train_ibc_cmd(a: &TrainArgs) -> Result<String> {
     let config = crate::ibc::IbcConfig {
         image_size: a.image_size,
@@ -404,12 +414,7 @@ fn train_ibc_cmd(a: &TrainArgs) -> Result<String> {
     };
     let bar = progress_bar(a.steps, "steps");
     let report = crate::ibc_train::train_ibc(&opts, &|stage, done, total| {
-        if stage == "training" {
-            bar.set_length(total);
-            bar.set_position(done);
-        } else {
-            bar.set_message(format!("{stage} {done}/{total}"));
-        }
+        show_training(&bar, stage, done, total)
     })?;
     bar.finish_and_clear();
     Ok(String::from_utf8(to_json(&report)?)?)
@@ -479,12 +484,7 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
     };
     let bar = progress_bar(a.steps, "steps");
     let report = train(&opts, &|stage, done, total| {
-        if stage == "training" {
-            bar.set_length(total);
-            bar.set_position(done);
-        } else {
-            bar.set_message(format!("{stage} {done}/{total}"));
-        }
+        show_training(&bar, stage, done, total)
     })?;
     bar.finish_and_clear();
     Ok(String::from_utf8(to_json(&report)?)?)

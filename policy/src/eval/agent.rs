@@ -98,13 +98,7 @@ impl Agent {
                         message: format!("no line for frame {frame}"),
                     })?;
                     let images = RgbdImages::recorded(ep, frame, &r.config().cameras, r.config().image_size)?;
-                    let g = rec.gripper_pose.position;
-                    let state = [
-                        if rec.gripper_open { 1.0 } else { 0.0 },
-                        g[0] as f32,
-                        g[1] as f32,
-                        g[2] as f32,
-                    ];
+                    let state = crate::observe::state(rec.gripper_open, &(&rec.gripper_pose).into());
                     if r.decide(t, &images, state, k)?.selected == Some(k) {
                         correct += 1;
                     }
@@ -144,13 +138,7 @@ impl Agent {
             }
             (Agent::Ibc(r), AgentTexts::Ibc(t)) => {
                 let images = RgbdImages::live(scene, &r.config().cameras, r.config().image_size)?;
-                let tcp = scene.robot.tcp(&scene.world).translation.vector;
-                let state = [
-                    if frame.gripper_open { 1.0 } else { 0.0 },
-                    tcp.x as f32,
-                    tcp.y as f32,
-                    tcp.z as f32,
-                ];
+                let state = crate::observe::state(frame.gripper_open, &scene.robot.tcp(&scene.world));
                 let d = r.decide(t, &images, state, i)?;
                 Ok(AgentDecision {
                     action: d.action,

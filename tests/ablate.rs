@@ -96,6 +96,7 @@ fn run() -> &'static Path {
             shards: 1,
             stop_after: None,
             device: nrvlm_nn::Device::Cpu,
+            dtype: nrvlm_nn::DType::F32,
             steps: 6,
             batch: 4,
             seed: 3,

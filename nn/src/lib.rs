@@ -20,7 +20,7 @@ pub mod optim;
 pub mod run;
 pub mod text;
 
-pub use candle_core::Device;
+pub use candle_core::{DType, Device};
 pub use device::Placement;
 pub use error::{candle_message, NnError, Result};
 pub use optim::AdamW;

@@ -4,7 +4,8 @@
 //! ([`crate::rotation`]), gripper open, collision flag.
 
 use candle_core::Tensor;
-use candle_nn::{linear, Linear, Module, VarBuilder};
+use candle_nn::{Module, VarBuilder};
+use nrvlm_nn::layers::{linear, Linear};
 
 use crate::error::Result;
 use crate::pointnet::Mlp;

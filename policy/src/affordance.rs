@@ -5,7 +5,8 @@
 //! materialising the broadcast context N times).
 
 use candle_core::Tensor;
-use candle_nn::{linear, linear_no_bias, Linear, Module, VarBuilder};
+use candle_nn::{Module, VarBuilder};
+use nrvlm_nn::layers::{linear, linear_no_bias, Linear};
 
 use crate::error::Result;
 

@@ -12,8 +12,9 @@
 //! pooling, and PerAct's 5-degree Euler bins instead of axis-angle regression so the two
 //! baselines and the NaturalVLM policy decode rotations the same way.
 
-use candle_core::{Tensor, D};
-use candle_nn::{conv2d, linear, Conv2d, Conv2dConfig, Linear, Module, VarBuilder};
+use candle_core::{DType, Tensor, D};
+use candle_nn::{Conv2dConfig, Module, VarBuilder};
+use nrvlm_nn::layers::{conv2d, linear, Conv2d, Linear};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -204,6 +205,8 @@ pub struct Ibc {
     gripper: Linear,
     collision: Linear,
     selection: Option<(InstructionSelection, Tensor)>,
+    /// What the layers compute in (`--dtype`); weights and outputs stay f32.
+    dtype: DType,
 }
 
 impl Ibc {
@@ -255,15 +258,23 @@ impl Ibc {
             gripper: linear(cfg.hidden, 2, vb.pp("gripper"))?,
             collision: linear(cfg.hidden, 2, vb.pp("collision"))?,
             selection,
+            dtype: DType::F32,
         })
     }
 
+    /// Computes in `dtype` from now on (f32, bf16 or f16); weights and outputs stay f32.
+    pub fn set_compute_dtype(&mut self, dtype: DType) {
+        self.dtype = dtype;
+    }
+
     pub fn forward(&self, input: &IbcInput<'_>) -> Result<IbcForward> {
+        let dt = self.dtype;
         let (b, cams, ch, h, w) = input.images.dims5()?;
-        let mut x = input.images.reshape((b * cams, ch, h, w))?;
+        let mut x = input.images.to_dtype(dt)?.reshape((b * cams, ch, h, w))?;
         let language = input.goal.dim(1)?;
-        let condition = input
-            .goal
+        let goal = input.goal.to_dtype(dt)?;
+        let input_state = input.state.to_dtype(dt)?;
+        let condition = goal
             .unsqueeze(1)?
             .broadcast_as((b, cams, language))?
             .reshape((b * cams, language))?;
@@ -272,7 +283,7 @@ impl Ibc {
         }
         let pooled = x.mean(D::Minus1)?.mean(D::Minus1)?; // (B * cams, C)
         let visual = pooled.reshape((b, ()))?;
-        let mut trunk_in = vec![visual.clone(), input.state.clone()];
+        let mut trunk_in = vec![visual.clone(), input_state.clone()];
         let mut selection = None;
         if let Some((sel, keys)) = &self.selection {
             let (instructions, pad, progress) = input
@@ -285,12 +296,14 @@ impl Ibc {
                     self.config.max_instructions
                 )));
             }
+            let (instructions, pad) = (&instructions.to_dtype(dt)?, &pad.to_dtype(dt)?);
             let positions = keys
+                .to_dtype(dt)?
                 .narrow(0, 0, s)?
                 .unsqueeze(0)?
                 .broadcast_as((b, s, language))?;
-            let state = Tensor::cat(&[input.state, progress], 1)?;
-            let out = sel.forward(&visual, input.goal, &state, instructions, &positions, pad)?;
+            let state = Tensor::cat(&[&input_state, &progress.to_dtype(dt)?], 1)?;
+            let out = sel.forward(&visual, &goal, &state, instructions, &positions, pad)?;
             let chosen: Vec<usize> = match input.teacher {
                 Some(t) => t.to_vec(),
                 None => out
@@ -307,17 +320,19 @@ impl Ibc {
                 .map(|(i, &k)| instructions.get(i)?.get(k))
                 .collect::<candle_core::Result<_>>()?;
             trunk_in.push(Tensor::stack(&rows, 0)?);
-            selection = Some((out.logits, chosen));
+            selection = Some((out.logits.to_dtype(DType::F32)?, chosen));
         }
         let z = self.trunk.forward(&Tensor::cat(&trunk_in, 1)?)?;
+        // The losses and the decoding read f32 (a no-op when computing in f32).
+        let f32 = |t: Tensor| t.to_dtype(DType::F32);
         Ok(IbcForward {
-            position: self.position.forward(&z)?.tanh()?,
-            rotation: self
+            position: f32(self.position.forward(&z)?.tanh()?)?,
+            rotation: f32(self
                 .rotation
                 .forward(&z)?
-                .reshape((b, 3, self.config.rotation_bins))?,
-            gripper: self.gripper.forward(&z)?,
-            collision: self.collision.forward(&z)?,
+                .reshape((b, 3, self.config.rotation_bins))?)?,
+            gripper: f32(self.gripper.forward(&z)?)?,
+            collision: f32(self.collision.forward(&z)?)?,
             selection,
         })
     }

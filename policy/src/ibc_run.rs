@@ -76,6 +76,11 @@ impl IbcRun {
         })
     }
 
+    /// Computes in `dtype` from now on (weights and outputs stay f32).
+    pub fn set_compute_dtype(&mut self, dtype: candle_core::DType) {
+        self.model.set_compute_dtype(dtype);
+    }
+
     pub fn config(&self) -> &IbcConfig {
         &self.model.config
     }

@@ -47,6 +47,8 @@ pub struct IbcTrainOptions {
     pub val_every: u64,
     pub val_episodes_per_task: usize,
     pub device: Device,
+    /// What it computes in (`--dtype`): f32, or bf16 / f16 with f32 weights and moments.
+    pub dtype: candle_core::DType,
     /// Only the first N train episodes of each task (`bench`); None: all.
     pub episodes_per_task: Option<usize>,
 }
@@ -179,6 +181,14 @@ pub struct IbcTrainReport {
     pub train_seconds: f64,
     pub samples_per_s: f64,
     pub final_loss: f64,
+    /// `--dtype` when not f32 (bf16 / f16 compute, f32 weights).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compute_dtype: Option<String>,
+}
+
+/// A report's `compute_dtype`: None for f32 (reports before `--dtype` read the same).
+pub(crate) fn dtype_name(dtype: candle_core::DType) -> Option<String> {
+    (dtype != candle_core::DType::F32).then(|| dtype.as_str().to_string())
 }
 
 /// One step of one training episode: what the cameras saw when the step began and the
@@ -430,7 +440,8 @@ pub fn train_ibc(
 
     let mut varmap = VarMap::new();
     let vb = VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &opts.device);
-    let model = Ibc::new(&cfg, vb.pp("ibc"))?;
+    let mut model = Ibc::new(&cfg, vb.pp("ibc"))?;
+    model.set_compute_dtype(opts.dtype);
     init_varmap(&varmap, opts.seed)?;
     let mut optim = AdamW::new(&varmap, opts.learning_rate)?;
     let state = IbcTrainState {
@@ -569,6 +580,7 @@ pub fn train_ibc(
         train_seconds,
         samples_per_s: trained as f64 / train_seconds.max(1e-9),
         final_loss: last_loss,
+        compute_dtype: dtype_name(opts.dtype),
     };
     if end == opts.steps {
         run.write_json("train.json", &report)?;

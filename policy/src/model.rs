@@ -5,8 +5,9 @@
 
 use std::collections::HashMap;
 
-use candle_core::{Device, Tensor};
-use candle_nn::{embedding, linear, Embedding, Linear, Module, VarBuilder};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{Module, VarBuilder};
+use nrvlm_nn::layers::{embedding, linear, Embedding, Linear};
 use rayon::prelude::*;
 
 use crate::actor::{ActorConfig, ActorNet, ActorOutput};
@@ -96,6 +97,9 @@ pub struct Policy {
     pub verb_features: Vec<Vec<f32>>,
     pub noun_features: Vec<Vec<f32>>,
     device: Device,
+    /// What the layers compute in (`--dtype`): the weights stay f32 and are cast at use
+    /// (mixed precision); the outputs come back as f32.
+    dtype: DType,
 }
 
 impl Policy {
@@ -185,6 +189,7 @@ impl Policy {
             verb_features: Vec::new(),
             noun_features: Vec::new(),
             device,
+            dtype: DType::F32,
         };
         if policy.prompt.is_some() {
             let enc = |labels: &[String]| -> Result<Vec<Vec<f32>>> {
@@ -198,6 +203,15 @@ impl Policy {
 
     pub fn device(&self) -> &Device {
         &self.device
+    }
+
+    /// Computes in `dtype` from now on (f32, bf16 or f16); weights and outputs stay f32.
+    pub fn set_compute_dtype(&mut self, dtype: DType) {
+        self.dtype = dtype;
+    }
+
+    pub fn compute_dtype(&self) -> DType {
+        self.dtype
     }
 
     fn state_tensor(&self, obs: &[&Observation]) -> Result<Tensor> {
@@ -226,15 +240,20 @@ impl Policy {
         let b = batch.observations.len();
         let clouds: Vec<&[[f32; 6]]> = batch.observations.iter().map(|o| o.cloud.as_slice()).collect();
         let cfg = &self.config;
+        let dt = self.dtype;
         let cloud = Cloud::new(&clouds, &|p| cfg.normalise(p), &self.device)?;
-        let points = self.pointnet.forward(&cloud, geometry)?;
-        let state = self.state_mlp.forward(&self.state_tensor(batch.observations)?)?;
+        let points = self.pointnet.forward(&cloud, geometry, dt)?;
+        let state = self
+            .state_mlp
+            .forward(&self.state_tensor(batch.observations)?.to_dtype(dt)?)?;
 
+        // The frozen sentence encoder runs in f32 (its features are cached); they enter in `dt`.
         let text = match batch.encoded {
             // A cache's features are made on the host (a no-op on the CPU).
             Some(t) => t.to_device(&self.device)?,
             None => self.text.encode(batch.texts)?, // (U, T)
-        };
+        }
+        .to_dtype(dt)?;
         let instr_all = self
             .instruction_out
             .forward(&self.instruction_proj.forward(&text)?)?; // (U, L)
@@ -270,11 +289,11 @@ impl Policy {
         let instructions = instr_all
             .index_select(&idx_t, 0)?
             .reshape((b, smax, self.config.language))?;
-        let pad_t = Tensor::from_vec(pad, (b, smax), &self.device)?;
+        let pad_t = Tensor::from_vec(pad, (b, smax), &self.device)?.to_dtype(dt)?;
         let positions_t = Tensor::from_vec(positions, b * smax, &self.device)?;
         let position_keys = self
             .position_keys
-            .forward(&positions_t)?
+            .lookup(&positions_t, dt)?
             .reshape((b, smax, cfg.language))?;
         if batch.progress.len() != b {
             return Err(PolicyError::Invalid(format!(
@@ -287,7 +306,7 @@ impl Policy {
             Some(keys) => {
                 let last = cfg.max_instructions.max(1) - 1;
                 let done: Vec<u32> = batch.progress.iter().map(|&k| k.min(last) as u32).collect();
-                (&state + keys.forward(&Tensor::from_vec(done, b, &self.device)?)?)?
+                (&state + keys.lookup(&Tensor::from_vec(done, b, &self.device)?, dt)?)?
             }
             None => state.clone(),
         };
@@ -303,7 +322,7 @@ impl Policy {
         // Which instruction keys the prompts: the selected one (inference), or in
         // training the true one where the schedule says so.
         let selected: Vec<usize> = {
-            let w = selection.weights.to_vec2::<f32>()?;
+            let w = selection.weights.to_dtype(DType::F32)?.to_vec2::<f32>()?;
             w.iter()
                 .zip(batch.instructions)
                 .map(|(row, ins)| best_point(&row[..ins.len()]))
@@ -331,7 +350,7 @@ impl Policy {
         }
         let mut actor_extra = Vec::new();
         if let Some(prompt) = &self.prompt {
-            let text_host = text.detach().to_vec2::<f32>()?;
+            let text_host = text.detach().to_dtype(DType::F32)?.to_vec2::<f32>()?;
             let parsed: Vec<Labels> = (0..b)
                 .map(|i| {
                     let u = batch.instructions[i][labelled_instruction[i]];
@@ -347,8 +366,8 @@ impl Policy {
             let nouns: Vec<u32> = parsed.iter().map(|(_, (n, _))| *n as u32).collect();
             let verbs_t = Tensor::from_vec(verbs, b, &self.device)?;
             let nouns_t = Tensor::from_vec(nouns, b, &self.device)?;
-            afford_ctx.push(prompt.perception_prompt(&nouns_t)?);
-            actor_extra.push(prompt.action_prompt(&verbs_t)?);
+            afford_ctx.push(prompt.perception_prompt(&nouns_t, dt)?);
+            actor_extra.push(prompt.action_prompt(&verbs_t, dt)?);
             labels = Some(parsed);
         }
         let affordance = self
@@ -367,7 +386,7 @@ impl Policy {
                 })
                 .unzip(),
             None => {
-                let logits = affordance.logits.to_vec2::<f32>()?;
+                let logits = affordance.logits.to_dtype(DType::F32)?.to_vec2::<f32>()?;
                 (0..b)
                     .map(|i| {
                         let k = best_point(&logits[i]);
@@ -377,7 +396,7 @@ impl Policy {
             }
         };
         let contact_norm: Vec<f32> = contact_xyz.iter().flat_map(|&c| cfg.normalise(c)).collect();
-        let contact_norm = Tensor::from_vec(contact_norm, (b, 3), &self.device)?;
+        let contact_norm = Tensor::from_vec(contact_norm, (b, 3), &self.device)?.to_dtype(dt)?;
         let contact_feat = crate::pointnet::gather_rows(
             &points.per_point,
             &contact_index.iter().map(|&k| k as u32).collect::<Vec<_>>(),
@@ -396,12 +415,27 @@ impl Policy {
         }
         actor_in.extend(actor_extra);
         let actor = self.actor.forward(&Tensor::cat(&actor_in, 1)?)?;
+        // The losses and the decoding read f32 (a no-op when computing in f32).
+        let f32 = |t: &Tensor| t.to_dtype(DType::F32);
         Ok(Forward {
-            selection,
-            affordance,
-            actor,
-            global: points.global,
-            weighted,
+            selection: Selection {
+                logits: f32(&selection.logits)?,
+                weights: f32(&selection.weights)?,
+                weighted: f32(&selection.weighted)?,
+            },
+            affordance: Affordance {
+                logits: f32(&affordance.logits)?,
+                features: f32(&affordance.features)?,
+            },
+            actor: ActorOutput {
+                offset: f32(&actor.offset)?,
+                rotation: f32(&actor.rotation)?,
+                gripper: f32(&actor.gripper)?,
+                collision: f32(&actor.collision)?,
+                features: f32(&actor.features)?,
+            },
+            global: f32(&points.global)?,
+            weighted: f32(&weighted)?,
             contact_index,
             contact_xyz,
             labels,

@@ -11,8 +11,9 @@
 //! configs. Ball query pads with masked slots rather than duplicates: a max over padded
 //! duplicates would send the gradient to every tie.
 
-use candle_core::{Device, Tensor};
-use candle_nn::{linear, Linear, Module, VarBuilder};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{Module, VarBuilder};
+use nrvlm_nn::layers::{linear, Linear};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -325,7 +326,7 @@ struct Level {
 }
 
 impl SetAbstraction {
-    fn forward(&self, prev: &Level, geos: &[&LevelGeometry]) -> Result<Level> {
+    fn forward(&self, prev: &Level, geos: &[&LevelGeometry], compute: DType) -> Result<Level> {
         let b = geos.len();
         let (s, k) = (self.cfg.centroids, self.cfg.neighbours);
         let mut centre_idx = Vec::with_capacity(b * s);
@@ -341,20 +342,23 @@ impl SetAbstraction {
                                                                   // The first layer on [offset / radius, features] of each neighbour, computed per
                                                                   // point and gathered (the same numbers, without materialising the grouped input):
                                                                   // W [(p - c) / r, f] + b = (W_xyz p / r + W_f f) - W_xyz c / r + b.
+                                                                  // This first layer subtracts coordinates, so it runs in f32 (the coordinates
+                                                                  // always are); the rest of the stack computes in `compute`.
         let first = &self.mlp.layers[0];
         let w = first.weight();
+        let features = prev.features.to_dtype(w.dtype())?;
         let hidden = w.dim(0)?;
         let inv_r = 1.0 / f64::from(self.cfg.radius);
         let (w_xyz, w_f) = (w.narrow(1, 0, 3)?, w.narrow(1, 3, w.dim(1)? - 3)?);
-        let per_point = (rows_matmul(&(&prev.xyz_t * inv_r)?, &w_xyz)? + rows_matmul(&prev.features, &w_f)?)?;
+        let per_point = (rows_matmul(&(&prev.xyz_t * inv_r)?, &w_xyz)? + rows_matmul(&features, &w_f)?)?;
         let grouped = gather_rows(&per_point, &group_idx, s * k)?.reshape((b, s, k, hidden))?;
         let centre_term = rows_matmul(&(&centre_t * inv_r)?, &w_xyz)?;
         let mut pre = grouped.broadcast_sub(&centre_term.unsqueeze(2)?)?;
         if let Some(bias) = first.bias() {
             pre = pre.broadcast_add(bias)?;
         }
-        let h = self.mlp.forward_from(1, &pre)?;
-        let pad_t = Tensor::from_vec(pad, (b, s, k, 1), device)?;
+        let h = self.mlp.forward_from(1, &pre.to_dtype(compute)?)?;
+        let pad_t = Tensor::from_vec(pad, (b, s, k, 1), device)?.to_dtype(compute)?;
         let pooled = h.broadcast_add(&pad_t)?.max(2)?;
         Ok(Level {
             xyz_t: centre_t,
@@ -384,9 +388,10 @@ impl FeaturePropagation {
         }
         let c = coarse.features.dim(2)?;
         let gathered = gather_rows(&coarse.features, &idx, n * 3)?.reshape((b, n, 3, c))?;
-        let w_t = Tensor::from_vec(w, (b, n, 3, 1), fine.xyz_t.device())?;
+        let dtype = coarse.features.dtype();
+        let w_t = Tensor::from_vec(w, (b, n, 3, 1), fine.xyz_t.device())?.to_dtype(dtype)?;
         let interpolated = gathered.broadcast_mul(&w_t)?.sum(2)?;
-        let input = Tensor::cat(&[&interpolated, &fine.features], 2)?;
+        let input = Tensor::cat(&[&interpolated, &fine.features.to_dtype(dtype)?], 2)?;
         self.mlp.forward(&input)
     }
 }
@@ -437,19 +442,20 @@ impl PointNet2 {
         })
     }
 
-    /// `geometry`: one per cloud of the batch ([`Config::geometry`] of its coordinates).
-    pub fn forward(&self, cloud: &Cloud, geometry: &[Geometry]) -> Result<PointFeatures> {
+    /// `geometry`: one per cloud of the batch ([`Config::geometry`] of its coordinates);
+    /// `compute`: the dtype the features are computed in (coordinates stay f32).
+    pub fn forward(&self, cloud: &Cloud, geometry: &[Geometry], compute: DType) -> Result<PointFeatures> {
         let mut stack = vec![Level {
             xyz_t: cloud.xyz_t.clone(),
             features: cloud.features.clone(),
         }];
         for (i, sa) in self.levels.iter().enumerate() {
             let geos: Vec<&LevelGeometry> = geometry.iter().map(|g| &g.levels[i]).collect();
-            let next = sa.forward(stack.last().expect("non-empty"), &geos)?;
+            let next = sa.forward(stack.last().expect("non-empty"), &geos, compute)?;
             stack.push(next);
         }
         let top = stack.last().expect("non-empty");
-        let g_in = Tensor::cat(&[&top.xyz_t, &top.features], 2)?;
+        let g_in = Tensor::cat(&[&top.xyz_t.to_dtype(compute)?, &top.features], 2)?;
         let global = self.global.forward(&g_in)?.max(1)?;
         let mut coarse = Level {
             xyz_t: top.xyz_t.clone(),
@@ -548,7 +554,7 @@ mod tests {
             .iter()
             .map(|c| cfg.geometry(&c.iter().map(|p| [p[0], p[1], p[2]]).collect::<Vec<_>>()))
             .collect();
-        let out = net.forward(&cloud, &geometry).unwrap();
+        let out = net.forward(&cloud, &geometry, DType::F32).unwrap();
         assert_eq!(out.per_point.dims(), &[2, 256, 64]);
         assert_eq!(out.global.dims(), &[2, 256]);
         let loss = (out.per_point.sum_all().unwrap() + out.global.sum_all().unwrap()).unwrap();

@@ -18,8 +18,9 @@
 
 use std::collections::BTreeMap;
 
-use candle_core::Tensor;
-use candle_nn::{embedding, linear, Embedding, Linear, Module, VarBuilder};
+use candle_core::{DType, Tensor};
+use candle_nn::{Module, VarBuilder};
+use nrvlm_nn::layers::{embedding, linear, Embedding, Linear};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -193,17 +194,20 @@ impl PromptBases {
         })
     }
 
-    /// (B, 2 size): action and observation prompts of each sample's verb.
-    pub fn action_prompt(&self, verbs: &Tensor) -> Result<Tensor> {
+    /// (B, 2 size): action and observation prompts of each sample's verb, in `dtype`.
+    pub fn action_prompt(&self, verbs: &Tensor, dtype: DType) -> Result<Tensor> {
         Ok(Tensor::cat(
-            &[self.action.forward(verbs)?, self.observation.forward(verbs)?],
+            &[
+                self.action.lookup(verbs, dtype)?,
+                self.observation.lookup(verbs, dtype)?,
+            ],
             1,
         )?)
     }
 
-    /// (B, size): the perception prompt of each sample's noun.
-    pub fn perception_prompt(&self, nouns: &Tensor) -> Result<Tensor> {
-        Ok(self.perception.forward(nouns)?)
+    /// (B, size): the perception prompt of each sample's noun, in `dtype`.
+    pub fn perception_prompt(&self, nouns: &Tensor, dtype: DType) -> Result<Tensor> {
+        Ok(self.perception.lookup(nouns, dtype)?)
     }
 
     /// InfoNCE of normalised (action + vision) features against every verb entry's

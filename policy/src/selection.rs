@@ -7,7 +7,8 @@
 //! the weighted feature passed on mixes the instructions' content only.
 
 use candle_core::Tensor;
-use candle_nn::{linear, Linear, Module, VarBuilder};
+use candle_nn::{Module, VarBuilder};
+use nrvlm_nn::layers::{linear, Linear};
 
 use crate::error::Result;
 use crate::pointnet::Mlp;

@@ -110,6 +110,8 @@ pub struct TrainOptions {
     pub stop_after: Option<u64>,
     /// Where the policy trains (`--device`); a checkpoint resumes on any device.
     pub device: Device,
+    /// What it computes in (`--dtype`): f32, or bf16 / f16 with f32 weights and moments.
+    pub dtype: candle_core::DType,
 }
 
 /// `checkpoint/state.json`.
@@ -174,6 +176,9 @@ pub struct TrainReport {
     /// Median distance (m) of a sample's contact target from its nearest stored point.
     pub contact_target_median_distance_m: f64,
     pub schedule: Schedule,
+    /// `--dtype` when not f32 (bf16 / f16 compute, f32 weights).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compute_dtype: Option<String>,
     /// What wrote this report: tool, version, commit, command line (absent in reports
     /// written before it was recorded).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -406,7 +411,8 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
 
     let run = RunFolder::open(&opts.out)?;
     let mut varmap = VarMap::new();
-    let policy = Policy::build(cfg, &opts.text_encoder, lexicon, &varmap, &device)?;
+    let mut policy = Policy::build(cfg, &opts.text_encoder, lexicon, &varmap, &device)?;
+    policy.set_compute_dtype(opts.dtype);
     init_varmap(&varmap, opts.seed)?;
     // The soft prompt starts small (init_varmap treats it as a weight matrix).
     {
@@ -546,6 +552,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
         samples_per_s: trained as f64 / train_seconds.max(1e-9),
         contact_target_median_distance_m: contact_distance,
         schedule: schedule.clone(),
+        compute_dtype: crate::ibc_train::dtype_name(opts.dtype),
     };
     // Only a finished run has a report (a stopped one resumes).
     if end == opts.steps {

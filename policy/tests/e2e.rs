@@ -95,6 +95,7 @@ fn train_opts(out: &Path, prompt: bool, steps: u64) -> TrainOptions {
         shards: 2,
         stop_after: None,
         device: candle_core::Device::Cpu,
+        dtype: candle_core::DType::F32,
         steps,
         batch: 4,
         seed: 7,
@@ -137,6 +138,7 @@ fn eval_opts(run: &Path) -> EvalOptions {
         generic_goal: false,
         videos: None,
         device: candle_core::Device::Cpu,
+        dtype: candle_core::DType::F32,
     }
 }
 
@@ -542,23 +544,21 @@ fn bad_input_is_a_clear_error() {
     };
     assert_eq!(eval(&["--episodes-per-task", "0"]), 2);
     assert_eq!(eval(&["--max-steps", "0"]), 2);
-    // --device / --dtype: a device this build lacks names its feature; the policy is f32.
-    let place = |device: &str, dtype: &str| {
-        nrvlm_policy::cli::DeviceArgs {
-            device: device.into(),
-            dtype: dtype.into(),
-        }
-        .device()
+    // --device / --dtype: a device this build lacks names its feature; dtypes are parsed.
+    let place = |device: &str, dtype: &str| nrvlm_policy::cli::DeviceArgs {
+        device: device.into(),
+        dtype: dtype.into(),
     };
-    assert!(place("cpu", "f32").unwrap().is_cpu());
+    assert!(place("cpu", "f32").device().unwrap().is_cpu());
     if !candle_core::utils::cuda_is_available() {
-        let e = place("cuda:0", "f32").unwrap_err().to_string();
+        let e = place("cuda:0", "f32").device().unwrap_err().to_string();
         assert!(e.contains("--features cuda"), "{e}");
     }
-    let e = place("cpu", "bf16").unwrap_err().to_string();
-    assert!(e.contains("f32 only") && e.contains("nrvlm-gen caption"), "{e}");
-    assert!(place("tpu", "f32").is_err());
-    assert_eq!(eval(&["--dtype", "bf16"]), 2);
+    assert_eq!(place("cpu", "bf16").dtype().unwrap(), candle_core::DType::BF16);
+    let e = place("cpu", "f8").dtype().unwrap_err().to_string();
+    assert!(e.contains("expected f32, bf16 or f16"), "{e}");
+    assert!(place("tpu", "f32").device().is_err());
+    assert_eq!(eval(&["--dtype", "int8"]), 2);
     assert_eq!(eval(&["--device", "metal:x"]), 2);
     assert_eq!(
         eval(&["--episodes-per-task", "1000"]),
@@ -697,4 +697,63 @@ fn shards_merge_into_the_whole_run_and_filming_changes_nothing() {
     );
     assert_eq!(run(&["merge", p(&whole), "--out", p(&bad)]), 2);
     assert!(!bad.exists());
+}
+
+#[test]
+fn half_precision_matches_f32_and_trains() {
+    use candle_core::DType;
+    use nrvlm_policy::data::{episodes, load_samples, InstructionSource};
+    use nrvlm_policy::validation::ValSet;
+    // The trained run's validation in bf16 and f16 against f32: same samples, the true
+    // contact point, so only the compute dtype differs.
+    let mut policy =
+        nrvlm_policy::model::Policy::load(trained(), Some(encoder()), &candle_core::Device::Cpu).unwrap();
+    let val_eps = episodes(dataset(), "val", &["open_drawer".into()]).unwrap();
+    let refs = InstructionSource::references(&val_eps).unwrap();
+    let cfg = &policy.config;
+    let samples = load_samples(&val_eps, cfg.pointnet.points, cfg.min_height, 3, &|| {}).unwrap();
+    let val = ValSet::new(&policy, &val_eps, &refs, samples, 3).unwrap();
+    let full = val.run(&policy).unwrap();
+    for dtype in [DType::BF16, DType::F16] {
+        policy.set_compute_dtype(dtype);
+        let half = val.run(&policy).unwrap();
+        assert_eq!(half.samples, full.samples);
+        let rel = (half.loss - full.loss).abs() / full.loss;
+        assert!(rel < 0.05, "{dtype:?}: loss {} against {}", half.loss, full.loss);
+        // bf16 keeps 8 bits of mantissa: a few per cent through the layers.
+        let dp = (half.position_error_m - full.position_error_m).abs() / full.position_error_m;
+        assert!(dp < 0.1, "{dtype:?}: position error {half:?} against {full:?}");
+        assert!((half.selection_accuracy - full.selection_accuracy).abs() <= 0.25);
+    }
+    // Training in bf16 keeps f32 weights, logs finite losses and says so in its report.
+    let out = scratch().join("run-bf16");
+    let mut opts = train_opts(&out, true, 4);
+    opts.dtype = DType::BF16;
+    let report = train(&opts, &|_, _, _| {}).unwrap();
+    assert_eq!(report.compute_dtype.as_deref(), Some("bf16"));
+    let log = std::fs::read_to_string(out.join("train-log.jsonl")).unwrap();
+    for line in log.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert!(v["loss"].as_f64().unwrap().is_finite(), "{line}");
+    }
+    let weights =
+        candle_core::safetensors::load(out.join("model.safetensors"), &candle_core::Device::Cpu).unwrap();
+    assert!(weights.values().all(|t| t.dtype() == DType::F32));
+    // And an evaluation runs in either through the command line.
+    for dtype in ["bf16", "f16"] {
+        let code = run(&[
+            "eval",
+            "--run",
+            p(trained()),
+            "--data",
+            p(dataset()),
+            "--text-encoder",
+            p(encoder()),
+            "--max-steps",
+            "2",
+            "--dtype",
+            dtype,
+        ]);
+        assert_eq!(code, 0, "{dtype}");
+    }
 }

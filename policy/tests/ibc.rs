@@ -83,6 +83,7 @@ fn opts(out: &Path, fine_grained: bool, steps: u64) -> IbcTrainOptions {
         val_every: 10,
         val_episodes_per_task: 10,
         device: candle_core::Device::Cpu,
+        dtype: candle_core::DType::F32,
         episodes_per_task: None,
     }
 }
@@ -197,4 +198,41 @@ fn eval_rolls_out_both_variants_through_the_command_line() {
         assert!(episodes.contains("\"actions\""));
         assert_eq!(eval("b").1, episodes, "the same command, the same rollouts");
     }
+}
+
+/// Mixed precision: + F trains in bf16 (f32 weights, finite falling loss) and the run
+/// evaluates in f16 through the command line.
+#[test]
+fn half_precision_trains_and_evaluates() {
+    let dir = scratch().join("bf16");
+    let mut o = opts(&dir, true, 30);
+    o.dtype = candle_core::DType::BF16;
+    let report = train_ibc(&o, &|_, _, _| {}).unwrap();
+    assert_eq!(report.compute_dtype.as_deref(), Some("bf16"));
+    let lines = log(&dir);
+    assert!(lines.iter().all(|l| l.loss.is_finite()));
+    assert!(
+        lines[2].loss < lines[0].loss,
+        "{} -> {}",
+        lines[0].loss,
+        lines[2].loss
+    );
+    let weights =
+        candle_core::safetensors::load(dir.join("model.safetensors"), &candle_core::Device::Cpu).unwrap();
+    assert!(weights.values().all(|t| t.dtype() == candle_core::DType::F32));
+    let code = main_with_args([
+        "nrvlm-policy",
+        "eval",
+        "--run",
+        p(&dir),
+        "--data",
+        p(dataset()),
+        "--text-encoder",
+        p(encoder()),
+        "--max-steps",
+        "2",
+        "--dtype",
+        "f16",
+    ]);
+    assert_eq!(code, 0);
 }

@@ -227,6 +227,7 @@ struct Settings {
     sources: Vec<Source>,
     /// Where the policy runs (not part of the plan: a resume may use another device).
     device: nrvlm_nn::Device,
+    dtype: nrvlm_nn::DType,
 }
 
 fn settings(a: &AblateArgs) -> Result<Settings> {
@@ -282,6 +283,7 @@ fn settings(a: &AblateArgs) -> Result<Settings> {
         confidence_n,
         sources,
         device: a.place.device()?,
+        dtype: a.place.dtype()?,
     })
 }
 
@@ -362,6 +364,7 @@ fn eval_options_for_report(plan: &Plan) -> EvalOptions {
         generic_goal: false,
         videos: None,
         device: nrvlm_nn::Device::Cpu,
+        dtype: nrvlm_nn::DType::F32,
     }
 }
 
@@ -384,6 +387,7 @@ fn eval_options(s: &Settings, instructions: &Path, encoder: &Path) -> EvalOption
         generic_goal: false,
         videos: None,
         device: s.device.clone(),
+        dtype: s.dtype,
     }
 }
 
@@ -417,7 +421,7 @@ pub fn run_ablation(a: &AblateArgs) -> Result<(Option<AblationReport>, String)> 
     }
     check_run_matches(&s.run, &s.data)?;
     let encoder = nrvlm_nn::text::locate(a.text_encoder.as_deref())?;
-    let policy = Agent::load(&s.run, Some(&encoder), &s.device)
+    let policy = Agent::load(&s.run, Some(&encoder), &s.device, s.dtype)
         .with_context(|| format!("loading the run {}", s.run.display()))?;
     let baseline = s
         .sources

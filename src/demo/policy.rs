@@ -81,6 +81,7 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
             generic_goal: false,
             videos: None,
             device: nrvlm_nn::Device::Cpu,
+            dtype: nrvlm_nn::DType::F32,
         };
         let (mut report, _) = evaluate_episodes(&opts, Some(&policy), &chosen, &|_, _| {})?;
         // Name files the same way whatever folder the run used.

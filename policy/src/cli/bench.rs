@@ -281,7 +281,9 @@ pub fn run(a: &BenchArgs) -> Result<String> {
         let clouds: Vec<&[[f32; 6]]> = observations.iter().map(|o| o.cloud.as_slice()).collect();
         let cloud = Cloud::new(&clouds, &|x| cfg.normalise(x), &Device::Cpu)?;
         let t = Instant::now();
-        let pf = train_policy.pointnet.forward(&cloud, &geometry)?;
+        let pf = train_policy
+            .pointnet
+            .forward(&cloud, &geometry, train_policy.compute_dtype())?;
         p[4] = ms(t);
         let t = Instant::now();
         (pf.per_point.sum_all()? + pf.global.sum_all()?)?.backward()?;

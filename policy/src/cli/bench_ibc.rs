@@ -64,6 +64,7 @@ pub fn run(a: &BenchArgs, fine_grained: bool) -> Result<String> {
         val_every: u64::MAX,
         val_episodes_per_task: 1,
         device: Device::Cpu,
+        dtype: candle_core::DType::F32,
         episodes_per_task: Some(a.episodes_per_task),
     };
     let trained = train_ibc(&opts, &|_, _, _| {});

@@ -56,8 +56,9 @@ pub struct DeviceArgs {
     /// `metal`); weights and checkpoints made on one device load on any other.
     #[arg(long, default_value = "cpu")]
     pub device: String,
-    /// f32 only: the policy keeps its point coordinates, heatmaps and AdamW moments in f32
-    /// on every device (bf16 and f16 are for the VLM captioners, `nrvlm-gen caption`).
+    /// f32, bf16 or f16: what the layers compute in. The weights, AdamW moments, point
+    /// coordinates (and the first layer that subtracts them), LayerNorm statistics,
+    /// losses and outputs stay f32 (mixed precision); a run trained in one loads in any.
     #[arg(long, default_value = "f32")]
     pub dtype: String,
 }
@@ -73,16 +74,11 @@ impl Default for DeviceArgs {
 
 impl DeviceArgs {
     pub fn device(&self) -> Result<candle_core::Device> {
-        let place = nrvlm_nn::Placement::parse(&self.device, &self.dtype)?;
-        if place.dtype != candle_core::DType::F32 {
-            bail!(
-                "--dtype {}: the NaturalVLM policy trains and runs in f32 only (its point coordinates \
-                 and AdamW moments need f32; a 3 M-parameter net gains little from halving); bf16 and \
-                 f16 are for the VLM captioners (nrvlm-gen caption)",
-                self.dtype
-            );
-        }
-        Ok(place.device)
+        Ok(nrvlm_nn::device::parse_device(&self.device)?)
+    }
+
+    pub fn dtype(&self) -> Result<candle_core::DType> {
+        Ok(nrvlm_nn::device::parse_dtype(&self.dtype)?)
     }
 }
 
@@ -410,6 +406,7 @@ fn train_ibc_cmd(a: &TrainArgs) -> Result<String> {
         val_every: a.val_every,
         val_episodes_per_task: crate::train::Schedule::default().val_episodes_per_task,
         device: a.place.device()?,
+        dtype: a.place.dtype()?,
         episodes_per_task: None,
     };
     let bar = progress_bar(a.steps, "steps");
@@ -473,6 +470,7 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
         shards: a.shards,
         stop_after: a.stop_after,
         device: a.place.device()?,
+        dtype: a.place.dtype()?,
         steps: a.steps,
         batch: a.batch,
         seed: a.seed,
@@ -520,6 +518,7 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
             }),
         },
         device: a.place.device()?,
+        dtype: a.place.dtype()?,
     };
     if opts.method == Method::Policy && opts.run.is_none() {
         bail!("--run is required unless --method expert");

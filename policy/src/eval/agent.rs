@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use candle_core::Device;
+use candle_core::{DType, Device};
 use nrvlm_sim::dataset::reader::RecordedEpisode;
 use nrvlm_sim::episode::read_episode;
 use nrvlm_sim::motion::{Action, Frame};
@@ -38,16 +38,17 @@ pub struct AgentDecision {
 
 impl Agent {
     /// The run in `run`: I-BC when its `config.json` says so, else the NaturalVLM policy.
-    pub fn load(run: &Path, text_encoder: Option<&Path>, device: &Device) -> Result<Agent> {
+    /// `dtype`: what its layers compute in (weights and outputs stay f32).
+    pub fn load(run: &Path, text_encoder: Option<&Path>, device: &Device, dtype: DType) -> Result<Agent> {
         if is_ibc_run(run) {
             let encoder = nrvlm_nn::text::locate(text_encoder)?;
-            return Ok(Agent::Ibc(Box::new(IbcRun::load(run, &encoder, device)?)));
+            let mut ibc = IbcRun::load(run, &encoder, device)?;
+            ibc.set_compute_dtype(dtype);
+            return Ok(Agent::Ibc(Box::new(ibc)));
         }
-        Ok(Agent::NaturalVlm(Box::new(Policy::load(
-            run,
-            text_encoder,
-            device,
-        )?)))
+        let mut policy = Policy::load(run, text_encoder, device)?;
+        policy.set_compute_dtype(dtype);
+        Ok(Agent::NaturalVlm(Box::new(policy)))
     }
 
     /// Whether the run has the prompt module (only the NaturalVLM policy has one).

@@ -66,8 +66,9 @@ pub struct EvalOptions {
     pub generic_goal: bool,
     /// Rollout videos of the first episodes of each task (`--videos N`).
     pub videos: Option<crate::video::Videos>,
-    /// Where the policy runs (`--device`).
+    /// Where the policy runs (`--device`) and what it computes in (`--dtype`).
     pub device: candle_core::Device,
+    pub dtype: candle_core::DType,
 }
 
 /// One executed action of an episode.
@@ -368,7 +369,12 @@ pub fn evaluate_shard(
                 .run
                 .as_ref()
                 .ok_or_else(|| PolicyError::Invalid("--run is required for the policy method".into()))?;
-            Some(Agent::load(run, opts.text_encoder.as_deref(), &opts.device)?)
+            Some(Agent::load(
+                run,
+                opts.text_encoder.as_deref(),
+                &opts.device,
+                opts.dtype,
+            )?)
         }
         Method::Expert => None,
     };

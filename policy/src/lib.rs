@@ -29,6 +29,7 @@ pub mod images;
 pub mod losses;
 pub mod model;
 pub mod observe;
+pub mod peract;
 pub mod pointnet;
 pub mod policy;
 pub mod prompt;

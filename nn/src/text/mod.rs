@@ -236,6 +236,59 @@ impl TextEncoder {
         if n == 0 {
             return Ok(Tensor::zeros((0, self.hidden_size()), DType::F32, &self.device)?);
         }
+        let (out, pool_t) = self.hidden_states(ids, with_prompt)?;
+        let summed = out.broadcast_mul(&pool_t)?.sum(1)?;
+        let counts = pool_t.sum(1)?;
+        let mean = summed.broadcast_div(&counts)?;
+        let norm = mean
+            .sqr()?
+            .sum_keepdim(D::Minus1)?
+            .sqrt()?
+            .clamp(1e-12, f64::MAX)?;
+        Ok(mean.broadcast_div(&norm)?)
+    }
+
+    /// The frozen encoder's last hidden states per token (no soft prompt; detached),
+    /// `[CLS] words.. [SEP]` cut or padded to `tokens`: `(N, tokens, hidden)` and an
+    /// additive mask `(N, tokens)`, 0 for a real token and -1e4 for padding (PerAct's
+    /// language tokens; sentence-transformers' `output_value="token_embeddings"`).
+    pub fn encode_tokens(&self, texts: &[String], tokens: usize) -> Result<(Tensor, Tensor)> {
+        let n = texts.len();
+        let h = self.hidden_size();
+        if n == 0 || tokens == 0 {
+            return Ok((
+                Tensor::zeros((n, tokens, h), DType::F32, &self.device)?,
+                Tensor::zeros((n, tokens), DType::F32, &self.device)?,
+            ));
+        }
+        let ids: Vec<Vec<u32>> = texts.iter().map(|t| self.tokenize(t)).collect::<Result<_>>()?;
+        let (out, _) = self.hidden_states(&ids, false)?;
+        let len = out.dim(1)?;
+        let out = if len >= tokens {
+            out.narrow(1, 0, tokens)?
+        } else {
+            Tensor::cat(
+                &[
+                    &out,
+                    &Tensor::zeros((n, tokens - len, h), DType::F32, &self.device)?,
+                ],
+                1,
+            )?
+        };
+        let real: Vec<f32> = ids
+            .iter()
+            .flat_map(|s| (0..tokens).map(move |j| f32::from(u8::from(j < s.len()))))
+            .collect();
+        let real = Tensor::from_vec(real, (n, tokens), &self.device)?;
+        // Padding positions hold zeros (the encoder's states there are meaningless).
+        let out = out.broadcast_mul(&real.unsqueeze(2)?)?.detach();
+        Ok((out, ((real - 1.0)? * 1e4)?))
+    }
+
+    /// The encoder's output `(N, L, hidden)` and the pooling weights `(N, L, 1)` (1 on the
+    /// sentence's own tokens).
+    fn hidden_states(&self, ids: &[Vec<u32>], with_prompt: bool) -> Result<(Tensor, Tensor)> {
+        let n = ids.len();
         let prompt = if with_prompt { self.prompt.as_ref() } else { None };
         let p = prompt.map_or(0, |t| t.dims()[0]);
         let words = ids.iter().map(Vec::len).max().unwrap_or(2);
@@ -294,15 +347,7 @@ impl TextEncoder {
             .unsqueeze(1)?;
         let out = self.encoder.forward(&hidden, &additive)?;
         let pool_t = Tensor::from_vec(pool, (n, len, 1), &self.device)?;
-        let summed = out.broadcast_mul(&pool_t)?.sum(1)?;
-        let counts = pool_t.sum(1)?;
-        let mean = summed.broadcast_div(&counts)?;
-        let norm = mean
-            .sqr()?
-            .sum_keepdim(D::Minus1)?
-            .sqrt()?
-            .clamp(1e-12, f64::MAX)?;
-        Ok(mean.broadcast_div(&norm)?)
+        Ok((out, pool_t))
     }
 }
 
@@ -356,6 +401,66 @@ mod tests {
             .unwrap();
         assert!(diff < 1e-5, "{diff}");
         assert_eq!(enc.tokenize("grasp the handle").unwrap(), vec![2, 4, 5, 6, 3]);
+    }
+
+    #[test]
+    fn token_features_are_the_sentence_tokens_padded_and_masked() {
+        let dir = tempfile::tempdir().unwrap();
+        tiny(dir.path());
+        let varmap = VarMap::new();
+        let enc = encoder(dir.path(), 0, &varmap);
+        let texts = ["grasp the handle".to_string(), "pull".to_string()];
+        let (tokens, mask) = enc.encode_tokens(&texts, 4).unwrap();
+        assert_eq!(tokens.dims(), &[2, 4, tiny::HIDDEN]);
+        // [CLS] grasp the handle [SEP] cut to 4; [CLS] pull [SEP] padded by one.
+        assert_eq!(
+            mask.to_vec2::<f32>().unwrap(),
+            vec![vec![0.0, 0.0, 0.0, 0.0], vec![0.0, 0.0, 0.0, -1e4]]
+        );
+        let pad = tokens
+            .get(1)
+            .unwrap()
+            .get(3)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap();
+        assert_eq!(pad.to_scalar::<f32>().unwrap(), 0.0);
+        // A text's tokens do not depend on its batch (the encoder masks padding), and the
+        // mean of its real tokens' states, normalised, is its sentence feature.
+        let (alone, _) = enc.encode_tokens(&texts[1..], 3).unwrap();
+        let d = (tokens.get(1).unwrap().narrow(0, 0, 3).unwrap() - alone.get(0).unwrap())
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(d < 1e-5, "{d}");
+        let mean = alone.get(0).unwrap().mean(0).unwrap();
+        let mean = (&mean
+            / mean
+                .sqr()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .sqrt()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap() as f64)
+            .unwrap();
+        let feature = enc.encode_plain(&texts[1..]).unwrap().get(0).unwrap();
+        let d = (mean - feature)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(d < 1e-5, "{d}");
     }
 
     #[test]

@@ -14,6 +14,7 @@
 
 pub mod actor;
 pub mod affordance;
+pub mod baseline_train;
 pub mod batch;
 pub mod cli;
 pub mod config;

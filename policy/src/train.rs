@@ -552,7 +552,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
         samples_per_s: trained as f64 / train_seconds.max(1e-9),
         contact_target_median_distance_m: contact_distance,
         schedule: schedule.clone(),
-        compute_dtype: crate::ibc_train::dtype_name(opts.dtype),
+        compute_dtype: crate::baseline_train::dtype_name(opts.dtype),
     };
     // Only a finished run has a report (a stopped one resumes).
     if end == opts.steps {

@@ -1,0 +1,589 @@
+//! Training the keyframe baselines (I-BC [`crate::ibc`], PerAct [`crate::peract`], each
+//! with or without + F) under the NaturalVLM policy's rules: the train split of the
+//! training tasks, task-balanced batches drawn from `(seed, step)`
+//! ([`crate::batch::Sampler`]), AdamW under warmup and cosine decay
+//! ([`crate::train::Schedule::learning_rate`]), the frozen MiniLM features of the goal
+//! and (+ F) of one of each step's references, drawn per sample; validation every
+//! `val_every` steps; a JSONL log and checkpoints in a [`RunFolder`], and resume that
+//! continues exactly where a run stopped. What differs per model (its observation, its
+//! batch tensors, its heads' decoding) is a [`Baseline`].
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use nrvlm_core::Rng;
+use nrvlm_nn::init::init_varmap;
+use nrvlm_nn::text::TextEncoder;
+use nrvlm_nn::{AdamW, RunFolder};
+use nrvlm_sim::dataset::reader::RecordedEpisode;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::batch::{Sampler, TextCache};
+use crate::data::{episodes, InstructionSource};
+use crate::error::{PolicyError, Result};
+use crate::rotation::{to_xyzw, unit, EulerBins};
+use crate::train::{data_fingerprint, train_tasks, Schedule};
+
+#[derive(Clone, Debug)]
+pub struct BaselineTrainOptions<C> {
+    pub data: PathBuf,
+    pub out: PathBuf,
+    pub config: C,
+    pub steps: u64,
+    pub batch: usize,
+    pub seed: u64,
+    pub learning_rate: f64,
+    pub warmup: u64,
+    pub text_encoder: PathBuf,
+    pub tasks: Vec<String>,
+    pub checkpoint_every: u64,
+    pub log_every: u64,
+    pub stop_after: Option<u64>,
+    /// Validation every this many steps (and at the run's end), on the val split's first
+    /// `val_episodes_per_task` episodes of each training task.
+    pub val_every: u64,
+    pub val_episodes_per_task: usize,
+    pub device: Device,
+    /// What it computes in (`--dtype`): f32, or bf16 / f16 with f32 weights and moments.
+    pub dtype: DType,
+    /// Only the first N train episodes of each task (`bench`); None: all.
+    pub episodes_per_task: Option<usize>,
+}
+
+/// `checkpoint/state.json` of a baseline run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BaselineTrainState {
+    pub format: String,
+    pub steps_done: u64,
+    pub steps: u64,
+    pub seed: u64,
+    pub batch: usize,
+    pub learning_rate: f64,
+    pub warmup: u64,
+    pub data_fingerprint: String,
+    pub tasks: Vec<String>,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// One line of `train-log.jsonl` (means over the line's steps).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BaselineLogLine {
+    pub step: u64,
+    pub loss: f64,
+    /// I-BC: L1 of the normalised position; PerAct: cross-entropy over the voxels.
+    pub position: f64,
+    pub rotation: f64,
+    pub gripper: f64,
+    pub collision: f64,
+    pub selection: f64,
+    pub learning_rate: f64,
+    pub samples_per_s: f64,
+    /// PerAct: L1 of the offset within the voxel (voxel units); I-BC has none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub offset: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub val: Option<BaselineValidation>,
+}
+
+/// The validation figures logged every `val_every` steps: the val split's first episodes
+/// of each training task, texts drawn once, the model as at inference (+ F: the arg-max
+/// instruction).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BaselineValidation {
+    pub samples: usize,
+    pub loss: f64,
+    pub selection_accuracy: f64,
+    pub position_error_m: f64,
+    pub rotation_error_deg: f64,
+    pub gripper_accuracy: f64,
+    pub collision_accuracy: f64,
+}
+
+/// What `train --method ibc|ibc-f|peract|peract-f` prints and writes as `train.json`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BaselineTrainReport {
+    pub method: String,
+    pub data: String,
+    pub tasks: Vec<String>,
+    pub episodes: usize,
+    pub samples: usize,
+    pub steps: u64,
+    pub batch: usize,
+    pub seed: u64,
+    pub trainable_parameters: usize,
+    pub load_seconds: f64,
+    pub train_seconds: f64,
+    pub samples_per_s: f64,
+    pub final_loss: f64,
+    /// `--dtype` when not f32 (bf16 / f16 compute, f32 weights).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compute_dtype: Option<String>,
+}
+
+/// A report's `compute_dtype`: None for f32 (reports before `--dtype` read the same).
+pub(crate) fn dtype_name(dtype: DType) -> Option<String> {
+    (dtype != DType::F32).then(|| dtype.as_str().to_string())
+}
+
+/// What the trainer needs of a model's `config.json`.
+pub trait BaselineConfig: Clone + PartialEq + Serialize + DeserializeOwned {
+    fn validate(&self) -> std::result::Result<(), String>;
+    /// `ibc`, `ibc-f`, `peract` or `peract-f`.
+    fn method(&self) -> &'static str;
+    fn format(&self) -> &'static str;
+    fn fine_grained(&self) -> bool;
+    fn max_instructions(&self) -> usize;
+    /// Where targets must lie (metres).
+    fn bounds(&self) -> ([f32; 3], [f32; 3]);
+    fn rotation_bins(&self) -> usize;
+    /// The fitted Euler frame and the sentence encoder's width, set before training.
+    fn fit(&mut self, rotation_frame: [f32; 4], language: usize);
+    fn rotation_frame(&self) -> [f32; 4];
+}
+
+/// What the trainer needs of a sample: where it comes from and its targets.
+pub trait KeyframeSample: Send + Sync {
+    fn episode(&self) -> usize;
+    fn step(&self) -> usize;
+    fn position(&self) -> [f32; 3];
+    fn quaternion(&self) -> [f32; 4];
+    fn gripper_open(&self) -> bool;
+    fn ignore_collisions(&self) -> bool;
+}
+
+/// The losses of a batch and, outside training, what the heads decided.
+pub struct Outcome {
+    pub total: Tensor,
+    pub position: f32,
+    pub offset: f32,
+    pub rotation: f32,
+    pub gripper: f32,
+    pub collision: f32,
+    pub selection: f32,
+    pub decoded: Option<Decoded>,
+}
+
+/// The heads' decisions per sample.
+pub struct Decoded {
+    /// Metres.
+    pub position: Vec<[f32; 3]>,
+    pub rotation: Vec<[usize; 3]>,
+    pub gripper_open: Vec<bool>,
+    pub ignore_collisions: Vec<bool>,
+    /// + F: the step each sample was conditioned on.
+    pub selection: Option<Vec<usize>>,
+}
+
+/// A model the trainer drives.
+pub trait Baseline: Sized {
+    type Config: BaselineConfig;
+    type Sample: KeyframeSample;
+    /// Names the batch and validation random streams (`{STREAM}-batch{step}`).
+    const STREAM: &'static str;
+    fn build(cfg: &Self::Config, vb: VarBuilder) -> Result<Self>;
+    fn set_compute_dtype(&mut self, dtype: DType);
+    /// Every step of `episodes` (order kept).
+    fn load_samples(
+        episodes: &[RecordedEpisode],
+        cfg: &Self::Config,
+        seed: u64,
+        progress: &(dyn Fn() + Sync),
+    ) -> Result<Vec<Self::Sample>>;
+    /// The forward pass and losses of `chosen`; `training`: teacher forcing (and the
+    /// model's augmentation), no decoding.
+    fn run(
+        &self,
+        d: &Data<'_, Self::Config, Self::Sample>,
+        chosen: &[&Self::Sample],
+        rng: &mut Rng,
+        training: bool,
+    ) -> Result<Outcome>;
+}
+
+/// What a batch is assembled from.
+pub struct Data<'a, C, S> {
+    pub cfg: &'a C,
+    pub episodes: &'a [RecordedEpisode],
+    pub refs: &'a InstructionSource,
+    pub samples: &'a [S],
+    sampler: Option<&'a Sampler>,
+    pub texts: &'a TextCache,
+    pub encoder: &'a TextEncoder,
+    pub euler: &'a EulerBins,
+    pub device: &'a Device,
+}
+
+/// A batch's texts: the goals' features `(B, L)` and (+ F) one reference of each of the
+/// episode's steps, drawn per sample: features `(B, S, L)`, padding `(B, S)` and
+/// progress `(B, 1)`, and the drawn texts themselves.
+pub struct BatchTexts {
+    pub goal: Tensor,
+    pub steps: Option<(Tensor, Tensor, Tensor)>,
+    pub step_texts: Vec<Vec<String>>,
+}
+
+impl<C: BaselineConfig, S: KeyframeSample> Data<'_, C, S> {
+    /// The goals' texts of `chosen`.
+    pub fn goals(&self, chosen: &[&S]) -> Vec<String> {
+        chosen
+            .iter()
+            .map(|s| self.episodes[s.episode()].meta.description.clone())
+            .collect()
+    }
+
+    pub fn texts(&self, chosen: &[&S], rng: &mut Rng) -> Result<BatchTexts> {
+        let b = chosen.len();
+        let goal = self.texts.tensor(&self.goals(chosen), 0.0, rng, self.device)?;
+        if !self.cfg.fine_grained() {
+            return Ok(BatchTexts {
+                goal,
+                steps: None,
+                step_texts: Vec::new(),
+            });
+        }
+        let most = chosen
+            .iter()
+            .map(|s| self.episodes[s.episode()].steps())
+            .max()
+            .unwrap_or(1);
+        let mut texts = Vec::with_capacity(b * most);
+        let mut pad = Vec::with_capacity(b * most);
+        let mut step_texts = Vec::with_capacity(b);
+        for s in chosen {
+            let ep = &self.episodes[s.episode()];
+            let mut own = Vec::with_capacity(ep.steps());
+            for k in 0..most {
+                if k < ep.steps() {
+                    let all = self.refs.all(ep, k)?;
+                    let t = all[rng.below(all.len())].clone();
+                    own.push(t.clone());
+                    texts.push(t);
+                    pad.push(0f32);
+                } else {
+                    texts.push(ep.meta.description.clone());
+                    pad.push(-1e4);
+                }
+            }
+            step_texts.push(own);
+        }
+        let features = self.texts.tensor(&texts, 0.0, rng, self.device)?;
+        let width = features.dim(1)?;
+        let progress: Vec<f32> = chosen
+            .iter()
+            .map(|s| s.step() as f32 / self.cfg.max_instructions() as f32)
+            .collect();
+        Ok(BatchTexts {
+            goal,
+            steps: Some((
+                features.reshape((b, most, width))?,
+                Tensor::from_vec(pad, (b, most), self.device)?,
+                Tensor::from_vec(progress, (b, 1), self.device)?,
+            )),
+            step_texts,
+        })
+    }
+
+    /// The Euler bins of each sample's rotation target.
+    pub fn rotation_targets(&self, chosen: &[&S]) -> Vec<[u32; 3]> {
+        chosen
+            .iter()
+            .map(|s| self.euler.encode(&unit(s.quaternion())))
+            .collect()
+    }
+}
+
+fn validate<M: Baseline>(
+    model: &M,
+    d: &Data<'_, M::Config, M::Sample>,
+    seed: u64,
+) -> Result<BaselineValidation> {
+    let mut v = BaselineValidation::default();
+    let mut loss_sum = 0.0;
+    for (c, chunk) in d.samples.chunks(32).enumerate() {
+        let chosen: Vec<&M::Sample> = chunk.iter().collect();
+        let mut rng = Rng::named(seed, &format!("{}-validation{c}", M::STREAM));
+        let out = model.run(d, &chosen, &mut rng, false)?;
+        loss_sum += f64::from(out.total.to_scalar::<f32>()?) * chosen.len() as f64;
+        let dec = out
+            .decoded
+            .ok_or_else(|| PolicyError::Invalid("validation needs the decoded heads".into()))?;
+        for (i, s) in chosen.iter().enumerate() {
+            let (p, t) = (dec.position[i], s.position());
+            let err: f32 = (0..3).map(|j| (p[j] - t[j]).powi(2)).sum();
+            v.position_error_m += f64::from(err.sqrt());
+            let q = d.euler.decode(dec.rotation[i]);
+            v.rotation_error_deg += q.angle_to(&unit(s.quaternion())).to_degrees();
+            v.gripper_accuracy += f64::from(u8::from(dec.gripper_open[i] == s.gripper_open()));
+            v.collision_accuracy += f64::from(u8::from(dec.ignore_collisions[i] == s.ignore_collisions()));
+            if let Some(sel) = &dec.selection {
+                v.selection_accuracy += f64::from(u8::from(sel[i] == s.step()));
+            }
+        }
+        v.samples += chosen.len();
+    }
+    let n = v.samples.max(1) as f64;
+    v.loss = loss_sum / n;
+    v.position_error_m /= n;
+    v.rotation_error_deg /= n;
+    v.gripper_accuracy /= n;
+    v.collision_accuracy /= n;
+    v.selection_accuracy /= n;
+    Ok(v)
+}
+
+/// Trains model `M` as `opts` says (resuming a stopped run in `opts.out`).
+pub fn train_baseline<M: Baseline>(
+    opts: &BaselineTrainOptions<M::Config>,
+    progress: &(dyn Fn(&str, u64, u64) + Sync),
+) -> Result<BaselineTrainReport> {
+    let start = Instant::now();
+    let tasks = train_tasks(&opts.tasks);
+    let mut cfg = opts.config.clone();
+    cfg.validate().map_err(PolicyError::Invalid)?;
+    let mut eps = episodes(&opts.data, "train", &tasks)?;
+    if let Some(n) = opts.episodes_per_task {
+        let mut kept = Vec::new();
+        for t in &tasks {
+            kept.extend(eps.iter().filter(|e| &e.meta.task == t).take(n).cloned());
+        }
+        eps = kept;
+    }
+    let refs = InstructionSource::references(&eps)?;
+    let done = std::sync::atomic::AtomicU64::new(0);
+    let total = eps.len() as u64;
+    let samples = M::load_samples(&eps, &cfg, opts.seed, &|| {
+        let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        progress("loading train", d, total);
+    })?;
+    if let Some(s) = samples.iter().find(|s| s.step() >= cfg.max_instructions()) {
+        return Err(PolicyError::Invalid(format!(
+            "{}: step {} is past the model's {} instruction positions",
+            eps[s.episode()].id,
+            s.step(),
+            cfg.max_instructions()
+        )));
+    }
+    let mut val_eps = Vec::new();
+    for t in &tasks {
+        let all = episodes(&opts.data, "val", std::slice::from_ref(t))?;
+        val_eps.extend(all.into_iter().take(opts.val_episodes_per_task));
+    }
+    let val_refs = InstructionSource::references(&val_eps)?;
+    let val_samples = M::load_samples(&val_eps, &cfg, opts.seed, &|| {})?;
+    // I-BC's position head ends in tanh and PerAct's heatmap covers the box: a target
+    // outside the bounds could never be reached.
+    let (lo, hi) = cfg.bounds();
+    if let Some(s) = samples
+        .iter()
+        .find(|s| (0..3).any(|i| !(lo[i]..=hi[i]).contains(&s.position()[i])))
+    {
+        return Err(PolicyError::Invalid(format!(
+            "{} step {}: the target position {:?} is outside the model's bounds {lo:?}..{hi:?}",
+            eps[s.episode()].id,
+            s.step(),
+            s.position()
+        )));
+    }
+    let rotations: Vec<_> = samples.iter().map(|s| unit(s.quaternion())).collect();
+    let frame = to_xyzw(&EulerBins::fit(&rotations));
+
+    let run = RunFolder::open(&opts.out)?;
+    let encoder = TextEncoder::load_frozen(&opts.text_encoder)?;
+    cfg.fit(frame, encoder.hidden_size());
+    let euler = EulerBins::new(cfg.rotation_bins(), cfg.rotation_frame());
+    let mut texts: Vec<String> = eps
+        .iter()
+        .chain(&val_eps)
+        .map(|e| e.meta.description.clone())
+        .collect();
+    if cfg.fine_grained() {
+        for (e, source) in eps
+            .iter()
+            .map(|e| (e, &refs))
+            .chain(val_eps.iter().map(|e| (e, &val_refs)))
+        {
+            for k in 0..e.steps() {
+                texts.extend(source.all(e, k)?.iter().cloned());
+            }
+        }
+    }
+    let cache = TextCache::load_or_build(
+        run.dir(),
+        &opts.text_encoder.display().to_string(),
+        &encoder,
+        texts,
+        &|d, t| progress("encoding texts", d as u64, t as u64),
+    )?;
+    let sample_episodes: Vec<usize> = samples.iter().map(|s| s.episode()).collect();
+    let sampler = Sampler::by_episode(&sample_episodes, &eps)?;
+    let load_seconds = start.elapsed().as_secs_f64();
+
+    let mut varmap = VarMap::new();
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &opts.device);
+    let mut model = M::build(&cfg, vb)?;
+    model.set_compute_dtype(opts.dtype);
+    init_varmap(&varmap, opts.seed)?;
+    let mut optim = AdamW::new(&varmap, opts.learning_rate)?;
+    let state = BaselineTrainState {
+        format: cfg.format().into(),
+        steps_done: 0,
+        steps: opts.steps,
+        seed: opts.seed,
+        batch: opts.batch,
+        learning_rate: opts.learning_rate,
+        warmup: opts.warmup,
+        data_fingerprint: data_fingerprint(&eps, &refs),
+        tasks: tasks.clone(),
+    };
+    let mut steps_done = 0;
+    if let Some(saved) = run.saved_state::<BaselineTrainState>()? {
+        let mut cmp = saved.clone();
+        cmp.steps_done = 0;
+        if cmp != state {
+            return Err(PolicyError::Invalid(format!(
+                "{}: the checkpoint was made with other options (model, steps, seed, batch, \
+                 learning rate, warmup, data or tasks); use another --out or the same options",
+                run.state_path().display()
+            )));
+        }
+        let saved_cfg: M::Config = crate::error::read_json(&opts.out.join("config.json"))?;
+        if saved_cfg != cfg {
+            return Err(PolicyError::Invalid(format!(
+                "{}: the run was made with another model configuration",
+                opts.out.join("config.json").display()
+            )));
+        }
+        run.load_checkpoint(&mut varmap, &mut optim, saved.steps_done)?;
+        steps_done = saved.steps_done;
+        run.keep_log_lines(|l| {
+            serde_json::from_str::<BaselineLogLine>(l).is_ok_and(|x| x.step <= steps_done)
+        })?;
+    } else {
+        run.write_log::<BaselineLogLine>(&[])?;
+    }
+    run.write_json("config.json", &cfg)?;
+
+    let data = Data {
+        cfg: &cfg,
+        episodes: &eps,
+        refs: &refs,
+        samples: &samples,
+        sampler: Some(&sampler),
+        texts: &cache,
+        encoder: &encoder,
+        euler: &euler,
+        device: &opts.device,
+    };
+    let val_data = Data {
+        cfg: &cfg,
+        episodes: &val_eps,
+        refs: &val_refs,
+        samples: &val_samples,
+        sampler: None,
+        texts: &cache,
+        encoder: &encoder,
+        euler: &euler,
+        device: &opts.device,
+    };
+    let schedule = Schedule {
+        warmup: opts.warmup,
+        ..Schedule::default()
+    };
+    let train_start = Instant::now();
+    let mut trained = 0usize;
+    let mut sums = BaselineLogLine::default();
+    let mut in_window = 0u64;
+    let mut window = Instant::now();
+    let mut last_loss = f64::NAN;
+    let end = opts.stop_after.map_or(opts.steps, |s| s.min(opts.steps));
+    for step in steps_done..end {
+        let mut rng = Rng::named(opts.seed, &format!("{}-batch{step}", M::STREAM));
+        let sampler = data
+            .sampler
+            .ok_or_else(|| PolicyError::Invalid("no sampler for this data".into()))?;
+        let chosen: Vec<&M::Sample> = sampler
+            .draw(&mut rng, opts.batch)
+            .into_iter()
+            .map(|i| &data.samples[i])
+            .collect();
+        let out = model.run(&data, &chosen, &mut rng, true)?;
+        let loss = f64::from(out.total.to_scalar::<f32>()?);
+        if !loss.is_finite() {
+            return Err(PolicyError::Invalid(format!(
+                "step {step}: the loss is not finite"
+            )));
+        }
+        optim.lr = schedule.learning_rate(opts.learning_rate, step, opts.steps);
+        optim.backward_step(&out.total)?;
+        trained += chosen.len();
+        in_window += 1;
+        sums.loss += loss;
+        sums.position += f64::from(out.position);
+        sums.offset += f64::from(out.offset);
+        sums.rotation += f64::from(out.rotation);
+        sums.gripper += f64::from(out.gripper);
+        sums.collision += f64::from(out.collision);
+        sums.selection += f64::from(out.selection);
+        last_loss = loss;
+        let now = step + 1;
+        if now % opts.log_every == 0 || now == end || now % opts.val_every == 0 {
+            let k = 1.0 / in_window as f64;
+            let line = BaselineLogLine {
+                step: now,
+                loss: sums.loss * k,
+                position: sums.position * k,
+                offset: sums.offset * k,
+                rotation: sums.rotation * k,
+                gripper: sums.gripper * k,
+                collision: sums.collision * k,
+                selection: sums.selection * k,
+                learning_rate: optim.lr,
+                samples_per_s: (in_window as usize * opts.batch) as f64
+                    / window.elapsed().as_secs_f64().max(1e-9),
+                val: if now % opts.val_every == 0 || now == opts.steps {
+                    progress("validating", now, opts.steps);
+                    Some(validate(&model, &val_data, opts.seed)?)
+                } else {
+                    None
+                },
+            };
+            run.append_log(&line)?;
+            sums = BaselineLogLine::default();
+            in_window = 0;
+            window = Instant::now();
+        }
+        if now % opts.checkpoint_every == 0 || now == end {
+            let mut st = state.clone();
+            st.steps_done = now;
+            run.save_checkpoint(&varmap, &optim, &st)?;
+        }
+        progress("training", now, opts.steps);
+    }
+    let train_seconds = train_start.elapsed().as_secs_f64();
+    let report = BaselineTrainReport {
+        method: cfg.method().into(),
+        data: nrvlm_core::fs::portable_path(&opts.data),
+        tasks,
+        episodes: eps.len(),
+        samples: samples.len(),
+        steps: opts.steps,
+        batch: opts.batch,
+        seed: opts.seed,
+        trainable_parameters: varmap.all_vars().iter().map(|v| v.elem_count()).sum(),
+        load_seconds,
+        train_seconds,
+        samples_per_s: trained as f64 / train_seconds.max(1e-9),
+        final_loss: last_loss,
+        compute_dtype: dtype_name(opts.dtype),
+    };
+    if end == opts.steps {
+        run.write_json("train.json", &report)?;
+    }
+    Ok(report)
+}

@@ -31,6 +31,8 @@ pub mod losses;
 pub mod model;
 pub mod observe;
 pub mod peract;
+pub mod peract_run;
+pub mod peract_train;
 pub mod pointnet;
 pub mod policy;
 pub mod prompt;

@@ -65,6 +65,10 @@ pub struct PerActConfig {
     pub bounds_max: [f32; 3],
     /// The frame the Euler bins are measured in, `[x, y, z, w]` (fitted to the data).
     pub rotation_frame: [f32; 4],
+    /// Points of the fused cloud voxelised per observation, and the height (m) above
+    /// which they are kept (the NaturalVLM policy's `min_height`).
+    pub points: usize,
+    pub min_height: f32,
 }
 
 impl Default for PerActConfig {
@@ -88,6 +92,8 @@ impl Default for PerActConfig {
             bounds_min: [0.05, -0.6, -0.01],
             bounds_max: [1.05, 0.6, 0.99],
             rotation_frame: [0.0, 0.0, 0.0, 1.0],
+            points: 8192,
+            min_height: 0.005,
         }
     }
 }
@@ -110,7 +116,18 @@ impl PerActConfig {
         if (0..3).any(|i| self.bounds_max[i] <= self.bounds_min[i]) {
             return Err("bounds_max must exceed bounds_min on every axis".into());
         }
+        if self.points == 0 {
+            return Err("points must be at least 1".into());
+        }
         Ok(())
+    }
+
+    /// `p` moved into the bounds (an augmented target may leave them), a hair inside.
+    pub fn clamp(&self, p: [f32; 3]) -> [f32; 3] {
+        std::array::from_fn(|i| {
+            let eps = 1e-4 * (self.bounds_max[i] - self.bounds_min[i]);
+            p[i].clamp(self.bounds_min[i] + eps, self.bounds_max[i] - eps)
+        })
     }
 
     /// Patches per axis.

@@ -27,8 +27,9 @@ use crate::train::{batch_gradients, load_data, make_batch, to_json, LoadSpec, Sc
 
 #[derive(Debug, Clone, Args)]
 pub struct BenchArgs {
-    /// The model timed: naturalvlm, or the I-BC baselines (ibc, ibc-f: a short run from
-    /// scratch at the default configuration; --run, --shards and --no-prompt do not apply).
+    /// The model timed: naturalvlm, or the baselines (ibc, ibc-f, peract, peract-f: a short
+    /// run from scratch at the default configuration; --run, --shards and --no-prompt do
+    /// not apply).
     #[arg(long, value_enum, default_value_t = super::TrainMethod::Naturalvlm)]
     pub method: super::TrainMethod,
     /// A trained run (default: a freshly initialised policy of the default configuration).
@@ -141,7 +142,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
         bail!("--repeats, --batch, --train-steps and --shards must be positive");
     }
     if a.method != super::TrainMethod::Naturalvlm {
-        return super::bench_ibc::run(a, a.method == super::TrainMethod::IbcF);
+        return super::bench_baseline::run(a);
     }
     let test = episodes(&a.data, "test", &[])?;
     // The configuration first (the run's, or the default), so the samples load once.

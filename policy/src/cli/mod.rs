@@ -17,7 +17,7 @@ use crate::eval::{evaluate_shard, EpisodeResult, EvalOptions, EvalReport, Method
 use crate::train::{to_json, train, TrainOptions};
 
 pub mod bench;
-mod bench_ibc;
+mod bench_baseline;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -98,6 +98,10 @@ pub enum TrainMethod {
     Ibc,
     /// I-BC + F: I-BC with the step instructions through Instruction Selection.
     IbcF,
+    /// PerAct: a Perceiver over the voxelised fused cloud and the goal's tokens.
+    Peract,
+    /// PerAct + F: PerAct with the selected step instruction's tokens joining the goal's.
+    PeractF,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -105,13 +109,18 @@ pub struct TrainArgs {
     /// Dataset folder (made by `nrvlm-sim dataset`); training reads its train split, validation its val split.
     #[arg(long)]
     pub data: PathBuf,
-    /// The model: naturalvlm, or the paper's baselines ibc / ibc-f (these read the
-    /// cameras' RGB-D images at --image-size; the NaturalVLM-only options do not apply).
+    /// The model: naturalvlm, or the paper's baselines ibc / ibc-f (the cameras' RGB-D
+    /// images at --image-size) and peract / peract-f (the fused cloud in --voxels^3
+    /// voxels); the NaturalVLM-only options do not apply to the baselines.
     #[arg(long, value_enum, default_value_t = TrainMethod::Naturalvlm)]
     pub method: TrainMethod,
     /// I-BC: the side the 128 x 128 camera images are resampled to.
     #[arg(long, default_value_t = 128)]
     pub image_size: usize,
+    /// PerAct: voxels per axis over its ~1 m box (PerAct's own: 100; a multiple of 4, the
+    /// patch side).
+    #[arg(long, default_value_t = 32)]
+    pub voxels: usize,
     /// Run folder: config.json, model.safetensors, train-log.jsonl, checkpoint/ (resumed if it holds one).
     #[arg(long)]
     pub out: PathBuf,
@@ -379,17 +388,48 @@ fn show_training(bar: &indicatif::ProgressBar, stage: &str, done: u64, total: u6
     }
 }
 
-fn train_ibc_cmd(a: &TrainArgs) -> Result<String> {
-    let config = crate::ibc::IbcConfig {
-        image_size: a.image_size,
-        fine_grained: a.method == TrainMethod::IbcF,
-        max_instructions: a.instruction_positions,
-        ..crate::ibc::IbcConfig::default()
+/// Trains one of the paper's baselines (I-BC, PerAct, each with or without + F).
+fn train_baseline_cmd(a: &TrainArgs) -> Result<String> {
+    let fine_grained = matches!(a.method, TrainMethod::IbcF | TrainMethod::PeractF);
+    let report = if matches!(a.method, TrainMethod::Ibc | TrainMethod::IbcF) {
+        let config = crate::ibc::IbcConfig {
+            image_size: a.image_size,
+            fine_grained,
+            max_instructions: a.instruction_positions,
+            ..crate::ibc::IbcConfig::default()
+        };
+        config
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--image-size {}: {e}", a.image_size))?;
+        let bar = progress_bar(a.steps, "steps");
+        let report = crate::ibc_train::train_ibc(&baseline_options(a, config)?, &|stage, done, total| {
+            show_training(&bar, stage, done, total)
+        })?;
+        bar.finish_and_clear();
+        report
+    } else {
+        let config = crate::peract::PerActConfig {
+            grid: a.voxels,
+            fine_grained,
+            max_instructions: a.instruction_positions,
+            ..crate::peract::PerActConfig::default()
+        };
+        config
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--voxels {}: {e}", a.voxels))?;
+        let bar = progress_bar(a.steps, "steps");
+        let report =
+            crate::peract_train::train_peract(&baseline_options(a, config)?, &|stage, done, total| {
+                show_training(&bar, stage, done, total)
+            })?;
+        bar.finish_and_clear();
+        report
     };
-    config
-        .validate()
-        .map_err(|e| anyhow::anyhow!("--image-size {}: {e}", a.image_size))?;
-    let opts = crate::ibc_train::IbcTrainOptions {
+    Ok(String::from_utf8(to_json(&report)?)?)
+}
+
+fn baseline_options<C>(a: &TrainArgs, config: C) -> Result<crate::baseline_train::BaselineTrainOptions<C>> {
+    Ok(crate::baseline_train::BaselineTrainOptions {
         data: a.data.clone(),
         out: a.out.clone(),
         config,
@@ -408,13 +448,7 @@ fn train_ibc_cmd(a: &TrainArgs) -> Result<String> {
         device: a.place.device()?,
         dtype: a.place.dtype()?,
         episodes_per_task: None,
-    };
-    let bar = progress_bar(a.steps, "steps");
-    let report = crate::ibc_train::train_ibc(&opts, &|stage, done, total| {
-        show_training(&bar, stage, done, total)
-    })?;
-    bar.finish_and_clear();
-    Ok(String::from_utf8(to_json(&report)?)?)
+    })
 }
 
 fn train_cmd(a: &TrainArgs) -> Result<String> {
@@ -435,7 +469,7 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
         );
     }
     if a.method != TrainMethod::Naturalvlm {
-        return train_ibc_cmd(a);
+        return train_baseline_cmd(a);
     }
     let mut config = PolicyConfig {
         prompt_module: !a.no_prompt,

@@ -1,5 +1,5 @@
-//! What a rollout runs: a trained NaturalVLM policy or an I-BC (+ F) run, told apart by
-//! the run folder's `config.json`; each encodes an episode's texts once, scores offline
+//! What a rollout runs: a trained NaturalVLM policy, an I-BC (+ F) or a PerAct (+ F) run,
+//! told apart by the run folder's `config.json`; each encodes an episode's texts once, scores offline
 //! Instruction Selection over the recorded steps, and decides from a live scene.
 
 use std::path::Path;
@@ -16,17 +16,20 @@ use crate::error::{PolicyError, Result};
 use crate::ibc_run::{is_ibc_run, IbcRun, IbcTexts};
 use crate::images::RgbdImages;
 use crate::model::Policy;
-use crate::observe::observe_scene;
+use crate::observe::{observe_recorded, observe_scene};
+use crate::peract_run::{is_peract_run, PerActRun, PerActTexts};
 
 pub enum Agent {
     NaturalVlm(Box<Policy>),
     Ibc(Box<IbcRun>),
+    PerAct(Box<PerActRun>),
 }
 
 /// An episode's texts, encoded for its agent.
 pub enum AgentTexts {
     NaturalVlm(EpisodeTexts),
     Ibc(IbcTexts),
+    PerAct(PerActTexts),
 }
 
 /// One decision and what the log keeps of it.
@@ -46,6 +49,12 @@ impl Agent {
             ibc.set_compute_dtype(dtype);
             return Ok(Agent::Ibc(Box::new(ibc)));
         }
+        if is_peract_run(run) {
+            let encoder = nrvlm_nn::text::locate(text_encoder)?;
+            let mut peract = PerActRun::load(run, &encoder, device)?;
+            peract.set_compute_dtype(dtype);
+            return Ok(Agent::PerAct(Box::new(peract)));
+        }
         let mut policy = Policy::load(run, text_encoder, device)?;
         policy.set_compute_dtype(dtype);
         Ok(Agent::NaturalVlm(Box::new(policy)))
@@ -55,7 +64,7 @@ impl Agent {
     pub fn prompt_module(&self) -> bool {
         match self {
             Agent::NaturalVlm(p) => p.config.prompt_module,
-            Agent::Ibc(_) => false,
+            Agent::Ibc(_) | Agent::PerAct(_) => false,
         }
     }
 
@@ -65,6 +74,8 @@ impl Agent {
             Agent::NaturalVlm(_) => "naturalvlm",
             Agent::Ibc(r) if r.config().fine_grained => "ibc-f",
             Agent::Ibc(_) => "ibc",
+            Agent::PerAct(r) if r.config().fine_grained => "peract-f",
+            Agent::PerAct(_) => "peract",
         }
     }
 
@@ -72,6 +83,7 @@ impl Agent {
         Ok(match self {
             Agent::NaturalVlm(p) => AgentTexts::NaturalVlm(encode_episode(p, goal, instructions)?),
             Agent::Ibc(r) => AgentTexts::Ibc(r.encode(goal, instructions)?),
+            Agent::PerAct(r) => AgentTexts::PerAct(r.encode(goal, instructions)?),
         })
     }
 
@@ -107,6 +119,24 @@ impl Agent {
                 Ok((steps.len(), correct))
             }
             (Agent::Ibc(_), AgentTexts::Ibc(_)) => Ok((0, 0)),
+            (Agent::PerAct(r), AgentTexts::PerAct(t)) if r.config().fine_grained => {
+                let (_, low_dim) = read_episode(&ep.dir).map_err(|e| PolicyError::File {
+                    path: ep.dir.clone(),
+                    message: e.to_string(),
+                })?;
+                let (cfg, steps) = (r.config(), &ep.meta.steps);
+                let mut correct = 0;
+                for k in 0..steps.len() {
+                    let frame = observation_frame(steps, k);
+                    let seed = cloud_seed(seed, &ep.id, k);
+                    let obs = observe_recorded(ep, &low_dim, frame, cfg.points, cfg.min_height, seed)?;
+                    if r.decide(t, &obs.cloud, obs.state, k)?.selected == Some(k) {
+                        correct += 1;
+                    }
+                }
+                Ok((steps.len(), correct))
+            }
+            (Agent::PerAct(_), AgentTexts::PerAct(_)) => Ok((0, 0)),
             _ => Err(PolicyError::Invalid("texts encoded for another agent".into())),
         }
     }
@@ -141,6 +171,17 @@ impl Agent {
                 let images = RgbdImages::live(scene, &r.config().cameras, r.config().image_size)?;
                 let state = crate::observe::state(frame.gripper_open, &scene.robot.tcp(&scene.world));
                 let d = r.decide(t, &images, state, i)?;
+                Ok(AgentDecision {
+                    action: d.action,
+                    selected: d.selected,
+                    contact: None,
+                })
+            }
+            (Agent::PerAct(r), AgentTexts::PerAct(t)) => {
+                let seed = cloud_seed(rollout_seed.0, &format!("{}#rollout", rollout_seed.1), i);
+                let cfg = r.config();
+                let obs = observe_scene(scene, frame.gripper_open, cfg.points, cfg.min_height, seed)?;
+                let d = r.decide(t, &obs.cloud, obs.state, i)?;
                 Ok(AgentDecision {
                     action: d.action,
                     selected: d.selected,

@@ -1,0 +1,191 @@
+//! `nrvlm-policy bench --method ibc|ibc-f|peract|peract-f`: a baseline's figures at its
+//! default configuration (I-BC: four 128 x 128 RGB-D cameras; PerAct: 32^3 voxels of the
+//! fused cloud): training samples per second end to end (a short run from scratch on the
+//! first train episodes of each task, as `train` runs it), inference latency per step and
+//! the observation (rendering, and for PerAct fusing the cloud) apart, peak memory.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Result;
+use candle_core::Device;
+use serde::Serialize;
+
+use super::bench::{peak_rss_mb, BenchArgs};
+use super::TrainMethod;
+use crate::baseline_train::BaselineTrainOptions;
+use crate::data::{cloud_seed, episodes, InstructionSource};
+use crate::ibc::IbcConfig;
+use crate::ibc_run::IbcRun;
+use crate::images::RgbdImages;
+use crate::observe::observe_scene;
+use crate::peract::PerActConfig;
+use crate::peract_run::PerActRun;
+use crate::train::to_json;
+
+#[derive(Debug, Serialize)]
+pub struct BaselineBenchReport {
+    pub method: String,
+    pub threads: usize,
+    /// What the model reads, in words (cameras and resolution, or voxels and points).
+    pub input: String,
+    pub trainable_parameters: usize,
+    pub batch: usize,
+    pub train_steps: u64,
+    pub train_samples_per_s: f64,
+    pub train_ms_per_step: f64,
+    /// Median over the repeats.
+    pub inference_ms_per_step: f64,
+    pub observation_ms_per_step: f64,
+    pub peak_rss_mb: Option<f64>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+fn options<C>(a: &BenchArgs, out: &Path, text_encoder: &Path, config: C) -> BaselineTrainOptions<C> {
+    BaselineTrainOptions {
+        data: a.data.clone(),
+        out: out.to_path_buf(),
+        config,
+        steps: a.train_steps as u64,
+        batch: a.batch,
+        seed: 0,
+        learning_rate: 1e-3,
+        warmup: 1,
+        text_encoder: text_encoder.to_path_buf(),
+        tasks: Vec::new(),
+        checkpoint_every: u64::MAX,
+        log_every: u64::MAX,
+        stop_after: None,
+        val_every: u64::MAX,
+        val_episodes_per_task: 1,
+        device: Device::Cpu,
+        dtype: candle_core::DType::F32,
+        episodes_per_task: Some(a.episodes_per_task),
+    }
+}
+
+pub fn run(a: &BenchArgs) -> Result<String> {
+    let text_encoder = nrvlm_nn::text::locate(a.text_encoder.as_deref())?;
+    // A scratch run folder, removed afterwards (the figures are what is kept).
+    let out = std::env::temp_dir().join(format!("nrvlm-bench-baseline-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let result = timed(a, &out, &text_encoder);
+    let _ = std::fs::remove_dir_all(&out);
+    let bench = result?;
+    Ok(match a.format {
+        super::Format::Json => String::from_utf8(to_json(&bench)?)?,
+        _ => {
+            let rows = [
+                ("training samples/s", format!("{:.1}", bench.train_samples_per_s)),
+                ("training ms/step", format!("{:.0}", bench.train_ms_per_step)),
+                ("inference ms/step", format!("{:.1}", bench.inference_ms_per_step)),
+                (
+                    "observation ms/step",
+                    format!("{:.1}", bench.observation_ms_per_step),
+                ),
+                (
+                    "peak memory MB",
+                    bench.peak_rss_mb.map_or("-".into(), |m| format!("{m:.0}")),
+                ),
+            ];
+            let mut s = format!(
+                "{} ({} parameters, {}, batch {}, {} threads)\n",
+                bench.method, bench.trainable_parameters, bench.input, bench.batch, bench.threads
+            );
+            for (k, v) in rows {
+                s.push_str(&format!("{k:<32}{v:>10}\n"));
+            }
+            s
+        }
+    })
+}
+
+/// Trains the short run and times its decisions on the first test episode's scene.
+fn timed(a: &BenchArgs, out: &Path, text_encoder: &Path) -> Result<BaselineBenchReport> {
+    let fine_grained = matches!(a.method, TrainMethod::IbcF | TrainMethod::PeractF);
+    let test = episodes(&a.data, "test", &[])?;
+    let ep = &test[0];
+    let refs = InstructionSource::references(std::slice::from_ref(ep))?;
+    let instructions = refs.for_episode(ep, 0, false, "references")?;
+    let sim = nrvlm_sim::rollout::LiveEpisode::spawn(&ep.meta.task, ep.meta.variation, ep.meta.seed)?;
+    let state = [1.0, 0.3, 0.0, 1.2];
+    let (mut obs_ms, mut infer_ms) = (Vec::new(), Vec::new());
+    let (report, input) = if matches!(a.method, TrainMethod::Ibc | TrainMethod::IbcF) {
+        let config = IbcConfig {
+            fine_grained,
+            ..IbcConfig::default()
+        };
+        let report = crate::ibc_train::train_ibc(&options(a, out, text_encoder, config), &|_, _, _| {})?;
+        let run = IbcRun::load(out, text_encoder, &Device::Cpu)?;
+        let cfg = run.config().clone();
+        let texts = run.encode(&ep.meta.description, &instructions)?;
+        let mut images = RgbdImages::live(&sim.scene, &cfg.cameras, cfg.image_size)?;
+        for _ in 0..a.repeats.min(10) {
+            let t = Instant::now();
+            images = RgbdImages::live(&sim.scene, &cfg.cameras, cfg.image_size)?;
+            obs_ms.push(ms(t));
+        }
+        run.decide(&texts, &images, state, 0)?;
+        for _ in 0..a.repeats {
+            let t = Instant::now();
+            run.decide(&texts, &images, state, 0)?;
+            infer_ms.push(ms(t));
+        }
+        let input = format!(
+            "{} cameras at {}x{}",
+            cfg.cameras.len(),
+            cfg.image_size,
+            cfg.image_size
+        );
+        (report, input)
+    } else {
+        let config = PerActConfig {
+            fine_grained,
+            ..PerActConfig::default()
+        };
+        let report =
+            crate::peract_train::train_peract(&options(a, out, text_encoder, config), &|_, _, _| {})?;
+        let run = PerActRun::load(out, text_encoder, &Device::Cpu)?;
+        let cfg = run.config().clone();
+        let texts = run.encode(&ep.meta.description, &instructions)?;
+        let observe = |i: usize| {
+            let seed = cloud_seed(0, "bench", i);
+            observe_scene(&sim.scene, true, cfg.points, cfg.min_height, seed)
+        };
+        let mut obs = observe(0)?;
+        for i in 0..a.repeats.min(10) {
+            let t = Instant::now();
+            obs = observe(i)?;
+            obs_ms.push(ms(t));
+        }
+        run.decide(&texts, &obs.cloud, state, 0)?;
+        for _ in 0..a.repeats {
+            let t = Instant::now();
+            run.decide(&texts, &obs.cloud, state, 0)?;
+            infer_ms.push(ms(t));
+        }
+        let input = format!("{}^3 voxels from {} points", cfg.grid, cfg.points);
+        (report, input)
+    };
+    Ok(BaselineBenchReport {
+        method: report.method.clone(),
+        threads: rayon::current_num_threads(),
+        input,
+        trainable_parameters: report.trainable_parameters,
+        batch: a.batch,
+        train_steps: report.steps,
+        train_samples_per_s: report.samples_per_s,
+        train_ms_per_step: report.train_seconds * 1e3 / report.steps.max(1) as f64,
+        inference_ms_per_step: median(infer_ms),
+        observation_ms_per_step: median(obs_ms),
+        peak_rss_mb: peak_rss_mb(),
+    })
+}

@@ -1,0 +1,252 @@
+//! Training PerAct and PerAct + F ([`crate::peract`]) with the baselines' trainer
+//! ([`crate::baseline_train`]): its samples are the NaturalVLM policy's (the fused cloud
+//! when each step began, [`crate::data::load_samples`]); each drawn sample is moved by
+//! the NaturalVLM policy's scene jitter in training ([`crate::batch::draw_sample`]: the
+//! same translation and z-rotation of cloud, state and targets, PerAct's augmentation at
+//! this project's amplitudes), voxelised, and its goal's tokens read from the frozen
+//! encoder.
+
+use candle_core::{DType, Tensor};
+use candle_nn::VarBuilder;
+use nrvlm_core::Rng;
+use nrvlm_sim::dataset::reader::RecordedEpisode;
+use rayon::prelude::*;
+
+use crate::baseline_train::{
+    train_baseline, Baseline, BaselineConfig, BaselineTrainOptions, BaselineTrainReport, Data, Decoded,
+    KeyframeSample, Outcome,
+};
+use crate::batch::{draw_sample, Augmentation};
+use crate::data::{load_samples, StepSample};
+use crate::error::Result;
+use crate::peract::{
+    rotation_bins, PerAct, PerActConfig, PerActInput, PerActSteps, PerActTargets, VOXEL_CHANNELS,
+};
+use crate::rotation::unit;
+
+pub type PerActTrainOptions = BaselineTrainOptions<PerActConfig>;
+
+/// Trains PerAct or PerAct + F (`opts.config.fine_grained`).
+pub fn train_peract(
+    opts: &PerActTrainOptions,
+    progress: &(dyn Fn(&str, u64, u64) + Sync),
+) -> Result<BaselineTrainReport> {
+    train_baseline::<PerAct>(opts, progress)
+}
+
+impl KeyframeSample for StepSample {
+    fn episode(&self) -> usize {
+        self.episode
+    }
+    fn step(&self) -> usize {
+        self.step
+    }
+    fn position(&self) -> [f32; 3] {
+        self.position
+    }
+    fn quaternion(&self) -> [f32; 4] {
+        self.quaternion
+    }
+    fn gripper_open(&self) -> bool {
+        self.gripper_open
+    }
+    fn ignore_collisions(&self) -> bool {
+        self.ignore_collisions
+    }
+}
+
+impl BaselineConfig for PerActConfig {
+    fn validate(&self) -> std::result::Result<(), String> {
+        PerActConfig::validate(self)
+    }
+    fn method(&self) -> &'static str {
+        if self.fine_grained {
+            "peract-f"
+        } else {
+            "peract"
+        }
+    }
+    fn format(&self) -> &'static str {
+        crate::peract::FORMAT
+    }
+    fn fine_grained(&self) -> bool {
+        self.fine_grained
+    }
+    fn max_instructions(&self) -> usize {
+        self.max_instructions
+    }
+    fn bounds(&self) -> ([f32; 3], [f32; 3]) {
+        (self.bounds_min, self.bounds_max)
+    }
+    fn rotation_bins(&self) -> usize {
+        self.rotation_bins
+    }
+    fn fit(&mut self, rotation_frame: [f32; 4], language: usize) {
+        self.rotation_frame = rotation_frame;
+        self.language = language;
+    }
+    fn rotation_frame(&self) -> [f32; 4] {
+        self.rotation_frame
+    }
+}
+
+/// The model's state input: gripper open, then its position normalised to the bounds.
+pub fn state_input(cfg: &PerActConfig, state: [f32; 4]) -> [f32; 4] {
+    let p = cfg.normalise([state[1], state[2], state[3]]);
+    [state[0], p[0], p[1], p[2]]
+}
+
+/// `(B, patch_tokens, patch_voxels * VOXEL_CHANNELS)` voxel grids of `clouds`.
+pub fn voxel_batch(
+    cfg: &PerActConfig,
+    clouds: &[&[[f32; 6]]],
+    device: &candle_core::Device,
+) -> Result<Tensor> {
+    let grids: Vec<Vec<f32>> = clouds.par_iter().map(|c| cfg.voxelize(c)).collect();
+    let flat: Vec<f32> = grids.into_iter().flatten().collect();
+    Ok(Tensor::from_vec(
+        flat,
+        (
+            clouds.len(),
+            cfg.patch_tokens(),
+            cfg.patch_voxels() * VOXEL_CHANNELS,
+        ),
+        device,
+    )?)
+}
+
+impl Baseline for PerAct {
+    type Config = PerActConfig;
+    type Sample = StepSample;
+    const STREAM: &'static str = "peract";
+
+    fn build(cfg: &PerActConfig, vb: VarBuilder) -> Result<PerAct> {
+        PerAct::new(cfg, vb.pp("peract"))
+    }
+
+    fn set_compute_dtype(&mut self, dtype: DType) {
+        PerAct::set_compute_dtype(self, dtype);
+    }
+
+    fn load_samples(
+        episodes: &[RecordedEpisode],
+        cfg: &PerActConfig,
+        seed: u64,
+        progress: &(dyn Fn() + Sync),
+    ) -> Result<Vec<StepSample>> {
+        load_samples(episodes, cfg.points, cfg.min_height, seed, progress)
+    }
+
+    fn run(
+        &self,
+        d: &Data<'_, PerActConfig, StepSample>,
+        chosen: &[&StepSample],
+        rng: &mut Rng,
+        training: bool,
+    ) -> Result<Outcome> {
+        let cfg = d.cfg;
+        let b = chosen.len();
+        let texts = d.texts(chosen, rng)?;
+        let aug = Augmentation::default();
+        let drawn: Vec<StepSample> = chosen
+            .iter()
+            .map(|s| draw_sample(s, s.observation.cloud.len(), &aug, training, rng))
+            .collect();
+        let clouds: Vec<&[[f32; 6]]> = drawn.iter().map(|s| s.observation.cloud.as_slice()).collect();
+        let voxels = voxel_batch(cfg, &clouds, d.device)?;
+        let (goal_tokens, goal_mask) = d.encoder.encode_tokens(&d.goals(chosen), cfg.tokens)?;
+        let state: Vec<f32> = drawn
+            .iter()
+            .flat_map(|s| state_input(cfg, s.observation.state))
+            .collect();
+        let state = Tensor::from_vec(state, (b, 4), d.device)?;
+        // The target voxel and where in it (an augmented target is kept in the box).
+        let cells: Vec<(usize, [f32; 3])> = drawn
+            .iter()
+            .map(|s| {
+                cfg.voxel_of(cfg.clamp(s.position))
+                    .expect("a clamped point is inside")
+            })
+            .collect();
+        let voxel: Vec<usize> = cells.iter().map(|c| c.0).collect();
+        let teacher: Vec<usize> = chosen.iter().map(|s| s.step).collect();
+        let tokens_of = |steps: &[usize]| -> Result<(Tensor, Tensor)> {
+            let picked: Vec<String> = steps
+                .iter()
+                .zip(&texts.step_texts)
+                .map(|(&k, own)| own[k.min(own.len().saturating_sub(1))].clone())
+                .collect();
+            let (t, m) = d.encoder.encode_tokens(&picked, cfg.tokens)?;
+            Ok((t.to_device(d.device)?, m.to_device(d.device)?))
+        };
+        let steps = texts.steps.as_ref().map(|(features, pad, progress)| PerActSteps {
+            features,
+            pad,
+            progress,
+            teacher: training.then_some(teacher.as_slice()),
+            tokens_of: &tokens_of,
+        });
+        let fwd = self.forward(&PerActInput {
+            voxels: &voxels,
+            goal_tokens: &goal_tokens.to_device(d.device)?,
+            goal_mask: &goal_mask.to_device(d.device)?,
+            goal: &texts.goal,
+            state: &state,
+            steps,
+            teacher_voxel: training.then_some(voxel.as_slice()),
+        })?;
+        let target_voxel: Vec<u32> = voxel.iter().map(|&v| v as u32).collect();
+        let offset: Vec<f32> = cells.iter().flat_map(|c| c.1).collect();
+        let rotation: Vec<[u32; 3]> = drawn
+            .iter()
+            .map(|s| d.euler.encode(&unit(s.quaternion)))
+            .collect();
+        let gripper: Vec<u32> = drawn.iter().map(|s| u32::from(s.gripper_open)).collect();
+        let collision: Vec<u32> = drawn.iter().map(|s| u32::from(s.ignore_collisions)).collect();
+        let step: Vec<u32> = chosen.iter().map(|s| s.step as u32).collect();
+        let losses = self.loss(
+            &fwd,
+            &PerActTargets {
+                voxel: &target_voxel,
+                offset: &Tensor::from_vec(offset, (b, 3), d.device)?,
+                rotation: &rotation,
+                gripper_open: &gripper,
+                ignore_collisions: &collision,
+                step: &step,
+            },
+        )?;
+        let decoded = if training {
+            None
+        } else {
+            Some(Decoded {
+                position: self.positions(&fwd)?,
+                rotation: rotation_bins(&fwd)?,
+                gripper_open: fwd
+                    .gripper
+                    .argmax(1)?
+                    .to_vec1::<u32>()?
+                    .iter()
+                    .map(|&g| g == 1)
+                    .collect(),
+                ignore_collisions: fwd
+                    .collision
+                    .argmax(1)?
+                    .to_vec1::<u32>()?
+                    .iter()
+                    .map(|&c| c == 1)
+                    .collect(),
+                selection: fwd.selection.map(|(_, chosen)| chosen),
+            })
+        };
+        Ok(Outcome {
+            total: losses.total,
+            position: losses.translation,
+            offset: losses.offset,
+            rotation: losses.rotation,
+            gripper: losses.gripper,
+            collision: losses.collision,
+            selection: losses.selection,
+            decoded,
+        })
+    }
+}

@@ -282,6 +282,64 @@ pub fn rows(reports: &[EvalReport]) -> (Vec<String>, Vec<Vec<String>>) {
 
 pub use nrvlm_core::table::markdown_table;
 
+/// The paper's Table I (Xu et al. 2024, average over its 15 tasks, 25 episodes each):
+/// method, success, instruction following (where it reports one), in its order.
+pub const PAPER_TABLE_I: [(&str, f64, Option<f64>); 6] = [
+    ("I-BC (BC-Z)", 0.21, None),
+    ("PerAct", 0.38, None),
+    ("I-BC + F", 0.26, Some(0.39)),
+    ("PerAct + F", 0.42, None),
+    ("Ours w/o Pr", 0.34, Some(0.76)),
+    ("Ours", 0.46, Some(0.80)),
+];
+
+/// The Table I row a report's run belongs to (None: the expert replay).
+pub fn paper_method(r: &EvalReport) -> Option<&'static str> {
+    Some(match (r.model.as_deref(), r.prompt_module) {
+        (Some("ibc"), _) => PAPER_TABLE_I[0].0,
+        (Some("peract"), _) => PAPER_TABLE_I[1].0,
+        (Some("ibc-f"), _) => PAPER_TABLE_I[2].0,
+        (Some("peract-f"), _) => PAPER_TABLE_I[3].0,
+        (None | Some("naturalvlm"), Some(false)) => PAPER_TABLE_I[4].0,
+        (None | Some("naturalvlm"), Some(true)) => PAPER_TABLE_I[5].0,
+        _ => return None,
+    })
+}
+
+/// `--paper`: the six rows of Table I in the paper's order, each with every report of
+/// that method (its label and protocol, its average success / IF over its tasks) beside
+/// the paper's figures; a method no report has keeps the paper's alone.
+pub fn paper_rows(reports: &[EvalReport]) -> (Vec<String>, Vec<Vec<String>>) {
+    let header = [
+        "method",
+        "ours: run [protocol]",
+        "ours: success / IF",
+        "paper: success / IF",
+    ]
+    .map(String::from)
+    .to_vec();
+    let mut rows = Vec::new();
+    for (method, success, following) in PAPER_TABLE_I {
+        let paper = cell(Some(success), following);
+        let ours: Vec<&EvalReport> = reports
+            .iter()
+            .filter(|r| r.rollouts && paper_method(r) == Some(method))
+            .collect();
+        if ours.is_empty() {
+            rows.push(vec![method.to_string(), "-".into(), "-".into(), paper.clone()]);
+        }
+        for r in ours {
+            rows.push(vec![
+                method.to_string(),
+                format!("{} [{}]", r.label, protocol(r)),
+                avg_cell(&r.average),
+                paper.clone(),
+            ]);
+        }
+    }
+    (header, rows)
+}
+
 pub fn markdown(reports: &[EvalReport], paired: &[Paired]) -> String {
     let (header, rows) = rows(reports);
     let mut s = markdown_table(&header, &rows);
@@ -319,6 +377,48 @@ pub fn text(reports: &[EvalReport], paired: &[Paired]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_method_has_its_paper_row() {
+        // A committed report of the step-text run (references, RLBench protocol).
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../data/results/policy/steptext/ours.json"
+        );
+        let mut r: EvalReport = read_json(Path::new(path)).unwrap();
+        r.label = "x".into();
+        r.average.success_rate = Some(0.5);
+        r.average.instruction_following = Some(0.75);
+        assert_eq!(paper_method(&r), Some("Ours"));
+        r.prompt_module = Some(false);
+        assert_eq!(paper_method(&r), Some("Ours w/o Pr"));
+        for (model, method) in [
+            ("ibc", "I-BC (BC-Z)"),
+            ("ibc-f", "I-BC + F"),
+            ("peract", "PerAct"),
+            ("peract-f", "PerAct + F"),
+        ] {
+            r.model = Some(model.into());
+            assert_eq!(paper_method(&r), Some(method));
+        }
+        let (header, rows) = paper_rows(std::slice::from_ref(&r));
+        assert_eq!(header.len(), 4);
+        assert_eq!(rows.len(), 6, "every method once (one report)");
+        let mine = rows.iter().find(|row| row[1] != "-").unwrap();
+        assert_eq!(
+            mine,
+            &vec![
+                "PerAct + F".to_string(),
+                "x [RLBench]".into(),
+                "0.50 / 0.75".into(),
+                "0.42 / -".into()
+            ]
+        );
+        assert_eq!(
+            rows[5],
+            vec!["Ours".to_string(), "-".into(), "-".into(), "0.46 / 0.80".into()]
+        );
+    }
 
     #[test]
     fn the_failing_action_is_read_from_the_failure() {

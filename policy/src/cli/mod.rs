@@ -280,6 +280,11 @@ pub struct TableArgs {
     /// Also each report's outcomes by task: failure kinds and the failing action's index.
     #[arg(long)]
     pub failures: bool,
+    /// Also the paper's Table I: its six methods in its order, each report of a method
+    /// (told by its run: NaturalVLM with or without the prompt module, I-BC, PerAct, each
+    /// + F) with its average over its tasks beside the paper's.
+    #[arg(long)]
+    pub paper: bool,
     /// text: an aligned table; json: every row with its intervals and tests; markdown.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -637,14 +642,31 @@ fn table_cmd(a: &TableArgs) -> Result<String> {
         .collect::<crate::Result<Vec<_>>>()?;
     let paired = crate::table::paired(&reports, &episodes);
     let mut out = match a.format {
-        Format::Json => String::from_utf8(to_json(&serde_json::json!({
-            "format": "nrvlm-policy-table/1",
-            "reports": reports,
-            "paired_with_first": paired,
-        }))?)?,
+        Format::Json => {
+            let mut v = serde_json::json!({
+                "format": "nrvlm-policy-table/1",
+                "reports": reports,
+                "paired_with_first": paired,
+            });
+            if a.paper {
+                let (header, rows) = crate::table::paper_rows(&reports);
+                v["table_i"] = serde_json::json!({"header": header, "rows": rows});
+            }
+            String::from_utf8(to_json(&v)?)?
+        }
         Format::Markdown => crate::table::markdown(&reports, &paired),
         Format::Text => crate::table::text(&reports, &paired),
     };
+    if a.paper && a.format != Format::Json {
+        let (h, rows) = crate::table::paper_rows(&reports);
+        out.push_str(
+            "\nTable I, average over each report's tasks beside the paper's (15 tasks, 25 episodes each):\n",
+        );
+        out.push_str(&match a.format {
+            Format::Markdown => crate::table::markdown_table(&h, &rows),
+            _ => nrvlm_core::Table::new(h).with_rows(rows).render(),
+        });
+    }
     if a.failures && a.format != Format::Json {
         for (r, eps) in reports.iter().zip(&episodes) {
             let Some(eps) = eps else { continue };

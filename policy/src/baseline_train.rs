@@ -157,6 +157,76 @@ pub trait KeyframeSample: Send + Sync {
     fn ignore_collisions(&self) -> bool;
 }
 
+/// Implements [`KeyframeSample`] for a sample struct with fields of those names.
+macro_rules! keyframe_sample {
+    ($t:ty) => {
+        impl $crate::baseline_train::KeyframeSample for $t {
+            fn episode(&self) -> usize {
+                self.episode
+            }
+            fn step(&self) -> usize {
+                self.step
+            }
+            fn position(&self) -> [f32; 3] {
+                self.position
+            }
+            fn quaternion(&self) -> [f32; 4] {
+                self.quaternion
+            }
+            fn gripper_open(&self) -> bool {
+                self.gripper_open
+            }
+            fn ignore_collisions(&self) -> bool {
+                self.ignore_collisions
+            }
+        }
+    };
+}
+pub(crate) use keyframe_sample;
+
+/// Implements [`BaselineConfig`] for a model configuration with the fields `fine_grained`,
+/// `max_instructions`, `bounds_min`, `bounds_max`, `rotation_bins`, `rotation_frame`,
+/// `language` and an inherent `validate`; `$method` names the plain variant (+ F adds `-f`).
+macro_rules! baseline_config {
+    ($t:ty, $method:literal, $method_f:literal, $format:expr) => {
+        impl $crate::baseline_train::BaselineConfig for $t {
+            fn validate(&self) -> std::result::Result<(), String> {
+                <$t>::validate(self)
+            }
+            fn method(&self) -> &'static str {
+                if self.fine_grained {
+                    $method_f
+                } else {
+                    $method
+                }
+            }
+            fn format(&self) -> &'static str {
+                $format
+            }
+            fn fine_grained(&self) -> bool {
+                self.fine_grained
+            }
+            fn max_instructions(&self) -> usize {
+                self.max_instructions
+            }
+            fn bounds(&self) -> ([f32; 3], [f32; 3]) {
+                (self.bounds_min, self.bounds_max)
+            }
+            fn rotation_bins(&self) -> usize {
+                self.rotation_bins
+            }
+            fn fit(&mut self, rotation_frame: [f32; 4], language: usize) {
+                self.rotation_frame = rotation_frame;
+                self.language = language;
+            }
+            fn rotation_frame(&self) -> [f32; 4] {
+                self.rotation_frame
+            }
+        }
+    };
+}
+pub(crate) use baseline_config;
+
 /// The losses of a batch and, outside training, what the heads decided.
 pub struct Outcome {
     pub total: Tensor,

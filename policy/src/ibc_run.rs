@@ -40,11 +40,7 @@ pub struct IbcDecision {
 
 /// Whether the run folder holds an I-BC run (its `config.json`'s format).
 pub fn is_ibc_run(run: &Path) -> bool {
-    #[derive(serde::Deserialize)]
-    struct Tag {
-        format: String,
-    }
-    read_json::<Tag>(&run.join("config.json")).is_ok_and(|t| t.format == FORMAT)
+    crate::policy::run_format(run).as_deref() == Some(FORMAT)
 }
 
 impl IbcRun {

@@ -11,7 +11,7 @@ use nrvlm_sim::episode::read_episode;
 use rayon::prelude::*;
 
 use crate::baseline_train::{
-    train_baseline, Baseline, BaselineConfig, BaselineTrainOptions, Data, Decoded, KeyframeSample, Outcome,
+    baseline_config, keyframe_sample, train_baseline, Baseline, BaselineTrainOptions, Data, Decoded, Outcome,
 };
 pub use crate::baseline_train::{
     BaselineLogLine as IbcLogLine, BaselineTrainReport as IbcTrainReport,
@@ -97,61 +97,8 @@ pub fn state_input(cfg: &IbcConfig, state: [f32; 4]) -> [f32; 4] {
     [state[0], p[0], p[1], p[2]]
 }
 
-impl KeyframeSample for IbcSample {
-    fn episode(&self) -> usize {
-        self.episode
-    }
-    fn step(&self) -> usize {
-        self.step
-    }
-    fn position(&self) -> [f32; 3] {
-        self.position
-    }
-    fn quaternion(&self) -> [f32; 4] {
-        self.quaternion
-    }
-    fn gripper_open(&self) -> bool {
-        self.gripper_open
-    }
-    fn ignore_collisions(&self) -> bool {
-        self.ignore_collisions
-    }
-}
-
-impl BaselineConfig for IbcConfig {
-    fn validate(&self) -> std::result::Result<(), String> {
-        IbcConfig::validate(self)
-    }
-    fn method(&self) -> &'static str {
-        if self.fine_grained {
-            "ibc-f"
-        } else {
-            "ibc"
-        }
-    }
-    fn format(&self) -> &'static str {
-        crate::ibc::FORMAT
-    }
-    fn fine_grained(&self) -> bool {
-        self.fine_grained
-    }
-    fn max_instructions(&self) -> usize {
-        self.max_instructions
-    }
-    fn bounds(&self) -> ([f32; 3], [f32; 3]) {
-        (self.bounds_min, self.bounds_max)
-    }
-    fn rotation_bins(&self) -> usize {
-        self.rotation_bins
-    }
-    fn fit(&mut self, rotation_frame: [f32; 4], language: usize) {
-        self.rotation_frame = rotation_frame;
-        self.language = language;
-    }
-    fn rotation_frame(&self) -> [f32; 4] {
-        self.rotation_frame
-    }
-}
+keyframe_sample!(IbcSample);
+baseline_config!(IbcConfig, "ibc", "ibc-f", crate::ibc::FORMAT);
 
 impl Baseline for Ibc {
     type Config = IbcConfig;

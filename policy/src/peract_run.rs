@@ -45,11 +45,7 @@ pub struct PerActDecision {
 
 /// Whether the run folder holds a PerAct run (its `config.json`'s format).
 pub fn is_peract_run(run: &Path) -> bool {
-    #[derive(serde::Deserialize)]
-    struct Tag {
-        format: String,
-    }
-    read_json::<Tag>(&run.join("config.json")).is_ok_and(|t| t.format == FORMAT)
+    crate::policy::run_format(run).as_deref() == Some(FORMAT)
 }
 
 impl PerActRun {

@@ -13,8 +13,8 @@ use nrvlm_sim::dataset::reader::RecordedEpisode;
 use rayon::prelude::*;
 
 use crate::baseline_train::{
-    train_baseline, Baseline, BaselineConfig, BaselineTrainOptions, BaselineTrainReport, Data, Decoded,
-    KeyframeSample, Outcome,
+    baseline_config, keyframe_sample, train_baseline, Baseline, BaselineTrainOptions, BaselineTrainReport,
+    Data, Decoded, Outcome,
 };
 use crate::batch::{draw_sample, Augmentation};
 use crate::data::{load_samples, StepSample};
@@ -34,61 +34,8 @@ pub fn train_peract(
     train_baseline::<PerAct>(opts, progress)
 }
 
-impl KeyframeSample for StepSample {
-    fn episode(&self) -> usize {
-        self.episode
-    }
-    fn step(&self) -> usize {
-        self.step
-    }
-    fn position(&self) -> [f32; 3] {
-        self.position
-    }
-    fn quaternion(&self) -> [f32; 4] {
-        self.quaternion
-    }
-    fn gripper_open(&self) -> bool {
-        self.gripper_open
-    }
-    fn ignore_collisions(&self) -> bool {
-        self.ignore_collisions
-    }
-}
-
-impl BaselineConfig for PerActConfig {
-    fn validate(&self) -> std::result::Result<(), String> {
-        PerActConfig::validate(self)
-    }
-    fn method(&self) -> &'static str {
-        if self.fine_grained {
-            "peract-f"
-        } else {
-            "peract"
-        }
-    }
-    fn format(&self) -> &'static str {
-        crate::peract::FORMAT
-    }
-    fn fine_grained(&self) -> bool {
-        self.fine_grained
-    }
-    fn max_instructions(&self) -> usize {
-        self.max_instructions
-    }
-    fn bounds(&self) -> ([f32; 3], [f32; 3]) {
-        (self.bounds_min, self.bounds_max)
-    }
-    fn rotation_bins(&self) -> usize {
-        self.rotation_bins
-    }
-    fn fit(&mut self, rotation_frame: [f32; 4], language: usize) {
-        self.rotation_frame = rotation_frame;
-        self.language = language;
-    }
-    fn rotation_frame(&self) -> [f32; 4] {
-        self.rotation_frame
-    }
-}
+keyframe_sample!(StepSample);
+baseline_config!(PerActConfig, "peract", "peract-f", crate::peract::FORMAT);
 
 /// The model's state input: gripper open, then its position normalised to the bounds.
 pub fn state_input(cfg: &PerActConfig, state: [f32; 4]) -> [f32; 4] {
@@ -102,8 +49,7 @@ pub fn voxel_batch(
     clouds: &[&[[f32; 6]]],
     device: &candle_core::Device,
 ) -> Result<Tensor> {
-    let grids: Vec<Vec<f32>> = clouds.par_iter().map(|c| cfg.voxelize(c)).collect();
-    let flat: Vec<f32> = grids.into_iter().flatten().collect();
+    let flat: Vec<f32> = clouds.par_iter().flat_map_iter(|c| cfg.voxelize(c)).collect();
     Ok(Tensor::from_vec(
         flat,
         (
@@ -113,6 +59,19 @@ pub fn voxel_batch(
         ),
         device,
     )?)
+}
+
+/// The frozen encoder's token states and mask of `texts` on the batch's device, each
+/// distinct text encoded once (a batch repeats its episodes' goals and steps).
+fn encode_tokens_once(d: &Data<'_, PerActConfig, StepSample>, texts: &[String]) -> Result<(Tensor, Tensor)> {
+    let mut table = crate::model::TextTable::default();
+    let rows: Vec<u32> = texts.iter().map(|t| table.add(t) as u32).collect();
+    let (tokens, mask) = d.encoder.encode_tokens(&table.texts, d.cfg.tokens)?;
+    let rows = Tensor::from_vec(rows, texts.len(), tokens.device())?;
+    Ok((
+        tokens.index_select(&rows, 0)?.to_device(d.device)?,
+        mask.index_select(&rows, 0)?.to_device(d.device)?,
+    ))
 }
 
 impl Baseline for PerAct {
@@ -154,7 +113,7 @@ impl Baseline for PerAct {
             .collect();
         let clouds: Vec<&[[f32; 6]]> = drawn.iter().map(|s| s.observation.cloud.as_slice()).collect();
         let voxels = voxel_batch(cfg, &clouds, d.device)?;
-        let (goal_tokens, goal_mask) = d.encoder.encode_tokens(&d.goals(chosen), cfg.tokens)?;
+        let (goal_tokens, goal_mask) = encode_tokens_once(d, &d.goals(chosen))?;
         let state: Vec<f32> = drawn
             .iter()
             .flat_map(|s| state_input(cfg, s.observation.state))
@@ -176,8 +135,7 @@ impl Baseline for PerAct {
                 .zip(&texts.step_texts)
                 .map(|(&k, own)| own[k.min(own.len().saturating_sub(1))].clone())
                 .collect();
-            let (t, m) = d.encoder.encode_tokens(&picked, cfg.tokens)?;
-            Ok((t.to_device(d.device)?, m.to_device(d.device)?))
+            encode_tokens_once(d, &picked)
         };
         let steps = texts.steps.as_ref().map(|(features, pad, progress)| PerActSteps {
             features,
@@ -188,8 +146,8 @@ impl Baseline for PerAct {
         });
         let fwd = self.forward(&PerActInput {
             voxels: &voxels,
-            goal_tokens: &goal_tokens.to_device(d.device)?,
-            goal_mask: &goal_mask.to_device(d.device)?,
+            goal_tokens: &goal_tokens,
+            goal_mask: &goal_mask,
             goal: &texts.goal,
             state: &state,
             steps,

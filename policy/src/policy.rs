@@ -24,6 +24,15 @@ pub struct Losses {
     pub line: LogLine,
 }
 
+/// The `format` a run folder's `config.json` names (which model it holds), if readable.
+pub(crate) fn run_format(run: &Path) -> Option<String> {
+    #[derive(serde::Deserialize)]
+    struct Tag {
+        format: String,
+    }
+    read_json::<Tag>(&run.join("config.json")).ok().map(|t| t.format)
+}
+
 /// Loads a run folder's `model.safetensors` into `varmap` (any trained model's weights).
 pub(crate) fn load_run_weights(varmap: &mut VarMap, run: &Path) -> Result<()> {
     let weights = run.join("model.safetensors");

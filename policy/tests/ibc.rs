@@ -2,61 +2,14 @@
 //! BERT: training reduces the loss for I-BC and I-BC + F, is deterministic, and a run
 //! stopped at a checkpoint resumes to the uninterrupted run's bytes.
 
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::path::Path;
 
 use nrvlm_policy::cli::main_with_args;
 use nrvlm_policy::ibc::IbcConfig;
 use nrvlm_policy::ibc_train::{train_ibc, IbcLogLine, IbcTrainOptions};
-use nrvlm_sim::dataset::DatasetConfig;
-use nrvlm_sim::record::RecordMode;
 
-fn scratch() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| tempfile::tempdir().unwrap().keep())
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
-}
-
-/// push_button, 6 episodes (4 / 1 / 1).
-fn dataset() -> &'static Path {
-    static DATA: OnceLock<PathBuf> = OnceLock::new();
-    DATA.get_or_init(|| {
-        let out = scratch().join("ds");
-        let cfg = DatasetConfig {
-            out: out.clone(),
-            tasks: vec![nrvlm_sim::tasks::by_name("push_button").unwrap()],
-            episodes_per_task: 6,
-            seed: 0,
-            refs_per_step: 3,
-            record: RecordMode::Keyframes,
-            splits: nrvlm_sim::dataset::SPLITS.to_vec(),
-            shard: None,
-            command: "ibc test".into(),
-        };
-        nrvlm_sim::dataset::build(&cfg, &|| {}).unwrap();
-        out
-    })
-}
-
-fn encoder() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let dir = scratch().join("tiny-bert");
-        let code = main_with_args([
-            "nrvlm-policy",
-            "tiny-encoder",
-            "--data",
-            p(dataset()),
-            "--out",
-            p(&dir),
-        ]);
-        assert_eq!(code, 0);
-        dir
-    })
-}
+mod common;
+use common::{dataset, encoder, p, scratch};
 
 fn opts(out: &Path, fine_grained: bool, steps: u64) -> IbcTrainOptions {
     IbcTrainOptions {

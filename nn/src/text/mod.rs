@@ -430,36 +430,24 @@ mod tests {
         // A text's tokens do not depend on its batch (the encoder masks padding), and the
         // mean of its real tokens' states, normalised, is its sentence feature.
         let (alone, _) = enc.encode_tokens(&texts[1..], 3).unwrap();
-        let d = (tokens.get(1).unwrap().narrow(0, 0, 3).unwrap() - alone.get(0).unwrap())
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
-        assert!(d < 1e-5, "{d}");
-        let mean = alone.get(0).unwrap().mean(0).unwrap();
-        let mean = (&mean
-            / mean
-                .sqr()
+        let max_diff = |a: &Tensor, b: &Tensor| -> f32 {
+            (a - b)
                 .unwrap()
-                .sum_all()
+                .abs()
                 .unwrap()
-                .sqrt()
+                .max_all()
                 .unwrap()
                 .to_scalar::<f32>()
-                .unwrap() as f64)
-            .unwrap();
+                .unwrap()
+        };
+        let own = alone.get(0).unwrap();
+        let d = max_diff(&tokens.get(1).unwrap().narrow(0, 0, 3).unwrap(), &own);
+        assert!(d < 1e-5, "{d}");
+        let mean = own.mean(0).unwrap();
+        let norm = mean.sqr().unwrap().sum_all().unwrap().sqrt().unwrap();
+        let mean = mean.broadcast_div(&norm).unwrap();
         let feature = enc.encode_plain(&texts[1..]).unwrap().get(0).unwrap();
-        let d = (mean - feature)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let d = max_diff(&mean, &feature);
         assert!(d < 1e-5, "{d}");
     }
 

@@ -51,6 +51,10 @@ pub struct BaselineTrainOptions<C> {
     pub dtype: DType,
     /// Only the first N train episodes of each task (`bench`); None: all.
     pub episodes_per_task: Option<usize>,
+    /// Data-parallel shards per batch (`--shards`), each on its own thread: candle's CPU
+    /// kernels use a second core for little (PerAct: 11.7 samples/s on one thread, 14.7
+    /// on two), two halves of the batch run side by side use it fully.
+    pub shards: usize,
 }
 
 /// `checkpoint/state.json` of a baseline run.
@@ -65,6 +69,13 @@ pub struct BaselineTrainState {
     pub warmup: u64,
     pub data_fingerprint: String,
     pub tasks: Vec<String>,
+    /// Runs before `--shards` reached the baselines trained in one.
+    #[serde(default = "one")]
+    pub shards: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -124,6 +135,22 @@ pub struct BaselineTrainReport {
     /// `--dtype` when not f32 (bf16 / f16 compute, f32 weights).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub compute_dtype: Option<String>,
+    /// Mean wall time per training step, phase by phase (reports before it read None).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phases_ms: Option<BaselinePhases>,
+}
+
+/// Where a training step's time goes (mean milliseconds per step of this invocation).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BaselinePhases {
+    /// The batch's inputs: texts and their features, images or augmented clouds and
+    /// voxels, the frozen encoder's goal tokens, targets.
+    pub assemble: f64,
+    /// The model's forward pass and losses (+ F: the chosen steps' tokens too).
+    pub forward: f64,
+    pub backward: f64,
+    /// AdamW's update of every weight.
+    pub optimizer: f64,
 }
 
 /// A report's `compute_dtype`: None for f32 (reports before `--dtype` read the same).
@@ -237,6 +264,8 @@ pub struct Outcome {
     pub collision: f32,
     pub selection: f32,
     pub decoded: Option<Decoded>,
+    /// Seconds of [`Baseline::run`] spent assembling the inputs before the forward pass.
+    pub assemble_seconds: f64,
 }
 
 /// The heads' decisions per sample.
@@ -407,11 +436,105 @@ fn validate<M: Baseline>(
     Ok(v)
 }
 
+/// One training step's gradients (one store per shard), its losses (the batch means,
+/// in the log line's fields) and its phases (seconds; with shards, the slowest shard's).
+struct Stepped {
+    grads: Vec<candle_core::backprop::GradStore>,
+    line: BaselineLogLine,
+    phases: BaselinePhases,
+}
+
+/// Forward, losses and gradients of `chosen`, split into `shards` contiguous parts run on
+/// their own threads, each loss scaled by its part's share so the gradients sum to the
+/// batch mean's. One shard draws its texts and augmentation from the batch's stream
+/// `rng`; with more, each part draws from its own stream (`{STREAM}-batch{step}-shard{i}`),
+/// so a run's bytes depend on its shard count (kept in its state) but not on threads.
+fn train_step<M: Baseline + Sync>(
+    model: &M,
+    d: &Data<'_, M::Config, M::Sample>,
+    chosen: &[&M::Sample],
+    rng: Rng,
+    shards: usize,
+    seed: u64,
+    step: u64,
+) -> Result<Stepped>
+where
+    M::Config: Sync,
+{
+    use rayon::prelude::*;
+    let n = chosen.len();
+    let shards = shards.clamp(1, n.max(1));
+    let mut rngs: Vec<Rng> = if shards == 1 {
+        vec![rng]
+    } else {
+        (0..shards)
+            .map(|i| Rng::named(seed, &format!("{}-batch{step}-shard{i}", M::STREAM)))
+            .collect()
+    };
+    let parts: Vec<Result<(candle_core::backprop::GradStore, BaselineLogLine, BaselinePhases)>> = rngs
+        .par_iter_mut()
+        .enumerate()
+        .map(|(i, rng)| {
+            let part = &chosen[i * n / shards..(i + 1) * n / shards];
+            let t = Instant::now();
+            let out = model.run(d, part, rng, true)?;
+            let share = part.len() as f64 / n as f64;
+            let loss = f64::from(out.total.to_scalar::<f32>()?);
+            let run_s = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let grads = (out.total * share)?.backward()?;
+            let w = |v: f32| f64::from(v) * share;
+            let line = BaselineLogLine {
+                loss: loss * share,
+                position: w(out.position),
+                offset: w(out.offset),
+                rotation: w(out.rotation),
+                gripper: w(out.gripper),
+                collision: w(out.collision),
+                selection: w(out.selection),
+                ..BaselineLogLine::default()
+            };
+            let phases = BaselinePhases {
+                assemble: out.assemble_seconds,
+                forward: run_s - out.assemble_seconds,
+                backward: t.elapsed().as_secs_f64(),
+                optimizer: 0.0,
+            };
+            Ok((grads, line, phases))
+        })
+        .collect();
+    let mut stepped = Stepped {
+        grads: Vec::with_capacity(shards),
+        line: BaselineLogLine::default(),
+        phases: BaselinePhases::default(),
+    };
+    for part in parts {
+        let (g, l, p) = part?;
+        stepped.grads.push(g);
+        let s = &mut stepped.line;
+        s.loss += l.loss;
+        s.position += l.position;
+        s.offset += l.offset;
+        s.rotation += l.rotation;
+        s.gripper += l.gripper;
+        s.collision += l.collision;
+        s.selection += l.selection;
+        let q = &mut stepped.phases;
+        q.assemble = q.assemble.max(p.assemble);
+        q.forward = q.forward.max(p.forward);
+        q.backward = q.backward.max(p.backward);
+    }
+    Ok(stepped)
+}
+
 /// Trains model `M` as `opts` says (resuming a stopped run in `opts.out`).
-pub fn train_baseline<M: Baseline>(
+pub fn train_baseline<M: Baseline + Sync>(
     opts: &BaselineTrainOptions<M::Config>,
     progress: &(dyn Fn(&str, u64, u64) + Sync),
-) -> Result<BaselineTrainReport> {
+) -> Result<BaselineTrainReport>
+where
+    M::Config: Sync,
+{
     let start = Instant::now();
     let tasks = train_tasks(&opts.tasks);
     let mut cfg = opts.config.clone();
@@ -510,6 +633,7 @@ pub fn train_baseline<M: Baseline>(
         warmup: opts.warmup,
         data_fingerprint: data_fingerprint(&eps, &refs),
         tasks: tasks.clone(),
+        shards: opts.shards.clamp(1, opts.batch.max(1)),
     };
     let mut steps_done = 0;
     if let Some(saved) = run.saved_state::<BaselineTrainState>()? {
@@ -518,7 +642,7 @@ pub fn train_baseline<M: Baseline>(
         if cmp != state {
             return Err(PolicyError::Invalid(format!(
                 "{}: the checkpoint was made with other options (model, steps, seed, batch, \
-                 learning rate, warmup, data or tasks); use another --out or the same options",
+                 learning rate, warmup, data, tasks or shards); use another --out or the same options",
                 run.state_path().display()
             )));
         }
@@ -571,6 +695,7 @@ pub fn train_baseline<M: Baseline>(
     let mut in_window = 0u64;
     let mut window = Instant::now();
     let mut last_loss = f64::NAN;
+    let mut phases = BaselinePhases::default();
     let end = opts.stop_after.map_or(opts.steps, |s| s.min(opts.steps));
     for step in steps_done..end {
         let mut rng = Rng::named(opts.seed, &format!("{}-batch{step}", M::STREAM));
@@ -582,24 +707,31 @@ pub fn train_baseline<M: Baseline>(
             .into_iter()
             .map(|i| &data.samples[i])
             .collect();
-        let out = model.run(&data, &chosen, &mut rng, true)?;
-        let loss = f64::from(out.total.to_scalar::<f32>()?);
+        let stepped = train_step(&model, &data, &chosen, rng, state.shards, opts.seed, step)?;
+        let loss = stepped.line.loss;
         if !loss.is_finite() {
             return Err(PolicyError::Invalid(format!(
                 "step {step}: the loss is not finite"
             )));
         }
         optim.lr = schedule.learning_rate(opts.learning_rate, step, opts.steps);
-        optim.backward_step(&out.total)?;
+        let t = Instant::now();
+        optim.step_sum(&stepped.grads)?;
+        drop(stepped.grads);
+        phases.assemble += stepped.phases.assemble;
+        phases.forward += stepped.phases.forward;
+        phases.backward += stepped.phases.backward;
+        phases.optimizer += t.elapsed().as_secs_f64();
+        let out = stepped.line;
         trained += chosen.len();
         in_window += 1;
         sums.loss += loss;
-        sums.position += f64::from(out.position);
-        sums.offset += f64::from(out.offset);
-        sums.rotation += f64::from(out.rotation);
-        sums.gripper += f64::from(out.gripper);
-        sums.collision += f64::from(out.collision);
-        sums.selection += f64::from(out.selection);
+        sums.position += out.position;
+        sums.offset += out.offset;
+        sums.rotation += out.rotation;
+        sums.gripper += out.gripper;
+        sums.collision += out.collision;
+        sums.selection += out.selection;
         last_loss = loss;
         let now = step + 1;
         if now % opts.log_every == 0 || now == end || now % opts.val_every == 0 {
@@ -651,6 +783,15 @@ pub fn train_baseline<M: Baseline>(
         samples_per_s: trained as f64 / train_seconds.max(1e-9),
         final_loss: last_loss,
         compute_dtype: dtype_name(opts.dtype),
+        phases_ms: (end > steps_done).then(|| {
+            let k = 1e3 / (end - steps_done) as f64;
+            BaselinePhases {
+                assemble: phases.assemble * k,
+                forward: phases.forward * k,
+                backward: phases.backward * k,
+                optimizer: phases.optimizer * k,
+            }
+        }),
     };
     if end == opts.steps {
         run.write_json("train.json", &report)?;

@@ -130,12 +130,14 @@ impl Baseline for Ibc {
         rng: &mut Rng,
         training: bool,
     ) -> Result<Outcome> {
+        let start = std::time::Instant::now();
         let b = chosen.len();
         let images = RgbdImages::batch(&chosen.iter().map(|s| &s.images).collect::<Vec<_>>(), d.device)?;
         let texts = d.texts(chosen, rng)?;
         let state: Vec<f32> = chosen.iter().flat_map(|s| state_input(d.cfg, s.state)).collect();
         let state = Tensor::from_vec(state, (b, 4), d.device)?;
         let teacher: Vec<usize> = chosen.iter().map(|s| s.step).collect();
+        let assemble_seconds = start.elapsed().as_secs_f64();
         let fwd = self.forward(&IbcInput {
             images: &images,
             goal: &texts.goal,
@@ -199,6 +201,7 @@ impl Baseline for Ibc {
             collision: losses.collision,
             selection: losses.selection,
             decoded,
+            assemble_seconds,
         })
     }
 }

@@ -566,16 +566,14 @@ impl PerAct {
                 .map(|i| i as usize)
                 .collect(),
         };
-        let offsets = (self
-            .voxel_offset
-            .forward(&decoded)?
-            .reshape((b, tokens * pv, 3))?
-            .tanh()?
-            * 0.5)?;
-        let at_voxel: Vec<u32> = voxel.iter().map(|&v| v as u32).collect();
-        let offset = gather_rows(&offsets, &at_voxel, 1)?.squeeze(1)?;
         let at_patch: Vec<u32> = voxel.iter().map(|&v| (v / pv) as u32).collect();
         let patch_feature = gather_rows(&decoded, &at_patch, 1)?.squeeze(1)?;
+        // The offset head maps each patch's feature to its voxels' offsets; only the read
+        // voxel's is needed, so it runs on that patch alone (the same values as running it
+        // on every patch and picking one, without a (B, voxels, 3) tensor and its gradient).
+        let in_patch: Vec<u32> = voxel.iter().map(|&v| (v % pv) as u32).collect();
+        let offsets = self.voxel_offset.forward(&patch_feature)?.reshape((b, pv, 3))?;
+        let offset = (gather_rows(&offsets, &in_patch, 1)?.squeeze(1)?.tanh()? * 0.5)?;
         let pooled = decoded.max(1)?;
         let h = self.trunk.forward(&Tensor::cat(&[&pooled, &patch_feature], 1)?)?;
         let f32 = |t: Tensor| t.to_dtype(DType::F32);

@@ -103,6 +103,7 @@ impl Baseline for PerAct {
         rng: &mut Rng,
         training: bool,
     ) -> Result<Outcome> {
+        let start = std::time::Instant::now();
         let cfg = d.cfg;
         let b = chosen.len();
         let texts = d.texts(chosen, rng)?;
@@ -144,6 +145,7 @@ impl Baseline for PerAct {
             teacher: training.then_some(teacher.as_slice()),
             tokens_of: &tokens_of,
         });
+        let assemble_seconds = start.elapsed().as_secs_f64();
         let fwd = self.forward(&PerActInput {
             voxels: &voxels,
             goal_tokens: &goal_tokens,
@@ -205,6 +207,7 @@ impl Baseline for PerAct {
             collision: losses.collision,
             selection: losses.selection,
             decoded,
+            assemble_seconds,
         })
     }
 }

@@ -38,6 +38,7 @@ fn opts(out: &Path, fine_grained: bool, steps: u64) -> IbcTrainOptions {
         device: candle_core::Device::Cpu,
         dtype: candle_core::DType::F32,
         episodes_per_task: None,
+        shards: 2,
     }
 }
 
@@ -109,6 +110,11 @@ fn a_stopped_run_resumes_to_the_uninterrupted_runs_bytes() {
     other.seed = 6;
     let err = train_ibc(&other, &|_, _, _| {}).err().unwrap().to_string();
     assert!(err.contains("other options"), "{err}");
+    // The shard count decides the batch's random streams, so it is part of the run too.
+    let mut other = opts(&b, true, 20);
+    other.shards = 1;
+    let err = train_ibc(&other, &|_, _, _| {}).err().unwrap().to_string();
+    assert!(err.contains("shards"), "{err}");
 }
 
 /// Rollouts of both variants through `nrvlm-policy eval`: the run's config chooses the

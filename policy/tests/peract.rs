@@ -46,6 +46,7 @@ fn opts(out: &Path, fine_grained: bool, steps: u64) -> PerActTrainOptions {
         device: candle_core::Device::Cpu,
         dtype: candle_core::DType::F32,
         episodes_per_task: None,
+        shards: 2,
     }
 }
 

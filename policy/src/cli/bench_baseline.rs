@@ -1,6 +1,7 @@
 //! `nrvlm-policy bench --method ibc|ibc-f|peract|peract-f`: a baseline's figures at its
 //! default configuration (I-BC: four 128 x 128 RGB-D cameras; PerAct: 32^3 voxels of the
-//! fused cloud): training samples per second end to end (a short run from scratch on the
+//! fused cloud): training samples per second end to end and each step phase by phase
+//! (assembling the batch, forward, backward, optimizer; a short run from scratch on the
 //! first train episodes of each task, as `train` runs it), inference latency per step and
 //! the observation (rendering, and for PerAct fusing the cloud) apart, peak memory.
 
@@ -13,7 +14,7 @@ use serde::Serialize;
 
 use super::bench::{peak_rss_mb, BenchArgs};
 use super::TrainMethod;
-use crate::baseline_train::BaselineTrainOptions;
+use crate::baseline_train::{BaselinePhases, BaselineTrainOptions};
 use crate::data::{cloud_seed, episodes, InstructionSource};
 use crate::ibc::IbcConfig;
 use crate::ibc_run::IbcRun;
@@ -34,6 +35,8 @@ pub struct BaselineBenchReport {
     pub train_steps: u64,
     pub train_samples_per_s: f64,
     pub train_ms_per_step: f64,
+    /// The training steps' time phase by phase (mean ms per step).
+    pub train_phases_ms: BaselinePhases,
     /// Median over the repeats.
     pub inference_ms_per_step: f64,
     pub observation_ms_per_step: f64,
@@ -68,6 +71,7 @@ fn options<C>(a: &BenchArgs, out: &Path, text_encoder: &Path, config: C) -> Base
         val_episodes_per_task: 1,
         device: Device::Cpu,
         dtype: candle_core::DType::F32,
+        shards: a.shards,
         episodes_per_task: Some(a.episodes_per_task),
     }
 }
@@ -83,9 +87,14 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     Ok(match a.format {
         super::Format::Json => String::from_utf8(to_json(&bench)?)?,
         _ => {
+            let p = &bench.train_phases_ms;
             let rows = [
                 ("training samples/s", format!("{:.1}", bench.train_samples_per_s)),
                 ("training ms/step", format!("{:.0}", bench.train_ms_per_step)),
+                ("  phase ms: assemble", format!("{:.0}", p.assemble)),
+                ("  phase ms: forward + losses", format!("{:.0}", p.forward)),
+                ("  phase ms: backward", format!("{:.0}", p.backward)),
+                ("  phase ms: optimizer", format!("{:.0}", p.optimizer)),
                 ("inference ms/step", format!("{:.1}", bench.inference_ms_per_step)),
                 (
                     "observation ms/step",
@@ -184,6 +193,7 @@ fn timed(a: &BenchArgs, out: &Path, text_encoder: &Path) -> Result<BaselineBench
         train_steps: report.steps,
         train_samples_per_s: report.samples_per_s,
         train_ms_per_step: report.train_seconds * 1e3 / report.steps.max(1) as f64,
+        train_phases_ms: report.phases_ms.clone().unwrap_or_default(),
         inference_ms_per_step: median(infer_ms),
         observation_ms_per_step: median(obs_ms),
         peak_rss_mb: peak_rss_mb(),

@@ -452,6 +452,7 @@ fn baseline_options<C>(a: &TrainArgs, config: C) -> Result<crate::baseline_train
         val_episodes_per_task: crate::train::Schedule::default().val_episodes_per_task,
         device: a.place.device()?,
         dtype: a.place.dtype()?,
+        shards: a.shards,
         episodes_per_task: None,
     })
 }

@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# Every evaluation row of Table I's four baselines (issue 18) on the dataset's 375 test
+# episodes, as scripts/eval-policy.sh does for the NaturalVLM policy: for each method
+# whose run has finished training (data/models/nrvlm-<method>/, or RUNS_DIR), the
+# references under RLBench's protocol and PerAct's; for the "+ F" methods, which read the
+# step instructions, also the step-instruction controls (another variation's, another
+# task's, empty, the unseen spoken style). The plain methods read only the goal, so those
+# controls cannot change their rollouts and are not run. A finished row is not redone and
+# an unfinished run is skipped, so the script can be run in several sittings. Then Table I
+# (`table --paper`) from these reports and the NaturalVLM ones given in POLICY_REPORTS.
+# Usage: scripts/eval-baselines.sh DS OUT_DIR [POLICY_REPORT.json ...]
+set -euo pipefail
+[ $# -ge 2 ] || { echo "usage: $0 DS OUT_DIR [POLICY_REPORT.json ...]" >&2; exit 2; }
+ds=$1 out=$2
+shift 2
+cd "$(dirname "$0")/.."
+policy=${NRVLM_POLICY:-./target/release/nrvlm-policy}
+runs=${RUNS_DIR:-data/models}
+[ -x "$policy" ] || cargo build --release -p nrvlm-policy
+mkdir -p "$out/inputs"
+for mode in wrong-variation wrong-task empty spoken; do
+  [ -f "$out/inputs/$mode.jsonl" ] || $policy perturb --data "$ds" --mode "$mode" --out "$out/inputs/$mode.jsonl"
+done
+row() { # label run [eval options...]
+  local label=$1 run=$2
+  shift 2
+  [ -f "$out/$label.json" ] || $policy eval --run "$run" --data "$ds" --label "$label" --out "$out/$label.json" "$@" > /dev/null
+}
+finished() { # run: its state says every step is done
+  python3 - "$1/checkpoint/state.json" <<'EOF' 2>/dev/null
+import json, sys
+s = json.load(open(sys.argv[1]))
+sys.exit(0 if s["steps_done"] >= s["steps"] else 1)
+EOF
+}
+files=() refs=()
+for method in ibc ibc-f peract peract-f; do
+  run=$runs/nrvlm-$method
+  if [ ! -f "$run/model.safetensors" ] || ! finished "$run"; then
+    echo "$method: no finished run in $run, skipped" >&2
+    continue
+  fi
+  row "$method" "$run"
+  row "$method-peract" "$run" --retry-ignoring-collisions
+  refs+=("$out/$method.json" "$out/$method-peract.json")
+  files+=("$out/$method.json" "$out/$method-peract.json")
+  if [ "${method%-f}" != "$method" ]; then
+    for mode in wrong-variation wrong-task empty spoken; do
+      row "$method-$mode" "$run" --instructions "$out/inputs/$mode.jsonl"
+      files+=("$out/$method-$mode.json")
+    done
+  fi
+done
+[ ${#files[@]} -gt 0 ] || { echo "no baseline has finished training" >&2; exit 1; }
+$policy table "${files[@]}" --format markdown --failures > "$out/table.md"
+# Table I from the references rows only (the controls are in table.md).
+$policy table "$@" "${refs[@]}" --paper --format markdown > "$out/table-i.md"
+$policy table "$@" "${refs[@]}" --paper --format json > "$out/table-i.json"
+cat "$out/table-i.md"

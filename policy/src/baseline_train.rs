@@ -15,7 +15,7 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use nrvlm_core::Rng;
 use nrvlm_nn::init::init_varmap;
-use nrvlm_nn::text::TextEncoder;
+use nrvlm_nn::text::{TextEncoder, TokenCache};
 use nrvlm_nn::{AdamW, RunFolder};
 use nrvlm_sim::dataset::reader::RecordedEpisode;
 use serde::de::DeserializeOwned;
@@ -314,6 +314,8 @@ pub struct Data<'a, C, S> {
     sampler: Option<&'a Sampler>,
     pub texts: &'a TextCache,
     pub encoder: &'a TextEncoder,
+    /// The frozen encoder's token states of the texts asked for so far (PerAct's).
+    pub tokens: &'a TokenCache,
     pub euler: &'a EulerBins,
     pub device: &'a Device,
 }
@@ -663,6 +665,7 @@ where
     }
     run.write_json("config.json", &cfg)?;
 
+    let tokens = TokenCache::new();
     let data = Data {
         cfg: &cfg,
         episodes: &eps,
@@ -671,6 +674,7 @@ where
         sampler: Some(&sampler),
         texts: &cache,
         encoder: &encoder,
+        tokens: &tokens,
         euler: &euler,
         device: &opts.device,
     };
@@ -682,6 +686,7 @@ where
         sampler: None,
         texts: &cache,
         encoder: &encoder,
+        tokens: &tokens,
         euler: &euler,
         device: &opts.device,
     };

@@ -62,16 +62,11 @@ pub fn voxel_batch(
 }
 
 /// The frozen encoder's token states and mask of `texts` on the batch's device, each
-/// distinct text encoded once (a batch repeats its episodes' goals and steps).
+/// distinct text encoded once per run ([`nrvlm_nn::text::TokenCache`]: a batch repeats
+/// its episodes' goals and steps, and a run its few thousand texts).
 fn encode_tokens_once(d: &Data<'_, PerActConfig, StepSample>, texts: &[String]) -> Result<(Tensor, Tensor)> {
-    let mut table = crate::model::TextTable::default();
-    let rows: Vec<u32> = texts.iter().map(|t| table.add(t) as u32).collect();
-    let (tokens, mask) = d.encoder.encode_tokens(&table.texts, d.cfg.tokens)?;
-    let rows = Tensor::from_vec(rows, texts.len(), tokens.device())?;
-    Ok((
-        tokens.index_select(&rows, 0)?.to_device(d.device)?,
-        mask.index_select(&rows, 0)?.to_device(d.device)?,
-    ))
+    let (tokens, mask) = d.tokens.encode(d.encoder, texts, d.cfg.tokens)?;
+    Ok((tokens.to_device(d.device)?, mask.to_device(d.device)?))
 }
 
 impl Baseline for PerAct {

@@ -22,6 +22,9 @@ use bert::Encoder;
 
 pub mod bert;
 pub mod tiny;
+mod token_cache;
+
+pub use token_cache::TokenCache;
 
 /// The hub id of the encoder that stands in for the paper's CLIP text encoder.
 pub const MINILM_HUB: &str = "hub:sentence-transformers/all-MiniLM-L6-v2";

@@ -102,6 +102,33 @@ pub struct BaselineLogLine {
     pub val: Option<BaselineValidation>,
 }
 
+impl BaselineLogLine {
+    /// Adds `o`'s losses (loss and each head's) to this line's.
+    fn add_losses(&mut self, o: &BaselineLogLine) {
+        self.loss += o.loss;
+        self.position += o.position;
+        self.offset += o.offset;
+        self.rotation += o.rotation;
+        self.gripper += o.gripper;
+        self.collision += o.collision;
+        self.selection += o.selection;
+    }
+
+    /// This line's losses times `k` (its other fields default).
+    fn losses_scaled(&self, k: f64) -> BaselineLogLine {
+        BaselineLogLine {
+            loss: self.loss * k,
+            position: self.position * k,
+            offset: self.offset * k,
+            rotation: self.rotation * k,
+            gripper: self.gripper * k,
+            collision: self.collision * k,
+            selection: self.selection * k,
+            ..BaselineLogLine::default()
+        }
+    }
+}
+
 /// The validation figures logged every `val_every` steps: the val split's first episodes
 /// of each training task, texts drawn once, the model as at inference (+ F: the arg-max
 /// instruction).
@@ -485,17 +512,17 @@ where
             let run_s = t.elapsed().as_secs_f64();
             let t = Instant::now();
             let grads = (out.total * share)?.backward()?;
-            let w = |v: f32| f64::from(v) * share;
             let line = BaselineLogLine {
-                loss: loss * share,
-                position: w(out.position),
-                offset: w(out.offset),
-                rotation: w(out.rotation),
-                gripper: w(out.gripper),
-                collision: w(out.collision),
-                selection: w(out.selection),
+                loss,
+                position: f64::from(out.position),
+                offset: f64::from(out.offset),
+                rotation: f64::from(out.rotation),
+                gripper: f64::from(out.gripper),
+                collision: f64::from(out.collision),
+                selection: f64::from(out.selection),
                 ..BaselineLogLine::default()
-            };
+            }
+            .losses_scaled(share);
             let phases = BaselinePhases {
                 assemble: out.assemble_seconds,
                 forward: run_s - out.assemble_seconds,
@@ -513,14 +540,7 @@ where
     for part in parts {
         let (g, l, p) = part?;
         stepped.grads.push(g);
-        let s = &mut stepped.line;
-        s.loss += l.loss;
-        s.position += l.position;
-        s.offset += l.offset;
-        s.rotation += l.rotation;
-        s.gripper += l.gripper;
-        s.collision += l.collision;
-        s.selection += l.selection;
+        stepped.line.add_losses(&l);
         let q = &mut stepped.phases;
         q.assemble = q.assemble.max(p.assemble);
         q.forward = q.forward.max(p.forward);
@@ -727,29 +747,15 @@ where
         phases.forward += stepped.phases.forward;
         phases.backward += stepped.phases.backward;
         phases.optimizer += t.elapsed().as_secs_f64();
-        let out = stepped.line;
         trained += chosen.len();
         in_window += 1;
-        sums.loss += loss;
-        sums.position += out.position;
-        sums.offset += out.offset;
-        sums.rotation += out.rotation;
-        sums.gripper += out.gripper;
-        sums.collision += out.collision;
-        sums.selection += out.selection;
+        sums.add_losses(&stepped.line);
         last_loss = loss;
         let now = step + 1;
         if now % opts.log_every == 0 || now == end || now % opts.val_every == 0 {
             let k = 1.0 / in_window as f64;
             let line = BaselineLogLine {
                 step: now,
-                loss: sums.loss * k,
-                position: sums.position * k,
-                offset: sums.offset * k,
-                rotation: sums.rotation * k,
-                gripper: sums.gripper * k,
-                collision: sums.collision * k,
-                selection: sums.selection * k,
                 learning_rate: optim.lr,
                 samples_per_s: (in_window as usize * opts.batch) as f64
                     / window.elapsed().as_secs_f64().max(1e-9),
@@ -759,6 +765,7 @@ where
                 } else {
                     None
                 },
+                ..sums.losses_scaled(k)
             };
             run.append_log(&line)?;
             sums = BaselineLogLine::default();

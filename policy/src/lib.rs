@@ -38,6 +38,7 @@ pub mod policy;
 pub mod prompt;
 pub mod rotation;
 pub mod selection;
+pub mod step_errors;
 pub mod table;
 pub mod train;
 pub mod validation;

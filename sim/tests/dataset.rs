@@ -144,6 +144,24 @@ fn a_small_dataset_has_its_manifest_references_and_episodes() {
     assert_eq!(s.episodes["test"]["push_button"], 1);
     assert!(s.steps_per_episode.min >= 2.0 && s.words_per_instruction.mean > 3.0);
     assert!(s.annotators >= 3 && s.self_bleu > 0.0 && s.self_bleu < 100.0);
+    // Every step is counted once under its verb and task, and the figures are the
+    // recorded gripper path's: a press moves the gripper down onto the button, a push
+    // into the open drawer moves it forward (+x) by more than the 6 cm that closes it.
+    let steps: usize = all_files(dir.path())
+        .keys()
+        .filter_map(|k| k.strip_suffix("/episode.json"))
+        .map(|ep| read_episode(&dir.path().join(ep)).unwrap().0.steps.len())
+        .sum();
+    let counted: usize = s.motions.values().flat_map(|t| t.values()).map(|m| m.steps).sum();
+    assert!(steps > 0);
+    assert_eq!(counted, steps);
+    let press = s.motions["press"]["push_button"];
+    assert!(press.mean[2] < 0.0 && press.mean_length > 0.0, "{press:?}");
+    let push = s.motions["push"]["close_drawer"];
+    assert!(
+        push.mean[0] > 0.06 && push.max_length >= push.mean_length,
+        "{push:?}"
+    );
 }
 
 #[test]

@@ -285,6 +285,15 @@ pub struct TableArgs {
     /// + F) with its average over its tasks beside the paper's.
     #[arg(long)]
     pub paper: bool,
+    /// Also, per report, where its rollouts leave the demos of dataset DIR: per task and
+    /// demo step, the rollouts that reached it (an action selected for it), the median
+    /// distance of the first such action from the demo's, its gripper state against the
+    /// demo's.
+    #[arg(long, value_name = "DIR")]
+    pub steps: Option<PathBuf>,
+    /// With --steps: these tasks only (comma-separated; default every task reported).
+    #[arg(long, value_delimiter = ',', requires = "steps")]
+    pub tasks: Vec<String>,
     /// text: an aligned table; json: every row with its intervals and tests; markdown.
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -653,6 +662,16 @@ fn table_cmd(a: &TableArgs) -> Result<String> {
                 let (header, rows) = crate::table::paper_rows(&reports);
                 v["table_i"] = serde_json::json!({"header": header, "rows": rows});
             }
+            if let Some(data) = &a.steps {
+                let mut by_report = serde_json::Map::new();
+                for (r, eps) in reports.iter().zip(&episodes) {
+                    if let Some(eps) = eps {
+                        let rows = crate::step_errors::step_errors(eps, data, &a.tasks)?;
+                        by_report.insert(r.label.clone(), serde_json::to_value(rows)?);
+                    }
+                }
+                v["steps"] = serde_json::Value::Object(by_report);
+            }
             String::from_utf8(to_json(&v)?)?
         }
         Format::Markdown => crate::table::markdown(&reports, &paired),
@@ -676,6 +695,18 @@ fn table_cmd(a: &TableArgs) -> Result<String> {
             out.push_str(&match a.format {
                 Format::Markdown => crate::table::markdown_table(&h, &rows),
                 _ => nrvlm_core::Table::new(h).right_aligned().with_rows(rows).render(),
+            });
+        }
+    }
+    if let (Some(data), true) = (&a.steps, a.format != Format::Json) {
+        for (r, eps) in reports.iter().zip(&episodes) {
+            let Some(eps) = eps else { continue };
+            let rows = crate::step_errors::step_errors(eps, data, &a.tasks)?;
+            let (h, rows) = crate::step_errors::step_error_rows(&rows);
+            out.push_str(&format!("\nsteps of {} against the demos:\n", r.label));
+            out.push_str(&match a.format {
+                Format::Markdown => crate::table::markdown_table(&h, &rows),
+                _ => nrvlm_core::Table::new(h).with_rows(rows).render(),
             });
         }
     }

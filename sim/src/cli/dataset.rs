@@ -219,6 +219,30 @@ pub fn stats_command(a: &StatsArgs) -> Result<String> {
                     crate::visibility::VISIBLE_PIXELS
                 ));
             }
+            if !s.motions.is_empty() {
+                let cm = |v: f64| format!("{:.1}", 100.0 * v);
+                let mut rows = Vec::new();
+                for (verb, by_task) in &s.motions {
+                    for (task, m) in by_task {
+                        let group = crate::tasks::by_name(task).map_or("-", |t| t.group().as_str());
+                        rows.push(vec![
+                            verb.clone(),
+                            format!("{task} ({group})"),
+                            m.steps.to_string(),
+                            format!("{} {} {}", cm(m.mean[0]), cm(m.mean[1]), cm(m.mean[2])),
+                            cm(m.mean_length),
+                            cm(m.max_length),
+                        ]);
+                    }
+                }
+                out.push_str(&format!(
+                    "\n{}(the gripper's displacement from a step's first frame to its keyframe, world frame, cm)\n",
+                    super::render_table(
+                        &["verb", "task", "steps", "mean dx dy dz", "mean length", "max length"],
+                        &rows
+                    )
+                ));
+            }
             out
         }
     })

@@ -1,5 +1,6 @@
 //! `nrvlm-sim stats`: the figures of a built dataset (counts, steps, instruction
-//! lengths, vocabulary, self-BLEU between a step's annotators, what each camera sees).
+//! lengths, vocabulary, self-BLEU between a step's annotators, what each camera sees,
+//! how far the gripper moves in each verb's steps by task).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -28,6 +29,22 @@ pub struct Stats {
     /// Task -> camera -> what the camera sees of the steps' target parts at their
     /// keyframes (empty for datasets recorded without images).
     pub visibility: BTreeMap<String, BTreeMap<String, crate::visibility::CameraVisibility>>,
+    /// Verb -> task -> the gripper's motion over the verb's steps (every split): what a
+    /// policy trained on some tasks has seen a verb do.
+    pub motions: BTreeMap<String, BTreeMap<String, StepMotion>>,
+}
+
+/// The gripper's displacement over a step, from its first frame to its keyframe, in the
+/// world frame (metres).
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct StepMotion {
+    pub steps: usize,
+    /// Mean displacement `[dx, dy, dz]`.
+    pub mean: [f64; 3],
+    /// Mean length of the displacement.
+    pub mean_length: f64,
+    /// Longest displacement.
+    pub max_length: f64,
 }
 
 #[derive(Clone, Copy, Debug, Serialize, PartialEq)]
@@ -55,6 +72,24 @@ fn min_mean_max(values: &[f64]) -> MinMeanMax {
 /// The episodes the manifest plans that are missing or damaged (unreadable metadata or
 /// low-dim records, a failed demo, an image missing or not a whole PNG), with why.
 pub fn damaged_episodes(dir: &Path, manifest: &Manifest) -> Result<Vec<(PathBuf, String)>, DatasetError> {
+    let planned = planned_dirs(dir, manifest)?;
+    let mut damaged: Vec<(PathBuf, String)> = planned
+        .par_iter()
+        .filter_map(|ep| {
+            let why = match read_episode(ep) {
+                Err(e) => e.to_string(),
+                Ok((meta, _)) if !meta.success => "the recorded demo failed".to_string(),
+                Ok((meta, _)) => verify_images(ep, &meta).err()?.to_string(),
+            };
+            Some((ep.clone(), why))
+        })
+        .collect();
+    damaged.sort();
+    Ok(damaged)
+}
+
+/// The planned episodes' folders (the manifest's tasks and splits).
+fn planned_dirs(dir: &Path, manifest: &Manifest) -> Result<Vec<PathBuf>, DatasetError> {
     let tasks = manifest
         .tasks
         .iter()
@@ -65,24 +100,72 @@ pub fn damaged_episodes(dir: &Path, manifest: &Manifest) -> Result<Vec<(PathBuf,
             })
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let planned: Vec<super::Planned> = super::plan(&tasks, manifest.episodes_per_task)
+    Ok(super::plan(&tasks, manifest.episodes_per_task)
         .into_iter()
         .filter(|p| manifest.splits.get(p.split) > 0)
-        .collect();
-    let mut damaged: Vec<(PathBuf, String)> = planned
+        .map(|p| p.dir(dir))
+        .collect())
+}
+
+/// Every step's gripper displacement, grouped by verb and task.
+fn step_motions(
+    episodes: &[PathBuf],
+) -> Result<BTreeMap<String, BTreeMap<String, StepMotion>>, DatasetError> {
+    let per_episode = episodes
         .par_iter()
-        .filter_map(|p| {
-            let ep = p.dir(dir);
-            let why = match read_episode(&ep) {
-                Err(e) => e.to_string(),
-                Ok((meta, _)) if !meta.success => "the recorded demo failed".to_string(),
-                Ok((meta, _)) => verify_images(&ep, &meta).err()?.to_string(),
-            };
-            Some((ep, why))
+        .map(|ep| {
+            let (meta, low) = read_episode(ep)?;
+            let mut out = Vec::new();
+            for s in &meta.steps {
+                let frame = |f: usize| {
+                    low.get(f)
+                        .map(|r| r.gripper_pose.position)
+                        .ok_or_else(|| DatasetError::Invalid {
+                            path: ep.join("episode.json"),
+                            message: format!(
+                                "step {} names frame {f}, past the {} low-dim records",
+                                s.index,
+                                low.len()
+                            ),
+                        })
+                };
+                let (a, b) = (frame(s.start_frame)?, frame(s.keyframe)?);
+                out.push((
+                    s.verb.clone(),
+                    meta.task.clone(),
+                    [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+                ));
+            }
+            Ok(out)
         })
-        .collect();
-    damaged.sort();
-    Ok(damaged)
+        .collect::<Result<Vec<_>, DatasetError>>()?;
+    // Sums first, then each sum divided by its count.
+    let mut motions: BTreeMap<String, BTreeMap<String, StepMotion>> = BTreeMap::new();
+    for (verb, task, d) in per_episode.into_iter().flatten() {
+        let m = motions
+            .entry(verb)
+            .or_default()
+            .entry(task)
+            .or_insert(StepMotion {
+                steps: 0,
+                mean: [0.0; 3],
+                mean_length: 0.0,
+                max_length: 0.0,
+            });
+        let length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        m.steps += 1;
+        for (sum, v) in m.mean.iter_mut().zip(d) {
+            *sum += v;
+        }
+        m.mean_length += length;
+        m.max_length = m.max_length.max(length);
+    }
+    for m in motions.values_mut().flat_map(|t| t.values_mut()) {
+        let n = m.steps as f64;
+        m.mean = m.mean.map(|v| v / n);
+        m.mean_length /= n;
+    }
+    Ok(motions)
 }
 
 /// Reads `dir/dataset.json`, checks every episode it plans ([`damaged_episodes`]) and
@@ -178,5 +261,6 @@ pub fn stats(dir: &Path) -> Result<Stats, DatasetError> {
         self_bleu,
         synthetic_references: manifest.synthetic_references,
         visibility: crate::visibility::visibility(dir)?,
+        motions: step_motions(&planned_dirs(dir, &manifest)?)?,
     })
 }

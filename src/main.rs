@@ -87,6 +87,12 @@ fn main() {
     // returning them to the OS made a third of its time page faults (as in nrvlm-policy).
     // Safety: sets a global option before any thread starts.
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
+    // The policy's commands (and `ablate`, which evaluates it) parallelise over shards and
+    // episodes themselves; the other tools keep candle's kernel threads.
+    let subcommand = std::env::args().skip(1).find(|a| !a.starts_with('-'));
+    if matches!(subcommand.as_deref(), Some("policy" | "ablate")) {
+        nrvlm_nn::device::ops_on_calling_thread();
+    }
     nrvlm_core::provenance::set_build_commit(option_env!("NRVLM_BUILD_COMMIT"));
     use clap::{CommandFactory, FromArgMatches};
     let parsed = nrvlm_core::log::with_flags(Cli::command())

@@ -9,6 +9,21 @@ use candle_core::{DType, Device};
 
 use crate::error::{NnError, Result};
 
+/// Runs candle's CPU element-wise and reduction kernels on the thread that calls them
+/// (`CANDLE_NUM_THREADS=1`) unless the user set `CANDLE_NUM_THREADS`. The policy's
+/// trainers split each batch into shards on their own threads and its evaluation rolls
+/// episodes out in parallel; candle's kernel pool (one spinning worker per extra core,
+/// one caller at a time) then fought them for the cores: on this 2-core machine PerAct
+/// trained at 21 samples/s without it against 15 with it, I-BC + F at 22 against 19
+/// (`nrvlm-policy bench`, README), with the same bytes (`tests/threads.rs`). Matrix
+/// products keep their own threads. Call it first thing in `main`, before any thread starts; candle reads the
+/// variable once, when its pool is first used.
+pub fn ops_on_calling_thread() {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
+}
+
 /// A device and the dtype weights and activations take on it.
 #[derive(Clone, Debug)]
 pub struct Placement {

@@ -12,5 +12,6 @@ fn main() {
     // machine). -1: keep freed memory for reuse.
     // Safety: sets a global option before any thread starts.
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
+    nrvlm_nn::device::ops_on_calling_thread();
     std::process::exit(nrvlm_policy::cli::main_with_args(std::env::args_os()));
 }

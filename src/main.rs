@@ -89,8 +89,13 @@ fn main() {
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
     // The policy's commands (and `ablate`, which evaluates it) parallelise over shards and
     // episodes themselves; the other tools keep candle's kernel threads.
-    let subcommand = std::env::args().skip(1).find(|a| !a.starts_with('-'));
-    if matches!(subcommand.as_deref(), Some("policy" | "ablate")) {
+    let subcommand = std::env::args_os()
+        .skip(1)
+        .find(|a| !a.to_string_lossy().starts_with('-'));
+    if matches!(
+        subcommand.as_ref().and_then(|a| a.to_str()),
+        Some("policy" | "ablate")
+    ) {
         nrvlm_nn::device::ops_on_calling_thread();
     }
     nrvlm_core::provenance::set_build_commit(option_env!("NRVLM_BUILD_COMMIT"));

@@ -16,8 +16,8 @@ use crate::error::{NnError, Result};
 /// one caller at a time) then fought them for the cores: on this 2-core machine PerAct
 /// trained at 21 samples/s without it against 15 with it, I-BC + F at 22 against 19
 /// (`nrvlm-policy bench`, README), with the same bytes (`tests/threads.rs`). Matrix
-/// products keep their own threads. Call it first thing in `main`, before any thread starts; candle reads the
-/// variable once, when its pool is first used.
+/// products keep their own threads. Call it first thing in `main`, before any thread
+/// starts; candle reads the variable once, when its pool is first used.
 pub fn ops_on_calling_thread() {
     if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
         std::env::set_var("CANDLE_NUM_THREADS", "1");

@@ -87,17 +87,6 @@ fn main() {
     // returning them to the OS made a third of its time page faults (as in nrvlm-policy).
     // Safety: sets a global option before any thread starts.
     unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
-    // The policy's commands (and `ablate`, which evaluates it) parallelise over shards and
-    // episodes themselves; the other tools keep candle's kernel threads.
-    let subcommand = std::env::args_os()
-        .skip(1)
-        .find(|a| !a.to_string_lossy().starts_with('-'));
-    if matches!(
-        subcommand.as_ref().and_then(|a| a.to_str()),
-        Some("policy" | "ablate")
-    ) {
-        nrvlm_nn::device::ops_on_calling_thread();
-    }
     nrvlm_core::provenance::set_build_commit(option_env!("NRVLM_BUILD_COMMIT"));
     use clap::{CommandFactory, FromArgMatches};
     let parsed = nrvlm_core::log::with_flags(Cli::command())
@@ -108,12 +97,21 @@ fn main() {
             nrvlm_core::log::init(level);
             match cli.command {
                 Command::Demo(a) => finish(demo::demo(&a)),
-                Command::Ablate(a) => finish(ablate::ablate(&a)),
+                // The policy's commands (and `ablate`, which evaluates it) parallelise
+                // over shards and episodes themselves; the other tools keep candle's
+                // kernel threads. No thread has started yet.
+                Command::Ablate(a) => {
+                    nrvlm_nn::device::ops_on_calling_thread();
+                    finish(ablate::ablate(&a))
+                }
                 Command::Plot(a) => finish(plot::plot(&a)),
                 Command::Metrics { command } => finish(nrvlm_metrics::cli::run(&MetricsCli { command })),
                 Command::Sim { command } => finish(nrvlm_sim::cli::run(&SimCli { command })),
                 Command::Gen { command } => finish(nrvlm_gen::cli::run(&GenCli { command })),
-                Command::Policy { command } => finish(nrvlm_policy::cli::run(&PolicyCli { command })),
+                Command::Policy { command } => {
+                    nrvlm_nn::device::ops_on_calling_thread();
+                    finish(nrvlm_policy::cli::run(&PolicyCli { command }))
+                }
                 Command::Completions { shell } => finish(completions(shell)),
             }
         }

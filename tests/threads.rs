@@ -14,13 +14,12 @@ fn p(path: &Path) -> &str {
     path.to_str().unwrap()
 }
 
-fn nrvlm(args: &[&str], candle_threads: Option<&str>) {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_nrvlm"));
-    cmd.args(args).env_remove("CANDLE_NUM_THREADS");
-    if let Some(n) = candle_threads {
-        cmd.env("CANDLE_NUM_THREADS", n);
-    }
-    let out = cmd.output().expect("nrvlm runs");
+fn nrvlm(args: &[&str], candle_threads: &str) {
+    let out = Command::new(env!("CARGO_BIN_EXE_nrvlm"))
+        .args(args)
+        .env("CANDLE_NUM_THREADS", candle_threads)
+        .output()
+        .expect("nrvlm runs");
     assert!(
         out.status.success(),
         "nrvlm {args:?}: {}",
@@ -50,7 +49,7 @@ fn training_bytes_do_not_depend_on_candles_kernel_threads() {
     let encoder = scratch.path().join("bert");
     nrvlm(
         &["policy", "tiny-encoder", "--data", p(&data), "--out", p(&encoder)],
-        None,
+        "1",
     );
     for method in ["naturalvlm", "peract"] {
         let weights: Vec<Vec<u8>> = ["1", "2"]
@@ -87,7 +86,7 @@ fn training_bytes_do_not_depend_on_candles_kernel_threads() {
                 } else {
                     args.extend(["--points", "512"]);
                 }
-                nrvlm(&args, Some(threads));
+                nrvlm(&args, threads);
                 std::fs::read(out.join("model.safetensors")).unwrap()
             })
             .collect();

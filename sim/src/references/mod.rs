@@ -6,7 +6,7 @@
 //! Each step of a recorded episode is described from its own semantics (the action
 //! verb, object and part of the expert waypoint, whether the gripper opens or closes
 //! during the step, and which way and how far the gripper moves), never from a fixed
-//! sentence per task. Twelve annotator styles ([`annotators::ANNOTATORS`]) phrase it
+//! sentence per task. Twenty annotator styles ([`annotators::ANNOTATORS`]) phrase it
 //! independently: their own verbs and nouns, sentence shapes (imperative, polite,
 //! first person, descriptive, terse, sequential, goal-first), levels of detail and
 //! habits such as chaining two sub-actions, and tendencies the way people vary
@@ -22,6 +22,7 @@
 pub mod annotators;
 pub mod lexicon;
 mod noise;
+mod roster;
 
 use nalgebra::Vector3;
 use nrvlm_core::records::InstructionRecord;

@@ -171,6 +171,11 @@ pub struct TrainReport {
     pub text_encoder: String,
     pub trainable_parameters: usize,
     pub load_seconds: f64,
+    /// The steps already done when the invocation that finished the run began (0: trained
+    /// in one go; absent in reports before it was recorded). `train_seconds` and
+    /// `samples_per_s` cover the steps after it; the log covers them all.
+    #[serde(default)]
+    pub resumed_from: u64,
     pub train_seconds: f64,
     pub samples_per_s: f64,
     /// Median distance (m) of a sample's contact target from its nearest stored point.
@@ -548,6 +553,7 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
         text_encoder: nrvlm_core::fs::portable_path(&opts.text_encoder),
         trainable_parameters,
         load_seconds,
+        resumed_from: steps_done,
         train_seconds,
         samples_per_s: trained as f64 / train_seconds.max(1e-9),
         contact_target_median_distance_m: contact_distance,

@@ -96,13 +96,22 @@ fn training_reduces_the_loss_of_both_variants() {
 fn a_stopped_run_resumes_to_the_uninterrupted_runs_bytes() {
     let a = scratch().join("whole");
     let b = scratch().join("stopped");
-    train_ibc(&opts(&a, true, 20), &|_, _, _| {}).unwrap();
+    assert_eq!(
+        train_ibc(&opts(&a, true, 20), &|_, _, _| {})
+            .unwrap()
+            .resumed_from,
+        0
+    );
     let mut half = opts(&b, true, 20);
     half.stop_after = Some(10);
     half.checkpoint_every = 10;
     train_ibc(&half, &|_, _, _| {}).unwrap();
     assert!(!b.join("train.json").is_file());
-    train_ibc(&opts(&b, true, 20), &|_, _, _| {}).unwrap();
+    let report = train_ibc(&opts(&b, true, 20), &|_, _, _| {}).unwrap();
+    assert_eq!(
+        report.resumed_from, 10,
+        "the report says its timings cover steps 10..20"
+    );
     let bytes = |d: &Path| std::fs::read(d.join("model.safetensors")).unwrap();
     assert_eq!(bytes(&a), bytes(&b));
     assert_eq!(log(&a), log(&b));

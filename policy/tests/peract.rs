@@ -102,13 +102,17 @@ fn a_stopped_run_resumes_to_the_uninterrupted_runs_bytes() {
         log_every: 6,
         ..opts(out, true, 12)
     };
-    train_peract(&whole(&a), &|_, _, _| {}).unwrap();
+    assert_eq!(train_peract(&whole(&a), &|_, _, _| {}).unwrap().resumed_from, 0);
     let mut half = whole(&b);
     half.stop_after = Some(6);
     half.checkpoint_every = 6;
     train_peract(&half, &|_, _, _| {}).unwrap();
     assert!(!b.join("train.json").is_file());
-    train_peract(&whole(&b), &|_, _, _| {}).unwrap();
+    let report = train_peract(&whole(&b), &|_, _, _| {}).unwrap();
+    assert_eq!(
+        report.resumed_from, 6,
+        "the report says its timings cover steps 6..12"
+    );
     let bytes = |d: &Path| std::fs::read(d.join("model.safetensors")).unwrap();
     assert_eq!(bytes(&a), bytes(&b));
     assert_eq!(log(&a), log(&b));

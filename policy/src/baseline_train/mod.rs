@@ -158,6 +158,11 @@ pub struct BaselineTrainReport {
     pub seed: u64,
     pub trainable_parameters: usize,
     pub load_seconds: f64,
+    /// The steps already done when the invocation that finished the run began (0: trained
+    /// in one go; absent in reports before it was recorded). `train_seconds`,
+    /// `samples_per_s` and `phases_ms` cover the steps after it; the log covers them all.
+    #[serde(default)]
+    pub resumed_from: u64,
     pub train_seconds: f64,
     pub samples_per_s: f64,
     pub final_loss: f64,
@@ -167,6 +172,10 @@ pub struct BaselineTrainReport {
     /// Mean wall time per training step, phase by phase (reports before it read None).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub phases_ms: Option<BaselinePhases>,
+    /// What wrote this report: tool, version, commit, command line (absent in reports
+    /// written before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<nrvlm_core::Provenance>,
 }
 
 /// Where a training step's time goes (mean milliseconds per step of this invocation).
@@ -552,6 +561,7 @@ where
         seed: opts.seed,
         trainable_parameters: varmap.all_vars().iter().map(|v| v.elem_count()).sum(),
         load_seconds,
+        resumed_from: steps_done,
         train_seconds,
         samples_per_s: trained as f64 / train_seconds.max(1e-9),
         final_loss: last_loss,
@@ -565,6 +575,10 @@ where
                 optimizer: phases.optimizer * k,
             }
         }),
+        provenance: Some(nrvlm_core::Provenance::current(
+            env!("CARGO_PKG_NAME"),
+            env!("CARGO_PKG_VERSION"),
+        )),
     };
     if end == opts.steps {
         run.write_json("train.json", &report)?;

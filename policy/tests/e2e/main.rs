@@ -336,7 +336,12 @@ fn training_is_deterministic_and_resume_matches_an_uninterrupted_run() {
 fn resume_matches(prompt: bool) {
     let a = scratch().join(format!("det-a-{prompt}"));
     let b = scratch().join(format!("det-b-{prompt}"));
-    train(&train_opts(&a, prompt, 8), &|_, _, _| {}).unwrap();
+    assert_eq!(
+        train(&train_opts(&a, prompt, 8), &|_, _, _| {})
+            .unwrap()
+            .resumed_from,
+        0
+    );
     let mut first_half = train_opts(&b, prompt, 8);
     first_half.stop_after = Some(4);
     train(&first_half, &|_, _, _| {}).unwrap();
@@ -344,7 +349,11 @@ fn resume_matches(prompt: bool) {
         !b.join("train.json").is_file(),
         "an interrupted run writes no report"
     );
-    train(&train_opts(&b, prompt, 8), &|_, _, _| {}).unwrap();
+    let report = train(&train_opts(&b, prompt, 8), &|_, _, _| {}).unwrap();
+    assert_eq!(
+        report.resumed_from, 4,
+        "the report says its timings cover steps 4..8"
+    );
     let bytes = |d: &Path, f: &str| std::fs::read(d.join(f)).unwrap();
     assert_eq!(bytes(&a, "model.safetensors"), bytes(&b, "model.safetensors"));
     // The logs agree but for the timings.

@@ -1,6 +1,7 @@
 //! nrvlm-nn: what every trained model of nrvlm shares, on candle.
 //!
-//! - [`optim`]: AdamW whose moments a checkpoint can save (resumed = uninterrupted);
+//! - [`optim`]: AdamW whose moments a checkpoint can save (resumed = uninterrupted), and
+//!   the warmup + cosine learning-rate schedule;
 //! - [`init`]: seeded initialisation of every `VarMap` variable (candle's CPU RNG
 //!   cannot be seeded);
 //! - [`layers`]: LayerNorm and softmax with a backward pass (candle-nn's fused ones

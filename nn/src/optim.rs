@@ -1,5 +1,6 @@
 //! AdamW with its moments kept where a checkpoint can save them (candle-nn's keeps them
-//! private, which would make resumed training differ from uninterrupted training).
+//! private, which would make resumed training differ from uninterrupted training), and
+//! the learning-rate schedule the trainers share.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -9,6 +10,20 @@ use candle_core::{Tensor, Var};
 use candle_nn::VarMap;
 
 use crate::error::Result;
+
+/// The learning rate of optimizer step `step` (0-based) of `steps`: a linear warmup from
+/// 0 to `peak` over the first `warmup` steps, then a cosine decay to `peak * final_fraction`
+/// at the last step (the usual transformer recipe; a function of the step alone, so a
+/// resumed run follows the uninterrupted run's schedule).
+pub fn warmup_cosine(peak: f64, step: u64, steps: u64, warmup: u64, final_fraction: f64) -> f64 {
+    if step < warmup {
+        return peak * (step + 1) as f64 / warmup as f64;
+    }
+    let span = steps.saturating_sub(warmup).max(1) as f64;
+    let t = ((step - warmup) as f64 / span).min(1.0);
+    let floor = peak * final_fraction;
+    floor + (peak - floor) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+}
 
 pub struct AdamW {
     vars: Vec<(String, Var)>,
@@ -123,5 +138,24 @@ impl AdamW {
         }
         self.step = step;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::warmup_cosine;
+
+    #[test]
+    fn warmup_rises_linearly_then_cosine_falls_to_the_floor() {
+        let lr = |step| warmup_cosine(1e-3, step, 1000, 100, 0.02);
+        assert!((lr(0) - 1e-5).abs() < 1e-15, "first warmup step {}", lr(0));
+        assert!((lr(49) - 5e-4).abs() < 1e-15);
+        assert!((lr(100) - 1e-3).abs() < 1e-15, "peak right after warmup");
+        let falling: Vec<f64> = (100..=1000).map(lr).collect();
+        assert!(falling.windows(2).all(|w| w[1] <= w[0]), "monotone decay");
+        assert!((lr(550) - (2e-5 + (1e-3 - 2e-5) * 0.5)).abs() < 1e-15, "half-way");
+        assert!((lr(1000) - 2e-5).abs() < 1e-15 && (lr(5000) - 2e-5).abs() < 1e-15);
+        // No warmup: the peak at step 0.
+        assert_eq!(warmup_cosine(1e-3, 0, 10, 0, 0.0), 1e-3);
     }
 }

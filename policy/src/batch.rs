@@ -196,7 +196,7 @@ impl TextCache {
             encoder: encoder_id.to_string(),
             texts,
         };
-        nrvlm_core::fs::write_atomic(&meta_path, &crate::train::to_json(&meta)?)?;
+        nrvlm_core::fs::write_atomic(&meta_path, nrvlm_core::cli::json_pretty(&meta).as_bytes())?;
         Ok(cache)
     }
 

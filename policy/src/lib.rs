@@ -13,7 +13,7 @@
 //!   [`peract_config`] its voxel grid); [`ibc_train`] / [`peract_train`] their samples and
 //!   batches for the shared trainer [`baseline_train`]; [`ibc_run`] / [`peract_run`] a
 //!   trained run for evaluation
-//! - [`train`] (with [`validation`]), [`eval`], [`table`] (with [`step_errors`]): the
+//! - [`train`] (with [`train_batch`], [`validation`]), [`eval`], [`table`] (with [`step_errors`]): the
 //!   commands' work; [`controls`] and [`degrade`]: control and degraded instruction files;
 //!   [`video`]: rollout GIFs; [`cli`]: `nrvlm-policy`
 
@@ -47,6 +47,7 @@ pub mod selection;
 pub mod step_errors;
 pub mod table;
 pub mod train;
+pub mod train_batch;
 pub mod validation;
 pub mod video;
 

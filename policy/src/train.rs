@@ -8,23 +8,24 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use candle_core::backprop::GradStore;
 use candle_core::Device;
 use candle_nn::VarMap;
-use nrvlm_core::Rng;
 use nrvlm_nn::init::init_varmap;
 use nrvlm_nn::{AdamW, RunFolder};
 use nrvlm_sim::dataset::reader::RecordedEpisode;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::batch::{batch_texts, draw_sample, Augmentation, Sampler, TextCache};
+use crate::batch::{Augmentation, TextCache};
 use crate::config::PolicyConfig;
 use crate::data::{episodes, generic_goal, load_samples, InstructionSource, StepSample};
 use crate::error::{read_json, PolicyError, Result};
-use crate::model::{BatchInput, Observation, Policy, Teacher};
+use crate::model::Policy;
 use crate::prompt::Lexicon;
 use crate::validation::{ValSet, Validation};
+
+use crate::train_batch::{add_lines, scale_line};
+pub use crate::train_batch::{batch_gradients, make_batch, Batch, TrainData};
 
 /// How a run trains besides the model: the schedule and the augmentations. Saved in the
 /// checkpoint's state; a resume must use the same.
@@ -70,13 +71,7 @@ impl Default for Schedule {
 impl Schedule {
     /// The learning rate of optimizer step `step` (0-based) of `steps`.
     pub fn learning_rate(&self, lr: f64, step: u64, steps: u64) -> f64 {
-        if step < self.warmup {
-            return lr * (step + 1) as f64 / self.warmup as f64;
-        }
-        let span = steps.saturating_sub(self.warmup).max(1) as f64;
-        let t = ((step - self.warmup) as f64 / span).min(1.0);
-        let floor = lr * self.final_lr_fraction;
-        floor + (lr - floor) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+        nrvlm_nn::optim::warmup_cosine(lr, step, steps, self.warmup, self.final_lr_fraction)
     }
 
     /// The probability that a sample's prompts are keyed by its true step.
@@ -200,139 +195,6 @@ pub fn train_tasks(tasks: &[String]) -> Vec<String> {
         .filter(|t| t.group() == nrvlm_sim::task::TaskGroup::Train)
         .map(|t| t.name().to_string())
         .collect()
-}
-
-/// Everything a training step reads: the samples, their episodes and references, the
-/// text cache.
-pub struct TrainData {
-    pub episodes: Vec<RecordedEpisode>,
-    pub refs: InstructionSource,
-    pub samples: Vec<StepSample>,
-    pub sampler: Sampler,
-    pub cache: Option<TextCache>,
-}
-
-impl TrainData {
-    pub fn new(
-        episodes: Vec<RecordedEpisode>,
-        refs: InstructionSource,
-        samples: Vec<StepSample>,
-        cache: Option<TextCache>,
-    ) -> Result<TrainData> {
-        let sampler = Sampler::new(&samples, &episodes)?;
-        Ok(TrainData {
-            episodes,
-            refs,
-            samples,
-            sampler,
-            cache,
-        })
-    }
-}
-
-/// A prepared batch: drawn samples, texts, prompts' teacher flags.
-pub struct Batch {
-    pub samples: Vec<StepSample>,
-    pub texts: crate::model::TextTable,
-    pub goal: Vec<usize>,
-    pub instructions: Vec<Vec<usize>>,
-    pub encoded: Option<candle_core::Tensor>,
-    pub true_prompt: Vec<bool>,
-}
-
-/// The batch of optimizer step `step`, a function of `(seed, step)` only.
-pub fn make_batch(
-    data: &TrainData,
-    cfg: &PolicyConfig,
-    schedule: &Schedule,
-    batch: usize,
-    seed: u64,
-    step: u64,
-    steps: u64,
-) -> Result<Batch> {
-    let mut rng = Rng::named(seed, &format!("batch{step}"));
-    let chosen = data.sampler.draw(&mut rng, batch);
-    let samples: Vec<StepSample> = chosen
-        .par_iter()
-        .enumerate()
-        .map(|(slot, &i)| {
-            let mut r = Rng::named(seed, &format!("draw{step}/{slot}"));
-            draw_sample(
-                &data.samples[i],
-                cfg.pointnet.points,
-                &schedule.augmentation,
-                true,
-                &mut r,
-            )
-        })
-        .collect();
-    let refs: Vec<&StepSample> = samples.iter().collect();
-    let (texts, goal, instructions) =
-        batch_texts(&refs, &data.episodes, &data.refs, schedule.generic_goal, &mut rng)?;
-    let encoded = match &data.cache {
-        Some(c) => Some(c.tensor(&texts.texts, schedule.text_noise, &mut rng, &Device::Cpu)?),
-        None => None,
-    };
-    let p = schedule.teacher_forcing(step, steps);
-    let true_prompt = (0..samples.len()).map(|_| rng.unit() < p).collect();
-    Ok(Batch {
-        samples,
-        texts,
-        goal,
-        instructions,
-        encoded,
-        true_prompt,
-    })
-}
-
-/// Forward, losses and gradients of a batch, split into `shards` contiguous parts run on
-/// their own threads; each part's loss is scaled by its share, so the gradients sum to
-/// the batch mean's.
-pub fn batch_gradients(policy: &Policy, b: &Batch, shards: usize) -> Result<(Vec<GradStore>, LogLine)> {
-    let n = b.samples.len();
-    let shards = shards.clamp(1, n);
-    let ranges: Vec<(usize, usize)> = (0..shards)
-        .map(|i| (i * n / shards, (i + 1) * n / shards))
-        .collect();
-    let parts: Vec<Result<(GradStore, LogLine, usize)>> = ranges
-        .par_iter()
-        .map(|&(lo, hi)| {
-            let samples: Vec<&StepSample> = b.samples[lo..hi].iter().collect();
-            let observations: Vec<&Observation> = samples.iter().map(|s| &s.observation).collect();
-            let steps: Vec<usize> = samples.iter().map(|s| s.step).collect();
-            let contacts: Vec<[f32; 3]> = samples.iter().map(|s| s.contact).collect();
-            let fwd = policy.forward(&BatchInput {
-                observations: &observations,
-                texts: &b.texts.texts,
-                goal: &b.goal[lo..hi],
-                instructions: &b.instructions[lo..hi],
-                progress: &steps,
-                encoded: b.encoded.as_ref(),
-                teacher: Some(Teacher {
-                    step: &steps,
-                    contact: &contacts,
-                    true_prompt: &b.true_prompt[lo..hi],
-                }),
-            })?;
-            let l = policy.loss(&fwd, &samples)?;
-            let share = (hi - lo) as f64 / n as f64;
-            let grads = (l.total * share)?.backward()?;
-            Ok((grads, l.line, hi - lo))
-        })
-        .collect();
-    let mut grads = Vec::with_capacity(shards);
-    let mut line: Option<LogLine> = None;
-    for p in parts {
-        let (g, l, size) = p?;
-        grads.push(g);
-        let w = size as f64 / n as f64;
-        let scaled = scale_line(l, w);
-        line = Some(match line {
-            None => scaled,
-            Some(s) => add_lines(&s, &scaled),
-        });
-    }
-    Ok((grads, line.expect("at least one shard")))
 }
 
 /// What [`load_data`] reads: a split's episodes of some tasks (the first
@@ -597,48 +459,4 @@ fn median_contact_distance(samples: &[StepSample]) -> f64 {
         .collect();
     d.sort_by(f64::total_cmp);
     d.get(d.len() / 2).copied().unwrap_or(f64::NAN)
-}
-
-fn add_lines(a: &LogLine, b: &LogLine) -> LogLine {
-    LogLine {
-        step: 0,
-        loss: a.loss + b.loss,
-        selection: a.selection + b.selection,
-        affordance: a.affordance + b.affordance,
-        offset: a.offset + b.offset,
-        rotation: a.rotation + b.rotation,
-        gripper: a.gripper + b.gripper,
-        collision: a.collision + b.collision,
-        alignment: a.alignment + b.alignment,
-        consistency: a.consistency + b.consistency,
-        selection_accuracy: a.selection_accuracy + b.selection_accuracy,
-        samples_per_s: 0.0,
-        learning_rate: 0.0,
-        val: None,
-    }
-}
-
-fn scale_line(a: LogLine, k: f64) -> LogLine {
-    LogLine {
-        step: 0,
-        loss: a.loss * k,
-        selection: a.selection * k,
-        affordance: a.affordance * k,
-        offset: a.offset * k,
-        rotation: a.rotation * k,
-        gripper: a.gripper * k,
-        collision: a.collision * k,
-        alignment: a.alignment * k,
-        consistency: a.consistency * k,
-        selection_accuracy: a.selection_accuracy * k,
-        samples_per_s: 0.0,
-        learning_rate: 0.0,
-        val: None,
-    }
-}
-
-pub fn to_json<T: Serialize>(v: &T) -> Result<Vec<u8>> {
-    let mut s = serde_json::to_string_pretty(v).map_err(|e| PolicyError::Invalid(e.to_string()))?;
-    s.push('\n');
-    Ok(s.into_bytes())
 }

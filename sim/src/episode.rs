@@ -322,8 +322,7 @@ pub fn write_episode(
     }
     fs::create_dir_all(&tmp).map_err(io(&tmp))?;
     let result = (|| {
-        let mut json = serde_json::to_string_pretty(meta).expect("episode metadata serialises");
-        json.push('\n');
+        let json = nrvlm_core::cli::json_pretty(meta);
         let meta_path = tmp.join("episode.json");
         fs::write(&meta_path, json).map_err(io(&meta_path))?;
         let mut lines = String::new();

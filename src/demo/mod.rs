@@ -218,9 +218,10 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
     // BLEU / ROUGE-L with intervals and, when the policy ran, success and IF per source.
     let mut figures = Vec::new();
     if let Some(dir) = &a.out {
-        let mut text = serde_json::to_string_pretty(&value)?;
-        text.push('\n');
-        write_atomic(&dir.join("demo-scores.json"), text.as_bytes())?;
+        write_atomic(
+            &dir.join("demo-scores.json"),
+            nrvlm_core::cli::json_pretty(&value).as_bytes(),
+        )?;
         let mut docs = vec![(PathBuf::from("generated.json"), serde_json::to_value(&generated)?)];
         if let policy::PolicyStage::Ran(reports) = &policy_stage {
             for r in reports {
@@ -230,9 +231,7 @@ pub fn demo(a: &DemoArgs) -> Result<String> {
         figures = crate::plot::draw_values(docs, &dir.join("figures"))?;
     }
     if a.json || a.format.format == Format::Json {
-        let mut s = serde_json::to_string_pretty(&value)?;
-        s.push('\n');
-        return Ok(s);
+        return Ok(nrvlm_core::cli::json_pretty(&value));
     }
 
     let mut sim_table = Table::new(["task", "goal", "seed", "success", "frames", "keyframes"]);

@@ -394,11 +394,7 @@ pub fn table(a: &TableArgs) -> Result<String> {
         s
     };
     Ok(match a.format {
-        TableFormat::Json => {
-            let mut s = serde_json::to_string_pretty(&t).expect("serialises");
-            s.push('\n');
-            s
-        }
+        TableFormat::Json => nrvlm_core::cli::json_pretty(&t),
         TableFormat::Text => {
             let mut table = Table::new(header.clone());
             for r in &t.rows {

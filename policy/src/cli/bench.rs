@@ -11,6 +11,7 @@ use anyhow::{bail, Result};
 use candle_core::Device;
 use candle_nn::VarMap;
 use clap::Args;
+use nrvlm_core::cli::json_pretty;
 use nrvlm_nn::init::init_varmap;
 use nrvlm_nn::AdamW;
 use serde::Serialize;
@@ -23,7 +24,7 @@ use crate::model::{BatchInput, Policy, Teacher};
 use crate::observe::observe_scene;
 use crate::pointnet::Cloud;
 use crate::prompt::Lexicon;
-use crate::train::{batch_gradients, load_data, make_batch, to_json, LoadSpec, Schedule, TrainData};
+use crate::train::{batch_gradients, load_data, make_batch, LoadSpec, Schedule, TrainData};
 
 #[derive(Debug, Clone, Args)]
 pub struct BenchArgs {
@@ -349,7 +350,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
         peak_rss_mb: peak_rss_mb(),
     };
     Ok(match a.format {
-        super::Format::Json => String::from_utf8(to_json(&report)?)?,
+        super::Format::Json => json_pretty(&report),
         _ => render(&report),
     })
 }

@@ -22,7 +22,7 @@ use crate::images::RgbdImages;
 use crate::observe::observe_scene;
 use crate::peract::PerActConfig;
 use crate::peract_run::PerActRun;
-use crate::train::to_json;
+use nrvlm_core::cli::json_pretty;
 
 #[derive(Debug, Serialize)]
 pub struct BaselineBenchReport {
@@ -85,7 +85,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     let _ = std::fs::remove_dir_all(&out);
     let bench = result?;
     Ok(match a.format {
-        super::Format::Json => String::from_utf8(to_json(&bench)?)?,
+        super::Format::Json => json_pretty(&bench),
         _ => {
             let p = &bench.train_phases_ms;
             let rows = [

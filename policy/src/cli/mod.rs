@@ -14,7 +14,8 @@ use crate::controls::{control_records, Control};
 
 use crate::config::{HeadsInstruction, PolicyConfig};
 use crate::eval::{evaluate_shard, EpisodeResult, EvalOptions, EvalReport, Method};
-use crate::train::{to_json, train, TrainOptions};
+use crate::train::{train, TrainOptions};
+use nrvlm_core::cli::json_pretty;
 
 mod args;
 pub mod bench;
@@ -89,7 +90,7 @@ fn train_baseline_cmd(a: &TrainArgs) -> Result<String> {
         bar.finish_and_clear();
         report
     };
-    Ok(String::from_utf8(to_json(&report)?)?)
+    Ok(json_pretty(&report))
 }
 
 fn baseline_options<C>(a: &TrainArgs, config: C) -> Result<crate::baseline_train::BaselineTrainOptions<C>> {
@@ -184,7 +185,7 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
         show_training(&bar, stage, done, total)
     })?;
     bar.finish_and_clear();
-    Ok(String::from_utf8(to_json(&report)?)?)
+    Ok(json_pretty(&report))
 }
 
 fn eval_cmd(a: &EvalArgs) -> Result<String> {
@@ -258,7 +259,7 @@ fn write_report(out: &std::path::Path, report: &EvalReport, episodes: &[EpisodeR
         .map(|e| format!("{}\n", serde_json::to_string(e).expect("serialises")))
         .collect();
     nrvlm_core::fs::write_atomic(&crate::table::episodes_path(out), lines.as_bytes())?;
-    nrvlm_core::fs::write_atomic(out, &to_json(report)?)?;
+    nrvlm_core::fs::write_atomic(out, json_pretty(report).as_bytes())?;
     Ok(())
 }
 
@@ -281,13 +282,13 @@ fn merge_cmd(a: &MergeArgs) -> Result<String> {
     let (report, order) = crate::eval::merge(shards)?;
     let merged: String = order.iter().map(|&(s, i)| format!("{}\n", lines[s][i])).collect();
     nrvlm_core::fs::write_atomic(&crate::table::episodes_path(&a.out), merged.as_bytes())?;
-    nrvlm_core::fs::write_atomic(&a.out, &to_json(&report)?)?;
+    nrvlm_core::fs::write_atomic(&a.out, json_pretty(&report).as_bytes())?;
     print_report(&report, a.format)
 }
 
 fn print_report(report: &EvalReport, format: Format) -> Result<String> {
     Ok(match format {
-        Format::Json => String::from_utf8(to_json(report)?)?,
+        Format::Json => json_pretty(report),
         Format::Markdown => crate::table::markdown(std::slice::from_ref(report), &[]),
         Format::Text => crate::table::text(std::slice::from_ref(report), &[]),
     })
@@ -322,7 +323,7 @@ fn table_cmd(a: &TableArgs) -> Result<String> {
                 }
                 v["steps"] = serde_json::Value::Object(by_report);
             }
-            String::from_utf8(to_json(&v)?)?
+            json_pretty(&v)
         }
         Format::Markdown => crate::table::markdown(&reports, &paired),
         Format::Text => crate::table::text(&reports, &paired),

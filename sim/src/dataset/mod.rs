@@ -349,9 +349,10 @@ fn assemble(cfg: &DatasetConfig, all: &[Planned], failed_attempts: u64) -> Resul
         write_records(&ref_dir.join(format!("{split}.jsonl")), &records)?;
     }
     let manifest = Manifest::new(cfg, all.len(), failed_attempts);
-    let mut text = serde_json::to_string_pretty(&manifest).expect("the manifest serialises");
-    text.push('\n');
-    write_atomic(&cfg.out.join("dataset.json"), text.as_bytes())?;
+    write_atomic(
+        &cfg.out.join("dataset.json"),
+        nrvlm_core::cli::json_pretty(&manifest).as_bytes(),
+    )?;
     Ok(())
 }
 

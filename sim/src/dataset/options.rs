@@ -147,8 +147,6 @@ pub fn check_or_record(cfg: &DatasetConfig) -> Result<(), DatasetError> {
 }
 
 fn write(path: &Path, o: &BuildOptions) -> Result<(), DatasetError> {
-    let mut text = serde_json::to_string_pretty(o).expect("the options serialise");
-    text.push('\n');
-    nrvlm_core::fs::write_atomic(path, text.as_bytes())?;
+    nrvlm_core::fs::write_atomic(path, nrvlm_core::cli::json_pretty(o).as_bytes())?;
     Ok(())
 }

@@ -7,7 +7,8 @@
 # task's, empty, the unseen spoken style). The plain methods read only the goal, so those
 # controls cannot change their rollouts and are not run. A finished row is not redone and
 # an unfinished run is skipped, so the script can be run in several sittings. Then Table I
-# (`table --paper`) from these reports and the NaturalVLM ones given in POLICY_REPORTS.
+# (`table --paper`) from these reports and the NaturalVLM ones given in POLICY_REPORTS, and
+# table-f-vs-plain.md: each "+ F" method against its plain version, paired per episode.
 # Usage: scripts/eval-baselines.sh DS OUT_DIR [POLICY_REPORT.json ...]
 set -euo pipefail
 [ $# -ge 2 ] || { echo "usage: $0 DS OUT_DIR [POLICY_REPORT.json ...]" >&2; exit 2; }
@@ -56,4 +57,18 @@ $policy table "${files[@]}" --format markdown --failures > "$out/table.md"
 # Table I from the references rows only (the controls are in table.md).
 $policy table "$@" "${refs[@]}" --paper --format markdown > "$out/table-i.md"
 $policy table "$@" "${refs[@]}" --paper --format json > "$out/table-i.json"
+# "+ F" against its high-level-only version on the same episodes, per protocol: the first
+# report of each table is the reference of its paired sign test.
+pairs=$out/table-f-vs-plain.md
+: > "$pairs.tmp"
+for base in ibc peract; do
+  for protocol in "" -peract; do
+    a=$out/$base$protocol.json b=$out/$base-f$protocol.json
+    [ -f "$a" ] && [ -f "$b" ] || continue
+    printf '%s against %s\n\n' "$base-f$protocol" "$base$protocol" >> "$pairs.tmp"
+    $policy table "$a" "$b" --format markdown >> "$pairs.tmp"
+    echo >> "$pairs.tmp"
+  done
+done
+if [ -s "$pairs.tmp" ]; then mv "$pairs.tmp" "$pairs"; else rm -f "$pairs.tmp"; fi
 cat "$out/table-i.md"

@@ -8,9 +8,11 @@
 //! <out>/checkpoint/state.json  what the checkpoint holds (steps done, the options)
 //! ```
 //!
-//! The state is written last, so a run killed while checkpointing resumes from the
-//! previous checkpoint; every file is written atomically. Resuming loads the weights
-//! and the moments, so a resumed run's bytes equal an uninterrupted one's.
+//! A checkpoint is written whole into `checkpoint.new/` and then swapped in
+//! (`checkpoint/` -> `checkpoint.old/`, `checkpoint.new/` -> `checkpoint/`), so a run killed
+//! while checkpointing resumes from one checkpoint's weights, moments and state together,
+//! never from weights a step ahead of their state. Resuming loads the weights and the
+//! moments, so a resumed run's bytes equal an uninterrupted one's.
 
 use std::path::{Path, PathBuf};
 
@@ -25,6 +27,11 @@ const LOG: &str = "train-log.jsonl";
 const STATE: &str = "state.json";
 const WEIGHTS: &str = "model.safetensors";
 const MOMENTS: &str = "optimizer.safetensors";
+const CHECKPOINT: &str = "checkpoint";
+/// The checkpoint being written; a leftover one is from a killed save and is discarded.
+const CHECKPOINT_NEW: &str = "checkpoint.new";
+/// The previous checkpoint while the new one is swapped in; restored if the swap was cut.
+const CHECKPOINT_OLD: &str = "checkpoint.old";
 
 #[derive(Clone, Debug)]
 pub struct RunFolder {
@@ -32,13 +39,42 @@ pub struct RunFolder {
 }
 
 impl RunFolder {
-    /// The run folder at `dir`, created (with its `checkpoint/`) if missing.
+    /// The run folder at `dir`, created (with its `checkpoint/`) if missing. A checkpoint
+    /// save that was cut short is undone here: a half-written `checkpoint.new/` goes, and a
+    /// swap cut between its two renames is finished or rolled back.
     pub fn open(dir: &Path) -> Result<RunFolder> {
-        let checkpoint = dir.join("checkpoint");
-        std::fs::create_dir_all(&checkpoint).map_err(io(&checkpoint))?;
-        Ok(RunFolder {
+        let run = RunFolder {
             dir: dir.to_path_buf(),
-        })
+        };
+        run.recover_checkpoint()?;
+        let checkpoint = run.checkpoint_dir();
+        std::fs::create_dir_all(&checkpoint).map_err(io(&checkpoint))?;
+        Ok(run)
+    }
+
+    fn checkpoint_dir(&self) -> PathBuf {
+        self.dir.join(CHECKPOINT)
+    }
+
+    /// Brings the folder back to exactly one whole checkpoint (or none) after a kill.
+    fn recover_checkpoint(&self) -> Result<()> {
+        let current = self.checkpoint_dir();
+        let new = self.dir.join(CHECKPOINT_NEW);
+        let old = self.dir.join(CHECKPOINT_OLD);
+        // `state.json` is written last, so a folder that has it is a whole checkpoint.
+        let whole = |d: &Path| d.join(STATE).is_file();
+        if whole(&new) {
+            // Killed after the new checkpoint was whole, before or during the swap: it is
+            // the newest whole one, so finish the swap.
+            remove_dir_if_any(&current)?;
+            std::fs::rename(&new, &current).map_err(io(&current))?;
+        } else if !whole(&current) && whole(&old) {
+            // Killed with the previous checkpoint moved aside and no whole new one.
+            remove_dir_if_any(&current)?;
+            std::fs::rename(&old, &current).map_err(io(&current))?;
+        }
+        remove_dir_if_any(&new)?;
+        remove_dir_if_any(&old)
     }
 
     pub fn dir(&self) -> &Path {
@@ -51,7 +87,7 @@ impl RunFolder {
     }
 
     pub fn state_path(&self) -> PathBuf {
-        self.dir.join("checkpoint").join(STATE)
+        self.checkpoint_dir().join(STATE)
     }
 
     /// The state of the last checkpoint, if the folder has one (the trainer checks that
@@ -65,21 +101,30 @@ impl RunFolder {
         }
     }
 
-    /// Saves the checkpoint: weights, moments, the latest weights for inference, then
-    /// `state`.
+    /// Saves the checkpoint (weights, moments, `state`) as one unit, then the latest weights
+    /// for inference.
     pub fn save_checkpoint<S: Serialize>(&self, varmap: &VarMap, optimizer: &AdamW, state: &S) -> Result<()> {
-        let checkpoint = self.dir.join("checkpoint");
-        std::fs::create_dir_all(&checkpoint).map_err(io(&checkpoint))?;
-        save_weights(varmap, &checkpoint.join(WEIGHTS))?;
-        optimizer.save(&checkpoint.join(MOMENTS))?;
-        save_weights(varmap, &self.dir.join(WEIGHTS))?;
-        self.write_json(&format!("checkpoint/{STATE}"), state)
+        let current = self.checkpoint_dir();
+        let new = self.dir.join(CHECKPOINT_NEW);
+        let old = self.dir.join(CHECKPOINT_OLD);
+        remove_dir_if_any(&new)?;
+        std::fs::create_dir_all(&new).map_err(io(&new))?;
+        save_weights(varmap, &new.join(WEIGHTS))?;
+        optimizer.save(&new.join(MOMENTS))?;
+        nrvlm_core::fs::write_atomic(&new.join(STATE), nrvlm_core::cli::json_pretty(state).as_bytes())?;
+        remove_dir_if_any(&old)?;
+        if current.exists() {
+            std::fs::rename(&current, &old).map_err(io(&current))?;
+        }
+        std::fs::rename(&new, &current).map_err(io(&current))?;
+        remove_dir_if_any(&old)?;
+        save_weights(varmap, &self.dir.join(WEIGHTS))
     }
 
     /// Loads the checkpoint's weights into `varmap` and its moments into `optimizer`, which
     /// has taken `steps` steps.
     pub fn load_checkpoint(&self, varmap: &mut VarMap, optimizer: &mut AdamW, steps: u64) -> Result<()> {
-        let checkpoint = self.dir.join("checkpoint");
+        let checkpoint = self.checkpoint_dir();
         varmap.load(checkpoint.join(WEIGHTS))?;
         optimizer.load(&checkpoint.join(MOMENTS), steps)
     }
@@ -152,6 +197,13 @@ impl RunFolder {
     }
 }
 
+fn remove_dir_if_any(dir: &Path) -> Result<()> {
+    match std::fs::remove_dir_all(dir) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(io(dir)(e).into()),
+        _ => Ok(()),
+    }
+}
+
 /// Saves every variable of `varmap` as safetensors, atomically.
 pub fn save_weights(varmap: &VarMap, path: &Path) -> Result<()> {
     nrvlm_core::fs::write_atomic_via(path, |tmp| -> Result<()> { Ok(varmap.save(tmp)?) })
@@ -207,5 +259,64 @@ mod tests {
         run.keep_log_lines(|l| serde_json::from_str::<State>(l).is_ok_and(|s| s.steps <= 1))
             .unwrap();
         assert_eq!(run.read_log::<State>().unwrap(), vec![State { steps: 1 }]);
+    }
+
+    fn checkpoint_steps(dir: &Path) -> Option<u64> {
+        RunFolder::open(dir)
+            .unwrap()
+            .saved_state::<State>()
+            .unwrap()
+            .map(|s| s.steps)
+    }
+
+    #[test]
+    fn a_checkpoint_save_cut_short_leaves_one_whole_checkpoint() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("run");
+        let run = RunFolder::open(&out).unwrap();
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
+        vb.get((2, 2), "w").unwrap();
+        let optim = AdamW::new(&varmap, 0.1).unwrap();
+        run.save_checkpoint(&varmap, &optim, &State { steps: 100 })
+            .unwrap();
+        run.save_checkpoint(&varmap, &optim, &State { steps: 200 })
+            .unwrap();
+        assert_eq!(checkpoint_steps(&out), Some(200));
+        let names = |d: &Path| {
+            let mut n: Vec<String> = std::fs::read_dir(d)
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect();
+            n.sort();
+            n
+        };
+        assert_eq!(names(&out), ["checkpoint", "model.safetensors"]);
+
+        // Killed while writing the new checkpoint: its half goes, the old one stays.
+        let new = out.join(CHECKPOINT_NEW);
+        std::fs::create_dir_all(&new).unwrap();
+        std::fs::copy(out.join(WEIGHTS), new.join(WEIGHTS)).unwrap();
+        assert_eq!(checkpoint_steps(&out), Some(200));
+        assert!(!new.exists());
+
+        // Killed between the swap's two renames: the whole new checkpoint is taken.
+        let current = out.join(CHECKPOINT);
+        let old = out.join(CHECKPOINT_OLD);
+        std::fs::create_dir_all(&new).unwrap();
+        for f in [WEIGHTS, MOMENTS] {
+            std::fs::copy(current.join(f), new.join(f)).unwrap();
+        }
+        std::fs::write(new.join(STATE), r#"{"steps": 300}"#).unwrap();
+        std::fs::rename(&current, &old).unwrap();
+        assert_eq!(checkpoint_steps(&out), Some(300));
+        assert_eq!(names(&out), ["checkpoint", "model.safetensors"]);
+        assert_eq!(names(&current), [WEIGHTS, MOMENTS, STATE]);
+
+        // Killed with the old checkpoint moved aside and no whole new one: roll back.
+        std::fs::rename(&current, &old).unwrap();
+        std::fs::create_dir_all(&current).unwrap();
+        assert_eq!(checkpoint_steps(&out), Some(300));
+        assert!(!old.exists());
     }
 }

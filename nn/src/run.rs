@@ -111,7 +111,7 @@ impl RunFolder {
         std::fs::create_dir_all(&new).map_err(io(&new))?;
         save_weights(varmap, &new.join(WEIGHTS))?;
         optimizer.save(&new.join(MOMENTS))?;
-        nrvlm_core::fs::write_atomic(&new.join(STATE), nrvlm_core::cli::json_pretty(state).as_bytes())?;
+        self.write_json(&format!("{CHECKPOINT_NEW}/{STATE}"), state)?;
         remove_dir_if_any(&old)?;
         if current.exists() {
             std::fs::rename(&current, &old).map_err(io(&current))?;
@@ -130,7 +130,7 @@ impl RunFolder {
     }
 
     /// Writes `value` as pretty JSON with a final newline to the folder's file `name`
-    /// (`config.json`, `checkpoint/state.json`), atomically.
+    /// (`config.json`, a checkpoint's `state.json`), atomically.
     pub fn write_json(&self, name: &str, value: &impl Serialize) -> Result<()> {
         Ok(nrvlm_core::fs::write_atomic(
             &self.dir.join(name),

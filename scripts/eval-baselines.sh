@@ -8,7 +8,8 @@
 # controls cannot change their rollouts and are not run. A finished row is not redone and
 # an unfinished run is skipped, so the script can be run in several sittings. Then Table I
 # (`table --paper`) from these reports and the NaturalVLM ones given in POLICY_REPORTS, and
-# table-f-vs-plain.md: each "+ F" method against its plain version, paired per episode.
+# table-f-vs-plain.md: each "+ F" method against its plain version, paired per episode;
+# table-controls.md: each "+ F" method's controls against its references, paired likewise.
 # Usage: scripts/eval-baselines.sh DS OUT_DIR [POLICY_REPORT.json ...]
 set -euo pipefail
 [ $# -ge 2 ] || { echo "usage: $0 DS OUT_DIR [POLICY_REPORT.json ...]" >&2; exit 2; }
@@ -71,4 +72,19 @@ for base in ibc peract; do
   done
 done
 if [ -s "$pairs.tmp" ]; then mv "$pairs.tmp" "$pairs"; else rm -f "$pairs.tmp"; fi
+# Each "+ F" method's step-instruction controls against its own references row (the
+# first report), paired per episode: does it read its step instructions?
+controls=$out/table-controls.md
+: > "$controls.tmp"
+for method in ibc-f peract-f; do
+  c=("$out/$method.json")
+  for mode in wrong-variation wrong-task empty spoken; do
+    [ -f "$out/$method-$mode.json" ] && c+=("$out/$method-$mode.json")
+  done
+  [ -f "${c[0]}" ] && [ ${#c[@]} -gt 1 ] || continue
+  printf '%s: step-instruction controls against its references\n\n' "$method" >> "$controls.tmp"
+  $policy table "${c[@]}" --format markdown >> "$controls.tmp"
+  echo >> "$controls.tmp"
+done
+if [ -s "$controls.tmp" ]; then mv "$controls.tmp" "$controls"; else rm -f "$controls.tmp"; fi
 cat "$out/table-i.md"

@@ -11,6 +11,7 @@ use nalgebra::{Isometry3, Translation3};
 use nrvlm_nn::text::TextEncoder;
 use nrvlm_sim::motion::Action;
 
+use crate::decode::{arg_max_bins, arg_max_flags};
 use crate::error::{read_json, PolicyError, Result};
 use crate::ibc::{Ibc, IbcConfig, IbcForward, IbcInput, FORMAT};
 use crate::images::RgbdImages;
@@ -141,22 +142,16 @@ impl IbcRun {
         let fwd = self.forward(texts, images, state, progress)?;
         let p = fwd.position.to_vec2::<f32>()?[0].clone();
         let p = cfg.denormalise([p[0], p[1], p[2]]);
-        let bins = fwd.rotation.argmax(2)?.to_vec2::<u32>()?[0].clone();
-        let rot = EulerBins::new(cfg.rotation_bins, cfg.rotation_frame).decode([
-            bins[0] as usize,
-            bins[1] as usize,
-            bins[2] as usize,
-        ]);
-        let gripper = fwd.gripper.argmax(1)?.to_vec1::<u32>()?[0];
-        let collision = fwd.collision.argmax(1)?.to_vec1::<u32>()?[0];
+        let bins = arg_max_bins(&fwd.rotation)?[0];
+        let rot = EulerBins::new(cfg.rotation_bins, cfg.rotation_frame).decode(bins);
         Ok(IbcDecision {
             action: Action {
                 pose: Isometry3::from_parts(
                     Translation3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])),
                     rot,
                 ),
-                gripper_open: gripper == 1,
-                ignore_collisions: collision == 1,
+                gripper_open: arg_max_flags(&fwd.gripper)?[0],
+                ignore_collisions: arg_max_flags(&fwd.collision)?[0],
             },
             selected: fwd.selection.map(|(_, chosen)| chosen[0]),
         })

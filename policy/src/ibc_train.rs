@@ -18,6 +18,7 @@ pub use crate::baseline_train::{
     BaselineTrainState as IbcTrainState, BaselineValidation as IbcValidation,
 };
 use crate::data::observation_frame;
+use crate::decode::{arg_max_bins, arg_max_flags};
 use crate::error::{PolicyError, Result};
 use crate::ibc::{Ibc, IbcConfig, IbcInput, IbcTargets};
 use crate::images::RgbdImages;
@@ -168,27 +169,11 @@ impl Baseline for Ibc {
                 .into_iter()
                 .map(|p| d.cfg.denormalise([p[0], p[1], p[2]]))
                 .collect();
-            let bins = fwd.rotation.argmax(2)?.to_vec2::<u32>()?;
             Some(Decoded {
                 position,
-                rotation: bins
-                    .into_iter()
-                    .map(|r| [r[0] as usize, r[1] as usize, r[2] as usize])
-                    .collect(),
-                gripper_open: fwd
-                    .gripper
-                    .argmax(1)?
-                    .to_vec1::<u32>()?
-                    .iter()
-                    .map(|&g| g == 1)
-                    .collect(),
-                ignore_collisions: fwd
-                    .collision
-                    .argmax(1)?
-                    .to_vec1::<u32>()?
-                    .iter()
-                    .map(|&c| c == 1)
-                    .collect(),
+                rotation: arg_max_bins(&fwd.rotation)?,
+                gripper_open: arg_max_flags(&fwd.gripper)?,
+                ignore_collisions: arg_max_flags(&fwd.collision)?,
                 selection: fwd.selection.map(|(_, chosen)| chosen),
             })
         };

@@ -25,6 +25,7 @@ pub mod cli;
 pub mod config;
 pub mod controls;
 pub mod data;
+pub mod decode;
 pub mod degrade;
 pub mod error;
 pub mod eval;

@@ -19,7 +19,7 @@
 //! The configuration and the voxel grid (patch-major layout, voxelisation) are in
 //! [`crate::peract_config`].
 
-use candle_core::{DType, Module, Tensor, D};
+use candle_core::{DType, Module, Tensor};
 use candle_nn::VarBuilder;
 use nrvlm_nn::layers::{linear, softmax_last, LayerNorm, Linear};
 
@@ -422,17 +422,6 @@ impl PerAct {
     }
 }
 
-/// The rotation head's arg-max bins per sample.
-pub fn rotation_bins(fwd: &PerActForward) -> Result<Vec<[usize; 3]>> {
-    Ok(fwd
-        .rotation
-        .argmax(D::Minus1)?
-        .to_vec2::<u32>()?
-        .into_iter()
-        .map(|r| [r[0] as usize, r[1] as usize, r[2] as usize])
-        .collect())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -544,7 +533,10 @@ mod tests {
                 let err: f32 = (0..3).map(|i| (p[i] - q[i]).powi(2)).sum::<f32>().sqrt();
                 assert!(err < 0.06, "{fine_grained}: {p:?} for {q:?}");
             }
-            assert_eq!(rotation_bins(&fwd).unwrap(), vec![[1, 2, 3], [4, 5, 6]]);
+            assert_eq!(
+                crate::decode::arg_max_bins(&fwd.rotation).unwrap(),
+                vec![[1, 2, 3], [4, 5, 6]]
+            );
             match &fwd.selection {
                 Some((logits, chosen)) => {
                     assert!(fine_grained);

@@ -11,8 +11,9 @@ use nalgebra::{Isometry3, Translation3};
 use nrvlm_nn::text::TextEncoder;
 use nrvlm_sim::motion::Action;
 
+use crate::decode::{arg_max_bins, arg_max_flags};
 use crate::error::{read_json, PolicyError, Result};
-use crate::peract::{rotation_bins, PerAct, PerActConfig, PerActInput, PerActSteps, FORMAT};
+use crate::peract::{PerAct, PerActConfig, PerActInput, PerActSteps, FORMAT};
 use crate::peract_train::{state_input, voxel_batch};
 use crate::rotation::EulerBins;
 
@@ -151,18 +152,16 @@ impl PerActRun {
             teacher_voxel: None,
         })?;
         let p = self.model.positions(&fwd)?[0];
-        let bins = rotation_bins(&fwd)?[0];
+        let bins = arg_max_bins(&fwd.rotation)?[0];
         let rot = EulerBins::new(cfg.rotation_bins, cfg.rotation_frame).decode(bins);
-        let gripper = fwd.gripper.argmax(1)?.to_vec1::<u32>()?[0];
-        let collision = fwd.collision.argmax(1)?.to_vec1::<u32>()?[0];
         Ok(PerActDecision {
             action: Action {
                 pose: Isometry3::from_parts(
                     Translation3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])),
                     rot,
                 ),
-                gripper_open: gripper == 1,
-                ignore_collisions: collision == 1,
+                gripper_open: arg_max_flags(&fwd.gripper)?[0],
+                ignore_collisions: arg_max_flags(&fwd.collision)?[0],
             },
             selected: fwd.selection.map(|(_, chosen)| chosen[0]),
         })

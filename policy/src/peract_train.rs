@@ -18,10 +18,9 @@ use crate::baseline_train::{
 };
 use crate::batch::{draw_sample, Augmentation};
 use crate::data::{load_samples, StepSample};
+use crate::decode::{arg_max_bins, arg_max_flags};
 use crate::error::Result;
-use crate::peract::{
-    rotation_bins, PerAct, PerActConfig, PerActInput, PerActSteps, PerActTargets, VOXEL_CHANNELS,
-};
+use crate::peract::{PerAct, PerActConfig, PerActInput, PerActSteps, PerActTargets, VOXEL_CHANNELS};
 use crate::rotation::unit;
 
 pub type PerActTrainOptions = BaselineTrainOptions<PerActConfig>;
@@ -175,21 +174,9 @@ impl Baseline for PerAct {
         } else {
             Some(Decoded {
                 position: self.positions(&fwd)?,
-                rotation: rotation_bins(&fwd)?,
-                gripper_open: fwd
-                    .gripper
-                    .argmax(1)?
-                    .to_vec1::<u32>()?
-                    .iter()
-                    .map(|&g| g == 1)
-                    .collect(),
-                ignore_collisions: fwd
-                    .collision
-                    .argmax(1)?
-                    .to_vec1::<u32>()?
-                    .iter()
-                    .map(|&c| c == 1)
-                    .collect(),
+                rotation: arg_max_bins(&fwd.rotation)?,
+                gripper_open: arg_max_flags(&fwd.gripper)?,
+                ignore_collisions: arg_max_flags(&fwd.collision)?,
                 selection: fwd.selection.map(|(_, chosen)| chosen),
             })
         };

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::batch::batch_texts;
 use crate::data::{InstructionSource, StepSample};
+use crate::decode::{arg_max_bins, arg_max_flags};
 use crate::error::Result;
 use crate::model::{BatchInput, Observation, Policy, Teacher};
 use crate::train::LogLine;
@@ -124,26 +125,22 @@ impl ValAcc {
         self.loss += line.loss * b as f64;
         let chosen = fwd.selection.logits.argmax(1)?.to_vec1::<u32>()?;
         let offset = fwd.actor.offset.to_vec2::<f32>()?;
-        let bins = fwd.actor.rotation.argmax(2)?.to_vec2::<u32>()?;
-        let gripper = fwd.actor.gripper.argmax(1)?.to_vec1::<u32>()?;
-        let collision = fwd.actor.collision.argmax(1)?.to_vec1::<u32>()?;
+        let bins = arg_max_bins(&fwd.actor.rotation)?;
+        let gripper = arg_max_flags(&fwd.actor.gripper)?;
+        let collision = arg_max_flags(&fwd.actor.collision)?;
         let logits = fwd.affordance.logits.to_vec2::<f32>()?;
         for (i, s) in samples.iter().enumerate() {
             self.selected += usize::from(chosen[i] as usize == s.step);
             let c = fwd.contact_xyz[i];
             let p = [c[0] + offset[i][0], c[1] + offset[i][1], c[2] + offset[i][2]];
             self.position += dist(p, s.position);
-            let q = policy.config.euler_bins().decode([
-                bins[i][0] as usize,
-                bins[i][1] as usize,
-                bins[i][2] as usize,
-            ]);
+            let q = policy.config.euler_bins().decode(bins[i]);
             self.rotation += q.angle_to(&crate::rotation::unit(s.quaternion)).to_degrees();
             let k = crate::affordance::best_point(&logits[i]);
             let bp = s.observation.cloud[k];
             self.affordance += dist([bp[0], bp[1], bp[2]], s.contact);
-            self.gripper += usize::from((gripper[i] == 1) == s.gripper_open);
-            self.collision += usize::from((collision[i] == 1) == s.ignore_collisions);
+            self.gripper += usize::from(gripper[i] == s.gripper_open);
+            self.collision += usize::from(collision[i] == s.ignore_collisions);
         }
         self.n += b;
         Ok(())

@@ -21,6 +21,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::data::{cloud_seed, episodes, observation_frame, InstructionSource};
+use crate::decode::{arg_max_bins, arg_max_flags};
 use crate::error::{PolicyError, Result};
 use crate::model::{BatchInput, Observation, Policy, TextTable};
 use crate::observe::observe_recorded;
@@ -150,10 +151,10 @@ pub fn decide(
         teacher: None,
     })?;
     let offset = fwd.actor.offset.to_vec2::<f32>()?;
-    let bins = fwd.actor.rotation.argmax(2)?.to_vec2::<u32>()?;
+    let bins = arg_max_bins(&fwd.actor.rotation)?;
     let euler = policy.config.euler_bins();
-    let gripper = fwd.actor.gripper.argmax(1)?.to_vec1::<u32>()?;
-    let collision = fwd.actor.collision.argmax(1)?.to_vec1::<u32>()?;
+    let gripper = arg_max_flags(&fwd.actor.gripper)?;
+    let collision = arg_max_flags(&fwd.actor.collision)?;
     Ok((0..b)
         .map(|i| {
             let c = fwd.contact_xyz[i];
@@ -162,13 +163,12 @@ pub fn decide(
                 f64::from(c[1] + offset[i][1]),
                 f64::from(c[2] + offset[i][2]),
             ];
-            let b = &bins[i];
-            let rot = euler.decode([b[0] as usize, b[1] as usize, b[2] as usize]);
+            let rot = euler.decode(bins[i]);
             Decision {
                 action: Action {
                     pose: Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), rot),
-                    gripper_open: gripper[i] == 1,
-                    ignore_collisions: collision[i] == 1,
+                    gripper_open: gripper[i],
+                    ignore_collisions: collision[i],
                 },
                 selected: fwd.labelled_instruction[i],
                 contact: c,

@@ -12,9 +12,10 @@ use nrvlm_nn::text::TextEncoder;
 use nrvlm_sim::motion::Action;
 
 use crate::decode::{arg_max_bins, arg_max_flags};
-use crate::error::{read_json, PolicyError, Result};
+use crate::error::Result;
 use crate::peract::{PerAct, PerActConfig, PerActInput, PerActSteps, FORMAT};
 use crate::peract_train::{state_input, voxel_batch};
+use crate::policy::{load_frozen_encoder, load_run_weights, read_run_config};
 use crate::rotation::EulerBins;
 
 pub struct PerActRun {
@@ -51,25 +52,12 @@ pub fn is_peract_run(run: &Path) -> bool {
 
 impl PerActRun {
     pub fn load(run: &Path, text_encoder: &Path, device: &Device) -> Result<PerActRun> {
-        let cfg: PerActConfig = read_json(&run.join("config.json"))?;
-        cfg.validate().map_err(|message| PolicyError::File {
-            path: run.join("config.json"),
-            message,
-        })?;
+        let cfg: PerActConfig = read_run_config(run, PerActConfig::validate)?;
         let mut varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
         let model = PerAct::new(&cfg, vb.pp("peract"))?;
-        crate::policy::load_run_weights(&mut varmap, run)?;
-        let encoder = TextEncoder::load_frozen(text_encoder)?;
-        if encoder.hidden_size() != cfg.language {
-            return Err(PolicyError::Invalid(format!(
-                "{}: the run reads {}-wide sentence features, the encoder {} gives {}",
-                run.display(),
-                cfg.language,
-                text_encoder.display(),
-                encoder.hidden_size()
-            )));
-        }
+        load_run_weights(&mut varmap, run)?;
+        let encoder = load_frozen_encoder(run, text_encoder, cfg.language)?;
         Ok(PerActRun {
             model,
             encoder,

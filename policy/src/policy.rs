@@ -48,6 +48,32 @@ pub(crate) fn load_run_weights(varmap: &mut VarMap, run: &Path) -> Result<()> {
     })
 }
 
+/// A baseline run's `config.json` (I-BC, PerAct), checked by `validate`.
+pub(crate) fn read_run_config<C: serde::de::DeserializeOwned>(
+    run: &Path,
+    validate: impl FnOnce(&C) -> std::result::Result<(), String>,
+) -> Result<C> {
+    let path = run.join("config.json");
+    let cfg: C = read_json(&path)?;
+    validate(&cfg).map_err(|message| PolicyError::File { path, message })?;
+    Ok(cfg)
+}
+
+/// The frozen sentence encoder at `text_encoder`, checked to give the `language`-wide
+/// features the baseline run at `run` was trained on.
+pub(crate) fn load_frozen_encoder(run: &Path, text_encoder: &Path, language: usize) -> Result<TextEncoder> {
+    let encoder = TextEncoder::load_frozen(text_encoder)?;
+    if encoder.hidden_size() != language {
+        return Err(PolicyError::Invalid(format!(
+            "{}: the run reads {language}-wide sentence features, the encoder {} gives {}",
+            run.display(),
+            text_encoder.display(),
+            encoder.hidden_size()
+        )));
+    }
+    Ok(encoder)
+}
+
 impl Policy {
     /// Builds a policy: text encoder from `encoder_dir`, the rest from `varmap` (fresh, or
     /// to be overwritten by loaded weights).
@@ -182,5 +208,36 @@ impl Policy {
             val: None,
         };
         Ok(Losses { total, line })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(serde::Deserialize)]
+    struct Cfg {
+        voxels: usize,
+    }
+
+    fn at_least_8(c: &Cfg) -> std::result::Result<(), String> {
+        if c.voxels >= 8 {
+            Ok(())
+        } else {
+            Err(format!("voxels {} < 8", c.voxels))
+        }
+    }
+
+    #[test]
+    fn a_run_config_that_fails_its_check_names_the_file_and_the_field() {
+        let dir = tempfile::TempDir::new().unwrap();
+        std::fs::write(dir.path().join("config.json"), r#"{"voxels": 32}"#).unwrap();
+        assert_eq!(read_run_config(dir.path(), at_least_8).unwrap().voxels, 32);
+        std::fs::write(dir.path().join("config.json"), r#"{"voxels": 4}"#).unwrap();
+        let err = read_run_config(dir.path(), at_least_8).err().unwrap().to_string();
+        assert!(
+            err.contains("config.json") && err.contains("voxels 4 < 8"),
+            "{err}"
+        );
     }
 }

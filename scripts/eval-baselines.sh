@@ -4,8 +4,9 @@
 # whose run has finished training (data/models/nrvlm-<method>/, or RUNS_DIR), the
 # references under RLBench's protocol and PerAct's; for the "+ F" methods, which read the
 # step instructions, also the step-instruction controls (another variation's, another
-# task's, empty, the unseen spoken style). The plain methods read only the goal, so those
-# controls cannot change their rollouts and are not run. A finished row is not redone and
+# task's, empty, the unseen spoken style, and it with the objects and parts named). The
+# plain methods read only the goal, so those controls cannot change their rollouts and
+# are not run. A finished row is not redone and
 # an unfinished run is skipped, so the script can be run in several sittings. Then Table I
 # (`table --paper`) from these reports and the NaturalVLM ones given in POLICY_REPORTS, and
 # table-f-vs-plain.md: each "+ F" method against its plain version, paired per episode;
@@ -20,7 +21,7 @@ policy=${NRVLM_POLICY:-./target/release/nrvlm-policy}
 runs=${RUNS_DIR:-data/models}
 [ -x "$policy" ] || cargo build --release -p nrvlm-policy
 mkdir -p "$out/inputs"
-for mode in wrong-variation wrong-task empty spoken; do
+for mode in wrong-variation wrong-task empty spoken spoken-named; do
   [ -f "$out/inputs/$mode.jsonl" ] || $policy perturb --data "$ds" --mode "$mode" --out "$out/inputs/$mode.jsonl"
 done
 row() { # label run [eval options...]
@@ -47,7 +48,7 @@ for method in ibc ibc-f peract peract-f; do
   refs+=("$out/$method.json" "$out/$method-peract.json")
   files+=("$out/$method.json" "$out/$method-peract.json")
   if [ "${method%-f}" != "$method" ]; then
-    for mode in wrong-variation wrong-task empty spoken; do
+    for mode in wrong-variation wrong-task empty spoken spoken-named; do
       row "$method-$mode" "$run" --instructions "$out/inputs/$mode.jsonl"
       files+=("$out/$method-$mode.json")
     done
@@ -78,7 +79,7 @@ controls=$out/table-controls.md
 : > "$controls.tmp"
 for method in ibc-f peract-f; do
   c=("$out/$method.json")
-  for mode in wrong-variation wrong-task empty spoken; do
+  for mode in wrong-variation wrong-task empty spoken spoken-named; do
     [ -f "$out/$method-$mode.json" ] && c+=("$out/$method-$mode.json")
   done
   [ -f "${c[0]}" ] && [ ${#c[@]} -gt 1 ] || continue

@@ -3,8 +3,9 @@
 # w/o-prompt twin, on the dataset's 375 test episodes (25 per task): the references
 # under RLBench's protocol (no retry) and PerAct's (retry ignoring collisions), and the
 # controls (wrong variation, wrong task, shuffled, empty step instructions, the generic
-# goal, an unseen spoken phrasing), each report with its per-episode JSONL, then the
-# table with paired tests against the first row. A finished row is not redone, so the
+# goal, an unseen spoken phrasing, and that phrasing with the objects and parts named),
+# each report with its per-episode JSONL, then the table with paired tests against the
+# first row. A finished row is not redone, so the
 # script can be run in several sittings; NOPROMPT_RUN "-" skips the w/o-prompt rows (for
 # a sitting before that run has finished) and the table has the rows there are.
 # Usage: scripts/eval-policy.sh DS PROMPT_RUN NOPROMPT_RUN OUT_DIR
@@ -17,7 +18,7 @@ policy=${NRVLM_POLICY:-./target/release/nrvlm-policy}
 # The control files are made again from the dataset and the seed, so they are kept out
 # of git (inputs/ is ignored); the reports and per-episode JSONL are committed.
 mkdir -p "$out/inputs"
-for mode in wrong-variation wrong-task shuffle empty spoken; do
+for mode in wrong-variation wrong-task shuffle empty spoken spoken-named; do
   [ -f "$out/inputs/$mode.jsonl" ] || $policy perturb --data "$ds" --mode "$mode" --out "$out/inputs/$mode.jsonl"
 done
 row() { # label run [eval options...]
@@ -33,12 +34,13 @@ row shuffled "$prompt" --instructions "$out/inputs/shuffle.jsonl"
 row empty "$prompt" --instructions "$out/inputs/empty.jsonl"
 row generic-goal "$prompt" --generic-goal
 row spoken "$prompt" --instructions "$out/inputs/spoken.jsonl"
+row spoken-named "$prompt" --instructions "$out/inputs/spoken-named.jsonl"
 if [ "$noprompt" != - ]; then
   row wo-prompt "$noprompt"
   row wo-prompt-peract "$noprompt" --retry-ignoring-collisions
 fi
 # The table of the rows there are, in this order, each paired with the first.
-labels=(ours ours-peract wo-prompt wo-prompt-peract wrong-variation wrong-task shuffled empty generic-goal spoken)
+labels=(ours ours-peract wo-prompt wo-prompt-peract wrong-variation wrong-task shuffled empty generic-goal spoken spoken-named)
 files=()
 for l in "${labels[@]}"; do [ ! -f "$out/$l.json" ] || files+=("$out/$l.json"); done
 $policy table "${files[@]}" --format markdown --failures > "$out/table.md"

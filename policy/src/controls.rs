@@ -11,7 +11,11 @@
 //! - `spoken`: a phrasing none of the synthetic annotators uses, written here: plain
 //!   spoken English with pronouns, from the step's verb alone ("grab onto it", "drag it
 //!   back toward yourself"), so every step is described correctly but in words the
-//!   policy never read.
+//!   policy never read;
+//! - `spoken-named`: the same spoken phrasings with the step's object and part named in
+//!   place of "it" ("grab onto the handle of the top drawer"), so the text carries what
+//!   the references carry and only the phrasing is new: against `spoken`, it tells the
+//!   information a style leaves out from the words it uses.
 
 use nrvlm_core::records::InstructionRecord;
 use nrvlm_core::Rng;
@@ -27,6 +31,7 @@ pub enum Control {
     WrongVariation,
     Empty,
     Spoken,
+    SpokenNamed,
 }
 
 impl Control {
@@ -38,6 +43,7 @@ impl Control {
             Control::WrongVariation => "reference-wrong-variation",
             Control::Empty => "empty",
             Control::Spoken => "spoken",
+            Control::SpokenNamed => "spoken-named",
         }
     }
 }
@@ -71,6 +77,27 @@ pub fn spoken(verb: &str, rng: &mut Rng) -> String {
         _ => &["now do that to it", "go ahead and do it"],
     };
     options[rng.below(options.len())].to_string()
+}
+
+/// `text` with each word "it" (and "there" of "over there") replaced by the step's object and part ("the handle of the
+/// top drawer"; the object alone where the part is empty or names the object: "the
+/// brown door", not "the door of the brown door").
+pub fn name_it(text: &str, object: &str, part: &str) -> String {
+    let names_object = part == object || object.ends_with(&format!(" {part}"));
+    let named = if part.is_empty() || names_object {
+        format!("the {object}")
+    } else {
+        format!("the {part} of the {object}")
+    };
+    // "head on over there" names its goal by "there".
+    let text = text.replace("over there", "over to it");
+    text.split(' ')
+        .map(|w| match w.strip_prefix("it") {
+            Some(rest) if rest.chars().all(|c| c.is_ascii_punctuation()) => format!("{named}{rest}"),
+            _ => w.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// The control file's records for `episodes` (their references in `refs`).
@@ -128,9 +155,16 @@ pub fn control_records(
                 records.extend((0..n).map(|k| record(k, String::new())));
                 continue;
             }
-            Control::Spoken => {
+            Control::Spoken | Control::SpokenNamed => {
                 for (k, step) in ep.meta.steps.iter().enumerate() {
-                    records.push(record(k, spoken(&step.verb, &mut rng)));
+                    // The same draw in both modes: they differ only in the naming.
+                    let text = spoken(&step.verb, &mut rng);
+                    let text = if mode == Control::SpokenNamed {
+                        name_it(&text, &step.object, &step.part)
+                    } else {
+                        text
+                    };
+                    records.push(record(k, text));
                 }
                 continue;
             }
@@ -159,5 +193,24 @@ mod tests {
             }
         }
         assert!(spoken("teleport", &mut Rng::new(0)).split(' ').count() > 1);
+    }
+
+    #[test]
+    fn naming_replaces_the_word_it_only() {
+        let named = |t| name_it(t, "top drawer", "handle");
+        assert_eq!(named("grab onto it"), "grab onto the handle of the top drawer");
+        assert_eq!(
+            named("drop it, leave it there"),
+            "drop the handle of the top drawer, leave the handle of the top drawer there"
+        );
+        assert_eq!(
+            named("head on over there"),
+            "head on over to the handle of the top drawer"
+        );
+        assert_eq!(named("get your hand out of there"), "get your hand out of there");
+        assert_eq!(named("its item"), "its item", "not a word inside another");
+        assert_eq!(name_it("poke it", "button", ""), "poke the button");
+        assert_eq!(name_it("poke it", "button", "button"), "poke the button");
+        assert_eq!(name_it("yank it", "brown door", "door"), "yank the brown door");
     }
 }

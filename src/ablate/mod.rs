@@ -83,7 +83,7 @@ pub struct AblateArgs {
     pub config: Option<PathBuf>,
     /// An instruction source, NAME=SPEC: SPEC is file:PATH, references, references:ANNOTATOR,
     /// template, retrieval, captioner:DIR, vlm:BACKEND:MODEL,
-    /// control:shuffle|wrong-variation|wrong-task|empty|spoken, or
+    /// control:shuffle|wrong-variation|wrong-task|empty|spoken|spoken-named, or
     /// degrade:word-dropout|noun-swap|verb-swap|order-swap|paraphrase:LEVEL (LEVEL in [0, 1]).
     /// Repeat for each row; the first `references` source (else the first) is the baseline.
     #[arg(long = "source", value_name = "NAME=SPEC")]

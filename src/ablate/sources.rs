@@ -118,6 +118,7 @@ pub fn prepare(source: &Source, inputs: &Inputs) -> Result<Option<Vec<Instructio
                 ControlKind::WrongTask => Control::WrongTask,
                 ControlKind::Empty => Control::Empty,
                 ControlKind::Spoken => Control::Spoken,
+                ControlKind::SpokenNamed => Control::SpokenNamed,
             };
             let refs = inputs.reference_source();
             let records = control_records(control, inputs.episodes, &refs, inputs.seed)

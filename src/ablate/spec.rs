@@ -17,15 +17,17 @@ pub enum ControlKind {
     WrongTask,
     Empty,
     Spoken,
+    SpokenNamed,
 }
 
 impl ControlKind {
-    const ALL: [(&'static str, ControlKind); 5] = [
+    const ALL: [(&'static str, ControlKind); 6] = [
         ("shuffle", ControlKind::Shuffle),
         ("wrong-variation", ControlKind::WrongVariation),
         ("wrong-task", ControlKind::WrongTask),
         ("empty", ControlKind::Empty),
         ("spoken", ControlKind::Spoken),
+        ("spoken-named", ControlKind::SpokenNamed),
     ];
 
     pub fn name(self) -> &'static str {
@@ -62,7 +64,7 @@ pub enum SourceSpec {
 }
 
 const SPEC_FORMS: &str = "file:PATH, references, references:ANNOTATOR, template, retrieval, captioner:DIR, \
-                          vlm:BACKEND:MODEL, control:shuffle|wrong-variation|wrong-task|empty|spoken, \
+                          vlm:BACKEND:MODEL, control:shuffle|wrong-variation|wrong-task|empty|spoken|spoken-named, \
                           degrade:word-dropout|noun-swap|verb-swap|order-swap|paraphrase:LEVEL";
 
 impl SourceSpec {
@@ -97,7 +99,9 @@ impl SourceSpec {
                     let model = if m.starts_with("hub:") || Path::new(m).is_absolute() {
                         m.to_string()
                     } else {
-                        nrvlm_core::fs::normalize_lexically(&base.join(m)).display().to_string()
+                        nrvlm_core::fs::normalize_lexically(&base.join(m))
+                            .display()
+                            .to_string()
                     };
                     SourceSpec::Vlm {
                         backend: b.to_string(),
@@ -108,9 +112,10 @@ impl SourceSpec {
             },
             ("control", Some(c)) => match ControlKind::ALL.iter().find(|(n, _)| *n == c) {
                 Some((_, k)) => SourceSpec::Control(*k),
-                None => bail!(
-                    "'{text}': unknown control '{c}' (known: shuffle, wrong-variation, wrong-task, empty, spoken)"
-                ),
+                None => {
+                    let known: Vec<&str> = ControlKind::ALL.iter().map(|(n, _)| *n).collect();
+                    bail!("'{text}': unknown control '{c}' (known: {})", known.join(", "))
+                }
             },
             ("degrade", Some(r)) => {
                 let Some((k, level)) = r.rsplit_once(':') else {
@@ -282,6 +287,8 @@ mod tests {
             "control:wrong-variation",
             "control:wrong-task",
             "control:empty",
+            "control:spoken",
+            "control:spoken-named",
             "degrade:word-dropout:0.3",
             "degrade:noun-swap:1",
             "degrade:order-swap:0",
@@ -304,6 +311,10 @@ mod tests {
         assert!(err("degrade:word-dropout:x").contains("not a number"));
         assert!(err("degrade:melt:0.5").contains("melt"));
         assert!(err("control:loud").contains("unknown control"));
+        assert!(
+            err("control:loud").contains("spoken-named"),
+            "the known controls are listed"
+        );
         assert!(err("vlm:gpt:foo").contains("unknown backend"));
         assert!(err("bleu").contains("unknown source spec"));
         assert!(err("file:").contains("no path"));

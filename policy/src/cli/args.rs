@@ -314,6 +314,9 @@ pub enum PerturbMode {
     /// A phrasing no synthetic annotator uses: plain spoken English with pronouns, from
     /// each step's verb ("grab onto it", "drag it back toward yourself").
     Spoken,
+    /// The spoken phrasings with each step's object and part named in place of "it"
+    /// ("grab onto the handle of the top drawer"): new words, the references' information.
+    SpokenNamed,
     /// Degradation (needs --level): each word dropped with probability LEVEL.
     WordDropout,
     /// Degradation (needs --level): each object or part word replaced by another of the task's.

@@ -399,7 +399,9 @@ fn perturb_cmd(a: &PerturbArgs) -> Result<String> {
                 PerturbMode::WrongTask => Control::WrongTask,
                 PerturbMode::WrongVariation => Control::WrongVariation,
                 PerturbMode::Empty => Control::Empty,
-                _ => Control::Spoken,
+                PerturbMode::Spoken => Control::Spoken,
+                PerturbMode::SpokenNamed => Control::SpokenNamed,
+                _ => bail!("--mode {name} is a degradation and needs --level"),
             };
             control_records(control, &eps, &refs, a.seed)?
         }

@@ -13,9 +13,9 @@
 //!   back toward yourself"), so every step is described correctly but in words the
 //!   policy never read;
 //! - `spoken-named`: the same spoken phrasings with the step's object and part named in
-//!   place of "it" ("grab onto the handle of the top drawer"), so the text carries what
-//!   the references carry and only the phrasing is new: against `spoken`, it tells the
-//!   information a style leaves out from the words it uses.
+//!   place of "it" ("grab onto the handle of the top drawer"), so the text names the
+//!   objects and parts the references name and only the phrasing is new: against
+//!   `spoken`, it tells the information a style leaves out from the words it uses.
 
 use nrvlm_core::records::InstructionRecord;
 use nrvlm_core::Rng;
@@ -79,10 +79,14 @@ pub fn spoken(verb: &str, rng: &mut Rng) -> String {
     options[rng.below(options.len())].to_string()
 }
 
-/// `text` with each word "it" (and "there" of "over there") replaced by the step's object and part ("the handle of the
-/// top drawer"; the object alone where the part is empty or names the object: "the
-/// brown door", not "the door of the brown door").
+/// `text` with each word "it" (and the "there" of "over there") replaced by the step's
+/// object and part ("the handle of the top drawer"; the object alone where the part is
+/// empty or names the object: "the brown door", not "the door of the brown door").
+/// A step that names no object keeps its text.
 pub fn name_it(text: &str, object: &str, part: &str) -> String {
+    if object.is_empty() {
+        return text.to_string();
+    }
     let names_object = part == object || object.ends_with(&format!(" {part}"));
     let named = if part.is_empty() || names_object {
         format!("the {object}")
@@ -212,5 +216,6 @@ mod tests {
         assert_eq!(name_it("poke it", "button", ""), "poke the button");
         assert_eq!(name_it("poke it", "button", "button"), "poke the button");
         assert_eq!(name_it("yank it", "brown door", "door"), "yank the brown door");
+        assert_eq!(name_it("touch it", "", ""), "touch it", "no object to name");
     }
 }

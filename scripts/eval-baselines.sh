@@ -6,11 +6,11 @@
 # step instructions, also the step-instruction controls (another variation's, another
 # task's, empty, the unseen spoken style, and it with the objects and parts named). The
 # plain methods read only the goal, so those controls cannot change their rollouts and
-# are not run. A finished row is not redone and
-# an unfinished run is skipped, so the script can be run in several sittings. Then Table I
-# (`table --paper`) from these reports and the NaturalVLM ones given in POLICY_REPORTS, and
-# table-f-vs-plain.md: each "+ F" method against its plain version, paired per episode;
-# table-controls.md: each "+ F" method's controls against its references, paired likewise.
+# are not run. A finished row is not redone and an unfinished run is skipped, so the
+# script can be run in several sittings. Then Table I (`table --paper`) from these
+# reports and the NaturalVLM ones given in POLICY_REPORTS; table-f-vs-plain.md: each
+# "+ F" method against its plain version, paired per episode; table-controls.md: each
+# "+ F" method's controls against its references, paired likewise.
 # Usage: scripts/eval-baselines.sh DS OUT_DIR [POLICY_REPORT.json ...]
 set -euo pipefail
 [ $# -ge 2 ] || { echo "usage: $0 DS OUT_DIR [POLICY_REPORT.json ...]" >&2; exit 2; }

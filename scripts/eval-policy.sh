@@ -5,9 +5,9 @@
 # controls (wrong variation, wrong task, shuffled, empty step instructions, the generic
 # goal, an unseen spoken phrasing, and that phrasing with the objects and parts named),
 # each report with its per-episode JSONL, then the table with paired tests against the
-# first row. A finished row is not redone, so the
-# script can be run in several sittings; NOPROMPT_RUN "-" skips the w/o-prompt rows (for
-# a sitting before that run has finished) and the table has the rows there are.
+# first row. A finished row is not redone, so the script can be run in several
+# sittings; NOPROMPT_RUN "-" skips the w/o-prompt rows (for a sitting before that run
+# has finished) and the table has the rows there are.
 # Usage: scripts/eval-policy.sh DS PROMPT_RUN NOPROMPT_RUN OUT_DIR
 set -euo pipefail
 [ $# -eq 4 ] || { echo "usage: $0 DS PROMPT_RUN NOPROMPT_RUN OUT_DIR" >&2; exit 2; }

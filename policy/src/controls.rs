@@ -35,6 +35,37 @@ pub enum Control {
 }
 
 impl Control {
+    pub const ALL: [Control; 6] = [
+        Control::Shuffle,
+        Control::WrongTask,
+        Control::WrongVariation,
+        Control::Empty,
+        Control::Spoken,
+        Control::SpokenNamed,
+    ];
+
+    /// The name `perturb --mode` and `nrvlm ablate`'s `control:NAME` give it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Control::Shuffle => "shuffle",
+            Control::WrongTask => "wrong-task",
+            Control::WrongVariation => "wrong-variation",
+            Control::Empty => "empty",
+            Control::Spoken => "spoken",
+            Control::SpokenNamed => "spoken-named",
+        }
+    }
+
+    /// The control called `name` ([`Control::name`]).
+    pub fn parse(name: &str) -> Result<Control> {
+        Self::ALL.into_iter().find(|c| c.name() == name).ok_or_else(|| {
+            PolicyError::Invalid(format!(
+                "unknown control '{name}' (expected one of: {})",
+                Self::ALL.map(Control::name).join(", ")
+            ))
+        })
+    }
+
     /// The `source` field of the records written.
     pub fn source(self) -> &'static str {
         match self {

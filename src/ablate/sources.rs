@@ -15,11 +15,11 @@ use anyhow::{bail, Context, Result};
 use nrvlm_core::records::{read_records, InstructionRecord};
 use nrvlm_gen::caption::{caption, CaptionOptions};
 use nrvlm_gen::query::{Decoding, Mode};
-use nrvlm_policy::controls::{control_records, Control};
+use nrvlm_policy::controls::control_records;
 use nrvlm_policy::data::{pick_index, InstructionSource};
 use nrvlm_sim::dataset::reader::RecordedEpisode;
 
-use super::spec::{ControlKind, Source, SourceSpec};
+use super::spec::{Source, SourceSpec};
 
 /// The per-step question for the generators (video mode), as `prompts/video-step.txt`.
 pub const VIDEO_TEMPLATE: &str = include_str!("../../prompts/video-step.txt");
@@ -111,15 +111,8 @@ pub fn prepare(source: &Source, inputs: &Inputs) -> Result<Option<Vec<Instructio
         SourceSpec::References(Some(annotator)) => {
             one_annotator(annotator, inputs).with_context(|| what.clone())?
         }
-        SourceSpec::Control(kind) => {
-            let control = match kind {
-                ControlKind::Shuffle => Control::Shuffle,
-                ControlKind::WrongVariation => Control::WrongVariation,
-                ControlKind::WrongTask => Control::WrongTask,
-                ControlKind::Empty => Control::Empty,
-                ControlKind::Spoken => Control::Spoken,
-                ControlKind::SpokenNamed => Control::SpokenNamed,
-            };
+        SourceSpec::Control(control) => {
+            let control = *control;
             let refs = inputs.reference_source();
             let records = control_records(control, inputs.episodes, &refs, inputs.seed)
                 .with_context(|| what.clone())?;

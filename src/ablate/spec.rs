@@ -6,38 +6,9 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
+use nrvlm_policy::controls::Control;
 use nrvlm_policy::degrade::Degradation;
 use serde::{Deserialize, Serialize};
-
-/// The controls that change what the policy is fed without generating anything.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ControlKind {
-    Shuffle,
-    WrongVariation,
-    WrongTask,
-    Empty,
-    Spoken,
-    SpokenNamed,
-}
-
-impl ControlKind {
-    const ALL: [(&'static str, ControlKind); 6] = [
-        ("shuffle", ControlKind::Shuffle),
-        ("wrong-variation", ControlKind::WrongVariation),
-        ("wrong-task", ControlKind::WrongTask),
-        ("empty", ControlKind::Empty),
-        ("spoken", ControlKind::Spoken),
-        ("spoken-named", ControlKind::SpokenNamed),
-    ];
-
-    pub fn name(self) -> &'static str {
-        Self::ALL
-            .iter()
-            .find(|(_, k)| *k == self)
-            .map(|(n, _)| *n)
-            .expect("listed")
-    }
-}
 
 /// Where a source's instructions come from.
 #[derive(Clone, Debug, PartialEq)]
@@ -56,7 +27,9 @@ pub enum SourceSpec {
         backend: String,
         model: String,
     },
-    Control(ControlKind),
+    /// A control of `nrvlm-policy perturb`: changes what the policy is fed without
+    /// generating anything.
+    Control(Control),
     Degrade {
         kind: Degradation,
         level: f64,
@@ -110,13 +83,9 @@ impl SourceSpec {
                 }
                 _ => bail!("'{text}': expected vlm:BACKEND:MODEL"),
             },
-            ("control", Some(c)) => match ControlKind::ALL.iter().find(|(n, _)| *n == c) {
-                Some((_, k)) => SourceSpec::Control(*k),
-                None => {
-                    let known: Vec<&str> = ControlKind::ALL.iter().map(|(n, _)| *n).collect();
-                    bail!("'{text}': unknown control '{c}' (known: {})", known.join(", "))
-                }
-            },
+            ("control", Some(c)) => {
+                SourceSpec::Control(Control::parse(c).map_err(|e| anyhow::anyhow!("'{text}': {e}"))?)
+            }
             ("degrade", Some(r)) => {
                 let Some((k, level)) = r.rsplit_once(':') else {
                     bail!("'{text}': expected degrade:KIND:LEVEL");

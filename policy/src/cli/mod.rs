@@ -371,14 +371,8 @@ fn perturb_cmd(a: &PerturbArgs) -> Result<String> {
         .to_possible_value()
         .map(|v| v.get_name().to_string())
         .unwrap_or_default();
-    let degradation = match a.mode {
-        PerturbMode::WordDropout => Some(Degradation::WordDropout),
-        PerturbMode::NounSwap => Some(Degradation::NounSwap),
-        PerturbMode::VerbSwap => Some(Degradation::VerbSwap),
-        PerturbMode::OrderSwap => Some(Degradation::OrderSwap),
-        PerturbMode::Paraphrase => Some(Degradation::Paraphrase),
-        _ => None,
-    };
+    // Each mode is a degradation or a control of the same name.
+    let degradation = Degradation::parse(&name).ok();
     // The flags are checked before the dataset is read.
     let degradation = match (degradation, a.level) {
         (Some(d), Some(level)) => Some((d, check_level(level)?)),
@@ -393,18 +387,7 @@ fn perturb_cmd(a: &PerturbArgs) -> Result<String> {
             let grounding = nrvlm_metrics::Grounding::bundled();
             degraded_records(d, level, grounding.lexicon(), &eps, &refs, a.seed)?
         }
-        None => {
-            let control = match a.mode {
-                PerturbMode::Shuffle => Control::Shuffle,
-                PerturbMode::WrongTask => Control::WrongTask,
-                PerturbMode::WrongVariation => Control::WrongVariation,
-                PerturbMode::Empty => Control::Empty,
-                PerturbMode::Spoken => Control::Spoken,
-                PerturbMode::SpokenNamed => Control::SpokenNamed,
-                _ => bail!("--mode {name} is a degradation and needs --level"),
-            };
-            control_records(control, &eps, &refs, a.seed)?
-        }
+        None => control_records(Control::parse(&name)?, &eps, &refs, a.seed)?,
     };
     write_records(&a.out, &records)?;
     Ok(format!(
@@ -436,4 +419,24 @@ fn tiny_cmd(a: &TinyArgs) -> Result<String> {
         w.len(),
         a.out.display()
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::degrade::Degradation;
+
+    #[test]
+    fn every_perturb_mode_names_one_control_or_one_degradation() {
+        for mode in PerturbMode::value_variants() {
+            let name = mode.to_possible_value().unwrap().get_name().to_string();
+            let control = Control::parse(&name).is_ok();
+            let degradation = Degradation::parse(&name).is_ok();
+            assert!(control != degradation, "--mode {name}");
+        }
+        assert_eq!(
+            PerturbMode::value_variants().len(),
+            Control::ALL.len() + Degradation::ALL.len()
+        );
+    }
 }

@@ -290,16 +290,8 @@ impl Ibc {
                 .instructions
                 .ok_or_else(|| crate::PolicyError::Invalid("I-BC + F needs the step instructions".into()))?;
             let s = instructions.dim(1)?;
-            if s > self.config.max_instructions {
-                return Err(crate::PolicyError::Invalid(format!(
-                    "{s} step instructions, the model has position keys for {}",
-                    self.config.max_instructions
-                )));
-            }
             let (instructions, pad) = (&instructions.to_dtype(dt)?, &pad.to_dtype(dt)?);
-            let positions = keys
-                .to_dtype(dt)?
-                .narrow(0, 0, s)?
+            let positions = crate::selection::position_keys_of(&keys.to_dtype(dt)?, s)?
                 .unsqueeze(0)?
                 .broadcast_as((b, s, language))?;
             let state = Tensor::cat(&[&input_state, &progress.to_dtype(dt)?], 1)?;

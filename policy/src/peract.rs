@@ -286,19 +286,11 @@ impl PerAct {
                 .as_ref()
                 .ok_or_else(|| PolicyError::Invalid("PerAct + F needs the step instructions".into()))?;
             let s = steps.features.dim(1)?;
-            if s > cfg.max_instructions {
-                return Err(PolicyError::Invalid(format!(
-                    "{s} step instructions, the model has position keys for {}",
-                    cfg.max_instructions
-                )));
-            }
             progress = steps.progress.to_dtype(dt)?;
             let state = Tensor::cat(&[&input.state.to_dtype(dt)?, &progress], 1)?;
-            let positions =
-                keys.to_dtype(dt)?
-                    .narrow(0, 0, s)?
-                    .unsqueeze(0)?
-                    .broadcast_as((b, s, cfg.language))?;
+            let positions = crate::selection::position_keys_of(&keys.to_dtype(dt)?, s)?
+                .unsqueeze(0)?
+                .broadcast_as((b, s, cfg.language))?;
             let out = sel.forward(
                 &patches.mean(1)?,
                 &goal,

@@ -35,6 +35,19 @@ pub struct Selection {
     pub weighted: Tensor,
 }
 
+/// The (S, language) position keys of an episode's S instructions from a model's (K,
+/// language) learnt keys: row j is key min(j, K - 1). An episode with more steps than the
+/// model has keys (a novel task can be longer than every training one) gives its later
+/// steps the last key, as NaturalVLM's own selection does, instead of failing.
+pub fn position_keys_of(keys: &Tensor, steps: usize) -> Result<Tensor> {
+    let k = keys.dim(0)?;
+    if steps <= k {
+        return Ok(keys.narrow(0, 0, steps)?);
+    }
+    let rows: Vec<u32> = (0..steps).map(|j| j.min(k.saturating_sub(1)) as u32).collect();
+    Ok(keys.index_select(&Tensor::from_vec(rows, steps, keys.device())?, 0)?)
+}
+
 impl InstructionSelection {
     pub fn new(cfg: &SelectionConfig, vb: VarBuilder) -> Result<Self> {
         let input = cfg.global + cfg.language + cfg.state;
@@ -116,5 +129,24 @@ mod tests {
         // The weighted feature of sample 1 lies between its two real rows.
         let x = sel.weighted.to_vec2::<f32>().unwrap()[1][0];
         assert!((1.2 - 1e-4..=1.6 + 1e-4).contains(&x), "{x}");
+    }
+
+    #[test]
+    fn steps_past_the_last_position_key_share_it() {
+        let dev = Device::Cpu;
+        // Three keys of width 2: row j holds (j, j).
+        let keys = Tensor::from_vec(vec![0f32, 0.0, 1.0, 1.0, 2.0, 2.0], (3, 2), &dev).unwrap();
+        let rows = |steps: usize| {
+            position_keys_of(&keys, steps)
+                .unwrap()
+                .to_vec2::<f32>()
+                .unwrap()
+                .iter()
+                .map(|r| r[0] as usize)
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(rows(2), vec![0, 1]);
+        assert_eq!(rows(3), vec![0, 1, 2]);
+        assert_eq!(rows(5), vec![0, 1, 2, 2, 2]);
     }
 }

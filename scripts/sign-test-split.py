@@ -2,8 +2,10 @@
 """Paired exact sign test of two eval runs' per-episode success, on the training tasks, the
 novel tasks and all of them (`nrvlm-policy table` pairs runs over all tasks only).
 
-Usage: scripts/sign-test-split.py FIRST.episodes.jsonl SECOND.episodes.jsonl
-Both files must hold the same episodes (`eval --out X.json` writes X.episodes.jsonl)."""
+Usage: scripts/sign-test-split.py [--tasks T,..] FIRST SECOND
+FIRST and SECOND are each an X.episodes.jsonl (`eval --out X.json` writes it) or several,
+joined by commas, pooled: one run's reports on several datasets (other seeds). The two
+sides must hold the same episodes, by name and scene seed, after the --tasks filter."""
 import json
 import math
 import sys
@@ -15,9 +17,21 @@ TRAIN = {
 }
 
 
-def load(path):
-    with open(path) as f:
-        return {e["episode"]: e for e in map(json.loads, f)}
+def load(paths, tasks):
+    episodes = {}
+    for path in paths.split(","):
+        with open(path) as f:
+            for lineno, line in enumerate(f, 1):
+                e = json.loads(line)
+                if tasks and e["task"] not in tasks:
+                    continue
+                # A dataset built with another seed reuses the names over other scenes.
+                key = (e["episode"], e["seed"])
+                if key in episodes:
+                    sys.exit(f"{path}: line {lineno}: episode {e['episode']} (seed {e['seed']}) "
+                             "is already in an earlier file")
+                episodes[key] = e
+    return episodes
 
 
 def sign_test_p(only_first, only_second):
@@ -30,20 +44,28 @@ def sign_test_p(only_first, only_second):
 
 
 def main():
-    if len(sys.argv) != 3:
+    args = sys.argv[1:]
+    tasks = set()
+    if len(args) == 4 and args[0] == "--tasks":
+        tasks = set(args[1].split(","))
+        args = args[2:]
+    if len(args) != 2:
         sys.exit(__doc__)
-    a, b = load(sys.argv[1]), load(sys.argv[2])
+    a, b = load(args[0], tasks), load(args[1], tasks)
     if a.keys() != b.keys():
-        sys.exit(f"{sys.argv[1]} and {sys.argv[2]} hold different episodes")
+        sys.exit(f"{args[0]} and {args[1]} hold different episodes")
     for name, keep in [("train", lambda t: t in TRAIN), ("novel", lambda t: t not in TRAIN),
                        ("all", lambda t: True)]:
         keys = [k for k in a if keep(a[k]["task"])]
+        if not keys:
+            continue
         first = sum(a[k]["success"] for k in keys)
         second = sum(b[k]["success"] for k in keys)
         only_first = sum(a[k]["success"] and not b[k]["success"] for k in keys)
         only_second = sum(b[k]["success"] and not a[k]["success"] for k in keys)
+        p = sign_test_p(only_first, only_second)
         print(f"{name}: {first}/{len(keys)} against {second}/{len(keys)}; only first "
-              f"{only_first}, only second {only_second}; p = {sign_test_p(only_first, only_second):.3f}")
+              f"{only_first}, only second {only_second}; p = {p:.3f}" + (f" ({p:.1e})" if p < 0.001 else ""))
 
 
 if __name__ == "__main__":

@@ -51,6 +51,17 @@ pub fn step_errors(episodes: &[EpisodeResult], data: &Path, tasks: &[String]) ->
             path: dir.clone(),
             message: format!("the demo of a reported episode: {err}"),
         })?;
+        // A dataset built with another seed has the same episode names over other scenes.
+        if meta.seed != e.seed {
+            return Err(PolicyError::File {
+                path: dir,
+                message: format!(
+                    "field `seed`: the demo's scene seed is {}, the reported episode's {}: \
+                     the report was evaluated on another dataset",
+                    meta.seed, e.seed
+                ),
+            });
+        }
         for (k, step) in meta.steps.iter().enumerate() {
             let key = (
                 order(&e.task),
@@ -151,6 +162,7 @@ mod tests {
         nrvlm_sim::dataset::build(&cfg, &|| {}).unwrap();
         let recorded = nrvlm_sim::dataset::reader::list_split(dir.path(), "test", &[]).unwrap();
         let (rel, meta) = (recorded[0].id.clone(), recorded[0].meta.clone());
+        let rel_dir = rel.clone();
         assert!(meta.steps.len() >= 3, "{} steps", meta.steps.len());
         let log = |k: usize, dx: f64, flip: bool| {
             let a = &meta.steps[k].action;
@@ -192,9 +204,21 @@ mod tests {
                 .unwrap()
                 .is_empty()
         );
-        let err = step_errors(&[result], &dir.path().join("nowhere"), &[]).unwrap_err();
+        let err = step_errors(std::slice::from_ref(&result), &dir.path().join("nowhere"), &[]).unwrap_err();
         assert!(
             err.to_string().contains("the demo of a reported episode"),
+            "{err}"
+        );
+        // The same name over another scene (a dataset built with another seed) is an error.
+        let elsewhere = EpisodeResult {
+            seed: meta.seed ^ 1,
+            ..result
+        };
+        let err = step_errors(&[elsewhere], dir.path(), &[])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("field `seed`") && err.contains("another dataset") && err.contains(&rel_dir),
             "{err}"
         );
     }

@@ -70,6 +70,9 @@ pub struct Paired {
     pub wilson_high: f64,
     pub instruction_following: Option<f64>,
     pub invalid_action_episodes: usize,
+    /// Episodes of this report the baseline also ran: the same episode name and scene
+    /// seed (reports of datasets built with another seed share names, not scenes).
+    pub paired_episodes: usize,
     /// Episodes (of those both reports ran) only the baseline solved, only this one did.
     pub only_baseline: usize,
     pub only_this: usize,
@@ -81,7 +84,10 @@ pub fn paired(reports: &[EvalReport], episodes: &[Option<Vec<EpisodeResult>>]) -
     let Some(Some(base)) = episodes.first() else {
         return Vec::new();
     };
-    let base: HashMap<&str, bool> = base.iter().map(|e| (e.episode.as_str(), e.success)).collect();
+    let base: HashMap<(&str, u64), bool> = base
+        .iter()
+        .map(|e| ((e.episode.as_str(), e.seed), e.success))
+        .collect();
     let mut out = Vec::new();
     for (r, eps) in reports.iter().zip(episodes) {
         let Some(eps) = eps else { continue };
@@ -89,11 +95,15 @@ pub fn paired(reports: &[EvalReport], episodes: &[Option<Vec<EpisodeResult>>]) -
             continue;
         }
         let successes = eps.iter().filter(|e| e.success).count();
-        let (mut only_baseline, mut only_this) = (0, 0);
+        let (mut paired_episodes, mut only_baseline, mut only_this) = (0, 0, 0);
         for e in eps {
-            match base.get(e.episode.as_str()) {
-                Some(true) if !e.success => only_baseline += 1,
-                Some(false) if e.success => only_this += 1,
+            let Some(&base_success) = base.get(&(e.episode.as_str(), e.seed)) else {
+                continue;
+            };
+            paired_episodes += 1;
+            match (base_success, e.success) {
+                (true, false) => only_baseline += 1,
+                (false, true) => only_this += 1,
                 _ => {}
             }
         }
@@ -109,6 +119,7 @@ pub fn paired(reports: &[EvalReport], episodes: &[Option<Vec<EpisodeResult>>]) -
             wilson_high: hi,
             instruction_following: r.average.instruction_following,
             invalid_action_episodes: r.invalid_action_episodes,
+            paired_episodes,
             only_baseline,
             only_this,
             sign_test_p: sign_test(only_baseline, only_this),
@@ -192,7 +203,7 @@ fn paired_rows(p: &[Paired]) -> (Vec<String>, Vec<Vec<String>>) {
     let rows = p
         .iter()
         .map(|x| {
-            vec![
+            let mut row = vec![
                 x.label.clone(),
                 x.protocol.clone(),
                 format!("{}/{} = {:.2}", x.successes, x.episodes, x.success_rate),
@@ -202,13 +213,34 @@ fn paired_rows(p: &[Paired]) -> (Vec<String>, Vec<Vec<String>>) {
                     "{:.2}",
                     x.invalid_action_episodes as f64 / x.episodes.max(1) as f64
                 ),
-                x.only_baseline.to_string(),
-                x.only_this.to_string(),
-                format!("{:.3}", x.sign_test_p),
-            ]
+            ];
+            if x.paired_episodes == 0 {
+                // Nothing to pair: no count or p-value would mean anything.
+                row.extend(["-".to_string(), "-".into(), "-".into()]);
+            } else {
+                row.push(x.only_baseline.to_string());
+                row.push(x.only_this.to_string());
+                row.push(format!("{:.3}", x.sign_test_p));
+            }
+            row
         })
         .collect();
     (header, rows)
+}
+
+/// One line per report not every episode of which the first report also ran, saying how
+/// many were paired (the counts and p-values are over those only); each line starts with
+/// `bullet` (markdown wants a list item per line).
+fn pairing_notes(p: &[Paired], bullet: &str) -> String {
+    p.iter()
+        .filter(|x| x.paired_episodes < x.episodes)
+        .map(|x| {
+            format!(
+                "{bullet}{}: {} of its {} episodes paired with {} (same episode and scene seed)\n",
+                x.label, x.paired_episodes, x.episodes, p[0].label
+            )
+        })
+        .collect()
 }
 
 pub fn load_reports(paths: &[PathBuf]) -> Result<Vec<EvalReport>> {
@@ -347,6 +379,11 @@ pub fn markdown(reports: &[EvalReport], paired: &[Paired]) -> String {
         let (h, r) = paired_rows(paired);
         s.push('\n');
         s.push_str(&markdown_table(&h, &r));
+        let notes = pairing_notes(paired, "- ");
+        if !notes.is_empty() {
+            s.push('\n');
+            s.push_str(&notes);
+        }
     }
     s
 }
@@ -370,6 +407,7 @@ pub fn text(reports: &[EvalReport], paired: &[Paired]) -> String {
              two-sided sign test on the episodes only one solves\n",
             paired[0].label
         ));
+        s.push_str(&pairing_notes(paired, ""));
     }
     s
 }
@@ -418,6 +456,78 @@ mod tests {
             rows[5],
             vec!["Ours".to_string(), "-".into(), "-".into(), "0.46 / 0.80".into()]
         );
+    }
+
+    fn episode(name: &str, seed: u64, success: bool) -> EpisodeResult {
+        EpisodeResult {
+            episode: name.into(),
+            task: "close_drawer".into(),
+            variation: 0,
+            seed,
+            success,
+            failure: None,
+            actions: Vec::new(),
+            selection_steps: 0,
+            selection_correct: 0,
+            missing_instructions: 0,
+        }
+    }
+
+    #[test]
+    fn episodes_pair_only_on_the_same_name_and_scene_seed() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../data/results/policy/steptext/ours.json"
+        );
+        let report: EvalReport = read_json(Path::new(path)).unwrap();
+        let labels = ["base", "same", "mixed", "elsewhere"];
+        let reports: Vec<EvalReport> = labels
+            .iter()
+            .map(|l| EvalReport {
+                label: l.to_string(),
+                ..report.clone()
+            })
+            .collect();
+        let base = vec![
+            episode("a", 1, true),
+            episode("b", 2, false),
+            episode("c", 3, false),
+        ];
+        // a's and b's scenes again, each decided the other way; a's scene among two of a
+        // dataset built with another seed (the same names over other scenes); and only
+        // other scenes.
+        let same = vec![episode("a", 1, false), episode("b", 2, true)];
+        let mixed = vec![
+            episode("a", 1, false),
+            episode("b", 8, true),
+            episode("c", 9, true),
+        ];
+        let elsewhere = vec![episode("a", 7, false), episode("b", 8, true)];
+        let p = paired(&reports, &[Some(base), Some(same), Some(mixed), Some(elsewhere)]);
+        assert_eq!(
+            p.iter()
+                .map(|x| (x.paired_episodes, x.only_baseline, x.only_this))
+                .collect::<Vec<_>>(),
+            vec![(3, 0, 0), (2, 1, 1), (1, 1, 0), (0, 0, 0)]
+        );
+        let md = markdown(&reports, &p);
+        let row = |label: &str| {
+            md.lines()
+                .find(|l| l.starts_with(&format!("| {label} | RLBench |")))
+                .unwrap()
+                .to_string()
+        };
+        assert!(row("mixed").ends_with("| 1 | 0 | 1.000 |"), "{md}");
+        assert!(row("elsewhere").ends_with("| - | - | - |"), "{md}");
+        assert!(
+            md.contains("\n- mixed: 1 of its 3 episodes paired with base"),
+            "{md}"
+        );
+        assert!(
+            md.contains("\n- elsewhere: 0 of its 2 episodes paired with base"),
+            "{md}"
+        );
+        assert!(!md.contains("same: ") && !md.contains("base: "), "{md}");
     }
 
     #[test]

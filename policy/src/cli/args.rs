@@ -263,7 +263,8 @@ pub enum MethodArg {
 
 #[derive(Debug, Clone, Args)]
 pub struct TableArgs {
-    /// Eval reports (`eval --out`).
+    /// Eval reports (`eval --out`); each is paired with the first, episode by episode (the
+    /// same episode and scene seed), for the sign test.
     #[arg(required = true)]
     pub reports: Vec<PathBuf>,
     /// Also each report's outcomes by task: failure kinds and the failing action's index.

@@ -21,7 +21,9 @@ policy=${NRVLM_POLICY:-./target/release/nrvlm-policy}
 runs=${RUNS_DIR:-data/models}
 [ -x "$policy" ] || cargo build --release -p nrvlm-policy
 mkdir -p "$out/inputs"
-for mode in wrong-variation wrong-task empty spoken spoken-named; do
+# The step-instruction controls the "+ F" methods are run with.
+control_modes=(wrong-variation wrong-task empty spoken spoken-named)
+for mode in "${control_modes[@]}"; do
   [ -f "$out/inputs/$mode.jsonl" ] || $policy perturb --data "$ds" --mode "$mode" --out "$out/inputs/$mode.jsonl"
 done
 row() { # label run [eval options...]
@@ -48,7 +50,7 @@ for method in ibc ibc-f peract peract-f; do
   refs+=("$out/$method.json" "$out/$method-peract.json")
   files+=("$out/$method.json" "$out/$method-peract.json")
   if [ "${method%-f}" != "$method" ]; then
-    for mode in wrong-variation wrong-task empty spoken spoken-named; do
+    for mode in "${control_modes[@]}"; do
       row "$method-$mode" "$run" --instructions "$out/inputs/$mode.jsonl"
       files+=("$out/$method-$mode.json")
     done
@@ -79,7 +81,7 @@ controls=$out/table-controls.md
 : > "$controls.tmp"
 for method in ibc-f peract-f; do
   c=("$out/$method.json")
-  for mode in wrong-variation wrong-task empty spoken spoken-named; do
+  for mode in "${control_modes[@]}"; do
     [ -f "$out/$method-$mode.json" ] && c+=("$out/$method-$mode.json")
   done
   [ -f "${c[0]}" ] && [ ${#c[@]} -gt 1 ] || continue

@@ -15,7 +15,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::{generic_goal, InstructionSource, StepSample};
 use crate::error::{PolicyError, Result};
-use crate::model::TextTable;
 use nrvlm_nn::text::TextEncoder;
 
 /// Sample indices grouped by task.
@@ -266,10 +265,28 @@ pub fn batch_texts(
     Ok((table, goal, instructions))
 }
 
+/// Distinct texts of a batch and each one's index.
+#[derive(Default)]
+pub struct TextTable {
+    pub texts: Vec<String>,
+    index: HashMap<String, usize>,
+}
+
+impl TextTable {
+    pub fn add(&mut self, text: &str) -> usize {
+        if let Some(&i) = self.index.get(text) {
+            return i;
+        }
+        self.texts.push(text.to_string());
+        self.index.insert(text.to_string(), self.texts.len() - 1);
+        self.texts.len() - 1
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::Observation;
+    use crate::observe::Observation;
 
     fn sample() -> StepSample {
         StepSample {

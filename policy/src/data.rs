@@ -14,7 +14,7 @@ use nrvlm_sim::episode::{read_episode, StepRecord};
 use rayon::prelude::*;
 
 use crate::error::{PolicyError, Result};
-use crate::model::Observation;
+use crate::observe::Observation;
 use crate::observe::{recorded_cloud, sample_cloud};
 
 /// One step of a recorded episode, ready for training or offline scoring.
@@ -167,6 +167,72 @@ pub fn load_samples(
 /// error naming the folder.
 pub fn episodes(data: &Path, split: &str, tasks: &[String]) -> Result<Vec<RecordedEpisode>> {
     Ok(list_split(data, split, tasks)?)
+}
+
+/// How many episodes of each task a command takes: the first `n` of each, in the order
+/// they are given.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PerTask {
+    pub n: usize,
+    /// Asked for explicitly: a task with fewer is an error (a report of fewer would not
+    /// be the experiment asked for); else a task with fewer gives all it has.
+    pub exact: bool,
+}
+
+impl PerTask {
+    pub const ALL: PerTask = PerTask {
+        n: usize::MAX,
+        exact: false,
+    };
+
+    pub fn at_most(n: usize) -> PerTask {
+        PerTask { n, exact: false }
+    }
+
+    pub fn exactly(n: usize) -> PerTask {
+        PerTask { n, exact: true }
+    }
+}
+
+/// The first `per_task.n` episodes of each task of `all` (a `split`'s, in the order
+/// given), tasks in the order of `tasks` (empty: the registry's). The one place
+/// `--episodes-per-task` is checked.
+pub fn choose_episodes(
+    all: &[RecordedEpisode],
+    tasks: &[String],
+    per_task: PerTask,
+    split: &str,
+) -> Result<Vec<RecordedEpisode>> {
+    let n = per_task.n;
+    if n == 0 {
+        return Err(PolicyError::Invalid(
+            "--episodes-per-task must be at least 1".into(),
+        ));
+    }
+    let registry: Vec<String>;
+    let order = if tasks.is_empty() {
+        registry = nrvlm_sim::tasks::ALL
+            .iter()
+            .map(|t| t.name().to_string())
+            .collect();
+        &registry
+    } else {
+        tasks
+    };
+    let mut chosen = Vec::new();
+    for task in order {
+        let of_task: Vec<&RecordedEpisode> = all.iter().filter(|e| &e.meta.task == task).collect();
+        let held = of_task.len();
+        if per_task.exact && held > 0 && held < n {
+            return Err(PolicyError::Invalid(format!(
+                "--episodes-per-task {n}, but the {split} split holds {held} episode{} of {task} (leave the \
+                 flag out to take all there are)",
+                if held == 1 { "" } else { "s" },
+            )));
+        }
+        chosen.extend(of_task.into_iter().take(n).cloned());
+    }
+    Ok(chosen)
 }
 
 /// Instructions per (episode, step), several when a file holds several references.

@@ -11,7 +11,26 @@ use nrvlm_sim::episode::LowDimRecord;
 use nrvlm_sim::scene::{Scene, TABLETOP_BOUNDS};
 
 use crate::error::{PolicyError, Result};
-use crate::model::Observation;
+
+/// Points `[x, y, z, r, g, b]` (colour in -0.5..0.5) and the 4-d agent state
+/// `[gripper open, x, y, z]`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Observation {
+    pub cloud: Vec<[f32; 6]>,
+    pub state: [f32; 4],
+}
+
+/// The index of the cloud point nearest to `p` (rows `[x, y, z, ..]`).
+pub fn nearest_point<const N: usize>(cloud: &[[f32; N]], p: &[f32; 3]) -> usize {
+    let mut best = (0, f32::INFINITY);
+    for (i, q) in cloud.iter().enumerate() {
+        let d = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2);
+        if d < best.1 {
+            best = (i, d);
+        }
+    }
+    best.0
+}
 
 /// Keeps points above `min_height` and draws `n` of them from `seed` (without
 /// replacement when there are enough, else with).

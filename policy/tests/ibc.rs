@@ -5,8 +5,9 @@
 use std::path::Path;
 
 use nrvlm_policy::cli::main_with_args;
-use nrvlm_policy::ibc::IbcConfig;
-use nrvlm_policy::ibc_train::{train_ibc, IbcLogLine, IbcTrainOptions};
+use nrvlm_policy::models::ibc::train::{train_ibc, IbcTrainOptions};
+use nrvlm_policy::models::ibc::IbcConfig;
+use nrvlm_policy::training::LogLine;
 
 mod common;
 use common::{dataset, encoder, p, scratch};
@@ -42,12 +43,12 @@ fn opts(out: &Path, fine_grained: bool, steps: u64) -> IbcTrainOptions {
     }
 }
 
-fn log(dir: &Path) -> Vec<IbcLogLine> {
+fn log(dir: &Path) -> Vec<LogLine> {
     std::fs::read_to_string(dir.join("train-log.jsonl"))
         .unwrap()
         .lines()
         .map(|l| {
-            let mut v: IbcLogLine = serde_json::from_str(l).unwrap();
+            let mut v: LogLine = serde_json::from_str(l).unwrap();
             v.samples_per_s = 0.0;
             v
         })
@@ -59,7 +60,7 @@ fn training_reduces_the_loss_of_both_variants() {
     for fine_grained in [false, true] {
         let dir = scratch().join(format!("fit-{fine_grained}"));
         let report = train_ibc(&opts(&dir, fine_grained, 60), &|_, _, _| {}).unwrap();
-        assert_eq!(report.method, if fine_grained { "ibc-f" } else { "ibc" });
+        assert_eq!(report.model["method"], if fine_grained { "ibc-f" } else { "ibc" });
         let lines = log(&dir);
         assert_eq!(lines.len(), 6);
         let (first, last) = (&lines[0], &lines[5]);
@@ -69,7 +70,7 @@ fn training_reduces_the_loss_of_both_variants() {
             first.loss,
             last.loss
         );
-        assert_eq!(first.selection > 0.0, fine_grained);
+        assert_eq!(first.terms.get("selection").unwrap() > 0.0, fine_grained);
         // Validation at every 10th step: the val split's episode, the model as at inference.
         let val = last.val.as_ref().expect("a validation line at the end");
         assert!(val.samples > 0 && val.position_error_m.is_finite() && val.loss.is_finite());
@@ -87,7 +88,7 @@ fn training_reduces_the_loss_of_both_variants() {
             serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
         assert_eq!(
             (cfg.format.as_str(), cfg.fine_grained),
-            (nrvlm_policy::ibc::FORMAT, fine_grained)
+            (nrvlm_policy::models::ibc::FORMAT, fine_grained)
         );
     }
 }

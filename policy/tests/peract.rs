@@ -5,10 +5,10 @@
 
 use std::path::Path;
 
-use nrvlm_policy::baseline_train::BaselineLogLine;
 use nrvlm_policy::cli::main_with_args;
-use nrvlm_policy::peract::PerActConfig;
-use nrvlm_policy::peract_train::{train_peract, PerActTrainOptions};
+use nrvlm_policy::models::peract::train::{train_peract, PerActTrainOptions};
+use nrvlm_policy::models::peract::PerActConfig;
+use nrvlm_policy::training::LogLine;
 
 mod common;
 use common::{dataset, encoder, p, scratch};
@@ -50,12 +50,12 @@ fn opts(out: &Path, fine_grained: bool, steps: u64) -> PerActTrainOptions {
     }
 }
 
-fn log(dir: &Path) -> Vec<BaselineLogLine> {
+fn log(dir: &Path) -> Vec<LogLine> {
     std::fs::read_to_string(dir.join("train-log.jsonl"))
         .unwrap()
         .lines()
         .map(|l| {
-            let mut v: BaselineLogLine = serde_json::from_str(l).unwrap();
+            let mut v: LogLine = serde_json::from_str(l).unwrap();
             v.samples_per_s = 0.0;
             v
         })
@@ -67,7 +67,10 @@ fn training_reduces_the_loss_of_both_variants() {
     for fine_grained in [false, true] {
         let dir = scratch().join(format!("fit-{fine_grained}"));
         let report = train_peract(&opts(&dir, fine_grained, 40), &|_, _, _| {}).unwrap();
-        assert_eq!(report.method, if fine_grained { "peract-f" } else { "peract" });
+        assert_eq!(
+            report.model["method"],
+            if fine_grained { "peract-f" } else { "peract" }
+        );
         let lines = log(&dir);
         assert_eq!(lines.len(), 4);
         let (first, last) = (&lines[0], &lines[3]);
@@ -77,9 +80,12 @@ fn training_reduces_the_loss_of_both_variants() {
             first.loss,
             last.loss
         );
-        assert!(last.position < first.position, "the voxel heatmap learns");
-        assert!(first.offset > 0.0, "the offset is logged");
-        assert_eq!(first.selection > 0.0, fine_grained);
+        assert!(
+            last.terms.get("position").unwrap() < first.terms.get("position").unwrap(),
+            "the voxel heatmap learns"
+        );
+        assert!(first.terms.get("offset").unwrap() > 0.0, "the offset is logged");
+        assert_eq!(first.terms.get("selection").unwrap() > 0.0, fine_grained);
         let val = last.val.as_ref().expect("a validation line at the end");
         assert!(val.samples > 0 && val.position_error_m.is_finite() && val.loss.is_finite());
         assert!(val.position_error_m < 1.5, "{val:?}");
@@ -88,7 +94,7 @@ fn training_reduces_the_loss_of_both_variants() {
             serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
         assert_eq!(
             (cfg.format.as_str(), cfg.fine_grained),
-            (nrvlm_policy::peract::FORMAT, fine_grained)
+            (nrvlm_policy::models::peract::FORMAT, fine_grained)
         );
     }
 }

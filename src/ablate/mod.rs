@@ -26,8 +26,8 @@ use clap::{Args, Subcommand, ValueEnum};
 use nrvlm_core::cli::{json_pretty, progress_bar, Format};
 use nrvlm_core::fs::{portable_path, write_atomic};
 use nrvlm_core::records::write_records;
-use nrvlm_policy::data::InstructionSource;
-use nrvlm_policy::eval::{evaluate_episode, Agent, EpisodeResult, EvalOptions, Method};
+use nrvlm_policy::data::{InstructionSource, PerTask};
+use nrvlm_policy::eval::{evaluate_episode, EpisodeResult, EvalOptions, Method};
 use nrvlm_sim::dataset::reader::RecordedEpisode;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -182,9 +182,6 @@ fn settings(a: &AblateArgs) -> Result<Settings> {
         .or(cfg.run)
         .context("--run is required (or run in the config)")?;
     let episodes_per_task = a.episodes_per_task.or(cfg.episodes_per_task);
-    if episodes_per_task == Some(0) {
-        bail!("--episodes-per-task must be at least 1");
-    }
     let confidence_n = a.confidence_n.or(cfg.confidence_n).unwrap_or(1000);
     if confidence_n == 0 {
         bail!("--confidence-n must be at least 1");
@@ -216,13 +213,10 @@ fn settings(a: &AblateArgs) -> Result<Settings> {
 /// dataset cycles variations over the index, so a few episodes cover the variations),
 /// tasks in the registry's order.
 fn choose_episodes(data: &Path, split: &str, per_task: Option<usize>) -> Result<Vec<RecordedEpisode>> {
-    let all = nrvlm_sim::dataset::reader::list_split(data, split, &[])?;
-    let mut chosen = Vec::new();
-    for task in nrvlm_sim::tasks::ALL {
-        let mut eps: Vec<&RecordedEpisode> = all.iter().filter(|e| e.meta.task == task.name()).collect();
-        eps.sort_by_key(|e| (e.meta.index, e.id.clone()));
-        chosen.extend(eps.into_iter().take(per_task.unwrap_or(usize::MAX)).cloned());
-    }
+    let mut all = nrvlm_sim::dataset::reader::list_split(data, split, &[])?;
+    all.sort_by_key(|e| (e.meta.index, e.id.clone()));
+    let per_task = per_task.map_or(PerTask::ALL, PerTask::at_most);
+    let chosen = nrvlm_policy::data::choose_episodes(&all, &[], per_task, split)?;
     if chosen.is_empty() {
         bail!("{}: no episodes in the {split} split", data.display());
     }
@@ -277,7 +271,7 @@ fn eval_options_for_report(plan: &Plan) -> EvalOptions {
         data: PathBuf::from(&plan.data),
         split: plan.split.clone(),
         tasks: Vec::new(),
-        episodes_per_task: plan.episodes_per_task.unwrap_or(0),
+        episodes_per_task: plan.episodes_per_task.map_or(PerTask::ALL, PerTask::at_most),
         max_steps: plan.max_steps,
         instructions: None,
         allow_missing: false,
@@ -300,7 +294,7 @@ fn eval_options(s: &Settings, instructions: &Path, encoder: &Path) -> EvalOption
         data: s.data.clone(),
         split: s.split.clone(),
         tasks: Vec::new(),
-        episodes_per_task: s.episodes_per_task.unwrap_or(0),
+        episodes_per_task: s.episodes_per_task.map_or(PerTask::ALL, PerTask::at_most),
         max_steps: s.max_steps,
         instructions: Some(instructions.to_path_buf()),
         allow_missing: false,
@@ -346,7 +340,7 @@ pub fn run_ablation(a: &AblateArgs) -> Result<(Option<AblationReport>, String)> 
     }
     check_run_matches(&s.run, &s.data)?;
     let encoder = nrvlm_nn::text::locate(a.text_encoder.as_deref())?;
-    let policy = Agent::load(&s.run, Some(&encoder), &s.device, s.dtype)
+    let policy = nrvlm_policy::models::open(&s.run, Some(&encoder), &s.device, s.dtype)
         .with_context(|| format!("loading the run {}", s.run.display()))?;
     let baseline = s
         .sources
@@ -441,7 +435,7 @@ pub fn run_ablation(a: &AblateArgs) -> Result<(Option<AblationReport>, String)> 
         let bar = progress_bar(pending.len() as u64, &format!("episodes ({})", source.name));
         pool.install(|| {
             pending.par_iter().try_for_each(|ep| -> Result<()> {
-                let result = evaluate_episode(&opts, Some(&policy), &fed, &file_name, ep)
+                let result = evaluate_episode(&opts, Some(policy.as_ref()), &fed, &file_name, ep)
                     .with_context(|| format!("source {}: {}", source.name, ep.id))?;
                 let path = unit_path(&work, &source.name, &ep.id);
                 std::fs::create_dir_all(path.parent().expect("a unit has a folder"))?;

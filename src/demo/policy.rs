@@ -8,8 +8,9 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use nrvlm_policy::eval::{evaluate_episodes, Agent, EvalOptions, EvalReport, Method};
-use nrvlm_policy::model::Policy;
+use nrvlm_policy::data::PerTask;
+use nrvlm_policy::eval::{evaluate_episodes, EvalOptions, EvalReport, Method};
+use nrvlm_policy::models::naturalvlm::Policy;
 
 /// The bundled policy, written out and loaded like any run folder.
 const RUN_FILES: &[(&str, &[u8])] = &[
@@ -46,11 +47,7 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
         std::fs::write(run.join(name), bytes)
             .with_context(|| format!("writing {}", run.join(name).display()))?;
     }
-    let policy = Agent::NaturalVlm(Box::new(Policy::load(
-        &run,
-        Some(&encoder),
-        &nrvlm_nn::Device::Cpu,
-    )?));
+    let policy = Policy::load(&run, Some(&encoder), &nrvlm_nn::Device::Cpu)?;
     let mut chosen = Vec::new();
     chosen.extend(nrvlm_sim::dataset::reader::list_split(
         episodes,
@@ -69,7 +66,7 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
             data: episodes.to_path_buf(),
             split: super::DEMO_SPLIT.into(),
             tasks: Vec::new(),
-            episodes_per_task: 1,
+            episodes_per_task: PerTask::at_most(1),
             max_steps: nrvlm_sim::rollout::MAX_ACTIONS,
             instructions: Some(generated.join(file)),
             allow_missing: false,
@@ -83,7 +80,12 @@ pub fn run_policy(episodes: &Path, generated: &Path, seed: u64) -> Result<Policy
             device: nrvlm_nn::Device::Cpu,
             dtype: nrvlm_nn::DType::F32,
         };
-        let (mut report, _) = evaluate_episodes(&opts, Some(&policy), &chosen, &|_, _| {})?;
+        let (mut report, _) = evaluate_episodes(
+            &opts,
+            Some(&policy as &dyn nrvlm_policy::models::Agent),
+            &chosen,
+            &|_, _| {},
+        )?;
         // Name files the same way whatever folder the run used.
         report.run = Some("data/models/nrvlm-policy-steptext".into());
         report.data = "episodes".into();

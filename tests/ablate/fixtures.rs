@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
-use nrvlm_policy::config::PolicyConfig;
-use nrvlm_policy::train::{train, Schedule, TrainOptions};
+use nrvlm_policy::models::naturalvlm::config::PolicyConfig;
+use nrvlm_policy::models::naturalvlm::train::{train, Schedule, TrainOptions};
 use nrvlm_sim::dataset::DatasetConfig;
 use nrvlm_sim::record::RecordMode;
 use serde_json::Value;

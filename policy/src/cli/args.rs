@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use super::bench;
-use crate::config::PolicyConfig;
+use crate::models::naturalvlm::config::PolicyConfig;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -78,19 +78,11 @@ pub enum Format {
     Markdown,
 }
 
-/// Which model `train` trains.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum TrainMethod {
-    /// The NaturalVLM policy (point clouds, Instruction Selection, affordance, prompts).
-    Naturalvlm,
-    /// I-BC, the BC-Z-like baseline: a FiLM CNN over the four RGB-D images and the goal.
-    Ibc,
-    /// I-BC + F: I-BC with the step instructions through Instruction Selection.
-    IbcF,
-    /// PerAct: a Perceiver over the voxelised fused cloud and the goal's tokens.
-    Peract,
-    /// PerAct + F: PerAct with the selected step instruction's tokens joining the goal's.
-    PeractF,
+/// `train --method` / `bench --method`: the registry's methods ([`crate::models::MODELS`]).
+pub(crate) fn method_parser() -> clap::builder::PossibleValuesParser {
+    clap::builder::PossibleValuesParser::new(
+        crate::models::methods().map(|(name, help)| clap::builder::PossibleValue::new(name).help(help)),
+    )
 }
 
 #[derive(Debug, Clone, Args)]
@@ -101,8 +93,8 @@ pub struct TrainArgs {
     /// The model: naturalvlm, or the paper's baselines ibc / ibc-f (the cameras' RGB-D
     /// images at --image-size) and peract / peract-f (the fused cloud in --voxels^3
     /// voxels); the NaturalVLM-only options do not apply to the baselines.
-    #[arg(long, value_enum, default_value_t = TrainMethod::Naturalvlm)]
-    pub method: TrainMethod,
+    #[arg(long, default_value = "naturalvlm", value_parser = method_parser())]
+    pub method: String,
     /// I-BC: the side the 128 x 128 camera images are resampled to.
     #[arg(long, default_value_t = 128)]
     pub image_size: usize,
@@ -171,7 +163,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub no_progress_input: bool,
     /// Probability that a training sample's high-level goal is the task's generic name.
-    #[arg(long, default_value_t = crate::train::Schedule::default().generic_goal)]
+    #[arg(long, default_value_t = crate::models::naturalvlm::train::Schedule::default().generic_goal)]
     pub generic_goal: f64,
     /// Write checkpoint/ (weights, optimizer moments, state) every this many steps.
     #[arg(long, default_value_t = 100)]

@@ -12,14 +12,13 @@ use nrvlm_core::records::write_records;
 
 use crate::controls::{control_records, Control};
 
-use crate::config::{HeadsInstruction, PolicyConfig};
+use crate::data::PerTask;
 use crate::eval::{evaluate_shard, EpisodeResult, EvalOptions, EvalReport, Method};
-use crate::train::{train, TrainOptions};
+use crate::training::{ModelFlags, TrainRequest};
 use nrvlm_core::cli::json_pretty;
 
 mod args;
 pub mod bench;
-mod bench_baseline;
 
 pub use args::*;
 
@@ -53,70 +52,6 @@ fn show_training(bar: &indicatif::ProgressBar, stage: &str, done: u64, total: u6
     }
 }
 
-/// Trains one of the paper's baselines (I-BC, PerAct, each with or without + F).
-fn train_baseline_cmd(a: &TrainArgs) -> Result<String> {
-    let fine_grained = matches!(a.method, TrainMethod::IbcF | TrainMethod::PeractF);
-    let report = if matches!(a.method, TrainMethod::Ibc | TrainMethod::IbcF) {
-        let config = crate::ibc::IbcConfig {
-            image_size: a.image_size,
-            fine_grained,
-            max_instructions: a.instruction_positions,
-            ..crate::ibc::IbcConfig::default()
-        };
-        config
-            .validate()
-            .map_err(|e| anyhow::anyhow!("--image-size {}: {e}", a.image_size))?;
-        let bar = progress_bar(a.steps, "steps");
-        let report = crate::ibc_train::train_ibc(&baseline_options(a, config)?, &|stage, done, total| {
-            show_training(&bar, stage, done, total)
-        })?;
-        bar.finish_and_clear();
-        report
-    } else {
-        let config = crate::peract::PerActConfig {
-            grid: a.voxels,
-            fine_grained,
-            max_instructions: a.instruction_positions,
-            ..crate::peract::PerActConfig::default()
-        };
-        config
-            .validate()
-            .map_err(|e| anyhow::anyhow!("--voxels {}: {e}", a.voxels))?;
-        let bar = progress_bar(a.steps, "steps");
-        let report =
-            crate::peract_train::train_peract(&baseline_options(a, config)?, &|stage, done, total| {
-                show_training(&bar, stage, done, total)
-            })?;
-        bar.finish_and_clear();
-        report
-    };
-    Ok(json_pretty(&report))
-}
-
-fn baseline_options<C>(a: &TrainArgs, config: C) -> Result<crate::baseline_train::BaselineTrainOptions<C>> {
-    Ok(crate::baseline_train::BaselineTrainOptions {
-        data: a.data.clone(),
-        out: a.out.clone(),
-        config,
-        steps: a.steps,
-        batch: a.batch,
-        seed: a.seed,
-        learning_rate: a.lr,
-        warmup: a.warmup,
-        text_encoder: nrvlm_nn::text::locate(a.text_encoder.as_deref())?,
-        tasks: a.tasks.clone(),
-        checkpoint_every: a.checkpoint_every,
-        log_every: a.log_every,
-        stop_after: a.stop_after,
-        val_every: a.val_every,
-        val_episodes_per_task: crate::train::Schedule::default().val_episodes_per_task,
-        device: a.place.device()?,
-        dtype: a.place.dtype()?,
-        shards: a.shards,
-        episodes_per_task: None,
-    })
-}
-
 fn train_cmd(a: &TrainArgs) -> Result<String> {
     if a.batch == 0
         || a.steps == 0
@@ -134,54 +69,40 @@ fn train_cmd(a: &TrainArgs) -> Result<String> {
              --generic-goal in [0, 1]"
         );
     }
-    if a.method != TrainMethod::Naturalvlm {
-        return train_baseline_cmd(a);
-    }
-    let mut config = PolicyConfig {
-        prompt_module: !a.no_prompt,
-        max_instructions: a.instruction_positions,
-        heads_instruction: match a.heads {
-            HeadsArg::Selected => HeadsInstruction::Selected,
-            HeadsArg::Weighted => HeadsInstruction::Weighted,
-        },
-        heads_read_goal: a.heads_read_goal,
-        progress_input: !a.no_progress_input,
-        ..PolicyConfig::default()
-    };
-    config.pointnet.points = a.points;
-    let mut level = a.points;
-    for l in &mut config.pointnet.levels {
-        // Keep the levels' centroid counts below the points they sample from.
-        l.centroids = l.centroids.min(level / 2).max(1);
-        level = l.centroids;
-    }
-    let text_encoder = nrvlm_nn::text::locate(a.text_encoder.as_deref())?;
-    let opts = TrainOptions {
+    let model = crate::models::model_of_method(&a.method)?;
+    let request = TrainRequest {
         data: a.data.clone(),
         out: a.out.clone(),
-        config,
-        schedule: crate::train::Schedule {
-            warmup: a.warmup,
-            val_every: a.val_every,
-            generic_goal: a.generic_goal,
-            stored_points: (2 * a.points).max(crate::train::Schedule::default().stored_points),
-            ..crate::train::Schedule::default()
-        },
-        shards: a.shards,
-        stop_after: a.stop_after,
-        device: a.place.device()?,
-        dtype: a.place.dtype()?,
         steps: a.steps,
         batch: a.batch,
         seed: a.seed,
         learning_rate: a.lr,
-        text_encoder,
+        warmup: a.warmup,
+        text_encoder: nrvlm_nn::text::locate(a.text_encoder.as_deref())?,
         tasks: a.tasks.clone(),
         checkpoint_every: a.checkpoint_every,
         log_every: a.log_every,
+        stop_after: a.stop_after,
+        val_every: a.val_every,
+        val_episodes_per_task: crate::training::VAL_EPISODES_PER_TASK,
+        episodes_per_task: None,
+        shards: a.shards,
+        device: a.place.device()?,
+        dtype: a.place.dtype()?,
+        flags: ModelFlags {
+            image_size: a.image_size,
+            voxels: a.voxels,
+            points: a.points,
+            prompt_module: !a.no_prompt,
+            instruction_positions: a.instruction_positions,
+            heads_weighted: a.heads == HeadsArg::Weighted,
+            heads_read_goal: a.heads_read_goal,
+            progress_input: !a.no_progress_input,
+            generic_goal: a.generic_goal,
+        },
     };
     let bar = progress_bar(a.steps, "steps");
-    let report = train(&opts, &|stage, done, total| {
+    let report = (model.train)(&request, &a.method, &|stage, done, total| {
         show_training(&bar, stage, done, total)
     })?;
     bar.finish_and_clear();
@@ -198,7 +119,8 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
         data: a.data.clone(),
         split: a.split.clone(),
         tasks: a.tasks.clone(),
-        episodes_per_task: a.episodes_per_task.unwrap_or(25),
+        // Asked for explicitly, a task with fewer is an error; by default all up to 25.
+        episodes_per_task: a.episodes_per_task.map_or(PerTask::at_most(25), PerTask::exactly),
         max_steps: a.max_steps,
         instructions: a.instructions.clone(),
         allow_missing: a.allow_missing,
@@ -222,22 +144,6 @@ fn eval_cmd(a: &EvalArgs) -> Result<String> {
     };
     if opts.method == Method::Policy && opts.run.is_none() {
         bail!("--run is required unless --method expert");
-    }
-    if let Some(n) = a.episodes_per_task {
-        // Asked for explicitly: a report of fewer would not be the experiment asked for.
-        let all = crate::data::episodes(&opts.data, &opts.split, &opts.tasks)?;
-        for task in nrvlm_sim::tasks::ALL {
-            let held = all.iter().filter(|e| e.meta.task == task.name()).count();
-            if held > 0 && held < n {
-                bail!(
-                    "--episodes-per-task {n}, but the {} split holds {held} episode{} of {} (leave the \
-                     flag out to take all there are)",
-                    opts.split,
-                    if held == 1 { "" } else { "s" },
-                    task.name()
-                );
-            }
-        }
     }
     let shard = a.shard.as_deref().map(nrvlm_core::cli::parse_shard).transpose()?;
     let bar = progress_bar(0, "episodes");
@@ -404,11 +310,11 @@ fn tiny_cmd(a: &TinyArgs) -> Result<String> {
     let mut words: Vec<String> = Vec::new();
     for v in refs.texts.values() {
         for t in v {
-            words.extend(crate::prompt::words(t));
+            words.extend(crate::models::naturalvlm::prompt::words(t));
         }
     }
     for ep in &eps {
-        words.extend(crate::prompt::words(&ep.meta.description));
+        words.extend(crate::models::naturalvlm::prompt::words(&ep.meta.description));
     }
     words.sort();
     words.dedup();

@@ -11,24 +11,17 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use candle_core::Tensor;
-use nalgebra::{Isometry3, Translation3};
 use nrvlm_sim::dataset::reader::RecordedEpisode;
-use nrvlm_sim::episode::read_episode;
 use nrvlm_sim::motion::{Action, Executor};
 use nrvlm_sim::rollout::{execute_policy_watched, LiveEpisode};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::data::{cloud_seed, episodes, observation_frame, InstructionSource};
-use crate::decode::{arg_max_bins, arg_max_flags};
+use crate::data::{choose_episodes, episodes, InstructionSource, PerTask};
 use crate::error::{PolicyError, Result};
-use crate::model::{BatchInput, Observation, Policy, TextTable};
-use crate::observe::observe_recorded;
+use crate::models::Agent;
 
-mod agent;
 mod report;
-pub use agent::{Agent, AgentDecision, AgentTexts};
 pub use report::{failure_kind, merge, report_from_results, Average, EvalReport, TaskResult};
 
 pub const FORMAT: &str = "nrvlm-policy-eval/1";
@@ -51,7 +44,8 @@ pub struct EvalOptions {
     pub data: PathBuf,
     pub split: String,
     pub tasks: Vec<String>,
-    pub episodes_per_task: usize,
+    /// The first episodes of each task (registry order) the evaluation takes.
+    pub episodes_per_task: PerTask,
     pub max_steps: usize,
     pub instructions: Option<PathBuf>,
     pub allow_missing: bool,
@@ -103,80 +97,6 @@ pub struct EpisodeResult {
     pub missing_instructions: usize,
 }
 
-/// An episode's texts encoded once: the goal and the step instructions.
-pub struct EpisodeTexts {
-    pub table: TextTable,
-    pub goal: usize,
-    pub instructions: Vec<usize>,
-    pub encoded: Tensor,
-}
-
-pub fn encode_episode(policy: &Policy, goal: &str, instructions: &[String]) -> Result<EpisodeTexts> {
-    let mut table = TextTable::default();
-    let goal = table.add(goal);
-    let instructions: Vec<usize> = instructions.iter().map(|t| table.add(t)).collect();
-    let encoded = policy.text.encode(&table.texts)?.detach();
-    Ok(EpisodeTexts {
-        table,
-        goal,
-        instructions,
-        encoded,
-    })
-}
-
-/// The policy's decision for each observation (one episode's texts).
-pub struct Decision {
-    pub action: Action,
-    pub selected: usize,
-    pub contact: [f32; 3],
-}
-
-/// `progress`: per observation, the actions taken before it.
-pub fn decide(
-    policy: &Policy,
-    texts: &EpisodeTexts,
-    observations: &[&Observation],
-    progress: &[usize],
-) -> Result<Vec<Decision>> {
-    let b = observations.len();
-    let goal = vec![texts.goal; b];
-    let instructions = vec![texts.instructions.clone(); b];
-    let fwd = policy.forward(&BatchInput {
-        observations,
-        texts: &texts.table.texts,
-        goal: &goal,
-        instructions: &instructions,
-        progress,
-        encoded: Some(&texts.encoded),
-        teacher: None,
-    })?;
-    let offset = fwd.actor.offset.to_vec2::<f32>()?;
-    let bins = arg_max_bins(&fwd.actor.rotation)?;
-    let euler = policy.config.euler_bins();
-    let gripper = arg_max_flags(&fwd.actor.gripper)?;
-    let collision = arg_max_flags(&fwd.actor.collision)?;
-    Ok((0..b)
-        .map(|i| {
-            let c = fwd.contact_xyz[i];
-            let p = [
-                f64::from(c[0] + offset[i][0]),
-                f64::from(c[1] + offset[i][1]),
-                f64::from(c[2] + offset[i][2]),
-            ];
-            let rot = euler.decode(bins[i]);
-            Decision {
-                action: Action {
-                    pose: Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), rot),
-                    gripper_open: gripper[i],
-                    ignore_collisions: collision[i],
-                },
-                selected: fwd.labelled_instruction[i],
-                contact: c,
-            }
-        })
-        .collect())
-}
-
 fn log_action(a: &Action, selected: Option<usize>, contact: Option<[f32; 3]>) -> ActionLog {
     let pose = nrvlm_sim::episode::Pose::from(&a.pose);
     ActionLog {
@@ -189,48 +109,12 @@ fn log_action(a: &Action, selected: Option<usize>, contact: Option<[f32; 3]>) ->
     }
 }
 
-/// Offline Instruction Selection over an episode's recorded steps: (steps, correct).
-pub fn selection_accuracy(
-    policy: &Policy,
-    ep: &RecordedEpisode,
-    texts: &EpisodeTexts,
-    seed: u64,
-) -> Result<(usize, usize)> {
-    let (_, low_dim) = read_episode(&ep.dir).map_err(|e| PolicyError::File {
-        path: ep.dir.clone(),
-        message: e.to_string(),
-    })?;
-    let cfg = &policy.config;
-    let steps = &ep.meta.steps;
-    let obs: Vec<Observation> = (0..steps.len())
-        .map(|k| {
-            observe_recorded(
-                ep,
-                &low_dim,
-                observation_frame(steps, k),
-                cfg.pointnet.points,
-                cfg.min_height,
-                cloud_seed(seed, &ep.id, k),
-            )
-        })
-        .collect::<Result<_>>()?;
-    let refs: Vec<&Observation> = obs.iter().collect();
-    let progress: Vec<usize> = (0..steps.len()).collect();
-    let decisions = decide(policy, texts, &refs, &progress)?;
-    let correct = decisions
-        .iter()
-        .enumerate()
-        .filter(|(k, d)| d.selected == *k)
-        .count();
-    Ok((steps.len(), correct))
-}
-
 /// One episode's rollout and offline Instruction Selection (what `evaluate_episodes` runs
 /// per episode; a result depends only on the options, the policy, the texts and the
 /// episode, so callers may run episodes in any order or process).
 pub fn evaluate_episode(
     opts: &EvalOptions,
-    policy: Option<&Agent>,
+    policy: Option<&dyn Agent>,
     source: &InstructionSource,
     source_file: &str,
     ep: &RecordedEpisode,
@@ -250,7 +134,7 @@ pub fn evaluate_episode(
 /// is the same: rendering reads the scene, it does not change it).
 pub fn evaluate_episode_filmed(
     opts: &EvalOptions,
-    policy: Option<&Agent>,
+    policy: Option<&dyn Agent>,
     source: &InstructionSource,
     source_file: &str,
     ep: &RecordedEpisode,
@@ -278,12 +162,12 @@ pub fn evaluate_episode_filmed(
             } else {
                 meta.description.clone()
             };
-            Some(p.encode(&goal, &instructions)?)
+            Some(p.episode(&goal, &instructions)?)
         }
         None => None,
     };
-    if let (Some(p), Some(t)) = (policy, &texts) {
-        let (n, c) = p.selection_accuracy(ep, t, opts.seed)?;
+    if let Some(agent) = &texts {
+        let (n, c) = agent.selection_accuracy(ep, opts.seed)?;
         result.selection_steps = n;
         result.selection_correct = c;
     }
@@ -304,12 +188,12 @@ pub fn evaluate_episode_filmed(
             recorder.tick(scene);
         }
     };
-    let outcome = match (policy, &texts) {
-        (Some(p), Some(t)) => execute_policy_watched(
+    let outcome = match &texts {
+        Some(agent) => execute_policy_watched(
             &mut sim,
             opts.max_steps,
             &executor,
-            &mut |i, scene, frame| match p.decide_live(t, scene, frame, i, (opts.seed, &ep.id)) {
+            &mut |i, scene, frame| match agent.decide(scene, frame, i, (opts.seed, &ep.id)) {
                 Ok(d) => {
                     logs.push(log_action(&d.action, d.selected, d.contact));
                     Some(d.action)
@@ -321,7 +205,7 @@ pub fn evaluate_episode_filmed(
             },
             &mut on_tick,
         ),
-        _ => {
+        None => {
             let recorded: Vec<Action> = meta.steps.iter().map(|s| Action::from(&s.action)).collect();
             execute_policy_watched(
                 &mut sim,
@@ -369,7 +253,7 @@ pub fn evaluate_shard(
                 .run
                 .as_ref()
                 .ok_or_else(|| PolicyError::Invalid("--run is required for the policy method".into()))?;
-            Some(Agent::load(
+            Some(crate::models::open(
                 run,
                 opts.text_encoder.as_deref(),
                 &opts.device,
@@ -378,28 +262,15 @@ pub fn evaluate_shard(
         }
         Method::Expert => None,
     };
-    if opts.episodes_per_task == 0 {
-        return Err(PolicyError::Invalid(
-            "--episodes-per-task must be at least 1".into(),
-        ));
-    }
     let all = episodes(&opts.data, &opts.split, &opts.tasks)?;
-    // The first `episodes_per_task` episodes of each task, in id order.
-    let mut chosen: Vec<RecordedEpisode> = Vec::new();
-    for task in nrvlm_sim::tasks::ALL {
-        chosen.extend(
-            all.iter()
-                .filter(|e| e.meta.task == task.name())
-                .take(opts.episodes_per_task)
-                .cloned(),
-        );
-    }
+    // The first episodes of each task, in id order.
+    let chosen = choose_episodes(&all, &[], opts.episodes_per_task, &opts.split)?;
     let filmed = filmed_episodes(opts, &chosen);
     let Some((i, n)) = shard else {
-        return evaluate_chosen(opts, policy.as_ref(), &chosen, &filmed, progress);
+        return evaluate_chosen(opts, policy.as_deref(), &chosen, &filmed, progress);
     };
     let mine: Vec<RecordedEpisode> = chosen.into_iter().skip(i).step_by(n).collect();
-    let (mut report, results) = evaluate_chosen(opts, policy.as_ref(), &mine, &filmed, progress)?;
+    let (mut report, results) = evaluate_chosen(opts, policy.as_deref(), &mine, &filmed, progress)?;
     report.shard = Some(format!("{i}/{n}"));
     Ok((report, results))
 }
@@ -424,7 +295,7 @@ fn filmed_episodes(opts: &EvalOptions, chosen: &[RecordedEpisode]) -> std::colle
 /// Evaluates `policy` (None: the expert replay) on the given episodes.
 pub fn evaluate_episodes(
     opts: &EvalOptions,
-    policy: Option<&Agent>,
+    policy: Option<&dyn Agent>,
     chosen: &[RecordedEpisode],
     progress: &(dyn Fn(u64, u64) + Sync),
 ) -> Result<(EvalReport, Vec<EpisodeResult>)> {
@@ -433,7 +304,7 @@ pub fn evaluate_episodes(
 
 fn evaluate_chosen(
     opts: &EvalOptions,
-    policy: Option<&Agent>,
+    policy: Option<&dyn Agent>,
     chosen: &[RecordedEpisode],
     filmed: &std::collections::BTreeSet<String>,
     progress: &(dyn Fn(u64, u64) + Sync),
@@ -493,7 +364,7 @@ fn evaluate_chosen(
         start.elapsed().as_secs_f64(),
     );
     report.model = policy
-        .map(Agent::model_name)
+        .map(|p| p.method())
         .filter(|m| *m != "naturalvlm")
         .map(String::from);
     Ok((report, results))

@@ -6,9 +6,9 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use nrvlm_policy::cli::main_with_args;
-use nrvlm_policy::config::PolicyConfig;
 use nrvlm_policy::eval::{evaluate, EvalOptions, EvalReport, Method};
-use nrvlm_policy::train::{train, Schedule, TrainOptions};
+use nrvlm_policy::models::naturalvlm::config::PolicyConfig;
+use nrvlm_policy::models::naturalvlm::train::{train, Schedule, TrainOptions};
 use nrvlm_sim::dataset::DatasetConfig;
 use nrvlm_sim::record::RecordMode;
 
@@ -129,7 +129,7 @@ fn eval_opts(run: &Path) -> EvalOptions {
         data: dataset().to_path_buf(),
         split: "test".into(),
         tasks: vec![],
-        episodes_per_task: 25,
+        episodes_per_task: nrvlm_policy::data::PerTask::at_most(25),
         max_steps: 3,
         instructions: None,
         allow_missing: false,
@@ -273,10 +273,11 @@ fn selection_reads_the_instructions_content() {
     // Selection scores each instruction by its text and its position in the list: the
     // same list reversed changes the scores (the content enters them).
     use nrvlm_policy::data::{episodes, InstructionSource};
-    use nrvlm_policy::eval::encode_episode;
-    use nrvlm_policy::model::BatchInput;
+    use nrvlm_policy::models::naturalvlm::run::encode_episode;
+    use nrvlm_policy::models::naturalvlm::BatchInput;
     let policy =
-        nrvlm_policy::model::Policy::load(trained(), Some(encoder()), &candle_core::Device::Cpu).unwrap();
+        nrvlm_policy::models::naturalvlm::Policy::load(trained(), Some(encoder()), &candle_core::Device::Cpu)
+            .unwrap();
     let eps = episodes(dataset(), "test", &["open_drawer".to_string()]).unwrap();
     let ep = &eps[0];
     let refs = InstructionSource::references(std::slice::from_ref(ep)).unwrap();

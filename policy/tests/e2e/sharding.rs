@@ -113,11 +113,12 @@ fn shards_merge_into_the_whole_run_and_filming_changes_nothing() {
 fn half_precision_matches_f32_and_trains() {
     use candle_core::DType;
     use nrvlm_policy::data::{episodes, load_samples, InstructionSource};
-    use nrvlm_policy::validation::ValSet;
+    use nrvlm_policy::models::naturalvlm::ValSet;
     // The trained run's validation in bf16 and f16 against f32: same samples, the true
     // contact point, so only the compute dtype differs.
     let mut policy =
-        nrvlm_policy::model::Policy::load(trained(), Some(encoder()), &candle_core::Device::Cpu).unwrap();
+        nrvlm_policy::models::naturalvlm::Policy::load(trained(), Some(encoder()), &candle_core::Device::Cpu)
+            .unwrap();
     let val_eps = episodes(dataset(), "val", &["open_drawer".into()]).unwrap();
     let refs = InstructionSource::references(&val_eps).unwrap();
     let cfg = &policy.config;

@@ -7,65 +7,12 @@
 //! Whatever the style, the verb phrase comes from the step's verb
 //! ([`super::lexicon::verb_phrases`]), so every reference says what the step does.
 
-use super::lexicon::{adverbs, gripper_clause, pick, say_word, synonyms, verb_phrases};
+use super::lexicon::{adverbs, capitalise, gripper_clause, pick, say_word, synonyms, verb_phrases};
 use super::noise;
 use super::StepFacts;
 use crate::rng::Rng;
 
-/// How sentences are built.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Shape {
-    /// "Grasp the handle."
-    Imperative,
-    /// "Please grasp the handle." / "Could you grasp the handle?"
-    Polite,
-    /// "I grasp the handle." / "Now I will grasp the handle."
-    FirstPerson,
-    /// "The robot grasps the handle."
-    Descriptive,
-    /// "grasp handle"
-    Terse,
-    /// "First, ...", "Next, ...", "Finally, ..."
-    Sequential,
-    /// "To open the drawer, grasp the handle."
-    GoalFirst,
-    /// "You need to grasp the handle." / "The next step is to grasp the handle."
-    Need,
-}
-
-/// How an object's part is named.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Naming {
-    /// "the handle of the top drawer"
-    PartOfObject,
-    /// "the top drawer's handle"
-    Possessive,
-    /// "the top drawer handle"
-    Compound,
-}
-
-/// One synthetic annotator.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Annotator {
-    pub id: &'static str,
-    /// Mixed into the rng seed so annotators vary independently.
-    pub salt: u64,
-    pub shape: Shape,
-    /// 0: action and object; 1: + gripper state; 2: + direction; 3: + distance.
-    pub detail: u8,
-    /// Which synonym the annotator prefers.
-    pub vocabulary: usize,
-    pub naming: Naming,
-    /// Chains a grasp with the motion that ends at it ("move to X and grasp it").
-    pub chains: bool,
-    /// Tendencies, each a probability per reference: [pronoun for the object in hand,
-    /// leave out the part or an adjective, spatial reference, adverb, careless slip].
-    pub tendencies: [f64; 5],
-    /// How often the favourite word is used rather than any synonym.
-    pub loyalty: f64,
-}
-
-pub use super::roster::ANNOTATORS;
+pub use super::roster::{Annotator, Naming, Shape, ANNOTATORS};
 
 const PRONOUN: usize = 0;
 const OMIT: usize = 1;
@@ -414,14 +361,6 @@ impl Annotator {
         } else {
             sentence
         }
-    }
-}
-
-pub(super) fn capitalise(s: &str) -> String {
-    let mut chars = s.chars();
-    match chars.next() {
-        Some(c) => c.to_uppercase().collect::<String>() + chars.as_str(),
-        None => String::new(),
     }
 }
 

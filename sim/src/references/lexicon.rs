@@ -346,3 +346,12 @@ pub fn adverbs(verb: &str) -> &'static [&'static str] {
         _ => &["slowly", "carefully", "smoothly"],
     }
 }
+
+/// The text with its first letter upper-case.
+pub fn capitalise(s: &str) -> String {
+    let mut chars = s.chars();
+    match chars.next() {
+        Some(c) => c.to_uppercase().collect::<String>() + chars.as_str(),
+        None => String::new(),
+    }
+}

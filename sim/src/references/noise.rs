@@ -68,7 +68,7 @@ pub fn drop_article(text: &str, rng: &mut Rng) -> String {
         .collect();
     let out = kept.join(" ");
     if drop == 0 {
-        super::annotators::capitalise(&out)
+        super::lexicon::capitalise(&out)
     } else {
         out
     }

@@ -1,9 +1,62 @@
-//! The twenty annotator styles' habits ([`ANNOTATORS`], in id order); how a style phrases
+//! What an annotator style is ([`Annotator`]: its sentence shape, naming, habits and
+//! tendencies) and the twenty styles ([`ANNOTATORS`], in id order); how a style phrases
 //! a step is in [`super::annotators`].
 
-use super::annotators::{Annotator, Naming, Shape};
 use Naming::{Compound, PartOfObject, Possessive};
 use Shape::{Descriptive, FirstPerson, GoalFirst, Imperative, Need, Polite, Sequential, Terse};
+
+/// How sentences are built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Shape {
+    /// "Grasp the handle."
+    Imperative,
+    /// "Please grasp the handle." / "Could you grasp the handle?"
+    Polite,
+    /// "I grasp the handle." / "Now I will grasp the handle."
+    FirstPerson,
+    /// "The robot grasps the handle."
+    Descriptive,
+    /// "grasp handle"
+    Terse,
+    /// "First, ...", "Next, ...", "Finally, ..."
+    Sequential,
+    /// "To open the drawer, grasp the handle."
+    GoalFirst,
+    /// "You need to grasp the handle." / "The next step is to grasp the handle."
+    Need,
+}
+
+/// How an object's part is named.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Naming {
+    /// "the handle of the top drawer"
+    PartOfObject,
+    /// "the top drawer's handle"
+    Possessive,
+    /// "the top drawer handle"
+    Compound,
+}
+
+/// One synthetic annotator.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Annotator {
+    pub id: &'static str,
+    /// Mixed into the rng seed so annotators vary independently.
+    pub salt: u64,
+    pub shape: Shape,
+    /// 0: action and object; 1: + gripper state; 2: + direction; 3: + distance.
+    pub detail: u8,
+    /// Which synonym the annotator prefers.
+    pub vocabulary: usize,
+    pub naming: Naming,
+    /// Chains a grasp with the motion that ends at it ("move to X and grasp it").
+    pub chains: bool,
+    /// Tendencies, each a probability per reference: [pronoun for the object in hand,
+    /// leave out the part or an adjective, spatial reference, adverb, careless slip].
+    pub tendencies: [f64; 5],
+    /// How often the favourite word is used rather than any synonym.
+    pub loyalty: f64,
+}
 
 /// The annotators, in id order.
 pub static ANNOTATORS: &[Annotator] = &[

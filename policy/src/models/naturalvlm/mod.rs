@@ -3,29 +3,40 @@
 //! One forward serves training (teacher-forced contact point and labels) and inference
 //! (the affordance's best point, the labels of the selected instruction).
 
-use std::collections::HashMap;
-
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Module, VarBuilder};
 use nrvlm_nn::layers::{embedding, linear, Embedding, Linear};
 use rayon::prelude::*;
 
-use crate::actor::{ActorConfig, ActorNet, ActorOutput};
-use crate::affordance::{best_point, Affordance, AffordanceConfig, AffordanceNet};
-use crate::config::{HeadsInstruction, PolicyConfig};
-use crate::error::{PolicyError, Result};
-use crate::pointnet::{Cloud, Geometry, Mlp, PointNet2};
-use crate::prompt::{Found, Lexicon, PromptBases, PromptConfig};
-use crate::selection::{InstructionSelection, Selection, SelectionConfig};
-use nrvlm_nn::text::TextEncoder;
+use actor::{ActorConfig, ActorNet, ActorOutput};
+use affordance::{best_point, Affordance, AffordanceConfig, AffordanceNet};
+use config::{HeadsInstruction, PolicyConfig};
+use prompt::{Found, Lexicon, PromptBases, PromptConfig};
 
-/// Points `[x, y, z, r, g, b]` (colour in -0.5..0.5) and the 4-d agent state
-/// `[gripper open, x, y, z]`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Observation {
-    pub cloud: Vec<[f32; 6]>,
-    pub state: [f32; 4],
-}
+use crate::error::{PolicyError, Result};
+use crate::observe::{nearest_point, Observation};
+use crate::pointnet::{Cloud, Geometry, Mlp, PointNet2};
+use crate::selection::{InstructionSelection, Selection, SelectionConfig};
+
+pub mod actor;
+pub mod affordance;
+pub mod config;
+mod loss;
+pub mod prompt;
+pub mod run;
+pub mod train;
+mod validation;
+
+use candle_nn::VarMap;
+pub use config::PolicyConfig as Config;
+pub use loss::Losses;
+use nrvlm_nn::text::TextEncoder;
+use nrvlm_nn::RunFolder;
+use std::path::Path;
+pub use validation::ValSet;
+
+use crate::error::read_json;
+use crate::runs::load_run_weights;
 
 /// A batch: observations, the distinct texts, and per sample which texts are its
 /// high-level instruction and its episode's fine-grained instructions (in step order).
@@ -452,32 +463,60 @@ impl Policy {
     }
 }
 
-/// The index of the cloud point nearest to `p` (rows `[x, y, z, ..]`).
-pub fn nearest_point<const N: usize>(cloud: &[[f32; N]], p: &[f32; 3]) -> usize {
-    let mut best = (0, f32::INFINITY);
-    for (i, q) in cloud.iter().enumerate() {
-        let d = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2);
-        if d < best.1 {
-            best = (i, d);
-        }
+/// The policy's lifecycle (LeRobot's policy class, in small): build it around a text
+/// encoder, load a trained run, save its configuration and lexicon.
+impl Policy {
+    /// Builds a policy: text encoder from `encoder_dir`, the rest from `varmap` (fresh, or
+    /// to be overwritten by loaded weights).
+    pub fn build(
+        config: &PolicyConfig,
+        encoder_dir: &Path,
+        lexicon: Lexicon,
+        varmap: &VarMap,
+        device: &Device,
+    ) -> Result<Policy> {
+        let vb = VarBuilder::from_varmap(varmap, DType::F32, device);
+        let text = TextEncoder::load(encoder_dir, config.soft_prompt, vb.pp("text"))?;
+        Policy::new(config, text, lexicon, vb)
     }
-    best.0
+
+    /// Loads a trained run (`config.json`, `lexicon.json`, `model.safetensors`) onto `device`.
+    pub fn load(run: &Path, text_encoder: Option<&Path>, device: &Device) -> Result<Policy> {
+        let config: PolicyConfig = read_json(&run.join("config.json"))?;
+        if config.format != config::FORMAT {
+            return Err(PolicyError::File {
+                path: run.join("config.json"),
+                message: format!("format {:?}, expected {:?}", config.format, config::FORMAT),
+            });
+        }
+        config.validate().map_err(|message| PolicyError::File {
+            path: run.join("config.json"),
+            message,
+        })?;
+        let lexicon: Lexicon = read_json(&run.join("lexicon.json"))?;
+        let encoder = nrvlm_nn::text::locate(text_encoder)?;
+        let mut varmap = VarMap::new();
+        let policy = Policy::build(&config, &encoder, lexicon, &varmap, device)?;
+        load_run_weights(&mut varmap, run)?;
+        Ok(policy)
+    }
+
+    /// Writes the run's `config.json` and `lexicon.json` (the weights go with the run
+    /// folder's checkpoints).
+    pub fn save_config(&self, run: &RunFolder) -> Result<()> {
+        run.write_json("config.json", &self.config)?;
+        run.write_json("lexicon.json", &self.lexicon)?;
+        Ok(())
+    }
 }
 
-/// Distinct texts of a batch and each one's index.
-#[derive(Default)]
-pub struct TextTable {
-    pub texts: Vec<String>,
-    index: HashMap<String, usize>,
-}
-
-impl TextTable {
-    pub fn add(&mut self, text: &str) -> usize {
-        if let Some(&i) = self.index.get(text) {
-            return i;
-        }
-        self.texts.push(text.to_string());
-        self.index.insert(text.to_string(), self.texts.len() - 1);
-        self.texts.len() - 1
-    }
-}
+/// This model in the registry ([`crate::models::MODELS`]).
+pub const MODEL: crate::models::Model = crate::models::Model {
+    format: config::FORMAT,
+    methods: &[(
+        "naturalvlm",
+        "The NaturalVLM policy (point clouds, Instruction Selection, affordance, prompts).",
+    )],
+    open: run::open,
+    train: train::train_request,
+};

@@ -1,5 +1,5 @@
-//! Training PerAct and PerAct + F ([`crate::peract`]) with the baselines' trainer
-//! ([`crate::baseline_train`]): its samples are the NaturalVLM policy's (the fused cloud
+//! Training PerAct and PerAct + F ([`super::PerAct`]) with the keyframe baselines'
+//! trainer ([`crate::training::baseline`]): its samples are the NaturalVLM policy's (the fused cloud
 //! when each step began, [`crate::data::load_samples`]); each drawn sample is moved by
 //! the NaturalVLM policy's scene jitter in training ([`crate::batch::draw_sample`]: the
 //! same translation and z-rotation of cloud, state and targets, PerAct's augmentation at
@@ -10,18 +10,17 @@ use candle_core::{DType, Tensor};
 use candle_nn::VarBuilder;
 use nrvlm_core::Rng;
 use nrvlm_sim::dataset::reader::RecordedEpisode;
-use rayon::prelude::*;
 
-use crate::baseline_train::{
-    baseline_config, keyframe_sample, train_baseline, Baseline, BaselineTrainOptions, BaselineTrainReport,
-    Data, Decoded, Outcome,
-};
+use super::{state_input, voxel_batch, PerAct, PerActConfig, PerActInput, PerActSteps, PerActTargets};
 use crate::batch::{draw_sample, Augmentation};
 use crate::data::{load_samples, StepSample};
 use crate::decode::{arg_max_bins, arg_max_flags};
-use crate::error::Result;
-use crate::peract::{PerAct, PerActConfig, PerActInput, PerActSteps, PerActTargets, VOXEL_CHANNELS};
+use crate::error::{PolicyError, Result};
 use crate::rotation::unit;
+use crate::training::baseline::{train_baseline, BaselineTrainOptions};
+use crate::training::{
+    baseline_config, keyframe_sample, Baseline, Data, Decoded, Outcome, TrainReport, TrainRequest,
+};
 
 pub type PerActTrainOptions = BaselineTrainOptions<PerActConfig>;
 
@@ -29,36 +28,31 @@ pub type PerActTrainOptions = BaselineTrainOptions<PerActConfig>;
 pub fn train_peract(
     opts: &PerActTrainOptions,
     progress: &(dyn Fn(&str, u64, u64) + Sync),
-) -> Result<BaselineTrainReport> {
+) -> Result<TrainReport> {
     train_baseline::<PerAct>(opts, progress)
 }
 
+/// `train --method peract|peract-f`: the configuration from the request's flags, then
+/// [`train_peract`].
+pub fn train_request(
+    req: &TrainRequest,
+    method: &str,
+    progress: &(dyn Fn(&str, u64, u64) + Sync),
+) -> Result<TrainReport> {
+    let config = PerActConfig {
+        grid: req.flags.voxels,
+        fine_grained: method == "peract-f",
+        max_instructions: req.flags.instruction_positions,
+        ..PerActConfig::default()
+    };
+    config
+        .validate()
+        .map_err(|e| PolicyError::Invalid(format!("--voxels {}: {e}", req.flags.voxels)))?;
+    train_peract(&BaselineTrainOptions::from_request(req, config), progress)
+}
+
 keyframe_sample!(StepSample);
-baseline_config!(PerActConfig, "peract", "peract-f", crate::peract::FORMAT);
-
-/// The model's state input: gripper open, then its position normalised to the bounds.
-pub fn state_input(cfg: &PerActConfig, state: [f32; 4]) -> [f32; 4] {
-    let p = cfg.normalise([state[1], state[2], state[3]]);
-    [state[0], p[0], p[1], p[2]]
-}
-
-/// `(B, patch_tokens, patch_voxels * VOXEL_CHANNELS)` voxel grids of `clouds`.
-pub fn voxel_batch(
-    cfg: &PerActConfig,
-    clouds: &[&[[f32; 6]]],
-    device: &candle_core::Device,
-) -> Result<Tensor> {
-    let flat: Vec<f32> = clouds.par_iter().flat_map_iter(|c| cfg.voxelize(c)).collect();
-    Ok(Tensor::from_vec(
-        flat,
-        (
-            clouds.len(),
-            cfg.patch_tokens(),
-            cfg.patch_voxels() * VOXEL_CHANNELS,
-        ),
-        device,
-    )?)
-}
+baseline_config!(PerActConfig, "peract", "peract-f", super::FORMAT);
 
 /// The frozen encoder's token states and mask of `texts` on the batch's device, each
 /// distinct text encoded once per run ([`nrvlm_nn::text::TokenCache`]: a batch repeats
@@ -183,7 +177,7 @@ impl Baseline for PerAct {
         Ok(Outcome {
             total: losses.total,
             position: losses.translation,
-            offset: losses.offset,
+            offset: Some(losses.offset),
             rotation: losses.rotation,
             gripper: losses.gripper,
             collision: losses.collision,

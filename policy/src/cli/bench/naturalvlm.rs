@@ -1,70 +1,31 @@
-//! `nrvlm-policy bench`: inference latency per step (policy only, and the rendering and
+//! `nrvlm-policy bench --method naturalvlm`: inference latency per step (policy only, and the rendering and
 //! fusion of an observation separately), text encoding per episode, training samples per
 //! second end to end (batches drawn as training draws them, data-parallel shards), the
 //! phases of one training step timed apart, and peak memory. Threads: candle and rayon
 //! follow `RAYON_NUM_THREADS`.
 
-use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{bail, Result};
+use anyhow::Result;
 use candle_core::Device;
 use candle_nn::VarMap;
-use clap::Args;
 use nrvlm_core::cli::json_pretty;
 use nrvlm_nn::init::init_varmap;
 use nrvlm_nn::AdamW;
 use serde::Serialize;
 
+use super::{ms, peak_rss_mb, BenchArgs};
 use crate::batch::TextCache;
-use crate::config::PolicyConfig;
 use crate::data::{episodes, InstructionSource};
-use crate::eval::{decide, encode_episode};
-use crate::model::{BatchInput, Policy, Teacher};
+use crate::models::naturalvlm::config::PolicyConfig;
+use crate::models::naturalvlm::prompt::Lexicon;
+use crate::models::naturalvlm::run::{decide, encode_episode};
+use crate::models::naturalvlm::train::{
+    batch_gradients, load_data, make_batch, LoadSpec, Schedule, TrainData,
+};
+use crate::models::naturalvlm::{BatchInput, Policy, Teacher};
 use crate::observe::observe_scene;
 use crate::pointnet::Cloud;
-use crate::prompt::Lexicon;
-use crate::train::{batch_gradients, load_data, make_batch, LoadSpec, Schedule, TrainData};
-
-#[derive(Debug, Clone, Args)]
-pub struct BenchArgs {
-    /// The model timed: naturalvlm, or the baselines (ibc, ibc-f, peract, peract-f: a short
-    /// run from scratch at the default configuration; --run, --shards and --no-prompt do
-    /// not apply).
-    #[arg(long, value_enum, default_value_t = super::TrainMethod::Naturalvlm)]
-    pub method: super::TrainMethod,
-    /// A trained run (default: a freshly initialised policy of the default configuration).
-    #[arg(long)]
-    pub run: Option<PathBuf>,
-    /// The dataset whose test episodes give observations and whose train episodes the
-    /// training steps.
-    #[arg(long)]
-    pub data: PathBuf,
-    /// The sentence encoder folder (default: $NRVLM_MINILM_DIR, then the HF cache / hub).
-    #[arg(long)]
-    pub text_encoder: Option<PathBuf>,
-    /// Timed inference calls.
-    #[arg(long, default_value_t = 30)]
-    pub repeats: usize,
-    /// Timed training steps.
-    #[arg(long, default_value_t = 10)]
-    pub train_steps: usize,
-    /// Samples per timed training step.
-    #[arg(long, default_value_t = 32)]
-    pub batch: usize,
-    /// Data-parallel shards of a training batch (as `train --shards`).
-    #[arg(long, default_value_t = 2)]
-    pub shards: usize,
-    /// Train episodes to draw from (per task, the first of the split).
-    #[arg(long, default_value_t = 4)]
-    pub episodes_per_task: usize,
-    /// Time the policy without the prompt module.
-    #[arg(long)]
-    pub no_prompt: bool,
-    /// text: a table of phases; json: the report.
-    #[arg(long, value_enum, default_value_t = super::Format::Text)]
-    pub format: super::Format,
-}
 
 #[derive(Debug, Serialize)]
 pub struct BenchReport {
@@ -126,25 +87,8 @@ fn median(v: &[f64]) -> f64 {
     stats(v.to_vec()).median
 }
 
-/// Peak resident memory (Linux `VmHWM`), in MB.
-pub fn peak_rss_mb() -> Option<f64> {
-    let s = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
-}
-
-fn ms(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
-}
-
+/// `bench --method naturalvlm`.
 pub fn run(a: &BenchArgs) -> Result<String> {
-    if a.repeats == 0 || a.batch == 0 || a.train_steps == 0 || a.shards == 0 {
-        bail!("--repeats, --batch, --train-steps and --shards must be positive");
-    }
-    if a.method != super::TrainMethod::Naturalvlm {
-        return super::bench_baseline::run(a);
-    }
     let test = episodes(&a.data, "test", &[])?;
     // The configuration first (the run's, or the default), so the samples load once.
     let config: PolicyConfig = match &a.run {
@@ -155,7 +99,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
         },
     };
     let schedule = Schedule::default();
-    let tasks = crate::train::train_tasks(&[]);
+    let tasks = crate::training::train_tasks(&[]);
     let (train_eps, refs, samples) = load_data(
         &LoadSpec {
             data: &a.data,
@@ -267,7 +211,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
         let t = Instant::now();
         let batch = make_batch(&data, &cfg, &schedule, a.batch, 1, step, total_steps)?;
         p[0] = ms(t);
-        let observations: Vec<&crate::model::Observation> =
+        let observations: Vec<&crate::observe::Observation> =
             batch.samples.iter().map(|s| &s.observation).collect();
         let t = Instant::now();
         let geometry = train_policy.geometry(&observations);
@@ -350,7 +294,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
         peak_rss_mb: peak_rss_mb(),
     };
     Ok(match a.format {
-        super::Format::Json => json_pretty(&report),
+        crate::cli::Format::Json => json_pretty(&report),
         _ => render(&report),
     })
 }

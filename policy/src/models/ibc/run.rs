@@ -1,22 +1,28 @@
-//! A trained I-BC run ([`crate::ibc`]) loaded for evaluation: `config.json` (format
+//! A trained I-BC run ([`super::Ibc`]) loaded for evaluation as an [`Agent`]: `config.json` (format
 //! `nrvlm-ibc/1`) and `model.safetensors`, the frozen sentence encoder for the goal and
 //! the step instructions, and the decision at a rollout step (the live cameras' RGB-D
 //! images, the agent state and the progress in, the keyframe action out).
 
 use std::path::Path;
 
-use candle_core::{Device, Tensor};
+use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use nalgebra::{Isometry3, Translation3};
 use nrvlm_nn::text::TextEncoder;
-use nrvlm_sim::motion::Action;
+use nrvlm_sim::dataset::reader::RecordedEpisode;
+use nrvlm_sim::episode::read_episode;
+use nrvlm_sim::motion::{Action, Frame};
+use nrvlm_sim::scene::Scene;
 
+use super::config::state_input;
+use super::images::RgbdImages;
+use super::{Ibc, IbcConfig, IbcForward, IbcInput};
+use crate::data::observation_frame;
 use crate::decode::{arg_max_bins, arg_max_flags};
-use crate::error::Result;
-use crate::ibc::{Ibc, IbcConfig, IbcForward, IbcInput, FORMAT};
-use crate::images::RgbdImages;
-use crate::policy::{load_frozen_encoder, load_run_weights, read_run_config};
+use crate::error::{PolicyError, Result};
+use crate::models::{Agent, AgentDecision, EpisodeAgent};
 use crate::rotation::EulerBins;
+use crate::runs::{load_frozen_encoder, load_run_weights, read_run_config};
 
 pub struct IbcRun {
     pub model: Ibc,
@@ -40,9 +46,86 @@ pub struct IbcDecision {
     pub selected: Option<usize>,
 }
 
-/// Whether the run folder holds an I-BC run (its `config.json`'s format).
-pub fn is_ibc_run(run: &Path) -> bool {
-    crate::policy::run_format(run).as_deref() == Some(FORMAT)
+/// Loads a run for the registry ([`super::MODEL`]).
+pub fn open(
+    run: &Path,
+    text_encoder: Option<&Path>,
+    device: &Device,
+    dtype: DType,
+) -> Result<Box<dyn Agent>> {
+    let encoder = nrvlm_nn::text::locate(text_encoder)?;
+    let mut ibc = IbcRun::load(run, &encoder, device)?;
+    ibc.set_compute_dtype(dtype);
+    Ok(Box::new(ibc))
+}
+
+impl Agent for IbcRun {
+    fn method(&self) -> &'static str {
+        if self.config().fine_grained {
+            "ibc-f"
+        } else {
+            "ibc"
+        }
+    }
+
+    fn episode<'a>(&'a self, goal: &str, instructions: &[String]) -> Result<Box<dyn EpisodeAgent + 'a>> {
+        Ok(Box::new(IbcEpisode {
+            run: self,
+            texts: self.encode(goal, instructions)?,
+        }))
+    }
+}
+
+struct IbcEpisode<'a> {
+    run: &'a IbcRun,
+    texts: IbcTexts,
+}
+
+impl EpisodeAgent for IbcEpisode<'_> {
+    /// Plain I-BC selects nothing: (0, 0).
+    fn selection_accuracy(&self, ep: &RecordedEpisode, _seed: u64) -> Result<(usize, usize)> {
+        let cfg = self.run.config();
+        if !cfg.fine_grained {
+            return Ok((0, 0));
+        }
+        let (_, low_dim) = read_episode(&ep.dir).map_err(|e| PolicyError::File {
+            path: ep.dir.clone(),
+            message: e.to_string(),
+        })?;
+        let steps = &ep.meta.steps;
+        let mut correct = 0;
+        for k in 0..steps.len() {
+            let frame = observation_frame(steps, k);
+            let rec = low_dim.get(frame).ok_or_else(|| PolicyError::File {
+                path: ep.dir.join("low_dim.jsonl"),
+                message: format!("no line for frame {frame}"),
+            })?;
+            let images = RgbdImages::recorded(ep, frame, &cfg.cameras, cfg.image_size)?;
+            let state = crate::observe::state(rec.gripper_open, &(&rec.gripper_pose).into());
+            if self.run.decide(&self.texts, &images, state, k)?.selected == Some(k) {
+                correct += 1;
+            }
+        }
+        Ok((steps.len(), correct))
+    }
+
+    fn decide(
+        &self,
+        scene: &Scene,
+        frame: &Frame,
+        i: usize,
+        _rollout_seed: (u64, &str),
+    ) -> Result<AgentDecision> {
+        let cfg = self.run.config();
+        let images = RgbdImages::live(scene, &cfg.cameras, cfg.image_size)?;
+        let state = crate::observe::state(frame.gripper_open, &scene.robot.tcp(&scene.world));
+        let d = self.run.decide(&self.texts, &images, state, i)?;
+        Ok(AgentDecision {
+            action: d.action,
+            selected: d.selected,
+            contact: None,
+        })
+    }
 }
 
 impl IbcRun {
@@ -102,7 +185,7 @@ impl IbcRun {
     ) -> Result<IbcForward> {
         let cfg = self.config();
         let images = RgbdImages::batch(&[images], &self.device)?;
-        let state = crate::ibc_train::state_input(cfg, state);
+        let state = state_input(cfg, state);
         let state = Tensor::from_vec(state.to_vec(), (1, 4), &self.device)?;
         let progress = Tensor::from_vec(
             vec![progress as f32 / cfg.max_instructions as f32],

@@ -10,7 +10,7 @@ use nrvlm_sim::dataset::reader::RecordedEpisode;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
-use crate::batch::{Sampler, TextCache};
+use crate::batch::TextCache;
 use crate::data::InstructionSource;
 use crate::error::Result;
 use crate::rotation::{unit, EulerBins};
@@ -44,7 +44,7 @@ pub trait KeyframeSample: Send + Sync {
 /// Implements [`KeyframeSample`] for a sample struct with fields of those names.
 macro_rules! keyframe_sample {
     ($t:ty) => {
-        impl $crate::baseline_train::KeyframeSample for $t {
+        impl $crate::training::KeyframeSample for $t {
             fn episode(&self) -> usize {
                 self.episode
             }
@@ -73,7 +73,7 @@ pub(crate) use keyframe_sample;
 /// `language` and an inherent `validate`; `$method` names the plain variant (+ F adds `-f`).
 macro_rules! baseline_config {
     ($t:ty, $method:literal, $method_f:literal, $format:expr) => {
-        impl $crate::baseline_train::BaselineConfig for $t {
+        impl $crate::training::BaselineConfig for $t {
             fn validate(&self) -> std::result::Result<(), String> {
                 <$t>::validate(self)
             }
@@ -115,7 +115,8 @@ pub(crate) use baseline_config;
 pub struct Outcome {
     pub total: Tensor,
     pub position: f32,
-    pub offset: f32,
+    /// PerAct: L1 of the offset within the voxel (voxel units); I-BC has none.
+    pub offset: Option<f32>,
     pub rotation: f32,
     pub gripper: f32,
     pub collision: f32,
@@ -168,7 +169,6 @@ pub struct Data<'a, C, S> {
     pub episodes: &'a [RecordedEpisode],
     pub refs: &'a InstructionSource,
     pub samples: &'a [S],
-    pub(super) sampler: Option<&'a Sampler>,
     pub texts: &'a TextCache,
     pub encoder: &'a TextEncoder,
     /// The frozen encoder's token states of the texts asked for so far (PerAct's).

@@ -5,32 +5,14 @@
 
 use nrvlm_core::Rng;
 use nrvlm_sim::dataset::reader::RecordedEpisode;
-use serde::{Deserialize, Serialize};
 
-use crate::batch::batch_texts;
+use super::{BatchInput, Forward, Policy, Teacher};
+use crate::batch::{batch_texts, TextTable};
 use crate::data::{InstructionSource, StepSample};
 use crate::decode::{arg_max_bins, arg_max_flags};
 use crate::error::Result;
-use crate::model::{BatchInput, Observation, Policy, Teacher};
-use crate::train::LogLine;
-
-/// Validation: the losses without augmentation, prompts keyed by the selected
-/// instruction (as at inference), the actor at the true contact point; and the errors
-/// behind them.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Validation {
-    pub samples: usize,
-    pub loss: f64,
-    pub selection_accuracy: f64,
-    /// Mean distance (m) of the predicted position from the demo's, at the true contact.
-    pub position_error_m: f64,
-    /// Mean angle (degrees) between the decoded rotation bins and the demo's rotation.
-    pub rotation_error_deg: f64,
-    /// Mean distance (m) of the affordance's best point from the contact target.
-    pub affordance_error_m: f64,
-    pub gripper_accuracy: f64,
-    pub collision_accuracy: f64,
-}
+use crate::observe::Observation;
+use crate::training::{LogLine, Validation};
 
 /// The validation samples in chunks, each with its fixed texts (one reference per step
 /// drawn once, the episode's own goal) encoded once; evaluated without gradients.
@@ -41,7 +23,7 @@ pub struct ValSet {
 
 struct ValChunk {
     range: (usize, usize),
-    texts: crate::model::TextTable,
+    texts: TextTable,
     goal: Vec<usize>,
     instructions: Vec<Vec<usize>>,
     encoded: candle_core::Tensor,
@@ -114,13 +96,7 @@ struct ValAcc {
 }
 
 impl ValAcc {
-    fn add(
-        &mut self,
-        policy: &Policy,
-        fwd: &crate::model::Forward,
-        samples: &[&StepSample],
-        line: &LogLine,
-    ) -> Result<()> {
+    fn add(&mut self, policy: &Policy, fwd: &Forward, samples: &[&StepSample], line: &LogLine) -> Result<()> {
         let b = samples.len();
         self.loss += line.loss * b as f64;
         let chosen = fwd.selection.logits.argmax(1)?.to_vec1::<u32>()?;
@@ -136,7 +112,7 @@ impl ValAcc {
             self.position += dist(p, s.position);
             let q = policy.config.euler_bins().decode(bins[i]);
             self.rotation += q.angle_to(&crate::rotation::unit(s.quaternion)).to_degrees();
-            let k = crate::affordance::best_point(&logits[i]);
+            let k = super::affordance::best_point(&logits[i]);
             let bp = s.observation.cloud[k];
             self.affordance += dist([bp[0], bp[1], bp[2]], s.contact);
             self.gripper += usize::from(gripper[i] == s.gripper_open);
@@ -154,7 +130,7 @@ impl ValAcc {
             selection_accuracy: self.selected as f64 / n,
             position_error_m: self.position / n,
             rotation_error_deg: self.rotation / n,
-            affordance_error_m: self.affordance / n,
+            affordance_error_m: Some(self.affordance / n),
             gripper_accuracy: self.gripper as f64 / n,
             collision_accuracy: self.collision as f64 / n,
         }

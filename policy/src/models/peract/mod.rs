@@ -17,7 +17,7 @@
 //! that instruction's tokens join the goal's.
 //!
 //! The configuration and the voxel grid (patch-major layout, voxelisation) are in
-//! [`crate::peract_config`].
+//! [`config`].
 
 use candle_core::{DType, Module, Tensor};
 use candle_nn::VarBuilder;
@@ -28,7 +28,11 @@ use crate::losses::{cross_entropy, l1, rotation_cross_entropy};
 use crate::pointnet::{gather_rows, Mlp};
 use crate::selection::{InstructionSelection, SelectionConfig};
 
-pub use crate::peract_config::{PerActConfig, FORMAT, VOXEL_CHANNELS};
+pub mod config;
+pub mod run;
+pub mod train;
+
+pub use config::{state_input, voxel_batch, PerActConfig, FORMAT, VOXEL_CHANNELS};
 
 /// Multi-head attention of `x` (B, Q, D) over `context` (B, K, D), an additive key mask
 /// (B, K) optional.
@@ -413,6 +417,23 @@ impl PerAct {
             .collect())
     }
 }
+
+/// This model in the registry ([`crate::models::MODELS`]).
+pub const MODEL: crate::models::Model = crate::models::Model {
+    format: FORMAT,
+    methods: &[
+        (
+            "peract",
+            "PerAct: a Perceiver over the voxelised fused cloud and the goal's tokens.",
+        ),
+        (
+            "peract-f",
+            "PerAct + F: PerAct with the selected step instruction's tokens joining the goal's.",
+        ),
+    ],
+    open: run::open,
+    train: train::train_request,
+};
 
 #[cfg(test)]
 mod tests {

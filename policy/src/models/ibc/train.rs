@@ -1,7 +1,7 @@
-//! Training the I-BC baseline ([`crate::ibc`]): its samples (the four cameras' RGB-D
+//! Training the I-BC baseline ([`super::Ibc`]): its samples (the four cameras' RGB-D
 //! images when each step began), its batch tensors and the decoding of its heads; the
-//! training loop, schedule, validation, checkpoints and resume are
-//! [`crate::baseline_train`]'s, shared with PerAct.
+//! rest is the keyframe baselines' trainer ([`crate::training::baseline`]), shared with
+//! PerAct.
 
 use candle_core::{DType, Tensor};
 use candle_nn::VarBuilder;
@@ -10,27 +10,40 @@ use nrvlm_sim::dataset::reader::RecordedEpisode;
 use nrvlm_sim::episode::read_episode;
 use rayon::prelude::*;
 
-use crate::baseline_train::{
-    baseline_config, keyframe_sample, train_baseline, Baseline, BaselineTrainOptions, Data, Decoded, Outcome,
-};
-pub use crate::baseline_train::{
-    BaselineLogLine as IbcLogLine, BaselineTrainReport as IbcTrainReport,
-    BaselineTrainState as IbcTrainState, BaselineValidation as IbcValidation,
-};
+use super::config::state_input;
+use super::images::RgbdImages;
+use super::{Ibc, IbcConfig, IbcInput, IbcTargets};
 use crate::data::observation_frame;
 use crate::decode::{arg_max_bins, arg_max_flags};
 use crate::error::{PolicyError, Result};
-use crate::ibc::{Ibc, IbcConfig, IbcInput, IbcTargets};
-use crate::images::RgbdImages;
+use crate::training::baseline::{train_baseline, BaselineTrainOptions};
+use crate::training::{
+    baseline_config, keyframe_sample, Baseline, Data, Decoded, Outcome, TrainReport, TrainRequest,
+};
 
 pub type IbcTrainOptions = BaselineTrainOptions<IbcConfig>;
 
 /// Trains I-BC or I-BC + F (`opts.config.fine_grained`).
-pub fn train_ibc(
-    opts: &IbcTrainOptions,
-    progress: &(dyn Fn(&str, u64, u64) + Sync),
-) -> Result<IbcTrainReport> {
+pub fn train_ibc(opts: &IbcTrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) -> Result<TrainReport> {
     train_baseline::<Ibc>(opts, progress)
+}
+
+/// `train --method ibc|ibc-f`: the configuration from the request's flags, then [`train_ibc`].
+pub fn train_request(
+    req: &TrainRequest,
+    method: &str,
+    progress: &(dyn Fn(&str, u64, u64) + Sync),
+) -> Result<TrainReport> {
+    let config = IbcConfig {
+        image_size: req.flags.image_size,
+        fine_grained: method == "ibc-f",
+        max_instructions: req.flags.instruction_positions,
+        ..IbcConfig::default()
+    };
+    config
+        .validate()
+        .map_err(|e| PolicyError::Invalid(format!("--image-size {}: {e}", req.flags.image_size)))?;
+    train_ibc(&BaselineTrainOptions::from_request(req, config), progress)
 }
 
 /// One step of one training episode: what the cameras saw when the step began and the
@@ -92,14 +105,8 @@ pub fn load_ibc_samples(
     Ok(all)
 }
 
-/// The model's state input: gripper open, then its position normalised like the targets.
-pub fn state_input(cfg: &IbcConfig, state: [f32; 4]) -> [f32; 4] {
-    let p = cfg.normalise([state[1], state[2], state[3]]);
-    [state[0], p[0], p[1], p[2]]
-}
-
 keyframe_sample!(IbcSample);
-baseline_config!(IbcConfig, "ibc", "ibc-f", crate::ibc::FORMAT);
+baseline_config!(IbcConfig, "ibc", "ibc-f", super::FORMAT);
 
 impl Baseline for Ibc {
     type Config = IbcConfig;
@@ -180,7 +187,7 @@ impl Baseline for Ibc {
         Ok(Outcome {
             total: losses.total,
             position: losses.position,
-            offset: 0.0,
+            offset: None,
             rotation: losses.rotation,
             gripper: losses.gripper,
             collision: losses.collision,

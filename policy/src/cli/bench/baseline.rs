@@ -12,16 +12,16 @@ use anyhow::Result;
 use candle_core::Device;
 use serde::Serialize;
 
-use super::bench::{peak_rss_mb, BenchArgs};
-use super::TrainMethod;
-use crate::baseline_train::{BaselinePhases, BaselineTrainOptions};
+use super::{ms, peak_rss_mb, BenchArgs};
 use crate::data::{cloud_seed, episodes, InstructionSource};
-use crate::ibc::IbcConfig;
-use crate::ibc_run::IbcRun;
-use crate::images::RgbdImages;
+use crate::models::ibc::images::RgbdImages;
+use crate::models::ibc::run::IbcRun;
+use crate::models::ibc::IbcConfig;
+use crate::models::peract::run::PerActRun;
+use crate::models::peract::PerActConfig;
 use crate::observe::observe_scene;
-use crate::peract::PerActConfig;
-use crate::peract_run::PerActRun;
+use crate::training::baseline::BaselineTrainOptions;
+use crate::training::Phases;
 use nrvlm_core::cli::json_pretty;
 
 #[derive(Debug, Serialize)]
@@ -36,7 +36,7 @@ pub struct BaselineBenchReport {
     pub train_samples_per_s: f64,
     pub train_ms_per_step: f64,
     /// The training steps' time phase by phase (mean ms per step).
-    pub train_phases_ms: BaselinePhases,
+    pub train_phases_ms: Phases,
     /// Median over the repeats.
     pub inference_ms_per_step: f64,
     pub observation_ms_per_step: f64,
@@ -46,10 +46,6 @@ pub struct BaselineBenchReport {
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-}
-
-fn ms(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
 }
 
 fn options<C>(a: &BenchArgs, out: &Path, text_encoder: &Path, config: C) -> BaselineTrainOptions<C> {
@@ -85,7 +81,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     let _ = std::fs::remove_dir_all(&out);
     let bench = result?;
     Ok(match a.format {
-        super::Format::Json => json_pretty(&bench),
+        crate::cli::Format::Json => json_pretty(&bench),
         _ => {
             let p = &bench.train_phases_ms;
             let rows = [
@@ -119,7 +115,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
 
 /// Trains the short run and times its decisions on the first test episode's scene.
 fn timed(a: &BenchArgs, out: &Path, text_encoder: &Path) -> Result<BaselineBenchReport> {
-    let fine_grained = matches!(a.method, TrainMethod::IbcF | TrainMethod::PeractF);
+    let fine_grained = a.method.ends_with("-f");
     let test = episodes(&a.data, "test", &[])?;
     let ep = &test[0];
     let refs = InstructionSource::references(std::slice::from_ref(ep))?;
@@ -127,12 +123,13 @@ fn timed(a: &BenchArgs, out: &Path, text_encoder: &Path) -> Result<BaselineBench
     let sim = nrvlm_sim::rollout::LiveEpisode::spawn(&ep.meta.task, ep.meta.variation, ep.meta.seed)?;
     let state = [1.0, 0.3, 0.0, 1.2];
     let (mut obs_ms, mut infer_ms) = (Vec::new(), Vec::new());
-    let (report, input) = if matches!(a.method, TrainMethod::Ibc | TrainMethod::IbcF) {
+    let (report, input) = if a.method.starts_with("ibc") {
         let config = IbcConfig {
             fine_grained,
             ..IbcConfig::default()
         };
-        let report = crate::ibc_train::train_ibc(&options(a, out, text_encoder, config), &|_, _, _| {})?;
+        let report =
+            crate::models::ibc::train::train_ibc(&options(a, out, text_encoder, config), &|_, _, _| {})?;
         let run = IbcRun::load(out, text_encoder, &Device::Cpu)?;
         let cfg = run.config().clone();
         let texts = run.encode(&ep.meta.description, &instructions)?;
@@ -160,8 +157,10 @@ fn timed(a: &BenchArgs, out: &Path, text_encoder: &Path) -> Result<BaselineBench
             fine_grained,
             ..PerActConfig::default()
         };
-        let report =
-            crate::peract_train::train_peract(&options(a, out, text_encoder, config), &|_, _, _| {})?;
+        let report = crate::models::peract::train::train_peract(
+            &options(a, out, text_encoder, config),
+            &|_, _, _| {},
+        )?;
         let run = PerActRun::load(out, text_encoder, &Device::Cpu)?;
         let cfg = run.config().clone();
         let texts = run.encode(&ep.meta.description, &instructions)?;
@@ -185,7 +184,7 @@ fn timed(a: &BenchArgs, out: &Path, text_encoder: &Path) -> Result<BaselineBench
         (report, input)
     };
     Ok(BaselineBenchReport {
-        method: report.method.clone(),
+        method: a.method.clone(),
         threads: rayon::current_num_threads(),
         input,
         trainable_parameters: report.trainable_parameters,

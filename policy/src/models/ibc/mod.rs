@@ -1,4 +1,4 @@
-//! I-BC, the paper's BC-Z-like baseline (issue 18): a CNN over the cameras' RGB-D images,
+//! I-BC, the paper's BC-Z-like baseline : a CNN over the cameras' RGB-D images,
 //! FiLM-conditioned on the frozen sentence feature of the high-level instruction, with
 //! heads for the next keyframe action (position, Euler-bin rotation, gripper open,
 //! collision flag). **I-BC + F** adds the fine-grained step instructions through an
@@ -15,100 +15,18 @@
 use candle_core::{DType, Tensor, D};
 use candle_nn::{Conv2dConfig, Module, VarBuilder};
 use nrvlm_nn::layers::{conv2d, linear, Conv2d, Linear};
-use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
 use crate::losses::{cross_entropy, l1, rotation_cross_entropy};
 use crate::pointnet::Mlp;
 use crate::selection::{InstructionSelection, SelectionConfig};
 
-/// The format tag of an I-BC run's `config.json`.
-pub const FORMAT: &str = "nrvlm-ibc/1";
+pub mod config;
+pub mod images;
+pub mod run;
+pub mod train;
 
-/// `config.json` of an I-BC run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct IbcConfig {
-    pub format: String,
-    /// The cameras read, in this order; each gives an RGB-D image (4 channels).
-    pub cameras: Vec<String>,
-    /// The side images are resized to (square).
-    pub image_size: usize,
-    /// Output channels of each conv block (each halves the resolution).
-    pub channels: Vec<usize>,
-    /// Width of the sentence features (MiniLM: 384).
-    pub language: usize,
-    pub hidden: usize,
-    /// Bins per Euler axis (72: PerAct's 5 degrees).
-    pub rotation_bins: usize,
-    /// The "+F" variant: Instruction Selection over the step instructions.
-    pub fine_grained: bool,
-    /// The most step instructions an episode may have (+F's position keys).
-    pub max_instructions: usize,
-    /// Positions are predicted normalised to these bounds (metres), as `[-1, 1]`.
-    pub bounds_min: [f32; 3],
-    pub bounds_max: [f32; 3],
-    /// The frame the Euler bins are measured in, `[x, y, z, w]` (fitted to the data).
-    pub rotation_frame: [f32; 4],
-}
-
-impl Default for IbcConfig {
-    fn default() -> Self {
-        IbcConfig {
-            format: FORMAT.into(),
-            cameras: ["front", "left_shoulder", "right_shoulder", "wrist"]
-                .map(String::from)
-                .to_vec(),
-            image_size: 128,
-            channels: vec![32, 64, 64, 64],
-            language: 384,
-            hidden: 256,
-            rotation_bins: 72,
-            fine_grained: false,
-            max_instructions: 16,
-            // The simulator's table-top box, as the NaturalVLM policy's workspace.
-            bounds_min: nrvlm_sim::scene::TABLETOP_BOUNDS.min.map(|v| v as f32),
-            bounds_max: nrvlm_sim::scene::TABLETOP_BOUNDS.max.map(|v| v as f32),
-            rotation_frame: [0.0, 0.0, 0.0, 1.0],
-        }
-    }
-}
-
-impl IbcConfig {
-    /// Why the configuration cannot build a model, if it cannot.
-    pub fn validate(&self) -> std::result::Result<(), String> {
-        if self.cameras.is_empty() || self.channels.is_empty() {
-            return Err("an I-BC model needs at least one camera and one conv block".into());
-        }
-        if self.image_size >> self.channels.len() == 0 {
-            return Err(format!(
-                "image_size {} is too small for {} stride-2 blocks",
-                self.image_size,
-                self.channels.len()
-            ));
-        }
-        if self.rotation_bins < 2 || self.max_instructions == 0 {
-            return Err("rotation_bins must be at least 2 and max_instructions at least 1".into());
-        }
-        if (0..3).any(|i| self.bounds_max[i] <= self.bounds_min[i]) {
-            return Err("bounds_max must exceed bounds_min on every axis".into());
-        }
-        Ok(())
-    }
-
-    /// A position in metres, normalised to `[-1, 1]` within the bounds.
-    pub fn normalise(&self, p: [f32; 3]) -> [f32; 3] {
-        std::array::from_fn(|i| {
-            2.0 * (p[i] - self.bounds_min[i]) / (self.bounds_max[i] - self.bounds_min[i]) - 1.0
-        })
-    }
-
-    /// The inverse of [`IbcConfig::normalise`].
-    pub fn denormalise(&self, p: [f32; 3]) -> [f32; 3] {
-        std::array::from_fn(|i| {
-            self.bounds_min[i] + (p[i] + 1.0) * 0.5 * (self.bounds_max[i] - self.bounds_min[i])
-        })
-    }
-}
+pub use config::{IbcConfig, FORMAT};
 
 /// A conv block: 3x3 (5x5 for the first) stride-2 convolution, FiLM from the condition,
 /// ReLU.
@@ -353,6 +271,23 @@ impl Ibc {
         })
     }
 }
+
+/// This model in the registry ([`crate::models::MODELS`]).
+pub const MODEL: crate::models::Model = crate::models::Model {
+    format: FORMAT,
+    methods: &[
+        (
+            "ibc",
+            "I-BC, the BC-Z-like baseline: a FiLM CNN over the four RGB-D images and the goal.",
+        ),
+        (
+            "ibc-f",
+            "I-BC + F: I-BC with the step instructions through Instruction Selection.",
+        ),
+    ],
+    open: run::open,
+    train: train::train_request,
+};
 
 #[cfg(test)]
 mod tests {

@@ -1,9 +1,14 @@
 //! PerAct's configuration and its voxel grid: the workspace box cut into `grid`^3 voxels,
 //! laid out patch-major (voxel `t * patch^3 + v` is voxel `v` of patch `t`, so a patch's
 //! logits are contiguous and the heatmap needs no 3-D permutation), and a point cloud's
-//! voxelisation (PerAct's 10 channels per voxel).
+//! voxelisation (PerAct's 10 channels per voxel) into the batch the model reads, and the
+//! model's state input.
 
+use candle_core::Tensor;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+
+use crate::error::Result;
 
 pub const FORMAT: &str = "nrvlm-peract/1";
 
@@ -208,6 +213,30 @@ impl PerActConfig {
         }
         out
     }
+}
+
+/// The model's state input: gripper open, then its position normalised to the bounds.
+pub fn state_input(cfg: &PerActConfig, state: [f32; 4]) -> [f32; 4] {
+    let p = cfg.normalise([state[1], state[2], state[3]]);
+    [state[0], p[0], p[1], p[2]]
+}
+
+/// `(B, patch_tokens, patch_voxels * VOXEL_CHANNELS)` voxel grids of `clouds`.
+pub fn voxel_batch(
+    cfg: &PerActConfig,
+    clouds: &[&[[f32; 6]]],
+    device: &candle_core::Device,
+) -> Result<Tensor> {
+    let flat: Vec<f32> = clouds.par_iter().flat_map_iter(|c| cfg.voxelize(c)).collect();
+    Ok(Tensor::from_vec(
+        flat,
+        (
+            clouds.len(),
+            cfg.patch_tokens(),
+            cfg.patch_voxels() * VOXEL_CHANNELS,
+        ),
+        device,
+    )?)
 }
 
 #[cfg(test)]

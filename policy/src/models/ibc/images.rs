@@ -1,4 +1,4 @@
-//! RGB-D image observations for the image-based baseline ([`crate::ibc`]): the cameras'
+//! RGB-D image observations for the image-based baseline ([`crate::models::ibc`]): the cameras'
 //! colour and depth at one frame, stored compactly (8-bit colour, depth in millimetres as
 //! the dataset's PNGs hold it, so recorded and live observations are the same numbers),
 //! resized to the model's side by nearest neighbour, and batched into the

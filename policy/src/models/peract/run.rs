@@ -1,4 +1,4 @@
-//! A trained PerAct run ([`crate::peract`]) loaded for evaluation: `config.json` (format
+//! A trained PerAct run ([`super::PerAct`]) loaded for evaluation as an [`Agent`]: `config.json` (format
 //! `nrvlm-peract/1`) and `model.safetensors`, the frozen sentence encoder for the goal's
 //! and the step instructions' tokens and features, and the decision at a rollout step
 //! (the fused cloud, the agent state and the progress in, the keyframe action out).
@@ -9,14 +9,19 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use nalgebra::{Isometry3, Translation3};
 use nrvlm_nn::text::TextEncoder;
-use nrvlm_sim::motion::Action;
+use nrvlm_sim::dataset::reader::RecordedEpisode;
+use nrvlm_sim::episode::read_episode;
+use nrvlm_sim::motion::{Action, Frame};
+use nrvlm_sim::scene::Scene;
 
+use super::{state_input, voxel_batch, PerAct, PerActConfig, PerActInput, PerActSteps};
+use crate::data::{cloud_seed, observation_frame};
 use crate::decode::{arg_max_bins, arg_max_flags};
-use crate::error::Result;
-use crate::peract::{PerAct, PerActConfig, PerActInput, PerActSteps, FORMAT};
-use crate::peract_train::{state_input, voxel_batch};
-use crate::policy::{load_frozen_encoder, load_run_weights, read_run_config};
+use crate::error::{PolicyError, Result};
+use crate::models::{Agent, AgentDecision, EpisodeAgent};
+use crate::observe::{observe_recorded, observe_scene};
 use crate::rotation::EulerBins;
+use crate::runs::{load_frozen_encoder, load_run_weights, read_run_config};
 
 pub struct PerActRun {
     pub model: PerAct,
@@ -45,9 +50,82 @@ pub struct PerActDecision {
     pub selected: Option<usize>,
 }
 
-/// Whether the run folder holds a PerAct run (its `config.json`'s format).
-pub fn is_peract_run(run: &Path) -> bool {
-    crate::policy::run_format(run).as_deref() == Some(FORMAT)
+/// Loads a run for the registry ([`super::MODEL`]).
+pub fn open(
+    run: &Path,
+    text_encoder: Option<&Path>,
+    device: &Device,
+    dtype: DType,
+) -> Result<Box<dyn Agent>> {
+    let encoder = nrvlm_nn::text::locate(text_encoder)?;
+    let mut peract = PerActRun::load(run, &encoder, device)?;
+    peract.set_compute_dtype(dtype);
+    Ok(Box::new(peract))
+}
+
+impl Agent for PerActRun {
+    fn method(&self) -> &'static str {
+        if self.config().fine_grained {
+            "peract-f"
+        } else {
+            "peract"
+        }
+    }
+
+    fn episode<'a>(&'a self, goal: &str, instructions: &[String]) -> Result<Box<dyn EpisodeAgent + 'a>> {
+        Ok(Box::new(PerActEpisode {
+            run: self,
+            texts: self.encode(goal, instructions)?,
+        }))
+    }
+}
+
+struct PerActEpisode<'a> {
+    run: &'a PerActRun,
+    texts: PerActTexts,
+}
+
+impl EpisodeAgent for PerActEpisode<'_> {
+    /// Plain PerAct selects nothing: (0, 0).
+    fn selection_accuracy(&self, ep: &RecordedEpisode, seed: u64) -> Result<(usize, usize)> {
+        let cfg = self.run.config();
+        if !cfg.fine_grained {
+            return Ok((0, 0));
+        }
+        let (_, low_dim) = read_episode(&ep.dir).map_err(|e| PolicyError::File {
+            path: ep.dir.clone(),
+            message: e.to_string(),
+        })?;
+        let steps = &ep.meta.steps;
+        let mut correct = 0;
+        for k in 0..steps.len() {
+            let frame = observation_frame(steps, k);
+            let seed = cloud_seed(seed, &ep.id, k);
+            let obs = observe_recorded(ep, &low_dim, frame, cfg.points, cfg.min_height, seed)?;
+            if self.run.decide(&self.texts, &obs.cloud, obs.state, k)?.selected == Some(k) {
+                correct += 1;
+            }
+        }
+        Ok((steps.len(), correct))
+    }
+
+    fn decide(
+        &self,
+        scene: &Scene,
+        frame: &Frame,
+        i: usize,
+        rollout_seed: (u64, &str),
+    ) -> Result<AgentDecision> {
+        let seed = cloud_seed(rollout_seed.0, &format!("{}#rollout", rollout_seed.1), i);
+        let cfg = self.run.config();
+        let obs = observe_scene(scene, frame.gripper_open, cfg.points, cfg.min_height, seed)?;
+        let d = self.run.decide(&self.texts, &obs.cloud, obs.state, i)?;
+        Ok(AgentDecision {
+            action: d.action,
+            selected: d.selected,
+            contact: None,
+        })
+    }
 }
 
 impl PerActRun {

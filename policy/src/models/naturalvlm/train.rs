@@ -373,7 +373,10 @@ pub fn train(opts: &TrainOptions, progress: &(dyn Fn(&str, u64, u64) + Sync)) ->
     own.insert("contact_target_median_distance_m".into(), contact_distance.into());
     own.insert(
         "schedule".into(),
-        serde_json::to_value(schedule).expect("the schedule serialises"),
+        // Through its text, so its f32 fields keep their short form ("0.01", not the
+        // f64 widening to_value would give).
+        serde_json::from_str(&serde_json::to_string(schedule).expect("the schedule serialises"))
+            .expect("JSON reads back"),
     );
     fitted.report(
         &run,

@@ -33,15 +33,18 @@ pub struct Model {
     /// The `train --method` values that make it, each with its help line.
     pub methods: &'static [(&'static str, &'static str)],
     /// Loads a trained run; `dtype`: what its layers compute in (weights and outputs f32).
-    pub open:
-        fn(run: &Path, text_encoder: Option<&Path>, device: &Device, dtype: DType) -> Result<Box<dyn Agent>>,
+    pub open: OpenFn,
     /// Trains (or resumes) a run of `method`.
-    pub train: fn(
-        req: &TrainRequest,
-        method: &str,
-        progress: &(dyn Fn(&str, u64, u64) + Sync),
-    ) -> Result<TrainReport>,
+    pub train: TrainFn,
 }
+
+/// How a model loads a trained run.
+pub type OpenFn =
+    fn(run: &Path, text_encoder: Option<&Path>, device: &Device, dtype: DType) -> Result<Box<dyn Agent>>;
+
+/// How a model trains a run of one of its methods (`progress(stage, done, total)`).
+pub type TrainFn =
+    fn(req: &TrainRequest, method: &str, progress: &(dyn Fn(&str, u64, u64) + Sync)) -> Result<TrainReport>;
 
 /// One decision at a rollout step and what the log keeps of it.
 pub struct AgentDecision {

@@ -77,7 +77,9 @@ def strip_comments(text):
 
 
 def expand_use(tree):
-    """`a::{b, c::{d, e}}` -> [a::b, a::c::d, a::c::e] (as segment lists)."""
+    """`a::{b, c::{d as f, e}}` -> [a::b, a::c::d@f, a::c::e] (as segment lists; an
+    alias stays on the last segment after `@`)."""
+    tree = re.sub(r"\s+as\s+", "@", tree)
     tree = re.sub(r"\s+", "", tree)
     out = []
 
@@ -100,7 +102,6 @@ def expand_use(tree):
                 head = [p for p in head.split("::") if p]
                 walk(prefix + head, rest[: rest.rfind("}")])
             else:
-                item = item.split(" as ")[0]
                 out.append(prefix + [p for p in item.split("::") if p])
 
     walk([], tree)
@@ -111,7 +112,7 @@ def paths_in(text):
     """Every crate/super/self path of a text, as segment lists."""
     found = []
     for m in re.finditer(r"\buse\s+([^;]*);", text):
-        found.extend(expand_use(m.group(1)))
+        found.extend(p[:-1] + [p[-1].split("@")[0]] for p in expand_use(m.group(1)) if p)
     body = re.sub(r"\buse\s+[^;]*;", " ", text)
     for m in re.finditer(rf"\$?\b((?:crate|super|self|[a-z_][a-z0-9_]*)(?:::{IDENT})+)", body):
         found.append(m.group(1).lstrip("$").split("::"))
@@ -160,13 +161,12 @@ def reexports_of(mods, texts):
     for mod, text in texts.items():
         names = {}
         for m in re.finditer(r"\bpub(?:\([a-z]+\))?\s+use\s+([^;]*);", text):
-            for raw in expand_use(m.group(1).replace(" as ", "@")):
-                raw = [x.split("@")[0] for x in raw[:-1]] + [raw[-1]]
-                name = raw[-1].split("@")[-1]
-                source = raw[:-1] + [raw[-1].split("@")[0]]
-                target = resolve(source, mod, mods)
+            for path in expand_use(m.group(1)):
+                item, _, alias = path[-1].partition("@")
+                name = alias or item
+                target = resolve(path[:-1] + [item], mod, mods)
                 if target is not None and name not in ("*", "self"):
-                    names[name] = list(target) + ([] if list(target) == source[1:] else [])
+                    names[name] = list(target)
         out[mod] = names
     return out
 

@@ -10,12 +10,12 @@ use nrvlm_core::records::{read_records, InstructionRecord};
 use nrvlm_core::rng::derive_seed;
 use nrvlm_sim::camera::PointCloud;
 use nrvlm_sim::dataset::reader::{list_split, RecordedEpisode};
-use nrvlm_sim::episode::{read_episode, StepRecord};
+use nrvlm_sim::episode::StepRecord;
 use rayon::prelude::*;
 
 use crate::error::{PolicyError, Result};
 use crate::observe::Observation;
-use crate::observe::{recorded_cloud, sample_cloud};
+use crate::observe::{read_low_dim, recorded_cloud, sample_cloud};
 
 /// One step of a recorded episode, ready for training or offline scoring.
 #[derive(Clone, Debug)]
@@ -114,10 +114,7 @@ pub fn load_samples(
         .par_iter()
         .enumerate()
         .map(|(e, ep)| {
-            let (_, low_dim) = read_episode(&ep.dir).map_err(|err| PolicyError::File {
-                path: ep.dir.clone(),
-                message: err.to_string(),
-            })?;
+            let low_dim = read_low_dim(ep)?;
             let steps = &ep.meta.steps;
             let mut out = Vec::with_capacity(steps.len());
             // Part labels: mask value i + 1 is parts[i].

@@ -7,7 +7,7 @@ use nalgebra::Isometry3;
 use nrvlm_core::Rng;
 use nrvlm_sim::camera::{fuse_point_cloud, PointCloud, View};
 use nrvlm_sim::dataset::reader::{recorded_views, RecordedEpisode};
-use nrvlm_sim::episode::LowDimRecord;
+use nrvlm_sim::episode::{read_episode, LowDimRecord};
 use nrvlm_sim::scene::{Scene, TABLETOP_BOUNDS};
 
 use crate::error::{PolicyError, Result};
@@ -98,6 +98,27 @@ pub fn observe_scene(
     })
 }
 
+/// A recorded episode's per-tick records (`low_dim.jsonl`), the error naming its folder.
+pub fn read_low_dim(ep: &RecordedEpisode) -> Result<Vec<LowDimRecord>> {
+    let (_, low_dim) = read_episode(&ep.dir).map_err(|err| PolicyError::File {
+        path: ep.dir.clone(),
+        message: err.to_string(),
+    })?;
+    Ok(low_dim)
+}
+
+/// The record of tick `frame`, the error naming the episode's `low_dim.jsonl`.
+pub fn low_dim_at<'a>(
+    ep: &RecordedEpisode,
+    low_dim: &'a [LowDimRecord],
+    frame: usize,
+) -> Result<&'a LowDimRecord> {
+    low_dim.get(frame).ok_or_else(|| PolicyError::File {
+        path: ep.dir.join("low_dim.jsonl"),
+        message: format!("no line for frame {frame}"),
+    })
+}
+
 /// The fused cloud recorded at `frame` of an episode (part labels read when `labels`)
 /// and the agent state there (the four cameras must have images at `frame`: frame 0 and
 /// every keyframe do).
@@ -107,10 +128,7 @@ pub fn recorded_cloud(
     frame: usize,
     labels: bool,
 ) -> Result<(PointCloud, [f32; 4])> {
-    let rec = low_dim.get(frame).ok_or_else(|| PolicyError::File {
-        path: ep.dir.join("low_dim.jsonl"),
-        message: format!("no line for frame {frame}"),
-    })?;
+    let rec = low_dim_at(ep, low_dim, frame)?;
     let gripper: Isometry3<f64> = (&rec.gripper_pose).into();
     let cloud = recorded_views(ep, frame, Some(&gripper), labels)?.fuse();
     Ok((cloud, state(rec.gripper_open, &gripper)))

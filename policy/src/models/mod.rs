@@ -15,7 +15,11 @@ use nrvlm_sim::dataset::reader::RecordedEpisode;
 use nrvlm_sim::motion::{Action, Frame};
 use nrvlm_sim::scene::Scene;
 
+use nrvlm_sim::episode::LowDimRecord;
+
+use crate::data::observation_frame;
 use crate::error::{PolicyError, Result};
+use crate::observe::read_low_dim;
 use crate::training::{TrainReport, TrainRequest};
 
 pub mod ibc;
@@ -81,6 +85,24 @@ pub trait EpisodeAgent {
         i: usize,
         rollout_seed: (u64, &str),
     ) -> Result<AgentDecision>;
+}
+
+/// Offline Instruction Selection over `ep`'s recorded steps, one step at a time:
+/// `select(k, frame, low_dim)` is the step the agent picks when step `k` begins (at
+/// `frame`); (steps, correct).
+pub fn recorded_selection(
+    ep: &RecordedEpisode,
+    mut select: impl FnMut(usize, usize, &[LowDimRecord]) -> Result<Option<usize>>,
+) -> Result<(usize, usize)> {
+    let low_dim = read_low_dim(ep)?;
+    let steps = &ep.meta.steps;
+    let mut correct = 0;
+    for k in 0..steps.len() {
+        if select(k, observation_frame(steps, k), &low_dim)? == Some(k) {
+            correct += 1;
+        }
+    }
+    Ok((steps.len(), correct))
 }
 
 /// The trained run in `run`, by the `format` its `config.json` names (a run of no known

@@ -286,7 +286,6 @@ pub fn fit<S: TrainState>(
 impl Fitted {
     /// The run's report from what every model has and `model`'s own fields; written as
     /// `train.json` when the run has finished (a stopped one resumes).
-    #[allow(clippy::too_many_arguments)]
     pub fn report(
         &self,
         run: &RunFolder,

@@ -10,17 +10,16 @@ use candle_nn::{VarBuilder, VarMap};
 use nalgebra::{Isometry3, Translation3};
 use nrvlm_nn::text::TextEncoder;
 use nrvlm_sim::dataset::reader::RecordedEpisode;
-use nrvlm_sim::episode::read_episode;
 use nrvlm_sim::motion::{Action, Frame};
 use nrvlm_sim::scene::Scene;
 
 use super::config::state_input;
 use super::images::RgbdImages;
 use super::{Ibc, IbcConfig, IbcForward, IbcInput};
-use crate::data::observation_frame;
 use crate::decode::{arg_max_bins, arg_max_flags};
-use crate::error::{PolicyError, Result};
-use crate::models::{Agent, AgentDecision, EpisodeAgent};
+use crate::error::Result;
+use crate::models::{recorded_selection, Agent, AgentDecision, EpisodeAgent};
+use crate::observe::low_dim_at;
 use crate::rotation::EulerBins;
 use crate::runs::{load_frozen_encoder, load_run_weights, read_run_config};
 
@@ -88,25 +87,12 @@ impl EpisodeAgent for IbcEpisode<'_> {
         if !cfg.fine_grained {
             return Ok((0, 0));
         }
-        let (_, low_dim) = read_episode(&ep.dir).map_err(|e| PolicyError::File {
-            path: ep.dir.clone(),
-            message: e.to_string(),
-        })?;
-        let steps = &ep.meta.steps;
-        let mut correct = 0;
-        for k in 0..steps.len() {
-            let frame = observation_frame(steps, k);
-            let rec = low_dim.get(frame).ok_or_else(|| PolicyError::File {
-                path: ep.dir.join("low_dim.jsonl"),
-                message: format!("no line for frame {frame}"),
-            })?;
+        recorded_selection(ep, |k, frame, low_dim| {
+            let rec = low_dim_at(ep, low_dim, frame)?;
             let images = RgbdImages::recorded(ep, frame, &cfg.cameras, cfg.image_size)?;
             let state = crate::observe::state(rec.gripper_open, &(&rec.gripper_pose).into());
-            if self.run.decide(&self.texts, &images, state, k)?.selected == Some(k) {
-                correct += 1;
-            }
-        }
-        Ok((steps.len(), correct))
+            Ok(self.run.decide(&self.texts, &images, state, k)?.selected)
+        })
     }
 
     fn decide(

@@ -7,7 +7,6 @@ use candle_core::{DType, Tensor};
 use candle_nn::VarBuilder;
 use nrvlm_core::Rng;
 use nrvlm_sim::dataset::reader::RecordedEpisode;
-use nrvlm_sim::episode::read_episode;
 use rayon::prelude::*;
 
 use super::config::state_input;
@@ -16,6 +15,7 @@ use super::{Ibc, IbcConfig, IbcInput, IbcTargets};
 use crate::data::observation_frame;
 use crate::decode::{arg_max_bins, arg_max_flags};
 use crate::error::{PolicyError, Result};
+use crate::observe::{low_dim_at, read_low_dim};
 use crate::training::baseline::{train_baseline, BaselineTrainOptions};
 use crate::training::{
     baseline_config, keyframe_sample, Baseline, Data, Decoded, Outcome, TrainReport, TrainRequest,
@@ -70,18 +70,12 @@ pub fn load_ibc_samples(
         .par_iter()
         .enumerate()
         .map(|(e, ep)| {
-            let (_, low_dim) = read_episode(&ep.dir).map_err(|err| PolicyError::File {
-                path: ep.dir.clone(),
-                message: err.to_string(),
-            })?;
+            let low_dim = read_low_dim(ep)?;
             let steps = &ep.meta.steps;
             let mut out = Vec::with_capacity(steps.len());
             for (k, s) in steps.iter().enumerate() {
                 let frame = observation_frame(steps, k);
-                let rec = low_dim.get(frame).ok_or_else(|| PolicyError::File {
-                    path: ep.dir.join("low_dim.jsonl"),
-                    message: format!("no line for frame {frame}"),
-                })?;
+                let rec = low_dim_at(ep, &low_dim, frame)?;
                 let (p, q) = (s.action.pose.position, s.action.pose.quaternion);
                 out.push(IbcSample {
                     episode: e,

@@ -8,7 +8,6 @@ use std::path::Path;
 use candle_core::{DType, Device, Tensor};
 use nalgebra::{Isometry3, Translation3};
 use nrvlm_sim::dataset::reader::RecordedEpisode;
-use nrvlm_sim::episode::read_episode;
 use nrvlm_sim::motion::{Action, Frame};
 use nrvlm_sim::scene::Scene;
 
@@ -16,9 +15,9 @@ use super::{BatchInput, Policy};
 use crate::batch::TextTable;
 use crate::data::{cloud_seed, observation_frame};
 use crate::decode::{arg_max_bins, arg_max_flags};
-use crate::error::{PolicyError, Result};
+use crate::error::Result;
 use crate::models::{Agent, AgentDecision, EpisodeAgent};
-use crate::observe::{observe_recorded, observe_scene, Observation};
+use crate::observe::{observe_recorded, observe_scene, read_low_dim, Observation};
 
 /// Loads a run for the registry ([`super::MODEL`]).
 pub fn open(
@@ -165,10 +164,7 @@ pub fn selection_accuracy(
     texts: &EpisodeTexts,
     seed: u64,
 ) -> Result<(usize, usize)> {
-    let (_, low_dim) = read_episode(&ep.dir).map_err(|e| PolicyError::File {
-        path: ep.dir.clone(),
-        message: e.to_string(),
-    })?;
+    let low_dim = read_low_dim(ep)?;
     let cfg = &policy.config;
     let steps = &ep.meta.steps;
     let obs: Vec<Observation> = (0..steps.len())

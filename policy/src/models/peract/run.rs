@@ -10,15 +10,14 @@ use candle_nn::{VarBuilder, VarMap};
 use nalgebra::{Isometry3, Translation3};
 use nrvlm_nn::text::TextEncoder;
 use nrvlm_sim::dataset::reader::RecordedEpisode;
-use nrvlm_sim::episode::read_episode;
 use nrvlm_sim::motion::{Action, Frame};
 use nrvlm_sim::scene::Scene;
 
 use super::{state_input, voxel_batch, PerAct, PerActConfig, PerActInput, PerActSteps};
-use crate::data::{cloud_seed, observation_frame};
+use crate::data::cloud_seed;
 use crate::decode::{arg_max_bins, arg_max_flags};
-use crate::error::{PolicyError, Result};
-use crate::models::{Agent, AgentDecision, EpisodeAgent};
+use crate::error::Result;
+use crate::models::{recorded_selection, Agent, AgentDecision, EpisodeAgent};
 use crate::observe::{observe_recorded, observe_scene};
 use crate::rotation::EulerBins;
 use crate::runs::{load_frozen_encoder, load_run_weights, read_run_config};
@@ -92,21 +91,11 @@ impl EpisodeAgent for PerActEpisode<'_> {
         if !cfg.fine_grained {
             return Ok((0, 0));
         }
-        let (_, low_dim) = read_episode(&ep.dir).map_err(|e| PolicyError::File {
-            path: ep.dir.clone(),
-            message: e.to_string(),
-        })?;
-        let steps = &ep.meta.steps;
-        let mut correct = 0;
-        for k in 0..steps.len() {
-            let frame = observation_frame(steps, k);
+        recorded_selection(ep, |k, frame, low_dim| {
             let seed = cloud_seed(seed, &ep.id, k);
-            let obs = observe_recorded(ep, &low_dim, frame, cfg.points, cfg.min_height, seed)?;
-            if self.run.decide(&self.texts, &obs.cloud, obs.state, k)?.selected == Some(k) {
-                correct += 1;
-            }
-        }
-        Ok((steps.len(), correct))
+            let obs = observe_recorded(ep, low_dim, frame, cfg.points, cfg.min_height, seed)?;
+            Ok(self.run.decide(&self.texts, &obs.cloud, obs.state, k)?.selected)
+        })
     }
 
     fn decide(

@@ -21,6 +21,7 @@ use crate::error::Result;
 use crate::models::{recorded_selection, Agent, AgentDecision, EpisodeAgent};
 use crate::observe::low_dim_at;
 use crate::rotation::EulerBins;
+use crate::training::BaselineConfig;
 use crate::runs::{load_frozen_encoder, load_run_weights, read_run_config};
 
 pub struct IbcRun {
@@ -60,11 +61,7 @@ pub fn open(
 
 impl Agent for IbcRun {
     fn method(&self) -> &'static str {
-        if self.config().fine_grained {
-            "ibc-f"
-        } else {
-            "ibc"
-        }
+        BaselineConfig::method(self.config())
     }
 
     fn episode<'a>(&'a self, goal: &str, instructions: &[String]) -> Result<Box<dyn EpisodeAgent + 'a>> {

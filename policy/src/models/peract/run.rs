@@ -20,6 +20,7 @@ use crate::error::Result;
 use crate::models::{recorded_selection, Agent, AgentDecision, EpisodeAgent};
 use crate::observe::{observe_recorded, observe_scene};
 use crate::rotation::EulerBins;
+use crate::training::BaselineConfig;
 use crate::runs::{load_frozen_encoder, load_run_weights, read_run_config};
 
 pub struct PerActRun {
@@ -64,11 +65,7 @@ pub fn open(
 
 impl Agent for PerActRun {
     fn method(&self) -> &'static str {
-        if self.config().fine_grained {
-            "peract-f"
-        } else {
-            "peract"
-        }
+        BaselineConfig::method(self.config())
     }
 
     fn episode<'a>(&'a self, goal: &str, instructions: &[String]) -> Result<Box<dyn EpisodeAgent + 'a>> {

@@ -21,8 +21,8 @@ use crate::error::Result;
 use crate::models::{recorded_selection, Agent, AgentDecision, EpisodeAgent};
 use crate::observe::low_dim_at;
 use crate::rotation::EulerBins;
-use crate::training::BaselineConfig;
 use crate::runs::{load_frozen_encoder, load_run_weights, read_run_config};
+use crate::training::BaselineConfig;
 
 pub struct IbcRun {
     pub model: Ibc,

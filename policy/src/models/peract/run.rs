@@ -20,8 +20,8 @@ use crate::error::Result;
 use crate::models::{recorded_selection, Agent, AgentDecision, EpisodeAgent};
 use crate::observe::{observe_recorded, observe_scene};
 use crate::rotation::EulerBins;
-use crate::training::BaselineConfig;
 use crate::runs::{load_frozen_encoder, load_run_weights, read_run_config};
+use crate::training::BaselineConfig;
 
 pub struct PerActRun {
     pub model: PerAct,

@@ -79,14 +79,8 @@ fn completions(shell: clap_complete::Shell) -> anyhow::Result<String> {
     Ok(String::from_utf8(script)?)
 }
 
-/// mimalloc's `mi_option_purge_delay` (the crate names no constant for it).
-const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
-
 fn main() {
-    // Policy training frees and reallocates the same large activations every step;
-    // returning them to the OS made a third of its time page faults (as in nrvlm-policy).
-    // Safety: sets a global option before any thread starts.
-    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1) };
+    nrvlm_core::alloc::keep_freed_pages();
     nrvlm_core::provenance::set_build_commit(option_env!("NRVLM_BUILD_COMMIT"));
     use clap::{CommandFactory, FromArgMatches};
     let parsed = nrvlm_core::log::with_flags(Cli::command())

@@ -9,8 +9,10 @@
 //!   `--format text|json`, JSON printing, progress bars;
 //! - [`table`]: aligned plain-text tables for human output;
 //! - [`provenance`]: what produced a report (tool, version, commit, command line);
+//! - [`alloc`]: the allocator option every binary sets at start;
 //! - `testing` (feature `testing`): proptest strategies the readers' property tests share.
 
+pub mod alloc;
 pub mod cli;
 pub mod error;
 pub mod fs;

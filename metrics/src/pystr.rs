@@ -38,21 +38,55 @@ fn is_ascii_py_space(b: u8) -> bool {
     ASCII_PY_SPACE[usize::from(b)]
 }
 
+/// Bytes of the Python whitespace character that starts at `bytes[i]` (0: none). Past
+/// ASCII, Python's whitespace is U+0085, U+00A0, U+1680, U+2000-U+200A, U+2028, U+2029,
+/// U+202F, U+205F and U+3000, recognised here from their UTF-8 bytes; a continuation
+/// byte never starts a match, so a scan over valid UTF-8 cannot split a character.
+#[inline]
+fn py_space_len(bytes: &[u8], i: usize) -> usize {
+    let b = bytes[i];
+    if b < 0x80 {
+        return usize::from(is_ascii_py_space(b));
+    }
+    let next = |k: usize| bytes.get(i + k).copied();
+    match (b, next(1), next(2)) {
+        (0xC2, Some(0x85 | 0xA0), _) => 2,
+        (0xE1, Some(0x9A), Some(0x80)) => 3,
+        (0xE2, Some(0x80), Some(0x80..=0x8A | 0xA8 | 0xA9 | 0xAF)) => 3,
+        (0xE2, Some(0x81), Some(0x9F)) => 3,
+        (0xE3, Some(0x80), Some(0x80)) => 3,
+        _ => 0,
+    }
+}
+
 impl<'a> Iterator for PySplit<'a> {
     type Item = &'a str;
 
     #[inline]
     fn next(&mut self) -> Option<&'a str> {
         let s = self.rest;
+        let bytes = s.as_bytes();
         let (start, end) = if self.ascii {
-            let bytes = s.as_bytes();
             let start = bytes.iter().position(|&b| !is_ascii_py_space(b))?;
             let len = bytes[start..].iter().position(|&b| is_ascii_py_space(b));
             (start, len.map_or(bytes.len(), |l| start + l))
         } else {
-            let start = s.find(|c| !is_py_space(c))?;
-            let len = s[start..].find(is_py_space);
-            (start, len.map_or(s.len(), |l| start + l))
+            let mut start = 0;
+            loop {
+                if start == bytes.len() {
+                    self.rest = "";
+                    return None;
+                }
+                match py_space_len(bytes, start) {
+                    0 => break,
+                    k => start += k,
+                }
+            }
+            let mut end = start + 1;
+            while end < bytes.len() && py_space_len(bytes, end) == 0 {
+                end += 1;
+            }
+            (start, end)
         };
         self.rest = &s[end..];
         Some(&s[start..end])
@@ -95,6 +129,29 @@ mod tests {
         assert_eq!(py_split(s).collect::<Vec<_>>(), vec!["a", "b", "c", "d"]);
         assert_eq!(py_rstrip("x \u{1f}\n"), "x");
         assert_eq!(collapse_whitespace("  a   b "), "a b");
+    }
+
+    /// The byte scan knows every Python whitespace character, and no other.
+    #[test]
+    fn byte_scan_matches_the_char_test_on_every_char() {
+        let mut buf = [0u8; 4];
+        for c in (0..=0x10FFFFu32).filter_map(char::from_u32) {
+            let bytes = c.encode_utf8(&mut buf).as_bytes();
+            let len = py_space_len(bytes, 0);
+            assert_eq!(len > 0, is_py_space(c), "U+{:04X}", c as u32);
+            if len > 0 {
+                assert_eq!(len, bytes.len(), "U+{:04X}", c as u32);
+            }
+            // No continuation byte starts a match.
+            for i in 1..bytes.len() {
+                assert_eq!(py_space_len(bytes, i), 0, "U+{:04X} byte {i}", c as u32);
+            }
+        }
+        let s = "é\u{2009}x\u{2028}\u{205f}ü ß\u{85}";
+        assert_eq!(
+            py_split(s).collect::<Vec<_>>(),
+            s.split(is_py_space).filter(|t| !t.is_empty()).collect::<Vec<_>>()
+        );
     }
 
     #[test]

@@ -14,8 +14,8 @@
 //! control tick index, zero-padded to 4 digits.
 
 use std::fs;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
@@ -210,6 +210,34 @@ pub fn episode_dir(root: &Path, meta: &EpisodeMeta) -> PathBuf {
     root.join(episode_path(&meta.task, meta.variation, &meta.split, meta.index))
 }
 
+/// PNG's compression for every image this crate writes: fdeflate's, lossless like
+/// every PNG and several times faster to encode than the default.
+const PNG_COMPRESSION: png::Compression = png::Compression::Fast;
+
+/// A PNG file's bytes.
+fn encode_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+) -> Result<Vec<u8>, EpisodeIoError> {
+    let mut bytes = Vec::new();
+    let mut encoder = png::Encoder::new(&mut bytes, width, height);
+    encoder.set_color(color);
+    encoder.set_depth(depth);
+    encoder.set_compression(PNG_COMPRESSION);
+    let invalid = |e: png::EncodingError| EpisodeIoError::Invalid {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    let mut writer = encoder.write_header().map_err(invalid)?;
+    writer.write_image_data(data).map_err(invalid)?;
+    writer.finish().map_err(invalid)?;
+    Ok(bytes)
+}
+
 fn write_png(
     path: &Path,
     width: u32,
@@ -218,17 +246,8 @@ fn write_png(
     depth: png::BitDepth,
     data: &[u8],
 ) -> Result<(), EpisodeIoError> {
-    let file = fs::File::create(path).map_err(io(path))?;
-    let mut encoder = png::Encoder::new(BufWriter::new(file), width, height);
-    encoder.set_color(color);
-    encoder.set_depth(depth);
-    let invalid = |e: png::EncodingError| EpisodeIoError::Invalid {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
-    let mut writer = encoder.write_header().map_err(invalid)?;
-    writer.write_image_data(data).map_err(invalid)?;
-    writer.finish().map_err(invalid)
+    let bytes = encode_png(path, width, height, color, depth, data)?;
+    fs::write(path, bytes).map_err(io(path))
 }
 
 /// Writes an 8-bit RGB image as PNG (for `nrvlm-sim render`).
@@ -248,18 +267,27 @@ fn u16_be(values: impl Iterator<Item = u16>) -> Vec<u8> {
     values.flat_map(u16::to_be_bytes).collect()
 }
 
-fn write_images(dir: &Path, record: &ImageRecord<'_>) -> Result<(), EpisodeIoError> {
+/// Wall time of writing an episode (ms).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WriteTimes {
+    /// PNG encoding of every image.
+    pub encode_ms: f64,
+    /// Writing the files and renaming the folder into place.
+    pub write_ms: f64,
+}
+
+fn write_images(dir: &Path, record: &ImageRecord<'_>, times: &mut WriteTimes) -> Result<(), EpisodeIoError> {
     let name = format!("{:04}.png", record.frame);
     let img = record.images;
     let (w, h) = (img.rgb.width, img.rgb.height);
     for kind in IMAGE_KINDS {
         let sub = dir.join(format!("{}_{kind}", record.camera));
-        fs::create_dir_all(&sub).map_err(io(&sub))?;
         let path = sub.join(&name);
-        match kind {
+        let clock = Instant::now();
+        let bytes = match kind {
             "rgb" => {
                 let data: Vec<u8> = img.rgb.data.iter().flatten().copied().collect();
-                write_png(&path, w, h, png::ColorType::Rgb, png::BitDepth::Eight, &data)?;
+                encode_png(&path, w, h, png::ColorType::Rgb, png::BitDepth::Eight, &data)?
             }
             "depth" => {
                 let mm = img
@@ -267,29 +295,36 @@ fn write_images(dir: &Path, record: &ImageRecord<'_>) -> Result<(), EpisodeIoErr
                     .data
                     .iter()
                     .map(|&d| (f64::from(d) * 1000.0).round().clamp(0.0, 65535.0) as u16);
-                write_png(
+                encode_png(
                     &path,
                     w,
                     h,
                     png::ColorType::Grayscale,
                     png::BitDepth::Sixteen,
                     &u16_be(mm),
-                )?;
+                )?
             }
             _ => {
                 let labels = img.labels.data.iter().copied();
-                write_png(
+                encode_png(
                     &path,
                     w,
                     h,
                     png::ColorType::Grayscale,
                     png::BitDepth::Sixteen,
                     &u16_be(labels),
-                )?;
+                )?
             }
-        }
+        };
+        times.encode_ms += ms_since(clock);
+        fs::create_dir_all(&sub).map_err(io(&sub))?;
+        fs::write(&path, bytes).map_err(io(&path))?;
     }
     Ok(())
+}
+
+fn ms_since(clock: Instant) -> f64 {
+    clock.elapsed().as_secs_f64() * 1e3
 }
 
 /// Writes an episode atomically and returns its folder. An existing episode at the
@@ -299,6 +334,17 @@ pub fn write_episode(
     meta: &EpisodeMeta,
     low_dim: &[LowDimRecord],
     images: &[ImageRecord<'_>],
+) -> Result<PathBuf, EpisodeIoError> {
+    write_episode_timed(root, meta, low_dim, images, &mut WriteTimes::default())
+}
+
+/// [`write_episode`], adding its encoding and writing time to `times`.
+pub fn write_episode_timed(
+    root: &Path,
+    meta: &EpisodeMeta,
+    low_dim: &[LowDimRecord],
+    images: &[ImageRecord<'_>],
+    times: &mut WriteTimes,
 ) -> Result<PathBuf, EpisodeIoError> {
     if low_dim.len() != meta.frames {
         return Err(EpisodeIoError::Invalid {
@@ -321,6 +367,8 @@ pub fn write_episode(
         fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
     }
     fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    let clock = Instant::now();
+    let encoded_before = times.encode_ms;
     let result = (|| {
         let json = nrvlm_core::cli::json_pretty(meta);
         let meta_path = tmp.join("episode.json");
@@ -333,7 +381,7 @@ pub fn write_episode(
         let low_path = tmp.join("low_dim.jsonl");
         fs::write(&low_path, lines).map_err(io(&low_path))?;
         for record in images {
-            write_images(&tmp, record)?;
+            write_images(&tmp, record, times)?;
         }
         if target.exists() {
             fs::remove_dir_all(&target).map_err(io(&target))?;
@@ -343,6 +391,8 @@ pub fn write_episode(
     if result.is_err() {
         let _ = fs::remove_dir_all(&tmp);
     }
+    // Everything but the encoding is writing.
+    times.write_ms += ms_since(clock) - (times.encode_ms - encoded_before);
     result.map(|()| target)
 }
 

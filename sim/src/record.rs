@@ -9,16 +9,17 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use thiserror::Error;
 
 use crate::episode::{
-    write_episode, ActionRecord, CameraRecord, EpisodeIoError, EpisodeMeta, ImageRecord, LowDimRecord, Pose,
-    StepRecord, Versions, FORMAT,
+    write_episode_timed, ActionRecord, CameraRecord, EpisodeIoError, EpisodeMeta, ImageRecord, LowDimRecord,
+    Pose, StepRecord, Versions, WriteTimes, FORMAT,
 };
 use crate::keyframes::steps;
 use crate::motion::{Action, Executor, Frame};
-use crate::render::RenderedFrame;
+use crate::render::{RenderPhases, RenderedFrame, Renderer};
 use crate::rollout::{execute, execute_expert, LiveEpisode, Outcome, SpawnError};
 use crate::scene::CAMERAS;
 use crate::task::Waypoint;
@@ -55,11 +56,44 @@ pub struct Destination {
     pub index: usize,
 }
 
-/// A recorded demo: the metadata written and the episode's folder.
+/// A recorded demo: the metadata written, the episode's folder and where the time went.
 #[derive(Clone, Debug)]
 pub struct Recorded {
     pub meta: EpisodeMeta,
     pub dir: PathBuf,
+    pub phases: RecordPhases,
+}
+
+/// Wall time of each part of a recording (ms).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RecordPhases {
+    /// The first run of the expert, which finds the keyframes (no images).
+    pub keyframe_pass_ms: f64,
+    /// The second run's physics and control, its rendering excluded.
+    pub replay_ms: f64,
+    /// The renderer's passes over every image of the episode.
+    pub render: RenderPhases,
+    /// Encoding the images as PNG, and writing the episode's files.
+    pub write: WriteTimes,
+}
+
+impl RecordPhases {
+    pub fn total_ms(&self) -> f64 {
+        self.keyframe_pass_ms
+            + self.replay_ms
+            + self.render.total_ms()
+            + self.write.encode_ms
+            + self.write.write_ms
+    }
+
+    /// Adds `other`'s times to these.
+    pub fn add(&mut self, other: &RecordPhases) {
+        self.keyframe_pass_ms += other.keyframe_pass_ms;
+        self.replay_ms += other.replay_ms;
+        self.render.add(&other.render);
+        self.write.encode_ms += other.write.encode_ms;
+        self.write.write_ms += other.write.write_ms;
+    }
 }
 
 /// Which cameras to render at `frame`: the video frames show the front camera and the
@@ -145,12 +179,16 @@ pub fn record_demo(
     dest: &Destination,
 ) -> Result<Recorded, RecordError> {
     let executor = Executor::default();
+    let mut phases = RecordPhases::default();
+    let clock = Instant::now();
     let mut first = LiveEpisode::spawn(task, variation, seed)?;
     let (waypoints, outcome) = execute_expert(&mut first, &executor, &mut |_, _| {});
     let actions: Vec<Action> = waypoints.iter().map(|w| w.action.clone()).collect();
     let keyframes = outcome.keyframes();
+    phases.keyframe_pass_ms = ms_since(clock);
 
     // The rendering pass.
+    let clock = Instant::now();
     let view = crate::tasks::by_name(task).map_or(CAMERAS[0], |t| t.view());
     let mut episode = LiveEpisode::spawn(task, variation, seed)?;
     let cameras0 = episode.scene.cameras();
@@ -159,6 +197,7 @@ pub fn record_demo(
         tcp.inverse() * cameras0[3].pose
     };
     let mut images: Vec<(usize, &'static str, RenderedFrame)> = Vec::new();
+    let mut renderer = Renderer::new();
     let mut frame_index = 0usize;
     let mut render_pass = |scene: &crate::scene::Scene, _: &Frame| {
         let wanted = cameras_at(mode, frame_index, &keyframes, view);
@@ -169,12 +208,17 @@ pub fn record_demo(
                     .iter()
                     .find(|c| c.name == *name)
                     .expect("the scene has every camera");
-                images.push((frame_index, name, scene.render(cam)));
+                images.push((
+                    frame_index,
+                    name,
+                    scene.render_with(&mut renderer, cam, &mut phases.render),
+                ));
             }
         }
         frame_index += 1;
     };
     let second = execute(&mut episode, &actions, &executor, false, &mut render_pass);
+    phases.replay_ms = ms_since(clock) - phases.render.total_ms();
     check_same(&outcome, &second)?;
 
     let mut cameras: Vec<CameraRecord> = cameras0.iter().map(CameraRecord::from).collect();
@@ -212,8 +256,18 @@ pub fn record_demo(
             images: img,
         })
         .collect();
-    let dir = write_episode(&dest.root, &meta, &low_dim_records(&outcome.frames), &records)?;
-    Ok(Recorded { meta, dir })
+    let dir = write_episode_timed(
+        &dest.root,
+        &meta,
+        &low_dim_records(&outcome.frames),
+        &records,
+        &mut phases.write,
+    )?;
+    Ok(Recorded { meta, dir, phases })
+}
+
+fn ms_since(clock: Instant) -> f64 {
+    clock.elapsed().as_secs_f64() * 1e3
 }
 
 fn check_same(a: &Outcome, b: &Outcome) -> Result<(), RecordError> {

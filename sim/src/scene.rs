@@ -15,7 +15,9 @@ use serde::{Deserialize, Serialize};
 use crate::camera::{Camera, Intrinsics, SceneBounds};
 use crate::convert::{from_pose, to_pose};
 use crate::panda::{self, FINGER_TRAVEL};
-use crate::render::{render, Appearance, Light, RenderedFrame, Room, Texture};
+use crate::render::{
+    render, render_timed, Appearance, Light, RenderPhases, RenderedFrame, Renderer, Room, Texture,
+};
 use crate::robot::Robot;
 
 /// Camera names, in recording order.
@@ -236,6 +238,22 @@ impl Scene {
     /// Renders one camera.
     pub fn render(&self, camera: &Camera) -> RenderedFrame {
         render(&self.world, camera, &self.appearance, &self.light)
+    }
+
+    /// [`Scene::render`], adding each pass's wall time to `phases`.
+    pub fn render_timed(&self, camera: &Camera, phases: &mut RenderPhases) -> RenderedFrame {
+        render_timed(&self.world, camera, &self.appearance, &self.light, phases)
+    }
+
+    /// [`Scene::render_timed`] through `renderer`, which reuses what it rendered of
+    /// this scene before (the same pixels, faster for cameras at rest).
+    pub fn render_with(
+        &self,
+        renderer: &mut Renderer,
+        camera: &Camera,
+        phases: &mut RenderPhases,
+    ) -> RenderedFrame {
+        renderer.render(&self.world, camera, &self.appearance, &self.light, phases)
     }
 
     /// Whether every body is finite and on the table's footprint (nothing blew up or fell off).

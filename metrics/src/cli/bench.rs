@@ -97,6 +97,108 @@ pub fn generate_corpus(segments: usize, seed: u64) -> Corpus {
     }
 }
 
+/// Accented and non-Latin words of the non-ASCII corpus.
+const FOREIGN_WORDS: &[&str] = &[
+    "tiroir",
+    "poignée",
+    "ouvrez",
+    "fermez",
+    "à",
+    "côté",
+    "Schublade",
+    "öffnen",
+    "Griff",
+    "grün",
+    "weiß",
+    "cajón",
+    "abrir",
+    "tapa",
+    "niño",
+    "låda",
+    "rød",
+    "ящик",
+    "открой",
+    "ручку",
+    "引き出し",
+    "開ける",
+    "把手",
+    "蓋",
+    "Ωμέγα",
+    "naïve",
+    "façade",
+];
+/// Unicode punctuation and signs (13a leaves them in their words; sacrebleu's `intl` would not).
+const UNICODE_MARKS: &[&str] = &[
+    "“", "”", "‘", "’", "—", "–", "…", "«", "»", "¿", "¡", "•", "°", "€", "±", "×", "→", "½",
+];
+/// Numbers and ASCII symbols, which 13a's rules split.
+const NUMBERS_AND_SYMBOLS: &[&str] = &[
+    "3.5", "12", "1,000", "10-15", "0.25m", "2x", "#3", "50%", "$4", "(", ")", "/", ":", ";", "&amp;",
+    "&quot;", "<", ">", "-", "'", "!", "?", "e.g.", "it's",
+];
+/// Spacing between words: mostly one space; repeated spaces, a tab, and Unicode spaces
+/// (no-break, thin, ideographic), which Python's `str.split` splits on.
+const SPACERS: &[&str] = &[
+    " ", " ", " ", " ", " ", " ", "  ", "   ", "\t", "\u{a0}", "\u{2009}", "\u{3000}",
+];
+
+/// A generated corpus of the same shape with non-ASCII text: accented and non-Latin
+/// words, Unicode punctuation, digits, symbols, entities and odd spacing mixed into the
+/// instructions (no line separators, so every segment stays one line).
+pub fn generate_unicode_corpus(segments: usize, seed: u64) -> Corpus {
+    let mut rng = Rng::new(seed);
+    let word = |rng: &mut Rng| -> &'static str {
+        match rng.below(6) {
+            0 => pick(rng, FOREIGN_WORDS),
+            1 => pick(rng, UNICODE_MARKS),
+            2 => pick(rng, NUMBERS_AND_SYMBOLS),
+            3 => pick(rng, OBJECTS),
+            4 => pick(rng, ADJECTIVES),
+            _ => pick(rng, FILLERS),
+        }
+    };
+    let join = |rng: &mut Rng, words: &[&str]| -> String {
+        let mut line = String::new();
+        for (i, w) in words.iter().enumerate() {
+            if i > 0 {
+                line.push_str(pick(rng, SPACERS));
+            }
+            line.push_str(w);
+        }
+        line
+    };
+    let mut hyps = Vec::with_capacity(segments);
+    let mut refs = Vec::with_capacity(segments);
+    for _ in 0..segments {
+        let mut words: Vec<&str> = vec![pick(&mut rng, VERBS), pick(&mut rng, FOREIGN_WORDS)];
+        for _ in 0..4 + rng.below(12) {
+            words.push(word(&mut rng));
+        }
+        let reference = format!("{}.", join(&mut rng, &words));
+        for _ in 0..rng.below(5) {
+            let i = rng.below(words.len());
+            match rng.below(3) {
+                0 if words.len() > 2 => {
+                    words.remove(i);
+                }
+                1 => words.insert(i, word(&mut rng)),
+                _ => words[i] = pick(&mut rng, FOREIGN_WORDS),
+            }
+        }
+        let lead = if rng.below(8) == 0 { " " } else { "" };
+        hyps.push(format!(
+            "{lead}{}{}",
+            join(&mut rng, &words),
+            if rng.below(2) == 0 { "…" } else { "" }
+        ));
+        refs.push(vec![reference]);
+    }
+    Corpus {
+        hypotheses: hyps,
+        references: refs,
+    }
+}
+
 const PYTHON_BENCH: &str = r#"
 import json, sys, time
 hyps = open(sys.argv[1], encoding="utf-8").read().split("\n")[:-1]
@@ -106,6 +208,8 @@ def timed(name, fn):
     t = time.perf_counter(); fn(); out[name] = time.perf_counter() - t
 from sacrebleu.metrics import BLEU, CHRF, TER
 timed("bleu", lambda: BLEU().corpus_score(hyps, [refs]))
+if sys.argv[3:] == ["bleu-only"]:
+    print(json.dumps(out)); sys.exit()
 timed("sentence_bleu", lambda: [BLEU(effective_order=True).sentence_score(h, [r]) for h, r in zip(hyps, refs)])
 timed("chrf", lambda: CHRF().corpus_score(hyps, [refs]))
 timed("ter", lambda: TER().corpus_score(hyps, [refs]))
@@ -119,12 +223,13 @@ out["versions"] = {"sacrebleu": sacrebleu.__version__, "nltk": nltk.__version__,
 print(json.dumps(out))
 "#;
 
-fn run_python(python: &str, hyp: &Path, reference: &Path) -> Result<Value> {
+fn run_python(python: &str, hyp: &Path, reference: &Path, bleu_only: bool) -> Result<Value> {
     let output = Command::new(python)
         .arg("-c")
         .arg(PYTHON_BENCH)
         .arg(hyp)
         .arg(reference)
+        .args(bleu_only.then_some("bleu-only"))
         .output()
         .with_context(|| format!("could not run {python}"))?;
     if !output.status.success() {
@@ -229,7 +334,7 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
     let progress = if nrvlm_core::log::quiet() {
         ProgressBar::hidden()
     } else {
-        ProgressBar::new((tasks.len() * 2 + 7) as u64)
+        ProgressBar::new((tasks.len() * 2 + 9) as u64)
     };
 
     let mut rust = Vec::new();
@@ -269,11 +374,26 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
     let python = if a.no_python {
         Err(anyhow::anyhow!("skipped (--no-python)"))
     } else {
-        run_python(&a.python, &hyp, &reference)
+        run_python(&a.python, &hyp, &reference, false)
+    };
+    // The same on the non-ASCII corpus: BLEU in process and as a command.
+    let unicode = generate_unicode_corpus(a.segments, a.seed);
+    let unicode_bleu = time_with_threads(1, a.repeat, tasks[0].2.as_ref(), &unicode)?;
+    progress.inc(1);
+    write_lines(&hyp, unicode.hypotheses.iter().cloned())?;
+    write_lines(&reference, unicode.references.iter().map(|r| r[0].clone()))?;
+    let unicode_process = time_bleu_process(&hyp, &reference, a.repeat);
+    progress.inc(1);
+    let unicode_python = if a.no_python {
+        Err(anyhow::anyhow!("skipped (--no-python)"))
+    } else {
+        run_python(&a.python, &hyp, &reference, true)
     };
     let _ = std::fs::remove_dir_all(&dir);
     progress.finish_and_clear();
     let process = process?;
+    let unicode_process = unicode_process?;
+    let unicode_py = unicode_python.as_ref().ok().and_then(|v| v["bleu"].as_f64());
 
     let targets = |name: &str| match name {
         "bleu" => Some(50.0),
@@ -302,8 +422,14 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
                 "command": "nrvlm-metrics bleu --hyp FILE --ref FILE", "threads": 1, "seconds": process,
                 "python_s": py, "speedup": py.map(|p| p / process), "target_speedup": 50.0,
             });
+            let unicode = json!({
+                "bleu_rust_1_thread_s": unicode_bleu, "whole_command_s": unicode_process, "python_bleu_s": unicode_py,
+                "speedup_1_thread": unicode_py.map(|p| p / unicode_bleu),
+                "whole_command_speedup": unicode_py.map(|p| p / unicode_process), "target_speedup": 50.0,
+            });
             to_json(&json!({
-                "segments": a.segments, "seed": a.seed, "rows": rows, "whole_command": whole, "growth": growth,
+                "segments": a.segments, "seed": a.seed, "rows": rows, "whole_command": whole,
+                "non_ascii_corpus": unicode, "growth": growth,
                 "python": python.as_ref().map_or_else(|e| json!({"error": e.to_string()}), |v| v["versions"].clone()),
             }))
         }
@@ -336,6 +462,22 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
                 py.map_or("-".to_string(), |p| format!("{:.0}x", p / process)),
                 ">= 50x".to_string(),
             ]);
+            for (desc, secs) in [
+                ("corpus BLEU (sacrebleu), non-ASCII corpus", unicode_bleu),
+                (
+                    "nrvlm-metrics bleu, whole process, non-ASCII corpus",
+                    unicode_process,
+                ),
+            ] {
+                t.row([
+                    desc.to_string(),
+                    format!("{:.1}", secs * 1e3),
+                    "-".to_string(),
+                    unicode_py.map_or("-".to_string(), |p| format!("{:.0}", p * 1e3)),
+                    unicode_py.map_or("-".to_string(), |p| format!("{:.0}x", p / secs)),
+                    ">= 50x".to_string(),
+                ]);
+            }
             let mut out = format!(
                 "{} generated segments (seed {}), best of {}\n\n",
                 a.segments, a.seed, a.repeat
@@ -344,7 +486,9 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
             out.push_str(
                 "\n(whole process: `nrvlm-metrics bleu --hyp FILE --ref FILE` run as a command with \
                  RAYON_NUM_THREADS=1, reading, tokenizing, scoring and printing, against sacrebleu's \
-                 in-process corpus BLEU)\n",
+                 in-process corpus BLEU; the non-ASCII corpus mixes accented and non-Latin words, \
+                 Unicode punctuation, digits, symbols, entities, tabs and Unicode spaces into the same \
+                 instructions)\n",
             );
             let mut g = Table::new(["metric", "segments", "ms (1 thread)", "µs / segment"]);
             for (m, n, s) in &growth {

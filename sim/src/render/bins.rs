@@ -37,6 +37,8 @@ pub(super) struct Bounds {
     min: Vector3<f64>,
     max: Vector3<f64>,
     core: Option<Core>,
+    /// A convex shape parry casts rays on analytically (box, ball, capsule).
+    analytic: bool,
 }
 
 impl Bounds {
@@ -58,6 +60,7 @@ impl Bounds {
             min: from_vector(aabb.mins) - grow,
             max: from_vector(aabb.maxs) + grow,
             core: Core::of(collider),
+            analytic,
         }
     }
 
@@ -182,6 +185,11 @@ impl Coverage {
 
     fn tile(&self, (u, v): (u32, u32)) -> &[u32] {
         &self.tiles[((v / TILE) * self.tiles_x + u / TILE) as usize]
+    }
+
+    /// Whether no collider's box reaches pixel (u, v)'s tile.
+    pub(super) fn tile_is_empty(&self, pixel: (u32, u32)) -> bool {
+        self.tile(pixel).is_empty()
     }
 
     /// Whether a camera ray through pixel (u, v) from `eye` along the unit `dir` may
@@ -321,12 +329,24 @@ impl<'a> Bins<'a> {
     }
 
     /// Whether a ray toward the light from `from` hits any collider within `max_toi`, as
-    /// the query pipeline's `cast_ray(ray, max_toi, true).is_some()` decides it.
-    pub(super) fn occluded(&self, from: &Vector3<f64>, ray: &Ray, max_toi: f32) -> bool {
+    /// the query pipeline's `cast_ray(ray, max_toi, true).is_some()` decides it. The
+    /// collider the ray is `leaving` is not tested when it is analytic: the plane of the
+    /// surface it left holds the convex shape on its far side, and the ray starts 1 mm
+    /// out and moves away, so parry's exact cast cannot meet it.
+    pub(super) fn occluded(
+        &self,
+        from: &Vector3<f64>,
+        ray: &Ray,
+        max_toi: f32,
+        leaving: Option<ColliderHandle>,
+    ) -> bool {
         let to_light = &self.coverage.light.along;
         let inv_dir = to_light.map(|d| 1.0 / d);
         self.coverage.light.candidates(from).any(|i| {
-            if !self.coverage.bounds[i as usize].ray_may_meet(from, to_light, &inv_dir) {
+            let bounds = &self.coverage.bounds[i as usize];
+            if (bounds.analytic && leaving == Some(self.colliders[i as usize].0))
+                || !bounds.ray_may_meet(from, to_light, &inv_dir)
+            {
                 return false;
             }
             let c = self.colliders[i as usize].1;

@@ -211,7 +211,11 @@ trait Caster: Sync {
     fn nearest(&self, pixel: (u32, u32), ray: &Ray, dir: &Vector3<f64>, max_toi: f32) -> Nearest;
     /// Whether the ray from `from` toward the light hits anything, as
     /// `QueryPipeline::cast_ray(ray, max_toi, true).is_some()` decides it.
-    fn occluded(&self, from: &Vector3<f64>, ray: &Ray, max_toi: f32) -> bool;
+    ///
+    /// `leaving` is the collider whose surface the ray starts 1 mm above, heading away
+    /// from it (toward the light, which that surface faces).
+    fn occluded(&self, from: &Vector3<f64>, ray: &Ray, max_toi: f32, leaving: Option<ColliderHandle>)
+        -> bool;
 }
 
 /// What a camera ray meets first.
@@ -227,8 +231,14 @@ impl Caster for Bins<'_> {
         Bins::nearest(self, pixel, ray, dir, max_toi)
     }
 
-    fn occluded(&self, from: &Vector3<f64>, ray: &Ray, max_toi: f32) -> bool {
-        Bins::occluded(self, from, ray, max_toi)
+    fn occluded(
+        &self,
+        from: &Vector3<f64>,
+        ray: &Ray,
+        max_toi: f32,
+        leaving: Option<ColliderHandle>,
+    ) -> bool {
+        Bins::occluded(self, from, ray, max_toi, leaving)
     }
 }
 
@@ -242,6 +252,8 @@ struct Surface {
     texture: Option<Texture>,
     /// The room takes no shadows: it is far from what casts them.
     takes_shadow: bool,
+    /// The collider met (none: the room).
+    collider: Option<ColliderHandle>,
     /// Chosen by the query pipeline between colliders met at the same distance: a choice
     /// that depends on its whole tree, so a later frame does not reuse it.
     tied: bool,
@@ -263,6 +275,9 @@ fn surface(
             hit.is_none_or(|(_, h)| f64::from(h.time_of_impact) >= r.nearest_possible(&origin.coords))
         })
         .and_then(|r| r.hit(&origin.coords, dir));
+    let collider = hit
+        .filter(|(_, h)| room.is_none_or(|r| f64::from(h.time_of_impact) < r.0))
+        .map(|(c, _)| c);
     let (t, normal, color, label, texture, takes_shadow) = match (hit, room) {
         (Some((collider, hit)), room) if room.is_none_or(|r| f64::from(hit.time_of_impact) < r.0) => {
             let (color, label) = appearance.of(collider);
@@ -285,6 +300,7 @@ fn surface(
         label,
         texture,
         takes_shadow,
+        collider,
         // Only a collider's hit can be a tie (the room wins outright).
         tied: tied && takes_shadow,
     })
@@ -297,7 +313,7 @@ fn diffuse(caster: &impl Caster, light: &Light, s: &Surface) -> f64 {
     if light.shadows && s.takes_shadow && diffuse > 0.0 {
         let from = s.point + s.normal * 1e-3;
         let shadow = Ray::new(to_vector(&from), to_vector(&to_light));
-        if caster.occluded(&from, &shadow, MAX_DISTANCE) {
+        if caster.occluded(&from, &shadow, MAX_DISTANCE, s.collider) {
             return 0.0;
         }
     }
@@ -438,10 +454,11 @@ struct Reuse<'r> {
 }
 
 impl Reuse<'_> {
-    /// Whether the ray through `pixel` along `dir` meets what it met in the layer: no
+    /// Whether the ray through `pixel` along `dir()` meets what it met in the layer: no
     /// changed collider can be on it, and the layer's hit was no tie.
-    fn keeps(&self, sample: &Sample, pixel: (u32, u32), dir: &Vector3<f64>) -> bool {
-        !sample.surface.is_some_and(|s| s.tied) && !self.changed.ray_may_meet(pixel, &self.eye, dir)
+    fn keeps(&self, sample: &Sample, pixel: (u32, u32), dir: impl FnOnce() -> Vector3<f64>) -> bool {
+        !sample.surface.is_some_and(|s| s.tied)
+            && (self.changed.tile_is_empty(pixel) || !self.changed.ray_may_meet(pixel, &self.eye, &dir()))
     }
 
     /// The direct light on a layer's sample now: the layer's, unless a changed
@@ -489,11 +506,14 @@ fn render_with(
         .with_min_len(CHUNK)
         .map(|i| {
             let (u, v) = pixel(i);
-            let (origin, dir) = camera.pixel_ray(u, v);
-            match reuse {
-                Some(r) if r.keeps(&r.layer.centre[i], (u, v), &dir) => (r.layer.centre[i].surface, true),
-                _ => (surface(caster, appearance, (u, v), &origin, &dir), false),
+            if let Some(r) = reuse {
+                let kept = &r.layer.centre[i];
+                if r.keeps(kept, (u, v), || camera.pixel_ray(u, v).1) {
+                    return (kept.surface, true);
+                }
             }
+            let (origin, dir) = camera.pixel_ray(u, v);
+            (surface(caster, appearance, (u, v), &origin, &dir), false)
         })
         .collect();
     let (surfaces, kept): (Vec<Option<Surface>>, Vec<bool>) = primary.into_iter().unzip();
@@ -573,10 +593,15 @@ fn render_with(
             let mut sum = [0.0; 3];
             let mut samples = [Sample::default(); 4];
             for (k, (dx, dy)) in SUBSAMPLES.into_iter().enumerate() {
-                let (origin, dir) = camera.image_ray(f64::from(u) + dx, f64::from(v) + dy);
+                let ray = || camera.image_ray(f64::from(u) + dx, f64::from(v) + dy);
                 let s = match cached {
-                    Some((r, subs)) if r.keeps(&subs[k], (u, v), &dir) => r.relight(caster, light, &subs[k]),
-                    _ => trace(caster, appearance, light, (u, v), &origin, &dir),
+                    Some((r, subs)) if r.keeps(&subs[k], (u, v), || ray().1) => {
+                        r.relight(caster, light, &subs[k])
+                    }
+                    _ => {
+                        let (origin, dir) = ray();
+                        trace(caster, appearance, light, (u, v), &origin, &dir)
+                    }
                 };
                 samples[k] = s;
                 for (acc, c) in sum.iter_mut().zip(s.rgb) {
@@ -619,7 +644,7 @@ mod tests_support {
             }
         }
 
-        fn occluded(&self, _: &Vector3<f64>, ray: &Ray, max_toi: f32) -> bool {
+        fn occluded(&self, _: &Vector3<f64>, ray: &Ray, max_toi: f32, _: Option<ColliderHandle>) -> bool {
             self.query().cast_ray(ray, max_toi, true).is_some()
         }
     }
@@ -802,32 +827,31 @@ mod tests {
                             &mut phases,
                         )
                         .0;
-                        let differ: Vec<(usize, [u8; 3], [u8; 3], u16, u16, f32, f32)> =
-                            (0..binned.rgb.data.len())
-                                .filter(|&i| {
-                                    binned.rgb.data[i] != reference.rgb.data[i]
-                                        || binned.depth.data[i] != reference.depth.data[i]
-                                        || binned.labels.data[i] != reference.labels.data[i]
-                                })
-                                .map(|i| {
-                                    (
-                                        i,
-                                        binned.rgb.data[i],
-                                        reference.rgb.data[i],
-                                        binned.labels.data[i],
-                                        reference.labels.data[i],
-                                        binned.depth.data[i],
-                                        reference.depth.data[i],
-                                    )
-                                })
-                                .collect();
+                        let differ: Vec<usize> = (0..binned.rgb.data.len())
+                            .filter(|&i| {
+                                binned.rgb.data[i] != reference.rgb.data[i]
+                                    || binned.depth.data[i] != reference.depth.data[i]
+                                    || binned.labels.data[i] != reference.labels.data[i]
+                            })
+                            .collect();
+                        let show = |i: &usize| {
+                            format!(
+                                "pixel {i}: rgb {:?} / {:?}, label {} / {}, depth {} / {}",
+                                binned.rgb.data[*i],
+                                reference.rgb.data[*i],
+                                binned.labels.data[*i],
+                                reference.labels.data[*i],
+                                binned.depth.data[*i],
+                                reference.depth.data[*i]
+                            )
+                        };
                         assert!(
                             differ.is_empty(),
-                            "{} tick {tick} camera {}: {} pixels differ, first {:?}",
+                            "{} tick {tick} camera {}: {} pixels differ (bins / pipeline), first {:?}",
                             task.name(),
                             cam.name,
                             differ.len(),
-                            &differ[..differ.len().min(5)]
+                            differ.iter().take(3).map(show).collect::<Vec<_>>()
                         );
                         frames += 1;
                     }

@@ -28,11 +28,14 @@ pub fn read_lines(path: &Path) -> Result<Vec<String>> {
     } else {
         std::fs::read(path).map_err(io(path))?
     };
-    // One UTF-8 check of the whole file (the first bad byte's line is the error's), then
+    // One UTF-8 check of the whole file (SIMD: std's is several times slower on non-ASCII
+    // text; on failure std's finds the first bad byte, whose line is the error's), then
     // lines as `split_lines` cuts them.
-    let text = std::str::from_utf8(&bytes).map_err(|e| CoreError::InvalidUtf8 {
-        path: path.to_path_buf(),
-        line: bytes[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count() + 1,
+    let text = simdutf8::basic::from_utf8(&bytes).or_else(|_| {
+        std::str::from_utf8(&bytes).map_err(|e| CoreError::InvalidUtf8 {
+            path: path.to_path_buf(),
+            line: bytes[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count() + 1,
+        })
     })?;
     if text.is_empty() {
         return Ok(Vec::new());

@@ -38,11 +38,22 @@ fn is_ascii_py_space(b: u8) -> bool {
     ASCII_PY_SPACE[usize::from(b)]
 }
 
+/// Bytes that may start a Python whitespace character: the ASCII ones and the lead
+/// bytes of the others (see [`py_space_len`]).
+const MAY_START_SPACE: [bool; 256] = {
+    let mut t = ASCII_PY_SPACE;
+    t[0xC2] = true;
+    t[0xE1] = true;
+    t[0xE2] = true;
+    t[0xE3] = true;
+    t
+};
+
 /// Bytes of the Python whitespace character that starts at `bytes[i]` (0: none). Past
 /// ASCII, Python's whitespace is U+0085, U+00A0, U+1680, U+2000-U+200A, U+2028, U+2029,
 /// U+202F, U+205F and U+3000, recognised here from their UTF-8 bytes; a continuation
 /// byte never starts a match, so a scan over valid UTF-8 cannot split a character.
-#[inline]
+#[inline(always)]
 fn py_space_len(bytes: &[u8], i: usize) -> usize {
     let b = bytes[i];
     if b < 0x80 {
@@ -72,19 +83,32 @@ impl<'a> Iterator for PySplit<'a> {
             (start, len.map_or(bytes.len(), |l| start + l))
         } else {
             let mut start = 0;
-            loop {
-                if start == bytes.len() {
-                    self.rest = "";
-                    return None;
-                }
+            while start < bytes.len() {
                 match py_space_len(bytes, start) {
                     0 => break,
                     k => start += k,
                 }
             }
+            if start == bytes.len() {
+                self.rest = "";
+                return None;
+            }
+            // To the next byte that may start a space, then check it is one.
             let mut end = start + 1;
-            while end < bytes.len() && py_space_len(bytes, end) == 0 {
-                end += 1;
+            loop {
+                match bytes[end..].iter().position(|&b| MAY_START_SPACE[usize::from(b)]) {
+                    None => {
+                        end = bytes.len();
+                        break;
+                    }
+                    Some(p) => {
+                        end += p;
+                        if py_space_len(bytes, end) > 0 {
+                            break;
+                        }
+                        end += 1;
+                    }
+                }
             }
             (start, end)
         };
@@ -95,7 +119,11 @@ impl<'a> Iterator for PySplit<'a> {
 
 /// Python's `str.rstrip()` with no arguments.
 pub fn py_rstrip(s: &str) -> &str {
-    s.trim_end_matches(is_py_space)
+    // Most segments end in a letter or a full stop: one byte tells.
+    match s.as_bytes().last() {
+        Some(&b) if b < 0x80 && !is_ascii_py_space(b) => s,
+        _ => s.trim_end_matches(is_py_space),
+    }
 }
 
 /// `' '.join(s.split())`: collapse Python whitespace runs to one space, trim both ends.

@@ -36,6 +36,11 @@ pub struct BenchArgs {
     /// Repetitions of each Rust timing (the fastest is kept, as `timeit` does).
     #[arg(long, default_value_t = 10)]
     pub repeat: usize,
+    /// Also write the two generated corpora here, as `hyp.txt` / `ref.txt` and
+    /// `non-ascii-hyp.txt` / `non-ascii-ref.txt`, one segment per line (to time or
+    /// check other tools on them).
+    #[arg(long, value_name = "DIR")]
+    pub write_corpus: Option<PathBuf>,
     #[command(flatten)]
     pub format: FormatArgs,
 }
@@ -323,7 +328,7 @@ fn write_lines(path: &Path, lines: impl Iterator<Item = String>) -> Result<()> {
         s.push_str(&l);
         s.push('\n');
     }
-    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+    nrvlm_core::fs::write_atomic(path, s.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }
 
 pub fn bench(a: &BenchArgs) -> Result<String> {
@@ -380,6 +385,19 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
     let unicode = generate_unicode_corpus(a.segments, a.seed);
     let unicode_bleu = time_with_threads(1, a.repeat, tasks[0].2.as_ref(), &unicode)?;
     progress.inc(1);
+    if let Some(out) = &a.write_corpus {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        write_lines(&out.join("hyp.txt"), corpus.hypotheses.iter().cloned())?;
+        write_lines(
+            &out.join("ref.txt"),
+            corpus.references.iter().map(|r| r[0].clone()),
+        )?;
+        write_lines(&out.join("non-ascii-hyp.txt"), unicode.hypotheses.iter().cloned())?;
+        write_lines(
+            &out.join("non-ascii-ref.txt"),
+            unicode.references.iter().map(|r| r[0].clone()),
+        )?;
+    }
     write_lines(&hyp, unicode.hypotheses.iter().cloned())?;
     write_lines(&reference, unicode.references.iter().map(|r| r[0].clone()))?;
     let unicode_process = time_bleu_process(&hyp, &reference, a.repeat);

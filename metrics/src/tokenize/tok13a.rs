@@ -72,7 +72,12 @@ pub(crate) fn tokenize_13a_spaced(line: &str) -> String {
         }
         out = rewrite_chunk(chunk, out);
     }
-    String::from_utf8(out).expect("spaces are only inserted between whole characters")
+    // The bytes are the line's own with ASCII spaces inserted between whole characters
+    // (see StreamingRules), so they are UTF-8; checking that again was a seventh of the
+    // time on non-ASCII text.
+    debug_assert!(std::str::from_utf8(&out).is_ok());
+    // SAFETY: valid UTF-8, as above (and checked in debug builds and by the tests).
+    unsafe { String::from_utf8_unchecked(out) }
 }
 
 /// Rules 1-4 on one space-free chunk, padded with a space on each side, appended to `out`.

@@ -209,10 +209,14 @@ import json, sys, time
 hyps = open(sys.argv[1], encoding="utf-8").read().split("\n")[:-1]
 refs = open(sys.argv[2], encoding="utf-8").read().split("\n")[:-1]
 out = {}
-def timed(name, fn):
-    t = time.perf_counter(); fn(); out[name] = time.perf_counter() - t
+def timed(name, fn, repeat=1):
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter(); fn(); best = min(best, time.perf_counter() - t)
+    out[name] = best
 from sacrebleu.metrics import BLEU, CHRF, TER
-timed("bleu", lambda: BLEU().corpus_score(hyps, [refs]))
+# BLEU, the ratio the targets are about: the fastest of 3, like our side's fastest of N.
+timed("bleu", lambda: BLEU().corpus_score(hyps, [refs]), 3)
 if sys.argv[3:] == ["bleu-only"]:
     print(json.dumps(out)); sys.exit()
 timed("sentence_bleu", lambda: [BLEU(effective_order=True).sentence_score(h, [r]) for h, r in zip(hyps, refs)])

@@ -65,6 +65,27 @@ pub fn bench(a: &FormatArgs) -> Result<String> {
     };
     let (render_one, render_phases) = frame_ms(true);
     let (render_all, _) = frame_ms(false);
+    // The same frame through rapier's query pipeline (the renderer before its bins), in
+    // the same run: the speed-up does not depend on how busy the machine is.
+    let render_pipeline = single_thread(|| {
+        let scene = &episode.scene;
+        let mut best = f64::INFINITY;
+        for _ in 0..10 {
+            let t = Instant::now();
+            for cam in scene.cameras() {
+                let mut phases = RenderPhases::default();
+                std::hint::black_box(crate::render::render_through_pipeline(
+                    &scene.world,
+                    &cam,
+                    &scene.appearance,
+                    &scene.light,
+                    &mut phases,
+                ));
+            }
+            best = best.min(t.elapsed().as_secs_f64() * 1e3);
+        }
+        best
+    });
 
     // Rendering an episode: the four cameras every other tick of an expert demo, through
     // one Renderer (the fixed cameras reuse their static layer), one thread.
@@ -138,6 +159,7 @@ pub fn bench(a: &FormatArgs) -> Result<String> {
         "physics_colliders": colliders,
         "render_ms_per_frame": render_one,
         "render_ms_per_frame_all_threads": render_all,
+        "render_ms_per_frame_query_pipeline": render_pipeline,
         "threads": threads,
         "episodes_per_s": episodes as f64 / elapsed,
         "episode_physics_steps_per_s": physics_steps as f64 / elapsed,
@@ -165,6 +187,11 @@ pub fn bench(a: &FormatArgs) -> Result<String> {
                     "4-camera 128x128 RGB-D+mask frame, cold (1 thread)".to_string(),
                     format!("{render_one:.1} ms"),
                     String::new(),
+                ],
+                vec![
+                    "  the same through rapier's query pipeline (1 thread)".to_string(),
+                    format!("{render_pipeline:.1} ms"),
+                    format!("{:.2}x the time", render_pipeline / render_one),
                 ],
                 vec![
                     format!("4-camera frame ({threads} threads)"),

@@ -250,9 +250,8 @@ struct Surface {
     color: [u8; 3],
     label: u16,
     texture: Option<Texture>,
-    /// The room takes no shadows: it is far from what casts them.
-    takes_shadow: bool,
-    /// The collider met (none: the room).
+    /// The collider met (none: the room, which takes no shadows: it is far from what
+    /// casts them).
     collider: Option<ColliderHandle>,
     /// Chosen by the query pipeline between colliders met at the same distance: a choice
     /// that depends on its whole tree, so a later frame does not reuse it.
@@ -275,10 +274,7 @@ fn surface(
             hit.is_none_or(|(_, h)| f64::from(h.time_of_impact) >= r.nearest_possible(&origin.coords))
         })
         .and_then(|r| r.hit(&origin.coords, dir));
-    let collider = hit
-        .filter(|(_, h)| room.is_none_or(|r| f64::from(h.time_of_impact) < r.0))
-        .map(|(c, _)| c);
-    let (t, normal, color, label, texture, takes_shadow) = match (hit, room) {
+    let (t, normal, color, label, texture, collider) = match (hit, room) {
         (Some((collider, hit)), room) if room.is_none_or(|r| f64::from(hit.time_of_impact) < r.0) => {
             let (color, label) = appearance.of(collider);
             (
@@ -287,10 +283,10 @@ fn surface(
                 color,
                 label,
                 appearance.textures.get(&collider).copied(),
-                true,
+                Some(collider),
             )
         }
-        (_, Some((t, normal, color, texture))) => (t, normal, color, 0, Some(texture), false),
+        (_, Some((t, normal, color, texture))) => (t, normal, color, 0, Some(texture), None),
         _ => return None,
     };
     Some(Surface {
@@ -299,10 +295,9 @@ fn surface(
         color,
         label,
         texture,
-        takes_shadow,
         collider,
         // Only a collider's hit can be a tie (the room wins outright).
-        tied: tied && takes_shadow,
+        tied: tied && collider.is_some(),
     })
 }
 
@@ -310,7 +305,7 @@ fn surface(
 fn diffuse(caster: &impl Caster, light: &Light, s: &Surface) -> f64 {
     let to_light = -light.direction.normalize();
     let diffuse = s.normal.dot(&to_light).max(0.0);
-    if light.shadows && s.takes_shadow && diffuse > 0.0 {
+    if light.shadows && s.collider.is_some() && diffuse > 0.0 {
         let from = s.point + s.normal * 1e-3;
         let shadow = Ray::new(to_vector(&from), to_vector(&to_light));
         if caster.occluded(&from, &shadow, MAX_DISTANCE, s.collider) {
@@ -630,36 +625,45 @@ fn render_with(
     (frame, layer)
 }
 
-#[cfg(test)]
-mod tests_support {
-    use super::*;
-    /// The query pipeline as a caster: what the renderer traced through before it had bins.
-    pub(super) struct Pipeline<'a>(pub(super) &'a PhysicsWorld);
+/// The query pipeline as a caster: what the renderer traced through before it had bins
+/// (the tests' reference, and the bench's baseline).
+struct Pipeline<'a>(&'a PhysicsWorld);
 
-    impl Caster for Pipeline<'_> {
-        fn nearest(&self, _: (u32, u32), ray: &Ray, _: &Vector3<f64>, max_toi: f32) -> Nearest {
-            Nearest {
-                hit: self.query().cast_ray_and_get_normal(ray, max_toi, true),
-                tied: false,
-            }
-        }
-
-        fn occluded(&self, _: &Vector3<f64>, ray: &Ray, max_toi: f32, _: Option<ColliderHandle>) -> bool {
-            self.query().cast_ray(ray, max_toi, true).is_some()
+impl Caster for Pipeline<'_> {
+    fn nearest(&self, _: (u32, u32), ray: &Ray, _: &Vector3<f64>, max_toi: f32) -> Nearest {
+        Nearest {
+            hit: self.query().cast_ray_and_get_normal(ray, max_toi, true),
+            tied: false,
         }
     }
 
-    impl Pipeline<'_> {
-        fn query(&self) -> QueryPipeline<'_> {
-            let w = self.0;
-            w.broad_phase.as_query_pipeline(
-                w.narrow_phase.query_dispatcher(),
-                &w.bodies,
-                &w.colliders,
-                QueryFilter::default(),
-            )
-        }
+    fn occluded(&self, _: &Vector3<f64>, ray: &Ray, max_toi: f32, _: Option<ColliderHandle>) -> bool {
+        self.query().cast_ray(ray, max_toi, true).is_some()
     }
+}
+
+impl Pipeline<'_> {
+    fn query(&self) -> QueryPipeline<'_> {
+        let w = self.0;
+        w.broad_phase.as_query_pipeline(
+            w.narrow_phase.query_dispatcher(),
+            &w.bodies,
+            &w.colliders,
+            QueryFilter::default(),
+        )
+    }
+}
+
+/// [`render_timed`] with every ray cast through rapier's query pipeline, as the renderer
+/// did before its bins: the same pixels, slower; `nrvlm-sim bench`'s baseline.
+pub fn render_through_pipeline(
+    world: &PhysicsWorld,
+    camera: &Camera,
+    appearance: &Appearance,
+    light: &Light,
+    phases: &mut RenderPhases,
+) -> RenderedFrame {
+    render_with(&Pipeline(world), camera, appearance, light, None, false, phases).0
 }
 
 #[cfg(test)]
@@ -799,8 +803,6 @@ mod tests {
         }
     }
 
-    use super::tests_support::Pipeline;
-
     /// Every task's scene, seen by all four cameras at several ticks of its expert demo
     /// (arm, gripper and objects moving, the wrist camera among them): the binned
     /// renderer gives exactly the pixels of the query pipeline.
@@ -817,16 +819,13 @@ mod tests {
                     for cam in scene.cameras() {
                         let mut phases = RenderPhases::default();
                         let binned = render(&scene.world, &cam, &scene.appearance, &scene.light);
-                        let reference = render_with(
-                            &Pipeline(&scene.world),
+                        let reference = render_through_pipeline(
+                            &scene.world,
                             &cam,
                             &scene.appearance,
                             &scene.light,
-                            None,
-                            false,
                             &mut phases,
-                        )
-                        .0;
+                        );
                         let differ: Vec<usize> = (0..binned.rgb.data.len())
                             .filter(|&i| {
                                 binned.rgb.data[i] != reference.rgb.data[i]

@@ -1,5 +1,6 @@
 //! Rendering the frames of one episode: a camera that stays put redraws only where
-//! something changed since its last frame.
+//! something changed since its last frame ([`Renderer`]; the kept frame is a [`Layer`],
+//! a frame drawn over it a [`Reuse`]).
 //!
 //! The fixed cameras see mostly the room, the table and objects at rest, which do not
 //! change from tick to tick. A [`Renderer`] keeps each resting camera's last frame as a
@@ -20,10 +21,75 @@ use rapier3d::parry::bounding_volume::Aabb;
 use rapier3d::prelude::*;
 
 use super::bins::{pipeline_colliders, Bins, Bounds, Coverage};
+use nalgebra::Vector3;
+
 use super::{
-    ms_since, render_with, Appearance, Layer, Light, RenderPhases, RenderedFrame, Reuse, Room, Texture,
+    diffuse, ms_since, render_with, shade, Appearance, Caster, Light, RenderPhases, RenderedFrame, Room,
+    Sample, Texture,
 };
 use crate::camera::Camera;
+
+/// A frame kept for reuse, per pixel: the centre ray's sample and depth, and the four
+/// subsamples of the pixels that were edges.
+pub(super) struct Layer {
+    pub(super) centre: Vec<Sample>,
+    pub(super) depth: Vec<f32>,
+    /// Per pixel, its place in `subsamples` (`u32::MAX`: not an edge).
+    pub(super) subsample_index: Vec<u32>,
+    pub(super) subsamples: Vec<[Sample; 4]>,
+}
+
+impl Layer {
+    pub(super) fn subsamples_of(&self, pixel: usize) -> Option<&[Sample; 4]> {
+        self.subsamples.get(*self.subsample_index.get(pixel)? as usize)
+    }
+}
+
+/// A frame drawn over the [`Layer`] of an earlier frame of the same camera: rays that
+/// cannot meet a changed collider (where it was, nor where it is) take the layer's
+/// sample, its shadow test redone where a changed collider may shade it.
+pub(super) struct Reuse<'r> {
+    pub(super) layer: &'r Layer,
+    /// The colliders that changed since the layer, where they were and where they are.
+    pub(super) changed: &'r Coverage,
+    pub(super) eye: Vector3<f64>,
+}
+
+impl Reuse<'_> {
+    /// Whether the ray through `pixel` along `dir()` meets what it met in the layer: no
+    /// changed collider can be on it, and the layer's hit was no tie.
+    pub(super) fn keeps(
+        &self,
+        sample: &Sample,
+        pixel: (u32, u32),
+        dir: impl FnOnce() -> Vector3<f64>,
+    ) -> bool {
+        !sample.surface.is_some_and(|s| s.tied)
+            && (self.changed.tile_is_empty(pixel) || !self.changed.ray_may_meet(pixel, &self.eye, &dir()))
+    }
+
+    /// The direct light on a layer's sample now: the layer's, unless a changed
+    /// collider may stand between it and the light.
+    pub(super) fn diffuse(&self, caster: &impl Caster, light: &Light, sample: &Sample) -> f64 {
+        match &sample.surface {
+            Some(s) if self.changed.may_shade(&(s.point + s.normal * 1e-3)) => diffuse(caster, light, s),
+            _ => sample.diffuse,
+        }
+    }
+
+    /// A layer's sample as it is now.
+    pub(super) fn relight(&self, caster: &impl Caster, light: &Light, sample: &Sample) -> Sample {
+        let diffuse = self.diffuse(caster, light, sample);
+        match &sample.surface {
+            Some(s) if diffuse != sample.diffuse => Sample {
+                surface: sample.surface,
+                diffuse,
+                rgb: shade(light, s, diffuse),
+            },
+            _ => *sample,
+        }
+    }
+}
 
 /// What a collider's pixels depend on.
 #[derive(Clone, Debug, PartialEq)]

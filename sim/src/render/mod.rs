@@ -19,8 +19,9 @@ use rustc_hash::FxHashMap;
 
 mod bins;
 mod cache;
-use bins::{Bins, Coverage};
+use bins::Bins;
 pub use cache::Renderer;
+use cache::{Layer, Reuse};
 
 use crate::camera::{Camera, Image};
 use crate::convert::{from_vector, to_vector};
@@ -419,63 +420,6 @@ fn trace(
         surface,
         diffuse,
         rgb: surface.as_ref().map_or([0.0; 3], |s| shade(light, s, diffuse)),
-    }
-}
-
-/// A frame kept for reuse, per pixel: the centre ray's sample and depth, and the four
-/// subsamples of the pixels that were edges.
-struct Layer {
-    centre: Vec<Sample>,
-    depth: Vec<f32>,
-    /// Per pixel, its place in `subsamples` (`u32::MAX`: not an edge).
-    subsample_index: Vec<u32>,
-    subsamples: Vec<[Sample; 4]>,
-}
-
-impl Layer {
-    fn subsamples_of(&self, pixel: usize) -> Option<&[Sample; 4]> {
-        self.subsamples.get(*self.subsample_index.get(pixel)? as usize)
-    }
-}
-
-/// A frame drawn over the [`Layer`] of an earlier frame of the same camera: rays that
-/// cannot meet a changed collider (where it was, nor where it is) take the layer's
-/// sample, its shadow test redone where a changed collider may shade it.
-struct Reuse<'r> {
-    layer: &'r Layer,
-    /// The colliders that changed since the layer, where they were and where they are.
-    changed: &'r Coverage,
-    eye: Vector3<f64>,
-}
-
-impl Reuse<'_> {
-    /// Whether the ray through `pixel` along `dir()` meets what it met in the layer: no
-    /// changed collider can be on it, and the layer's hit was no tie.
-    fn keeps(&self, sample: &Sample, pixel: (u32, u32), dir: impl FnOnce() -> Vector3<f64>) -> bool {
-        !sample.surface.is_some_and(|s| s.tied)
-            && (self.changed.tile_is_empty(pixel) || !self.changed.ray_may_meet(pixel, &self.eye, &dir()))
-    }
-
-    /// The direct light on a layer's sample now: the layer's, unless a changed
-    /// collider may stand between it and the light.
-    fn diffuse(&self, caster: &impl Caster, light: &Light, sample: &Sample) -> f64 {
-        match &sample.surface {
-            Some(s) if self.changed.may_shade(&(s.point + s.normal * 1e-3)) => diffuse(caster, light, s),
-            _ => sample.diffuse,
-        }
-    }
-
-    /// A layer's sample as it is now.
-    fn relight(&self, caster: &impl Caster, light: &Light, sample: &Sample) -> Sample {
-        let diffuse = self.diffuse(caster, light, sample);
-        match &sample.surface {
-            Some(s) if diffuse != sample.diffuse => Sample {
-                surface: sample.surface,
-                diffuse,
-                rgb: shade(light, s, diffuse),
-            },
-            _ => *sample,
-        }
     }
 }
 

@@ -10,6 +10,7 @@
 //! - [`table`]: aligned plain-text tables for human output;
 //! - [`provenance`]: what produced a report (tool, version, commit, command line);
 //! - [`alloc`]: the allocator option every binary sets at start;
+//! - [`time`]: milliseconds since an instant, for phase timers and benches;
 //! - `testing` (feature `testing`): proptest strategies the readers' property tests share.
 
 pub mod alloc;
@@ -23,6 +24,7 @@ pub mod rng;
 pub mod table;
 #[cfg(any(test, feature = "testing"))]
 pub mod testing;
+pub mod time;
 
 pub use error::CoreError;
 pub use provenance::Provenance;

@@ -17,6 +17,8 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use nrvlm_core::time::ms_since;
+
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -321,10 +323,6 @@ fn write_images(dir: &Path, record: &ImageRecord<'_>, times: &mut WriteTimes) ->
         fs::write(&path, bytes).map_err(io(&path))?;
     }
     Ok(())
-}
-
-fn ms_since(clock: Instant) -> f64 {
-    clock.elapsed().as_secs_f64() * 1e3
 }
 
 /// Writes an episode atomically and returns its folder. An existing episode at the

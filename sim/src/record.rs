@@ -11,6 +11,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use nrvlm_core::time::ms_since;
+
 use thiserror::Error;
 
 use crate::episode::{
@@ -78,14 +80,6 @@ pub struct RecordPhases {
 }
 
 impl RecordPhases {
-    pub fn total_ms(&self) -> f64 {
-        self.keyframe_pass_ms
-            + self.replay_ms
-            + self.render.total_ms()
-            + self.write.encode_ms
-            + self.write.write_ms
-    }
-
     /// Adds `other`'s times to these.
     pub fn add(&mut self, other: &RecordPhases) {
         self.keyframe_pass_ms += other.keyframe_pass_ms;
@@ -264,10 +258,6 @@ pub fn record_demo(
         &mut phases.write,
     )?;
     Ok(Recorded { meta, dir, phases })
-}
-
-fn ms_since(clock: Instant) -> f64 {
-    clock.elapsed().as_secs_f64() * 1e3
 }
 
 fn check_same(a: &Outcome, b: &Outcome) -> Result<(), RecordError> {

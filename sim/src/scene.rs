@@ -15,9 +15,7 @@ use serde::{Deserialize, Serialize};
 use crate::camera::{Camera, Intrinsics, SceneBounds};
 use crate::convert::{from_pose, to_pose};
 use crate::panda::{self, FINGER_TRAVEL};
-use crate::render::{
-    render, render_timed, Appearance, Light, RenderPhases, RenderedFrame, Renderer, Room, Texture,
-};
+use crate::render::{render, Appearance, Light, RenderPhases, RenderedFrame, Renderer, Room, Texture};
 use crate::robot::Robot;
 
 /// Camera names, in recording order.
@@ -240,13 +238,9 @@ impl Scene {
         render(&self.world, camera, &self.appearance, &self.light)
     }
 
-    /// [`Scene::render`], adding each pass's wall time to `phases`.
-    pub fn render_timed(&self, camera: &Camera, phases: &mut RenderPhases) -> RenderedFrame {
-        render_timed(&self.world, camera, &self.appearance, &self.light, phases)
-    }
-
-    /// [`Scene::render_timed`] through `renderer`, which reuses what it rendered of
-    /// this scene before (the same pixels, faster for cameras at rest).
+    /// [`Scene::render`] through `renderer`, which reuses what it rendered of this scene
+    /// before (the same pixels, faster for cameras at rest), adding each pass's wall time
+    /// to `phases`.
     pub fn render_with(
         &self,
         renderer: &mut Renderer,

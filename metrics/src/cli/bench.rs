@@ -326,6 +326,12 @@ fn time_with_threads(
     Ok(best)
 }
 
+/// A generated corpus as two line files: hypotheses, and each segment's reference.
+fn write_corpus(corpus: &Corpus, hyp: &Path, reference: &Path) -> Result<()> {
+    write_lines(hyp, corpus.hypotheses.iter().cloned())?;
+    write_lines(reference, corpus.references.iter().map(|r| r[0].clone()))
+}
+
 fn write_lines(path: &Path, lines: impl Iterator<Item = String>) -> Result<()> {
     let mut s = String::new();
     for l in lines {
@@ -376,41 +382,34 @@ pub fn bench(a: &BenchArgs) -> Result<String> {
     std::fs::create_dir_all(&dir)?;
     let hyp = dir.join("hyp.txt");
     let reference = dir.join("ref.txt");
-    write_lines(&hyp, corpus.hypotheses.iter().cloned())?;
-    write_lines(&reference, corpus.references.iter().map(|r| r[0].clone()))?;
+    let python_bleu = |bleu_only: bool| {
+        if a.no_python {
+            Err(anyhow::anyhow!("skipped (--no-python)"))
+        } else {
+            run_python(&a.python, &hyp, &reference, bleu_only)
+        }
+    };
+    write_corpus(&corpus, &hyp, &reference)?;
     let process = time_bleu_process(&hyp, &reference, a.repeat);
     progress.inc(1);
-    let python = if a.no_python {
-        Err(anyhow::anyhow!("skipped (--no-python)"))
-    } else {
-        run_python(&a.python, &hyp, &reference, false)
-    };
+    let python = python_bleu(false);
     // The same on the non-ASCII corpus: BLEU in process and as a command.
     let unicode = generate_unicode_corpus(a.segments, a.seed);
     let unicode_bleu = time_with_threads(1, a.repeat, tasks[0].2.as_ref(), &unicode)?;
     progress.inc(1);
     if let Some(out) = &a.write_corpus {
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-        write_lines(&out.join("hyp.txt"), corpus.hypotheses.iter().cloned())?;
-        write_lines(
-            &out.join("ref.txt"),
-            corpus.references.iter().map(|r| r[0].clone()),
-        )?;
-        write_lines(&out.join("non-ascii-hyp.txt"), unicode.hypotheses.iter().cloned())?;
-        write_lines(
+        write_corpus(&corpus, &out.join("hyp.txt"), &out.join("ref.txt"))?;
+        write_corpus(
+            &unicode,
+            &out.join("non-ascii-hyp.txt"),
             &out.join("non-ascii-ref.txt"),
-            unicode.references.iter().map(|r| r[0].clone()),
         )?;
     }
-    write_lines(&hyp, unicode.hypotheses.iter().cloned())?;
-    write_lines(&reference, unicode.references.iter().map(|r| r[0].clone()))?;
+    write_corpus(&unicode, &hyp, &reference)?;
     let unicode_process = time_bleu_process(&hyp, &reference, a.repeat);
     progress.inc(1);
-    let unicode_python = if a.no_python {
-        Err(anyhow::anyhow!("skipped (--no-python)"))
-    } else {
-        run_python(&a.python, &hyp, &reference, true)
-    };
+    let unicode_python = python_bleu(true);
     let _ = std::fs::remove_dir_all(&dir);
     progress.finish_and_clear();
     let process = process?;

@@ -6,12 +6,16 @@ use anyhow::Result;
 use serde_json::json;
 
 use super::{Format, FormatArgs};
+use crate::camera::Camera;
 use crate::motion::Executor;
 use crate::panda;
 use crate::record::{record_demo, Destination, RecordMode, RecordPhases};
-use crate::render::{RenderPhases, Renderer};
+use crate::render::{self, Appearance, Light, RenderPhases, RenderedFrame, Renderer};
 use crate::rollout::{run_expert, LiveEpisode};
+use crate::scene::Scene;
 use crate::tasks;
+use nrvlm_core::time::ms_since;
+use rapier3d::prelude::PhysicsWorld;
 
 fn single_thread<T: Send>(f: impl FnOnce() -> T + Send) -> T {
     rayon::ThreadPoolBuilder::new()
@@ -39,56 +43,16 @@ pub fn bench(a: &FormatArgs) -> Result<String> {
     let colliders = episode.scene.world.colliders.len();
 
     // Rendering: the four cameras of a spawned scene, best of several frames (and the
-    // passes of that frame).
-    let frame_ms = |threads_one: bool| {
-        let scene = &episode.scene;
-        let go = || {
-            let mut best = (f64::INFINITY, RenderPhases::default());
-            for _ in 0..10 {
-                let mut phases = RenderPhases::default();
-                let t = Instant::now();
-                for cam in scene.cameras() {
-                    std::hint::black_box(scene.render_timed(&cam, &mut phases));
-                }
-                let ms = t.elapsed().as_secs_f64() * 1e3;
-                if ms < best.0 {
-                    best = (ms, phases);
-                }
-            }
-            best
-        };
-        if threads_one {
-            single_thread(go)
-        } else {
-            go()
-        }
-    };
-    let (render_one, render_phases) = frame_ms(true);
-    let (render_all, _) = frame_ms(false);
-    // The same frame through rapier's query pipeline (the renderer before its bins), in
-    // the same run: the speed-up does not depend on how busy the machine is.
-    let render_pipeline = single_thread(|| {
-        let scene = &episode.scene;
-        let mut best = f64::INFINITY;
-        for _ in 0..10 {
-            let t = Instant::now();
-            for cam in scene.cameras() {
-                let mut phases = RenderPhases::default();
-                std::hint::black_box(crate::render::render_through_pipeline(
-                    &scene.world,
-                    &cam,
-                    &scene.appearance,
-                    &scene.light,
-                    &mut phases,
-                ));
-            }
-            best = best.min(t.elapsed().as_secs_f64() * 1e3);
-        }
-        best
-    });
+    // passes of that frame); then the same frame through rapier's query pipeline (the
+    // renderer before its bins), in the same run, so the speed-up does not depend on how
+    // busy the machine is.
+    let scene = &episode.scene;
+    let (render_one, render_phases) = single_thread(|| best_frame(scene, render::render_timed));
+    let (render_all, _) = best_frame(scene, render::render_timed);
+    let (render_pipeline, _) = single_thread(|| best_frame(scene, render::render_through_pipeline));
 
     // Rendering an episode: the four cameras every other tick of an expert demo, through
-    // one Renderer (the fixed cameras reuse their static layer), one thread.
+    // one Renderer (a resting camera redraws only what changed), one thread.
     let (episode_frame_ms, episode_frames, episode_phases) =
         single_thread(|| -> Result<(f64, usize, RenderPhases)> {
             let mut live = LiveEpisode::spawn("open_drawer", 1, 0)?;
@@ -101,7 +65,7 @@ pub fn bench(a: &FormatArgs) -> Result<String> {
                     for cam in scene.cameras() {
                         std::hint::black_box(scene.render_with(&mut renderer, &cam, &mut phases));
                     }
-                    ms += t.elapsed().as_secs_f64() * 1e3;
+                    ms += ms_since(t);
                     frames += 1;
                 }
                 tick += 1;
@@ -247,6 +211,32 @@ pub fn bench(a: &FormatArgs) -> Result<String> {
             )
         }
     })
+}
+
+/// A renderer's signature: [`render::render_timed`], [`render::render_through_pipeline`].
+type RenderFn = fn(&PhysicsWorld, &Camera, &Appearance, &Light, &mut RenderPhases) -> RenderedFrame;
+
+/// The fastest of 10 renders of `scene`'s four cameras (ms) and that frame's passes.
+fn best_frame(scene: &Scene, render: RenderFn) -> (f64, RenderPhases) {
+    let mut best = (f64::INFINITY, RenderPhases::default());
+    for _ in 0..10 {
+        let mut phases = RenderPhases::default();
+        let t = Instant::now();
+        for cam in scene.cameras() {
+            std::hint::black_box(render(
+                &scene.world,
+                &cam,
+                &scene.appearance,
+                &scene.light,
+                &mut phases,
+            ));
+        }
+        let ms = ms_since(t);
+        if ms < best.0 {
+            best = (ms, phases);
+        }
+    }
+    best
 }
 
 fn render_phase_table(p: &RenderPhases) -> Vec<(&'static str, f64)> {

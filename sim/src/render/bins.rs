@@ -15,7 +15,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use rapier3d::parry::bounding_volume::Aabb;
 use rapier3d::prelude::*;
 
-use super::Nearest;
+use super::{Caster, Nearest};
 use crate::camera::Camera;
 use crate::convert::from_vector;
 
@@ -224,15 +224,21 @@ pub(super) struct Bins<'a> {
     eye: Vector3<f64>,
 }
 
-/// The colliders the query pipeline of `world` holds (the broad phase's, as of the last
-/// step) with the broad phase's box of each, oldest handle first.
-pub(super) fn pipeline_colliders(world: &PhysicsWorld) -> Vec<(ColliderHandle, &Collider, Aabb)> {
-    let query = world.broad_phase.as_query_pipeline(
+/// `world`'s query pipeline over every collider: what the renderer cast its rays
+/// through before its bins, and still does for ties.
+pub(super) fn query_pipeline(world: &PhysicsWorld) -> QueryPipeline<'_> {
+    world.broad_phase.as_query_pipeline(
         world.narrow_phase.query_dispatcher(),
         &world.bodies,
         &world.colliders,
         QueryFilter::default(),
-    );
+    )
+}
+
+/// The colliders the query pipeline of `world` holds (the broad phase's, as of the last
+/// step) with the broad phase's box of each, oldest handle first.
+pub(super) fn pipeline_colliders(world: &PhysicsWorld) -> Vec<(ColliderHandle, &Collider, Aabb)> {
+    let query = query_pipeline(world);
     let mut found: Vec<(ColliderHandle, &Collider, Aabb)> = query
         .bvh
         .leaves(|_| true)
@@ -281,14 +287,16 @@ impl<'a> Bins<'a> {
         let colliders = found.into_iter().map(|(h, c, _)| (h, c)).collect();
         Bins::new(world, colliders, bounds, camera, light_direction)
     }
+}
 
+impl Caster for Bins<'_> {
     /// The nearest collider along a camera ray through pixel (u, v) (subpixel rays
     /// belong to the pixel they pass through), as the query pipeline's
     /// `cast_ray_and_get_normal(ray, max_toi, true)` finds it. When two colliders are
     /// met at exactly the nearest distance (overlapping links of the arm share the
     /// sphere of their joint), which one the pipeline returns depends on the order its
     /// tree walk tests them in: such a ray is cast through the pipeline itself.
-    pub(super) fn nearest(&self, pixel: (u32, u32), ray: &Ray, dir: &Vector3<f64>, max_toi: f32) -> Nearest {
+    fn nearest(&self, pixel: (u32, u32), ray: &Ray, dir: &Vector3<f64>, max_toi: f32) -> Nearest {
         let inv_dir = dir.map(|d| 1.0 / d);
         let mut best: Option<(ColliderHandle, RayIntersection)> = None;
         let mut best_toi = max_toi;
@@ -317,13 +325,7 @@ impl<'a> Bins<'a> {
             }
         }
         if tied {
-            let query = self.world.broad_phase.as_query_pipeline(
-                self.world.narrow_phase.query_dispatcher(),
-                &self.world.bodies,
-                &self.world.colliders,
-                QueryFilter::default(),
-            );
-            best = query.cast_ray_and_get_normal(ray, max_toi, true);
+            best = query_pipeline(self.world).cast_ray_and_get_normal(ray, max_toi, true);
         }
         Nearest { hit: best, tied }
     }
@@ -333,7 +335,7 @@ impl<'a> Bins<'a> {
     /// collider the ray is `leaving` is not tested when it is analytic: the plane of the
     /// surface it left holds the convex shape on its far side, and the ray starts 1 mm
     /// out and moves away, so parry's exact cast cannot meet it.
-    pub(super) fn occluded(
+    fn occluded(
         &self,
         from: &Vector3<f64>,
         ray: &Ray,

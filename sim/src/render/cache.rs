@@ -17,6 +17,7 @@
 
 use std::time::Instant;
 
+use nrvlm_core::time::ms_since;
 use rapier3d::parry::bounding_volume::Aabb;
 use rapier3d::prelude::*;
 
@@ -24,8 +25,8 @@ use super::bins::{pipeline_colliders, Bins, Bounds, Coverage};
 use nalgebra::Vector3;
 
 use super::{
-    diffuse, ms_since, render_with, shade, Appearance, Caster, Light, RenderPhases, RenderedFrame, Room,
-    Sample, Texture,
+    diffuse, render_with, shade, Appearance, Caster, Light, RenderPhases, RenderedFrame, Room, Sample,
+    Texture,
 };
 use crate::camera::Camera;
 

@@ -12,6 +12,8 @@
 
 use std::time::Instant;
 
+use nrvlm_core::time::ms_since;
+
 use nalgebra::{Point3, Vector3};
 use rapier3d::prelude::*;
 use rayon::prelude::*;
@@ -227,22 +229,6 @@ struct Nearest {
     tied: bool,
 }
 
-impl Caster for Bins<'_> {
-    fn nearest(&self, pixel: (u32, u32), ray: &Ray, dir: &Vector3<f64>, max_toi: f32) -> Nearest {
-        Bins::nearest(self, pixel, ray, dir, max_toi)
-    }
-
-    fn occluded(
-        &self,
-        from: &Vector3<f64>,
-        ray: &Ray,
-        max_toi: f32,
-        leaving: Option<ColliderHandle>,
-    ) -> bool {
-        Bins::occluded(self, from, ray, max_toi, leaving)
-    }
-}
-
 /// What a camera ray meets first: a collider or the room.
 #[derive(Clone, Copy)]
 struct Surface {
@@ -392,10 +378,6 @@ pub fn render_timed(
     let bins = Bins::of_world(world, camera, &light.direction);
     phases.binning_ms += ms_since(clock);
     render_with(&bins, camera, appearance, light, None, false, phases).0
-}
-
-fn ms_since(clock: Instant) -> f64 {
-    clock.elapsed().as_secs_f64() * 1e3
 }
 
 /// What one ray gives: the surface it meets, the direct light there, its linear colour.
@@ -576,25 +558,15 @@ struct Pipeline<'a>(&'a PhysicsWorld);
 impl Caster for Pipeline<'_> {
     fn nearest(&self, _: (u32, u32), ray: &Ray, _: &Vector3<f64>, max_toi: f32) -> Nearest {
         Nearest {
-            hit: self.query().cast_ray_and_get_normal(ray, max_toi, true),
+            hit: bins::query_pipeline(self.0).cast_ray_and_get_normal(ray, max_toi, true),
             tied: false,
         }
     }
 
     fn occluded(&self, _: &Vector3<f64>, ray: &Ray, max_toi: f32, _: Option<ColliderHandle>) -> bool {
-        self.query().cast_ray(ray, max_toi, true).is_some()
-    }
-}
-
-impl Pipeline<'_> {
-    fn query(&self) -> QueryPipeline<'_> {
-        let w = self.0;
-        w.broad_phase.as_query_pipeline(
-            w.narrow_phase.query_dispatcher(),
-            &w.bodies,
-            &w.colliders,
-            QueryFilter::default(),
-        )
+        bins::query_pipeline(self.0)
+            .cast_ray(ray, max_toi, true)
+            .is_some()
     }
 }
 

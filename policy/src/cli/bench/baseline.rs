@@ -12,7 +12,7 @@ use anyhow::Result;
 use candle_core::Device;
 use serde::Serialize;
 
-use super::{ms, peak_rss_mb, BenchArgs};
+use super::{peak_rss_mb, BenchArgs};
 use crate::data::{cloud_seed, episodes, InstructionSource};
 use crate::models::ibc::images::RgbdImages;
 use crate::models::ibc::run::IbcRun;
@@ -23,6 +23,7 @@ use crate::observe::observe_scene;
 use crate::training::baseline::BaselineTrainOptions;
 use crate::training::Phases;
 use nrvlm_core::cli::json_pretty;
+use nrvlm_core::time::ms_since;
 
 #[derive(Debug, Serialize)]
 pub struct BaselineBenchReport {
@@ -137,13 +138,13 @@ fn timed(a: &BenchArgs, out: &Path, text_encoder: &Path) -> Result<BaselineBench
         for _ in 0..a.repeats.min(10) {
             let t = Instant::now();
             images = RgbdImages::live(&sim.scene, &cfg.cameras, cfg.image_size)?;
-            obs_ms.push(ms(t));
+            obs_ms.push(ms_since(t));
         }
         run.decide(&texts, &images, state, 0)?;
         for _ in 0..a.repeats {
             let t = Instant::now();
             run.decide(&texts, &images, state, 0)?;
-            infer_ms.push(ms(t));
+            infer_ms.push(ms_since(t));
         }
         let input = format!(
             "{} cameras at {}x{}",
@@ -172,13 +173,13 @@ fn timed(a: &BenchArgs, out: &Path, text_encoder: &Path) -> Result<BaselineBench
         for i in 0..a.repeats.min(10) {
             let t = Instant::now();
             obs = observe(i)?;
-            obs_ms.push(ms(t));
+            obs_ms.push(ms_since(t));
         }
         run.decide(&texts, &obs.cloud, state, 0)?;
         for _ in 0..a.repeats {
             let t = Instant::now();
             run.decide(&texts, &obs.cloud, state, 0)?;
-            infer_ms.push(ms(t));
+            infer_ms.push(ms_since(t));
         }
         let input = format!("{}^3 voxels from {} points", cfg.grid, cfg.points);
         (report, input)

@@ -14,7 +14,7 @@ use nrvlm_nn::init::init_varmap;
 use nrvlm_nn::AdamW;
 use serde::Serialize;
 
-use super::{ms, peak_rss_mb, BenchArgs};
+use super::{peak_rss_mb, BenchArgs};
 use crate::batch::TextCache;
 use crate::data::{episodes, InstructionSource};
 use crate::models::naturalvlm::config::PolicyConfig;
@@ -26,6 +26,7 @@ use crate::models::naturalvlm::train::{
 use crate::models::naturalvlm::{BatchInput, Policy, Teacher};
 use crate::observe::observe_scene;
 use crate::pointnet::Cloud;
+use nrvlm_core::time::ms_since;
 
 #[derive(Debug, Serialize)]
 pub struct BenchReport {
@@ -143,7 +144,7 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     for _ in 0..a.repeats.min(10) {
         let t = Instant::now();
         texts = encode_episode(&policy, &ep.meta.description, &instructions)?;
-        text_ms.push(ms(t));
+        text_ms.push(ms_since(t));
     }
     let sim = nrvlm_sim::rollout::LiveEpisode::spawn(&ep.meta.task, ep.meta.variation, ep.meta.seed)?;
     let mut obs_ms = Vec::new();
@@ -151,14 +152,14 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     for i in 0..a.repeats.min(10) {
         let t = Instant::now();
         obs = observe_scene(&sim.scene, true, cfg.pointnet.points, cfg.min_height, i as u64)?;
-        obs_ms.push(ms(t));
+        obs_ms.push(ms_since(t));
     }
     decide(&policy, &texts, &[&obs], &[0])?;
     let mut infer_ms = Vec::new();
     for _ in 0..a.repeats {
         let t = Instant::now();
         decide(&policy, &texts, &[&obs], &[0])?;
-        infer_ms.push(ms(t));
+        infer_ms.push(ms_since(t));
     }
 
     // Training steps on a fresh copy (a loaded run is not modified).
@@ -210,19 +211,19 @@ pub fn run(a: &BenchArgs) -> Result<String> {
         let mut p = [0f64; 10];
         let t = Instant::now();
         let batch = make_batch(&data, &cfg, &schedule, a.batch, 1, step, total_steps)?;
-        p[0] = ms(t);
+        p[0] = ms_since(t);
         let observations: Vec<&crate::observe::Observation> =
             batch.samples.iter().map(|s| &s.observation).collect();
         let t = Instant::now();
         let geometry = train_policy.geometry(&observations);
-        p[1] = ms(t);
+        p[1] = ms_since(t);
         if batch.encoded.is_none() {
             let t = Instant::now();
             let enc = train_policy.text.encode(&batch.texts.texts)?;
-            p[2] = ms(t);
+            p[2] = ms_since(t);
             let t = Instant::now();
             enc.sum_all()?.backward()?;
-            p[3] = ms(t);
+            p[3] = ms_since(t);
         }
         let clouds: Vec<&[[f32; 6]]> = observations.iter().map(|o| o.cloud.as_slice()).collect();
         let cloud = Cloud::new(&clouds, &|x| cfg.normalise(x), &Device::Cpu)?;
@@ -230,10 +231,10 @@ pub fn run(a: &BenchArgs) -> Result<String> {
         let pf = train_policy
             .pointnet
             .forward(&cloud, &geometry, train_policy.compute_dtype())?;
-        p[4] = ms(t);
+        p[4] = ms_since(t);
         let t = Instant::now();
         (pf.per_point.sum_all()? + pf.global.sum_all()?)?.backward()?;
-        p[5] = ms(t);
+        p[5] = ms_since(t);
         let steps: Vec<usize> = batch.samples.iter().map(|s| s.step).collect();
         let contacts: Vec<[f32; 3]> = batch.samples.iter().map(|s| s.contact).collect();
         let t = Instant::now();
@@ -253,17 +254,17 @@ pub fn run(a: &BenchArgs) -> Result<String> {
             },
             &geometry,
         )?;
-        p[6] = (ms(t) - p[4] - p[2]).max(0.0);
+        p[6] = (ms_since(t) - p[4] - p[2]).max(0.0);
         let refs: Vec<&crate::data::StepSample> = batch.samples.iter().collect();
         let t = Instant::now();
         let l = train_policy.loss(&fwd, &refs)?;
-        p[8] = ms(t);
+        p[8] = ms_since(t);
         let t = Instant::now();
         let grads = l.total.backward()?;
-        p[7] = (ms(t) - p[5] - p[3]).max(0.0);
+        p[7] = (ms_since(t) - p[5] - p[3]).max(0.0);
         let t = Instant::now();
         optim.step_sum(&[grads])?;
-        p[9] = ms(t);
+        p[9] = ms_since(t);
         ph.push(p);
     }
     let col = |i: usize| median(&ph.iter().map(|p| p[i]).collect::<Vec<_>>());

@@ -14,6 +14,7 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Module, VarBuilder};
 use nrvlm_nn::layers::{linear, Linear};
+use nrvlm_nn::ops::{masked_max_over_slots, relu};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -201,9 +202,9 @@ impl Mlp {
 
     /// The rest of the stack from layer `i`, given layer `i - 1`'s output before its ReLU.
     fn forward_from(&self, i: usize, pre: &Tensor) -> Result<Tensor> {
-        let mut x = pre.relu()?;
+        let mut x = relu(pre)?;
         for l in &self.layers[i..] {
-            x = l.forward(&x)?.relu()?;
+            x = relu(&l.forward(&x)?)?;
         }
         Ok(x)
     }
@@ -337,7 +338,6 @@ impl SetAbstraction {
             group_idx.extend_from_slice(&g.groups);
             pad.extend(g.valid.iter().map(|&v| if v { 0f32 } else { -1e4 }));
         }
-        let device = prev.xyz_t.device();
         let centre_t = gather_rows(&prev.xyz_t, &centre_idx, s)?; // (B, S, 3)
                                                                   // The first layer on [offset / radius, features] of each neighbour, computed per
                                                                   // point and gathered (the same numbers, without materialising the grouped input):
@@ -358,8 +358,7 @@ impl SetAbstraction {
             pre = pre.broadcast_add(bias)?;
         }
         let h = self.mlp.forward_from(1, &pre.to_dtype(compute)?)?;
-        let pad_t = Tensor::from_vec(pad, (b, s, k, 1), device)?.to_dtype(compute)?;
-        let pooled = h.broadcast_add(&pad_t)?.max(2)?;
+        let pooled = masked_max_over_slots(&h, std::sync::Arc::new(pad))?;
         Ok(Level {
             xyz_t: centre_t,
             features: pooled,

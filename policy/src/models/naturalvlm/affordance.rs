@@ -7,6 +7,7 @@
 use candle_core::Tensor;
 use candle_nn::{Module, VarBuilder};
 use nrvlm_nn::layers::{linear, linear_no_bias, Linear};
+use nrvlm_nn::ops::relu;
 
 use crate::error::Result;
 
@@ -43,12 +44,13 @@ impl AffordanceNet {
 
     /// `points`: (B, N, point), `context`: (B, context).
     pub fn forward(&self, points: &Tensor, context: &Tensor) -> Result<Affordance> {
-        let h = self
-            .point_in
-            .forward(points)?
-            .broadcast_add(&self.context_in.forward(context)?.unsqueeze(1)?)?
-            .relu()?;
-        let features = self.mid.forward(&h)?.relu()?;
+        let h = relu(
+            &self
+                .point_in
+                .forward(points)?
+                .broadcast_add(&self.context_in.forward(context)?.unsqueeze(1)?)?,
+        )?;
+        let features = relu(&self.mid.forward(&h)?)?;
         let logits = self.out.forward(&features)?.squeeze(2)?;
         Ok(Affordance { logits, features })
     }

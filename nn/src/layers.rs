@@ -39,13 +39,33 @@ impl Linear {
 }
 
 impl Module for Linear {
+    /// candle-nn's Linear (a 2-d matmul for a contiguous input, then the bias), in the
+    /// input's dtype, the bias added by [`crate::ops::broadcast_add`], whose backward
+    /// sums the bias's gradient in one pass.
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let dtype = x.dtype();
-        if dtype == self.0.weight().dtype() {
-            return self.0.forward(x);
+        let weight = if dtype == self.0.weight().dtype() {
+            self.0.weight().clone()
+        } else {
+            self.0.weight().to_dtype(dtype)?
+        };
+        let y = match *x.dims() {
+            [b1, b2, m, k] if x.is_contiguous() => x
+                .reshape((b1 * b2 * m, k))?
+                .matmul(&weight.t()?)?
+                .reshape((b1, b2, m, ()))?,
+            [b1, b2, _, _] => x.matmul(&weight.broadcast_left((b1, b2))?.t()?)?,
+            [b, m, k] if x.is_contiguous() => {
+                x.reshape((b * m, k))?.matmul(&weight.t()?)?.reshape((b, m, ()))?
+            }
+            [b, _, _] => x.matmul(&weight.broadcast_left(b)?.t()?)?,
+            _ => x.matmul(&weight.t()?)?,
+        };
+        match self.0.bias() {
+            None => Ok(y),
+            Some(bias) if bias.dtype() == dtype => crate::ops::broadcast_add(&y, bias),
+            Some(bias) => crate::ops::broadcast_add(&y, &bias.to_dtype(dtype)?),
         }
-        let bias = self.0.bias().map(|b| b.to_dtype(dtype)).transpose()?;
-        candle_nn::Linear::new(self.0.weight().to_dtype(dtype)?, bias).forward(x)
     }
 }
 

@@ -14,7 +14,7 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{Module, VarBuilder};
 use nrvlm_nn::layers::{linear, Linear};
-use nrvlm_nn::ops::{masked_max_over_slots, relu};
+use nrvlm_nn::ops::{broadcast_add, broadcast_sub, masked_max_over_slots, relu, weighted_gather};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -353,9 +353,9 @@ impl SetAbstraction {
         let per_point = (rows_matmul(&(&prev.xyz_t * inv_r)?, &w_xyz)? + rows_matmul(&features, &w_f)?)?;
         let grouped = gather_rows(&per_point, &group_idx, s * k)?.reshape((b, s, k, hidden))?;
         let centre_term = rows_matmul(&(&centre_t * inv_r)?, &w_xyz)?;
-        let mut pre = grouped.broadcast_sub(&centre_term.unsqueeze(2)?)?;
+        let mut pre = broadcast_sub(&grouped, &centre_term.unsqueeze(2)?)?;
         if let Some(bias) = first.bias() {
-            pre = pre.broadcast_add(bias)?;
+            pre = broadcast_add(&pre, bias)?;
         }
         let h = self.mlp.forward_from(1, &pre.to_dtype(compute)?)?;
         let pooled = masked_max_over_slots(&h, std::sync::Arc::new(pad))?;
@@ -385,11 +385,8 @@ impl FeaturePropagation {
             idx.extend_from_slice(i);
             w.extend_from_slice(ww);
         }
-        let c = coarse.features.dim(2)?;
-        let gathered = gather_rows(&coarse.features, &idx, n * 3)?.reshape((b, n, 3, c))?;
         let dtype = coarse.features.dtype();
-        let w_t = Tensor::from_vec(w, (b, n, 3, 1), fine.xyz_t.device())?.to_dtype(dtype)?;
-        let interpolated = gathered.broadcast_mul(&w_t)?.sum(2)?;
+        let interpolated = weighted_gather(&coarse.features, &idx, &w, 3)?;
         let input = Tensor::cat(&[&interpolated, &fine.features.to_dtype(dtype)?], 2)?;
         self.mlp.forward(&input)
     }

@@ -7,7 +7,7 @@
 use candle_core::Tensor;
 use candle_nn::{Module, VarBuilder};
 use nrvlm_nn::layers::{linear, linear_no_bias, Linear};
-use nrvlm_nn::ops::relu;
+use nrvlm_nn::ops::{broadcast_add, relu};
 
 use crate::error::Result;
 
@@ -44,12 +44,10 @@ impl AffordanceNet {
 
     /// `points`: (B, N, point), `context`: (B, context).
     pub fn forward(&self, points: &Tensor, context: &Tensor) -> Result<Affordance> {
-        let h = relu(
-            &self
-                .point_in
-                .forward(points)?
-                .broadcast_add(&self.context_in.forward(context)?.unsqueeze(1)?)?,
-        )?;
+        let h = relu(&broadcast_add(
+            &self.point_in.forward(points)?,
+            &self.context_in.forward(context)?.unsqueeze(1)?,
+        )?)?;
         let features = relu(&self.mid.forward(&h)?)?;
         let logits = self.out.forward(&features)?.squeeze(2)?;
         Ok(Affordance { logits, features })

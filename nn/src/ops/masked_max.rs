@@ -1,87 +1,10 @@
-//! ReLU and a masked max-pool whose backward passes are one loop over the data on the
-//! CPU, with the numbers of candle's own ops.
-//!
-//! candle's backward of `relu` builds a zero tensor, a comparison, a dtype cast and a
-//! product (five passes over the activations), and that of `max` over a dimension
-//! broadcasts the result back, compares, casts and multiplies through strided views;
-//! in PointNet++ those passes were most of the backward step. These ops compute the same
-//! forward values and, bit for bit, the same gradients (the same products by 1 and 0,
-//! the same sum with candle's zero-initialised gradient), in one pass. On other devices
-//! and dtypes they are candle's ops.
+//! A max-pool over the slots of ball-query groups, padded slots masked.
 
 use std::sync::Arc;
 
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Device, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
 
-fn contiguous_f32<'a>(storage: &'a CpuStorage, layout: &Layout, op: &'static str) -> Result<&'a [f32]> {
-    let CpuStorage::F32(data) = storage else {
-        candle_core::bail!("{op}: f32 only");
-    };
-    match layout.contiguous_offsets() {
-        Some((start, end)) => Ok(&data[start..end]),
-        None => candle_core::bail!("{op}: the input must be contiguous"),
-    }
-}
-
-fn fast_path(x: &Tensor) -> bool {
-    matches!(x.device(), Device::Cpu) && x.dtype() == DType::F32
-}
-
-/// `max(x, 0)` (candle's `relu`), with a one-pass backward on f32 CPU tensors.
-pub fn relu(x: &Tensor) -> Result<Tensor> {
-    if !fast_path(x) {
-        return x.relu();
-    }
-    x.contiguous()?.apply_op1(Relu)
-}
-
-struct Relu;
-
-impl CustomOp1 for Relu {
-    fn name(&self) -> &'static str {
-        "nrvlm-relu"
-    }
-
-    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = contiguous_f32(storage, layout, self.name())?;
-        let y: Vec<f32> = x.iter().map(|v| v.max(0f32)).collect();
-        Ok((CpuStorage::F32(y), layout.shape().clone()))
-    }
-
-    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
-        Ok(Some(
-            grad_res
-                .contiguous()?
-                .apply_op2_no_bwd(&arg.contiguous()?, &ReluGrad)?,
-        ))
-    }
-}
-
-/// candle's ReLU gradient `0 + g * (x >= 0 ? 1 : 0)`, as it sums it into a zero gradient.
-struct ReluGrad;
-
-impl CustomOp2 for ReluGrad {
-    fn name(&self) -> &'static str {
-        "nrvlm-relu-grad"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let g = contiguous_f32(s1, l1, self.name())?;
-        let x = contiguous_f32(s2, l2, self.name())?;
-        let out: Vec<f32> = g
-            .iter()
-            .zip(x)
-            .map(|(&g, &x)| 0f32 + g * if x >= 0f32 { 1f32 } else { 0f32 })
-            .collect();
-        Ok((CpuStorage::F32(out), l1.shape().clone()))
-    }
-}
+use super::{contiguous_f32, fast_path};
 
 /// The max over dimension 2 of `x` (B, S, K, C) of `x + pad`, where `pad` (B * S * K
 /// values, one per slot, 0 or a large negative number) masks padded slots: candle's
@@ -195,49 +118,9 @@ impl CustomOp2 for MaskedMaxGrad {
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_support::{bits, data};
     use super::*;
-    use candle_core::Var;
-
-    fn bits(t: &Tensor) -> Vec<u32> {
-        t.flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap()
-            .iter()
-            .map(|v| v.to_bits())
-            .collect()
-    }
-
-    /// Values with ties, zeros of both signs and negatives, so both the forward and the
-    /// backward meet every branch.
-    fn data(n: usize) -> Vec<f32> {
-        (0..n)
-            .map(|i| match i % 7 {
-                0 => 0.0,
-                1 => -0.0,
-                2 => 0.5,
-                3 => -1.25,
-                _ => ((i * 37 % 11) as f32 - 5.0) * 0.25,
-            })
-            .collect()
-    }
-
-    #[test]
-    fn relu_matches_candle_bit_for_bit() {
-        let x = Var::from_vec(data(60), (3, 4, 5), &Device::Cpu).unwrap();
-        let w = Tensor::from_vec(
-            data(60).iter().map(|v| v + 0.3).collect::<Vec<_>>(),
-            (3, 4, 5),
-            &Device::Cpu,
-        )
-        .unwrap();
-        let ours = relu(x.as_tensor()).unwrap();
-        let theirs = x.as_tensor().relu().unwrap();
-        assert_eq!(bits(&ours), bits(&theirs));
-        let g_ours = (ours * &w).unwrap().sum_all().unwrap().backward().unwrap();
-        let g_theirs = (theirs * &w).unwrap().sum_all().unwrap().backward().unwrap();
-        assert_eq!(bits(g_ours.get(&x).unwrap()), bits(g_theirs.get(&x).unwrap()));
-    }
+    use candle_core::{DType, Device, Var};
 
     #[test]
     fn masked_max_matches_candle_bit_for_bit() {

@@ -14,7 +14,7 @@ use super::{contiguous_f32, fast_path};
 /// rows, and with a one-pass backward on f32 CPU tensors.
 pub fn weighted_gather(table: &Tensor, idx: &[u32], weights: &[f32], k: usize) -> Result<Tensor> {
     let (b, m, c) = table.dims3()?;
-    if k == 0 || idx.len() != weights.len() || idx.len() % (b * k) != 0 {
+    if b * k == 0 || idx.len() != weights.len() || !idx.len().is_multiple_of(b * k) {
         candle_core::bail!(
             "weighted gather: {} indices and {} weights for {b} batch elements in groups of {k}",
             idx.len(),

@@ -33,7 +33,8 @@ pub struct BenchArgs {
     /// Timed inference calls.
     #[arg(long, default_value_t = 30)]
     pub repeats: usize,
-    /// Timed training steps.
+    /// Timed training steps (NaturalVLM: after three untimed ones that warm caches and
+    /// memory; the baselines: a whole short training run).
     #[arg(long, default_value_t = 10)]
     pub train_steps: usize,
     /// Samples per timed training step.

@@ -89,6 +89,11 @@ fn median(v: &[f64]) -> f64 {
 }
 
 /// `bench --method naturalvlm`.
+/// Training steps run before the timed ones: the first steps of a process fault in the
+/// allocator's memory (the kernel zeroing fresh pages was a third of the first steps'
+/// time, perf), which a real run pays once in thousands of steps.
+const WARMUP_STEPS: usize = 3;
+
 pub fn run(a: &BenchArgs) -> Result<String> {
     let test = episodes(&a.data, "test", &[])?;
     // The configuration first (the run's, or the default), so the samples load once.
@@ -189,17 +194,17 @@ pub fn run(a: &BenchArgs) -> Result<String> {
     };
     let data = TrainData::new(train_eps, refs, samples, cache)?;
     let mut optim = AdamW::new(&train_varmap, 5e-4)?;
-    let total_steps = (a.train_steps * 2 + 1) as u64;
+    let total_steps = (a.train_steps * 2 + WARMUP_STEPS) as u64;
 
-    // End to end, as `train` runs a step (the first warms caches and is not timed).
+    // End to end, as `train` runs a step (the first steps warm caches and are not timed).
     let mut seconds = 0.0;
     let mut trained = 0usize;
-    for step in 0..=a.train_steps as u64 {
+    for step in 0..(a.train_steps + WARMUP_STEPS) as u64 {
         let t = Instant::now();
         let batch = make_batch(&data, &cfg, &schedule, a.batch, 0, step, total_steps)?;
         let (grads, _) = batch_gradients(&train_policy, &batch, a.shards)?;
         optim.step_sum(&grads)?;
-        if step > 0 {
+        if step >= WARMUP_STEPS as u64 {
             seconds += t.elapsed().as_secs_f64();
             trained += batch.samples.len();
         }

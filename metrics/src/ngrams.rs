@@ -1,6 +1,6 @@
 //! N-gram counting shared by the BLEU flavours and chrF.
 
-use std::hash::Hash;
+use std::hash::{BuildHasher, Hash};
 
 use rustc_hash::FxHashMap;
 
@@ -145,10 +145,9 @@ const MAX_ORDER: usize = 4;
 pub fn word_ngram_statistics(hyp: &str, refs: &[&str]) -> Vec<f64> {
     let mut stats = vec![0.0; 2 + 2 * MAX_ORDER];
     // Tokens become per-segment integer ids on the way out of the splitter.
-    let mut vocab: FxHashMap<&str, u32> = FxHashMap::default();
-    vocab.reserve((hyp.len() + refs.iter().map(|r| r.len()).sum::<usize>()) / 4);
-    let hyp_ids = token_ids(hyp, &mut vocab);
-    let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| token_ids(r, &mut vocab)).collect();
+    let mut vocab = Vocabulary::with_capacity((hyp.len() + refs.iter().map(|r| r.len()).sum::<usize>()) / 6);
+    let hyp_ids = vocab.ids(hyp);
+    let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| vocab.ids(r)).collect();
     let ref_lens: Vec<usize> = ref_ids.iter().map(Vec::len).collect();
     stats[0] = hyp_ids.len() as f64;
     stats[1] = closest_ref_len(hyp_ids.len(), &ref_lens) as f64;
@@ -162,14 +161,81 @@ pub fn word_ngram_statistics(hyp: &str, refs: &[&str]) -> Vec<f64> {
     stats
 }
 
-/// The whitespace tokens of `text` as ids in `vocab` (new tokens get the next id).
-fn token_ids<'a>(text: &'a str, vocab: &mut FxHashMap<&'a str, u32>) -> Vec<u32> {
-    let mut out = Vec::with_capacity(text.len() / 2 + 1);
-    for t in py_split(text) {
-        let next = vocab.len() as u32;
-        out.push(*vocab.entry(t).or_insert(next));
+/// A segment's whitespace tokens to ids (the first distinct token 0, then 1, ...): an
+/// open-addressing table sized for the segment, a quarter fewer instructions than a
+/// general hash map's entry API for a few dozen tokens (callgrind, the bench's
+/// non-ASCII corpus).
+struct Vocabulary<'a> {
+    /// (hash, id + 1) per slot; id 0: empty.
+    slots: Vec<(u64, u32)>,
+    words: Vec<&'a str>,
+    shift: u32,
+}
+
+impl<'a> Vocabulary<'a> {
+    /// A table for up to `tokens` distinct tokens (load factor <= 1/2); it grows past.
+    fn with_capacity(tokens: usize) -> Self {
+        let size = (2 * tokens + 1).next_power_of_two().max(16);
+        Vocabulary {
+            slots: vec![(0, 0); size],
+            words: Vec::with_capacity(tokens),
+            shift: 64 - size.trailing_zeros(),
+        }
     }
-    out
+
+    fn len(&self) -> usize {
+        self.words.len()
+    }
+
+    /// The whitespace tokens of `text` as ids (new tokens get the next id).
+    fn ids(&mut self, text: &'a str) -> Vec<u32> {
+        let mut out = Vec::with_capacity(text.len() / 2 + 1);
+        for t in py_split(text) {
+            out.push(self.id(t));
+        }
+        out
+    }
+
+    fn id(&mut self, word: &'a str) -> u32 {
+        if 2 * (self.words.len() + 1) > self.slots.len() {
+            self.grow();
+        }
+        // Odd, so a filled slot's hash is never the empty slot's 0.
+        let hash = rustc_hash::FxBuildHasher.hash_one(word) | 1;
+        let mask = self.slots.len() - 1;
+        let mut i = self.home(hash);
+        loop {
+            let (h, id) = self.slots[i];
+            if id == 0 {
+                let new = self.words.len() as u32;
+                self.words.push(word);
+                self.slots[i] = (hash, new + 1);
+                return new;
+            }
+            if h == hash && self.words[(id - 1) as usize] == word {
+                return id - 1;
+            }
+            i = (i + 1) & mask;
+        }
+    }
+
+    fn home(&self, hash: u64) -> usize {
+        (hash.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> self.shift) as usize
+    }
+
+    fn grow(&mut self) {
+        let size = self.slots.len() * 2;
+        let old = std::mem::replace(&mut self.slots, vec![(0, 0); size]);
+        self.shift = 64 - size.trailing_zeros();
+        let mask = size - 1;
+        for (hash, id) in old.into_iter().filter(|&(_, id)| id != 0) {
+            let mut i = self.home(hash);
+            while self.slots[i].1 != 0 {
+                i = (i + 1) & mask;
+            }
+            self.slots[i] = (hash, id);
+        }
+    }
 }
 
 /// Adds matches and totals per order into `stats[2..]` from token ids (< 2^15) as
@@ -236,6 +302,17 @@ mod tests {
         assert_eq!(packed, sliced);
         // Unigram matches a2 + b3 + c1, bigram matches ab2 + ba2 (clipped by the best reference).
         assert_eq!(&packed[2..4], &[6.0, 4.0][..]);
+    }
+
+    #[test]
+    fn vocabulary_gives_first_seen_ids_and_grows() {
+        let words: Vec<String> = (0..100).map(|i| format!("w{}", i % 37)).collect();
+        let text = words.join(" ");
+        let mut vocab = Vocabulary::with_capacity(2);
+        let ids = vocab.ids(&text);
+        assert_eq!(vocab.len(), 37);
+        let expected: Vec<u32> = (0..100).map(|i| i % 37).collect();
+        assert_eq!(ids, expected);
     }
 
     #[test]

@@ -201,11 +201,22 @@ impl LayerNorm {
     pub fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let dtype = x.dtype();
         if dtype == self.weight.dtype() {
-            return candle_nn::ops::layer_norm_slow(x, &self.weight, &self.bias, self.eps);
+            return layer_norm(x, &self.weight, &self.bias, self.eps);
         }
         let x = x.to_dtype(self.weight.dtype())?;
-        candle_nn::ops::layer_norm_slow(&x, &self.weight, &self.bias, self.eps)?.to_dtype(dtype)
+        layer_norm(&x, &self.weight, &self.bias, self.eps)?.to_dtype(dtype)
     }
+}
+
+/// candle-nn's `layer_norm_slow` for an input in the weights' dtype, the scale and
+/// shift applied by [`crate::ops`] (whose backward sums their gradients in one pass).
+fn layer_norm(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f32) -> candle_core::Result<Tensor> {
+    let hidden = x.dim(D::Minus1)?;
+    let mean = (x.sum_keepdim(D::Minus1)? / hidden as f64)?;
+    let x = x.broadcast_sub(&mean)?;
+    let variance = (x.sqr()?.sum_keepdim(D::Minus1)? / hidden as f64)?;
+    let normed = x.broadcast_div(&(variance + f64::from(eps))?.sqrt()?)?;
+    crate::ops::broadcast_add(&crate::ops::broadcast_mul(&normed, weight)?, bias)
 }
 
 /// Softmax over the last dimension, differentiable (candle-nn's `softmax`, not the fused
@@ -364,5 +375,32 @@ mod tests {
         assert!(gx.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap() > 0.0);
         let gw = varmap.data().lock().unwrap()["ln.weight"].clone();
         assert!(grads.get(gw.as_tensor()).is_some());
+    }
+
+    /// The same values and gradients, bit for bit, as candle-nn's `layer_norm_slow`.
+    #[test]
+    fn layer_norm_is_candles_bit_for_bit() {
+        let dev = Device::Cpu;
+        let bits = |t: &Tensor| -> Vec<u32> {
+            t.flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+                .iter()
+                .map(|v| v.to_bits())
+                .collect()
+        };
+        let x = Var::from_vec(values(2 * 3 * 8, 1), (2, 3, 8), &dev).unwrap();
+        let w = Var::from_vec(values(8, 2), 8, &dev).unwrap();
+        let b = Var::from_vec(values(8, 3), 8, &dev).unwrap();
+        let probe = Tensor::from_vec(values(2 * 3 * 8, 4), (2, 3, 8), &dev).unwrap();
+        let ours = layer_norm(&x, &w, &b, 1e-5).unwrap();
+        let theirs = candle_nn::ops::layer_norm_slow(&x, &w, &b, 1e-5).unwrap();
+        assert_eq!(bits(&ours), bits(&theirs));
+        let g_ours = (ours * &probe).unwrap().sum_all().unwrap().backward().unwrap();
+        let g_theirs = (theirs * &probe).unwrap().sum_all().unwrap().backward().unwrap();
+        for v in [&x, &w, &b] {
+            assert_eq!(bits(g_ours.get(v).unwrap()), bits(g_theirs.get(v).unwrap()));
+        }
     }
 }

@@ -1,5 +1,5 @@
-//! Broadcast addition and subtraction of a tensor that keeps the last dimension (a
-//! bias, a per-cloud context, a per-group centre).
+//! Broadcast addition, subtraction and multiplication by a tensor that keeps the last
+//! dimension (a bias, a layer norm's scale, a per-cloud context, a per-group centre).
 
 use std::sync::Arc;
 
@@ -19,10 +19,17 @@ pub fn broadcast_sub(x: &Tensor, y: &Tensor) -> Result<Tensor> {
     broadcast(x, y, Sign::Sub)
 }
 
+/// `x * y`, `y` broadcast to `x`'s shape (candle's `x.broadcast_mul(y)`), as
+/// [`broadcast_add`].
+pub fn broadcast_mul(x: &Tensor, y: &Tensor) -> Result<Tensor> {
+    broadcast(x, y, Sign::Mul)
+}
+
 #[derive(Clone, Copy, Debug)]
 enum Sign {
     Add,
     Sub,
+    Mul,
 }
 
 fn broadcast(x: &Tensor, y: &Tensor, sign: Sign) -> Result<Tensor> {
@@ -33,6 +40,7 @@ fn broadcast(x: &Tensor, y: &Tensor, sign: Sign) -> Result<Tensor> {
         return match sign {
             Sign::Add => x.broadcast_add(y),
             Sign::Sub => x.broadcast_sub(y),
+            Sign::Mul => x.broadcast_mul(y),
         };
     };
     x.contiguous()?.apply_op2(
@@ -127,6 +135,7 @@ impl CustomOp2 for Broadcast {
             match self.sign {
                 Sign::Add => out.extend(x_row.iter().zip(y_row).map(|(a, b)| a + b)),
                 Sign::Sub => out.extend(x_row.iter().zip(y_row).map(|(a, b)| a - b)),
+                Sign::Mul => out.extend(x_row.iter().zip(y_row).map(|(a, b)| a * b)),
             }
         }
         Ok((CpuStorage::F32(out), l1.shape().clone()))
@@ -134,50 +143,96 @@ impl CustomOp2 for Broadcast {
 
     fn bwd(
         &self,
-        _x: &Tensor,
+        x: &Tensor,
         y: &Tensor,
         _res: &Tensor,
         grad_res: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        // x's gradient is the result's, as candle's addition passes it on.
+        let grad = grad_res.contiguous()?;
         let y_grad = if y.track_op() {
-            Some(grad_res.contiguous()?.apply_op1_no_bwd(&SumRows {
+            let sum = SumRows {
                 rows: self.rows.clone(),
                 sign: self.sign,
-            })?)
+            };
+            Some(match self.sign {
+                Sign::Mul => grad.apply_op2_no_bwd(x, &sum)?,
+                _ => grad.apply_op1_no_bwd(&sum)?,
+            })
         } else {
             None
         };
-        Ok((Some(grad_res.clone()), y_grad))
+        // x's gradient is the result's for a sum (candle's addition passes it on), the
+        // result's times the broadcast y for a product.
+        let x_grad = match self.sign {
+            Sign::Mul => grad.apply_op2_no_bwd(
+                y,
+                &Broadcast {
+                    rows: self.rows.clone(),
+                    sign: Sign::Mul,
+                },
+            )?,
+            _ => grad_res.clone(),
+        };
+        Ok((Some(x_grad), y_grad))
     }
 }
 
 /// candle's gradient of the broadcast `y`: the result's gradient (negated for a
-/// subtraction, `0 - g`, as candle's backward of `sub` gives it) summed over the
-/// broadcast dimensions, each of y's elements from 0 in x's row order, as candle's
-/// `sum_keepdim` adds them.
+/// subtraction, `0 - g`, as candle's backward of `sub` gives it; times x for a
+/// product, the second input) summed over the broadcast dimensions, each of y's
+/// elements from 0 in x's row order, as candle's `sum_keepdim` adds them.
 struct SumRows {
     rows: Arc<RowMap>,
     sign: Sign,
 }
 
+impl SumRows {
+    fn sum(&self, g: &[f32], x: Option<&[f32]>) -> Vec<f32> {
+        let c = self.rows.cols;
+        let mut out = vec![0f32; self.rows.y_rows * c];
+        for (i, (g_row, &r)) in g.chunks_exact(c).zip(&self.rows.of_x_row).enumerate() {
+            let o = &mut out[r * c..(r + 1) * c];
+            match (self.sign, x) {
+                (Sign::Add, _) => o.iter_mut().zip(g_row).for_each(|(o, g)| *o += g),
+                (Sign::Sub, _) => o.iter_mut().zip(g_row).for_each(|(o, g)| *o += 0f32 - g),
+                (Sign::Mul, Some(x)) => o
+                    .iter_mut()
+                    .zip(g_row)
+                    .zip(&x[i * c..(i + 1) * c])
+                    .for_each(|((o, g), x)| *o += g * x),
+                (Sign::Mul, None) => unreachable!("a product's y gradient reads x"),
+            }
+        }
+        out
+    }
+}
+
 impl CustomOp1 for SumRows {
     fn name(&self) -> &'static str {
-        "nrvlm-broadcast-add-grad"
+        "nrvlm-broadcast-grad"
     }
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let g = contiguous_f32(storage, layout, self.name())?;
-        let c = self.rows.cols;
-        let mut out = vec![0f32; self.rows.y_rows * c];
-        for (g_row, &r) in g.chunks_exact(c).zip(&self.rows.of_x_row) {
-            let o = &mut out[r * c..(r + 1) * c];
-            match self.sign {
-                Sign::Add => o.iter_mut().zip(g_row).for_each(|(o, g)| *o += g),
-                Sign::Sub => o.iter_mut().zip(g_row).for_each(|(o, g)| *o += 0f32 - g),
-            }
-        }
-        Ok((CpuStorage::F32(out), self.rows.y_shape.clone()))
+        let g = contiguous_f32(storage, layout, CustomOp1::name(self))?;
+        Ok((CpuStorage::F32(self.sum(g, None)), self.rows.y_shape.clone()))
+    }
+}
+
+impl CustomOp2 for SumRows {
+    fn name(&self) -> &'static str {
+        "nrvlm-broadcast-mul-grad"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = contiguous_f32(s1, l1, CustomOp1::name(self))?;
+        let x = contiguous_f32(s2, l2, CustomOp1::name(self))?;
+        Ok((CpuStorage::F32(self.sum(g, Some(x))), self.rows.y_shape.clone()))
     }
 }
 
@@ -200,20 +255,20 @@ mod tests {
             &Device::Cpu,
         )
         .unwrap();
-        for sub in [false, true] {
-            let (ours, theirs) = if sub {
-                (broadcast_sub(&x, &y).unwrap(), x.broadcast_sub(&y).unwrap())
-            } else {
-                (broadcast_add(&x, &y).unwrap(), x.broadcast_add(&y).unwrap())
+        for op in ["add", "sub", "mul"] {
+            let (ours, theirs) = match op {
+                "add" => (broadcast_add(&x, &y).unwrap(), x.broadcast_add(&y).unwrap()),
+                "sub" => (broadcast_sub(&x, &y).unwrap(), x.broadcast_sub(&y).unwrap()),
+                _ => (broadcast_mul(&x, &y).unwrap(), x.broadcast_mul(&y).unwrap()),
             };
-            assert_eq!(bits(&ours), bits(&theirs), "{xs:?} {ys:?} sub {sub}");
+            assert_eq!(bits(&ours), bits(&theirs), "{xs:?} {ys:?} {op}");
             let g_ours = (ours * &w).unwrap().sum_all().unwrap().backward().unwrap();
             let g_theirs = (theirs * &w).unwrap().sum_all().unwrap().backward().unwrap();
             for v in [&x, &y] {
                 assert_eq!(
                     bits(g_ours.get(v).unwrap()),
                     bits(g_theirs.get(v).unwrap()),
-                    "{xs:?} {ys:?} sub {sub}"
+                    "{xs:?} {ys:?} {op}"
                 );
             }
         }

@@ -1,6 +1,6 @@
 //! Ops whose backward passes are one loop over the data on the CPU, with the numbers of
-//! the candle compositions they replace: ReLU, a masked max-pool, broadcast addition and
-//! subtraction, and a weighted gather (PointNet++'s interpolation).
+//! the candle compositions they replace: ReLU, GELU, a masked max-pool, broadcast
+//! addition, subtraction and multiplication, and a weighted gather (PointNet++'s interpolation).
 //!
 //! candle's backward of `relu` builds a zero tensor, a comparison, a dtype cast and a
 //! product (five passes over the activations); that of `max` over a dimension
@@ -16,11 +16,13 @@
 use candle_core::{CpuStorage, DType, Device, Layout, Result, Tensor};
 
 mod broadcast;
+mod gelu;
 mod interpolate;
 mod masked_max;
 mod relu;
 
-pub use broadcast::{broadcast_add, broadcast_sub};
+pub use broadcast::{broadcast_add, broadcast_mul, broadcast_sub};
+pub use gelu::gelu_erf;
 pub use interpolate::weighted_gather;
 pub use masked_max::masked_max_over_slots;
 pub use relu::relu;

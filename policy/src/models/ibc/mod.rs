@@ -62,7 +62,9 @@ impl FilmBlock {
             .narrow(1, self.channels, self.channels)?
             .unsqueeze(2)?
             .unsqueeze(3)?;
-        Ok(y.broadcast_mul(&gamma)?.broadcast_add(&beta)?.relu()?)
+        Ok(nrvlm_nn::ops::relu(
+            &y.broadcast_mul(&gamma)?.broadcast_add(&beta)?,
+        )?)
     }
 }
 

@@ -22,6 +22,7 @@
 use candle_core::{DType, Module, Tensor};
 use candle_nn::VarBuilder;
 use nrvlm_nn::layers::{linear, softmax_last, LayerNorm, Linear};
+use nrvlm_nn::ops::{broadcast_add, gelu_erf};
 
 use crate::error::{PolicyError, Result};
 use crate::losses::{cross_entropy, l1, rotation_cross_entropy};
@@ -67,7 +68,7 @@ impl Attention {
         let vh = split(self.v.forward(context)?, k)?;
         let mut scores = (qh.matmul(&kh.t()?)? * (1.0 / (hd as f64).sqrt()))?;
         if let Some(m) = mask {
-            scores = scores.broadcast_add(&m.unsqueeze(1)?.unsqueeze(1)?)?;
+            scores = broadcast_add(&scores, &m.unsqueeze(1)?.unsqueeze(1)?)?;
         }
         let out = softmax_last(&scores)?
             .matmul(&vh)?
@@ -111,7 +112,7 @@ impl Block {
             _ => self.attention.forward(&xn, &xn, None)?,
         };
         let x = (x + attended)?;
-        let h = self.mlp_in.forward(&self.mlp_norm.forward(&x)?)?.gelu_erf()?;
+        let h = gelu_erf(&self.mlp_in.forward(&self.mlp_norm.forward(&x)?)?)?;
         Ok((&x + self.mlp_out.forward(&h)?)?)
     }
 }
@@ -274,10 +275,10 @@ impl PerAct {
                 cfg.patch_tokens()
             )));
         }
-        let patches = self
-            .patch_in
-            .forward(&input.voxels.to_dtype(dt)?)?
-            .broadcast_add(&self.patch_position.to_dtype(dt)?.unsqueeze(0)?)?; // (B, T, D)
+        let patches = broadcast_add(
+            &self.patch_in.forward(&input.voxels.to_dtype(dt)?)?,
+            &self.patch_position.to_dtype(dt)?.unsqueeze(0)?,
+        )?; // (B, T, D)
         let goal = input.goal.to_dtype(dt)?;
         let zero = Tensor::zeros((b, 1), dt, input.voxels.device())?;
         let mut progress = zero.clone();

@@ -12,7 +12,7 @@ use anyhow::Result;
 use candle_core::Device;
 use serde::Serialize;
 
-use super::{peak_rss_mb, BenchArgs};
+use super::{peak_rss_mb, BenchArgs, WARMUP_STEPS};
 use crate::data::{cloud_seed, episodes, InstructionSource};
 use crate::models::ibc::images::RgbdImages;
 use crate::models::ibc::run::IbcRun;
@@ -54,7 +54,7 @@ fn options<C>(a: &BenchArgs, out: &Path, text_encoder: &Path, config: C) -> Base
         data: a.data.clone(),
         out: out.to_path_buf(),
         config,
-        steps: a.train_steps as u64,
+        steps: (a.train_steps + WARMUP_STEPS) as u64,
         batch: a.batch,
         seed: 0,
         learning_rate: 1e-3,
@@ -62,7 +62,8 @@ fn options<C>(a: &BenchArgs, out: &Path, text_encoder: &Path, config: C) -> Base
         text_encoder: text_encoder.to_path_buf(),
         tasks: Vec::new(),
         checkpoint_every: u64::MAX,
-        log_every: u64::MAX,
+        // A log line per step: its speed, validation left out, after the warm-up.
+        log_every: 1,
         stop_after: None,
         val_every: u64::MAX,
         val_episodes_per_task: 1,
@@ -112,6 +113,25 @@ pub fn run(a: &BenchArgs) -> Result<String> {
             s
         }
     })
+}
+
+/// The mean wall time of the run's steps after the warm-up, from its per-step log lines.
+fn steady_ms_per_step(out: &Path, batch: usize) -> Result<f64> {
+    let log = out.join("train-log.jsonl");
+    let text = std::fs::read_to_string(&log).map_err(|e| anyhow::anyhow!("{}: {e}", log.display()))?;
+    let mut ms = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(WARMUP_STEPS) {
+        let v: serde_json::Value = serde_json::from_str(line)
+            .map_err(|e| anyhow::anyhow!("{} line {}: {e}", log.display(), i + 1))?;
+        match v["samples_per_s"].as_f64() {
+            Some(s) if s > 0.0 => ms.push(batch as f64 * 1e3 / s),
+            _ => anyhow::bail!("{} line {}: no samples_per_s", log.display(), i + 1),
+        }
+    }
+    if ms.is_empty() {
+        anyhow::bail!("{}: no step after the warm-up", log.display());
+    }
+    Ok(ms.iter().sum::<f64>() / ms.len() as f64)
 }
 
 /// Trains the short run and times its decisions on the first test episode's scene.
@@ -184,15 +204,16 @@ fn timed(a: &BenchArgs, out: &Path, text_encoder: &Path) -> Result<BaselineBench
         let input = format!("{}^3 voxels from {} points", cfg.grid, cfg.points);
         (report, input)
     };
+    let ms_per_step = steady_ms_per_step(out, a.batch)?;
     Ok(BaselineBenchReport {
         method: a.method.clone(),
         threads: rayon::current_num_threads(),
         input,
         trainable_parameters: report.trainable_parameters,
         batch: a.batch,
-        train_steps: report.steps,
-        train_samples_per_s: report.samples_per_s,
-        train_ms_per_step: report.train_seconds * 1e3 / report.steps.max(1) as f64,
+        train_steps: a.train_steps as u64,
+        train_samples_per_s: a.batch as f64 * 1e3 / ms_per_step,
+        train_ms_per_step: ms_per_step,
         train_phases_ms: report.phases_ms.clone().unwrap_or_default(),
         inference_ms_per_step: median(infer_ms),
         observation_ms_per_step: median(obs_ms),

@@ -33,8 +33,7 @@ pub struct BenchArgs {
     /// Timed inference calls.
     #[arg(long, default_value_t = 30)]
     pub repeats: usize,
-    /// Timed training steps (NaturalVLM: after three untimed ones that warm caches and
-    /// memory; the baselines: a whole short training run).
+    /// Timed training steps, after three untimed ones that warm caches and memory.
     #[arg(long, default_value_t = 10)]
     pub train_steps: usize,
     /// Samples per timed training step.
@@ -53,6 +52,11 @@ pub struct BenchArgs {
     #[arg(long, value_enum, default_value_t = crate::cli::Format::Text)]
     pub format: crate::cli::Format,
 }
+
+/// Training steps run before the timed ones: the first steps of a process fault in the
+/// allocator's memory (the kernel zeroing fresh pages was a third of the first steps'
+/// time, perf), which a real run pays once in thousands of steps.
+const WARMUP_STEPS: usize = 3;
 
 pub fn run(a: &BenchArgs) -> Result<String> {
     if a.repeats == 0 || a.batch == 0 || a.train_steps == 0 || a.shards == 0 {

@@ -14,7 +14,7 @@ use nrvlm_nn::init::init_varmap;
 use nrvlm_nn::AdamW;
 use serde::Serialize;
 
-use super::{peak_rss_mb, BenchArgs};
+use super::{peak_rss_mb, BenchArgs, WARMUP_STEPS};
 use crate::batch::TextCache;
 use crate::data::{episodes, InstructionSource};
 use crate::models::naturalvlm::config::PolicyConfig;
@@ -89,11 +89,6 @@ fn median(v: &[f64]) -> f64 {
 }
 
 /// `bench --method naturalvlm`.
-/// Training steps run before the timed ones: the first steps of a process fault in the
-/// allocator's memory (the kernel zeroing fresh pages was a third of the first steps'
-/// time, perf), which a real run pays once in thousands of steps.
-const WARMUP_STEPS: usize = 3;
-
 pub fn run(a: &BenchArgs) -> Result<String> {
     let test = episodes(&a.data, "test", &[])?;
     // The configuration first (the run's, or the default), so the samples load once.

@@ -339,11 +339,12 @@ impl SetAbstraction {
             pad.extend(g.valid.iter().map(|&v| if v { 0f32 } else { -1e4 }));
         }
         let centre_t = gather_rows(&prev.xyz_t, &centre_idx, s)?; // (B, S, 3)
-                                                                  // The first layer on [offset / radius, features] of each neighbour, computed per
-                                                                  // point and gathered (the same numbers, without materialising the grouped input):
-                                                                  // W [(p - c) / r, f] + b = (W_xyz p / r + W_f f) - W_xyz c / r + b.
-                                                                  // This first layer subtracts coordinates, so it runs in f32 (the coordinates
-                                                                  // always are); the rest of the stack computes in `compute`.
+
+        // The first layer on [offset / radius, features] of each neighbour, computed per
+        // point and gathered (the same numbers, without materialising the grouped input):
+        // W [(p - c) / r, f] + b = (W_xyz p / r + W_f f) - W_xyz c / r + b.
+        // This first layer subtracts coordinates, so it runs in f32 (the coordinates
+        // always are); the rest of the stack computes in `compute`.
         let first = &self.mlp.layers[0];
         let w = first.weight();
         let features = prev.features.to_dtype(w.dtype())?;

@@ -62,11 +62,12 @@ struct RowMap {
 }
 
 impl RowMap {
-    /// `None` unless `y` broadcasts to exactly `x`'s shape and keeps its last dimension.
+    /// `None` unless `y` broadcasts to exactly `x`'s shape and keeps its last dimension
+    /// (of at least one element).
     fn new(x: &[usize], y: &[usize]) -> Option<RowMap> {
         let (&cols, x_lead) = x.split_last()?;
         let (&y_cols, y_lead) = y.split_last()?;
-        if y_cols != cols || y_lead.len() > x_lead.len() {
+        if cols == 0 || y_cols != cols || y_lead.len() > x_lead.len() {
             return None;
         }
         let pad = x_lead.len() - y_lead.len();
@@ -297,5 +298,13 @@ mod tests {
             bits(&y.broadcast_sub(&x).unwrap())
         );
         assert!(RowMap::new(&[2, 3], &[4, 3]).is_none());
+    }
+
+    #[test]
+    fn empty_rows_are_candles() {
+        let x = Tensor::zeros((2, 3, 0), candle_core::DType::F32, &Device::Cpu).unwrap();
+        let y = Tensor::zeros(0, candle_core::DType::F32, &Device::Cpu).unwrap();
+        assert_eq!(broadcast_add(&x, &y).unwrap().dims(), &[2, 3, 0]);
+        assert_eq!(broadcast_mul(&x, &y).unwrap().dims(), &[2, 3, 0]);
     }
 }

@@ -31,7 +31,7 @@ pub fn weighted_gather(table: &Tensor, idx: &[u32], weights: &[f32], k: usize) -
         .enumerate()
         .map(|(j, &i)| i + (j / (n * k) * m) as u32)
         .collect();
-    if !fast_path(table) {
+    if !fast_path(table) || c == 0 {
         let rows_t = Tensor::from_vec(rows, idx.len(), table.device())?;
         let w_t =
             Tensor::from_vec(weights.to_vec(), (b, n, k, 1), table.device())?.to_dtype(table.dtype())?;
@@ -177,5 +177,9 @@ mod tests {
         assert!(weighted_gather(&table, &[0, 1, 3], &[1.0; 3], 3).is_err());
         assert!(weighted_gather(&table, &[0, 1], &[1.0; 2], 3).is_err());
         assert!(weighted_gather(&table, &[0, 1, 2], &[1.0; 2], 3).is_err());
+        // Rows of no channels: candle's composition, an empty result.
+        let empty = Tensor::zeros((1, 3, 0), candle_core::DType::F32, &Device::Cpu).unwrap();
+        let out = weighted_gather(&empty, &[0, 1, 2], &[1.0; 3], 3).unwrap();
+        assert_eq!(out.dims(), &[1, 1, 0]);
     }
 }

@@ -15,7 +15,7 @@ pub fn masked_max_over_slots(x: &Tensor, pad: Arc<Vec<f32>>) -> Result<Tensor> {
     if pad.len() != b * s * k {
         candle_core::bail!("masked max: {} pad values for {b} x {s} x {k} slots", pad.len());
     }
-    if !fast_path(x) {
+    if !fast_path(x) || b * s * k * x.dim(3)? == 0 {
         let pad_t = Tensor::from_vec(pad.to_vec(), (b, s, k, 1), x.device())?.to_dtype(x.dtype())?;
         return x.broadcast_add(&pad_t)?.max(2);
     }

@@ -166,7 +166,7 @@ pub fn three_nn(query: &[[f32; 3]], known: &[[f32; 3]]) -> (Vec<u32>, Vec<f32>) 
                 *b = fallback;
             }
         }
-        let inv: Vec<f32> = best.iter().map(|(d, _)| 1.0 / (d.sqrt() + 1e-8)).collect();
+        let inv: [f32; 3] = best.map(|(d, _)| 1.0 / (d.sqrt() + 1e-8));
         let total: f32 = inv.iter().sum();
         for (b, v) in best.iter().zip(&inv) {
             idx.push(b.1 as u32);

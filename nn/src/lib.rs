@@ -6,8 +6,8 @@
 //!   cannot be seeded);
 //! - [`layers`]: LayerNorm and softmax with a backward pass (candle-nn's fused ones
 //!   pass no gradient);
-//! - [`ops`]: ReLU and a masked max-pool with one-pass backwards on the CPU (the
-//!   same numbers as candle's);
+//! - [`ops`]: ReLU, GELU, a masked max-pool, broadcast add/sub/mul and a weighted
+//!   gather with one-pass backwards on the CPU (the same numbers as candle's);
 //! - [`run`]: a training run's folder: checkpoint, state guard, log, weights;
 //! - [`text`]: the sentence encoder (MiniLM / any BERT) with an optional soft prompt,
 //!   where it is found (`NRVLM_MINILM_DIR`, the hub), a tiny random one for tests;

@@ -380,16 +380,8 @@ mod tests {
     /// The same values and gradients, bit for bit, as candle-nn's `layer_norm_slow`.
     #[test]
     fn layer_norm_is_candles_bit_for_bit() {
+        use crate::ops::test_support::bits;
         let dev = Device::Cpu;
-        let bits = |t: &Tensor| -> Vec<u32> {
-            t.flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap()
-                .iter()
-                .map(|v| v.to_bits())
-                .collect()
-        };
         let x = Var::from_vec(values(2 * 3 * 8, 1), (2, 3, 8), &dev).unwrap();
         let w = Var::from_vec(values(8, 2), 8, &dev).unwrap();
         let b = Var::from_vec(values(8, 3), 8, &dev).unwrap();

@@ -3,7 +3,7 @@
 use candle_core::cpu::erf::erf_f32;
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
 
-use super::{contiguous_f32, fast_path};
+use super::{fast_path, map_f32, zip_f32};
 
 /// candle's `gelu_erf`, with a one-pass backward on f32 CPU tensors (candle's builds
 /// the derivative from eleven element-wise ops).
@@ -22,12 +22,9 @@ impl CustomOp1 for GeluErf {
     }
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = contiguous_f32(storage, layout, self.name())?;
-        let y: Vec<f32> = x
-            .iter()
-            .map(|&v| (erf_f32(v * std::f32::consts::FRAC_1_SQRT_2) + 1.) * 0.5 * v)
-            .collect();
-        Ok((CpuStorage::F32(y), layout.shape().clone()))
+        map_f32(storage, layout, self.name(), |v| {
+            (erf_f32(v * std::f32::consts::FRAC_1_SQRT_2) + 1.) * 0.5 * v
+        })
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
@@ -56,21 +53,14 @@ impl CustomOp2 for GeluErfGrad {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let g = contiguous_f32(s1, l1, self.name())?;
-        let x = contiguous_f32(s2, l2, self.name())?;
         let (half, coef, inv_sqrt2) = (0.5f64 as f32, 0.398942f64 as f32, (1. / 2f64.sqrt()) as f32);
-        let out: Vec<f32> = g
-            .iter()
-            .zip(x)
-            .map(|(&g, &x)| {
-                let neg_half_square = -(x * x) * half + 0.;
-                let scaled_exp_arg = (neg_half_square.exp() * coef + 0.) * x;
-                let erf_scaled_sqrt = erf_f32(x * inv_sqrt2 + 0.) * half + 0.;
-                let grad = (scaled_exp_arg * 1. + half) + erf_scaled_sqrt;
-                g * grad
-            })
-            .collect();
-        Ok((CpuStorage::F32(out), l1.shape().clone()))
+        zip_f32((s1, l1), (s2, l2), self.name(), |g, x| {
+            let neg_half_square = -(x * x) * half + 0.;
+            let scaled_exp_arg = (neg_half_square.exp() * coef + 0.) * x;
+            let erf_scaled_sqrt = erf_f32(x * inv_sqrt2 + 0.) * half + 0.;
+            let grad = (scaled_exp_arg * 1. + half) + erf_scaled_sqrt;
+            g * grad
+        })
     }
 }
 

@@ -13,7 +13,7 @@
 //! each; the tests compare them with candle's compositions. On other devices and dtypes
 //! they are candle's compositions.
 
-use candle_core::{CpuStorage, DType, Device, Layout, Result, Tensor};
+use candle_core::{CpuStorage, DType, Device, Layout, Result, Shape, Tensor};
 
 mod broadcast;
 mod gelu;
@@ -37,12 +37,42 @@ fn contiguous_f32<'a>(storage: &'a CpuStorage, layout: &Layout, op: &'static str
     }
 }
 
+/// `f` of every element of a contiguous f32 tensor, in its shape.
+fn map_f32(
+    storage: &CpuStorage,
+    layout: &Layout,
+    op: &'static str,
+    f: impl Fn(f32) -> f32,
+) -> Result<(CpuStorage, Shape)> {
+    let x = contiguous_f32(storage, layout, op)?;
+    Ok((
+        CpuStorage::F32(x.iter().map(|&v| f(v)).collect()),
+        layout.shape().clone(),
+    ))
+}
+
+/// `f(a, b)` of the elements of two contiguous f32 tensors of one shape, in it.
+fn zip_f32(
+    (s1, l1): (&CpuStorage, &Layout),
+    (s2, l2): (&CpuStorage, &Layout),
+    op: &'static str,
+    f: impl Fn(f32, f32) -> f32,
+) -> Result<(CpuStorage, Shape)> {
+    let a = contiguous_f32(s1, l1, op)?;
+    let b = contiguous_f32(s2, l2, op)?;
+    if a.len() != b.len() {
+        candle_core::bail!("{op}: {} and {} elements", a.len(), b.len());
+    }
+    let out = a.iter().zip(b).map(|(&a, &b)| f(a, b)).collect();
+    Ok((CpuStorage::F32(out), l1.shape().clone()))
+}
+
 fn fast_path(x: &Tensor) -> bool {
     matches!(x.device(), Device::Cpu) && x.dtype() == DType::F32
 }
 
 #[cfg(test)]
-mod test_support {
+pub(crate) mod test_support {
     use candle_core::Tensor;
 
     pub fn bits(t: &Tensor) -> Vec<u32> {

@@ -2,7 +2,7 @@
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
 
-use super::{contiguous_f32, fast_path};
+use super::{fast_path, map_f32, zip_f32};
 
 /// `max(x, 0)` (candle's `relu`), with a one-pass backward on f32 CPU tensors.
 pub fn relu(x: &Tensor) -> Result<Tensor> {
@@ -20,9 +20,7 @@ impl CustomOp1 for Relu {
     }
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = contiguous_f32(storage, layout, self.name())?;
-        let y: Vec<f32> = x.iter().map(|v| v.max(0f32)).collect();
-        Ok((CpuStorage::F32(y), layout.shape().clone()))
+        map_f32(storage, layout, self.name(), |v| v.max(0f32))
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
@@ -49,14 +47,9 @@ impl CustomOp2 for ReluGrad {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let g = contiguous_f32(s1, l1, self.name())?;
-        let x = contiguous_f32(s2, l2, self.name())?;
-        let out: Vec<f32> = g
-            .iter()
-            .zip(x)
-            .map(|(&g, &x)| 0f32 + g * if x >= 0f32 { 1f32 } else { 0f32 })
-            .collect();
-        Ok((CpuStorage::F32(out), l1.shape().clone()))
+        zip_f32((s1, l1), (s2, l2), self.name(), |g, x| {
+            0f32 + g * if x >= 0f32 { 1f32 } else { 0f32 }
+        })
     }
 }
 

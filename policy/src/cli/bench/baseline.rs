@@ -21,7 +21,7 @@ use crate::models::peract::run::PerActRun;
 use crate::models::peract::PerActConfig;
 use crate::observe::observe_scene;
 use crate::training::baseline::BaselineTrainOptions;
-use crate::training::Phases;
+use crate::training::{LogLine, Phases};
 use nrvlm_core::cli::json_pretty;
 use nrvlm_core::time::ms_since;
 
@@ -117,19 +117,15 @@ pub fn run(a: &BenchArgs) -> Result<String> {
 
 /// The mean wall time of the run's steps after the warm-up, from its per-step log lines.
 fn steady_ms_per_step(out: &Path, batch: usize) -> Result<f64> {
-    let log = out.join("train-log.jsonl");
-    let text = std::fs::read_to_string(&log).map_err(|e| anyhow::anyhow!("{}: {e}", log.display()))?;
-    let mut ms = Vec::new();
-    for (i, line) in text.lines().enumerate().skip(WARMUP_STEPS) {
-        let v: serde_json::Value = serde_json::from_str(line)
-            .map_err(|e| anyhow::anyhow!("{} line {}: {e}", log.display(), i + 1))?;
-        match v["samples_per_s"].as_f64() {
-            Some(s) if s > 0.0 => ms.push(batch as f64 * 1e3 / s),
-            _ => anyhow::bail!("{} line {}: no samples_per_s", log.display(), i + 1),
-        }
-    }
+    let lines: Vec<LogLine> = nrvlm_nn::run::RunFolder::open(out)?.read_log()?;
+    let ms: Vec<f64> = lines
+        .iter()
+        .skip(WARMUP_STEPS)
+        .filter(|l| l.samples_per_s > 0.0)
+        .map(|l| batch as f64 * 1e3 / l.samples_per_s)
+        .collect();
     if ms.is_empty() {
-        anyhow::bail!("{}: no step after the warm-up", log.display());
+        anyhow::bail!("{}: no timed step after the warm-up in its log", out.display());
     }
     Ok(ms.iter().sum::<f64>() / ms.len() as f64)
 }

@@ -1,6 +1,7 @@
-//! Recording expert demos: run the expert once to find the keyframes, then run it again
-//! (the simulation is deterministic) rendering the cameras at the frames the recording
-//! keeps, pair every keyframe with its action and semantics, and write the episode.
+//! Recording expert demos: run the expert, keeping what the renderer reads at every
+//! frame; once the run has given its keyframes, render the cameras at the frames the
+//! recording keeps, pair every keyframe with its action and semantics, and write the
+//! episode.
 //!
 //! Default recording: all four cameras at frame 0 and at every keyframe, plus the front
 //! camera and the task's own view ([`crate::task::Task::view`], when it is another
@@ -15,16 +16,18 @@ use nrvlm_core::time::ms_since;
 
 use thiserror::Error;
 
+use crate::camera::Camera;
 use crate::episode::{
     write_episode_timed, ActionRecord, CameraRecord, EpisodeIoError, EpisodeMeta, ImageRecord, LowDimRecord,
     Pose, StepRecord, Versions, WriteTimes, FORMAT,
 };
 use crate::keyframes::steps;
 use crate::motion::{Action, Executor, Frame};
-use crate::render::{RenderPhases, RenderedFrame, Renderer};
-use crate::rollout::{execute, execute_expert, LiveEpisode, Outcome, SpawnError};
-use crate::scene::CAMERAS;
+use crate::render::{Appearance, Light, RenderPhases, RenderedFrame, Renderer};
+use crate::rollout::{execute, execute_expert, LiveEpisode, SpawnError};
+use crate::scene::{Scene, CAMERAS};
 use crate::task::Waypoint;
+use rapier3d::prelude::PhysicsWorld;
 
 /// Which frames get images.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,8 +49,6 @@ pub enum RecordError {
     Spawn(#[from] SpawnError),
     #[error(transparent)]
     Io(#[from] EpisodeIoError),
-    #[error("the simulation did not repeat itself on the rendering pass (frame {frame}); this is a bug")]
-    NotDeterministic { frame: usize },
 }
 
 /// Where the episode goes and under which split and index.
@@ -71,8 +72,8 @@ pub struct Recorded {
 pub struct RecordPhases {
     /// The first run of the expert, which finds the keyframes (no images).
     pub keyframe_pass_ms: f64,
-    /// The second run's physics and control, its rendering excluded.
-    pub replay_ms: f64,
+    /// Copying what the renderer reads from the scene at every frame.
+    pub snapshot_ms: f64,
     /// The renderer's passes over every image of the episode.
     pub render: RenderPhases,
     /// Encoding the images as PNG, and writing the episode's files.
@@ -83,7 +84,7 @@ impl RecordPhases {
     /// Adds `other`'s times to these.
     pub fn add(&mut self, other: &RecordPhases) {
         self.keyframe_pass_ms += other.keyframe_pass_ms;
-        self.replay_ms += other.replay_ms;
+        self.snapshot_ms += other.snapshot_ms;
         self.render.add(&other.render);
         self.write.encode_ms += other.write.encode_ms;
         self.write.write_ms += other.write.write_ms;
@@ -175,45 +176,45 @@ pub fn record_demo(
     let executor = Executor::default();
     let mut phases = RecordPhases::default();
     let clock = Instant::now();
-    let mut first = LiveEpisode::spawn(task, variation, seed)?;
-    let (waypoints, outcome) = execute_expert(&mut first, &executor, &mut |_, _| {});
-    let actions: Vec<Action> = waypoints.iter().map(|w| w.action.clone()).collect();
-    let keyframes = outcome.keyframes();
-    phases.keyframe_pass_ms = ms_since(clock);
-
-    // The rendering pass.
-    let clock = Instant::now();
-    let view = crate::tasks::by_name(task).map_or(CAMERAS[0], |t| t.view());
     let mut episode = LiveEpisode::spawn(task, variation, seed)?;
+    let view = crate::tasks::by_name(task).map_or(CAMERAS[0], |t| t.view());
     let cameras0 = episode.scene.cameras();
     let wrist_offset = {
         let tcp = episode.scene.robot.tcp(&episode.scene.world);
         tcp.inverse() * cameras0[3].pose
     };
+    // Which frames need which cameras is known once the keyframes are, at the end: keep
+    // what the renderer reads at every frame, and render afterwards.
+    let mut snapshots: Vec<Snapshot> = Vec::new();
+    let mut snapshot_ms = 0.0;
+    let (waypoints, outcome) = execute_expert(&mut episode, &executor, &mut |scene, _| {
+        if mode != RecordMode::None {
+            let clock = Instant::now();
+            snapshots.push(Snapshot::of(scene));
+            snapshot_ms += ms_since(clock);
+        }
+    });
+    let keyframes = outcome.keyframes();
+    phases.keyframe_pass_ms = ms_since(clock) - snapshot_ms;
+    phases.snapshot_ms = snapshot_ms;
+
     let mut images: Vec<(usize, &'static str, RenderedFrame)> = Vec::new();
     let mut renderer = Renderer::new();
-    let mut frame_index = 0usize;
-    let mut render_pass = |scene: &crate::scene::Scene, _: &Frame| {
-        let wanted = cameras_at(mode, frame_index, &keyframes, view);
-        if !wanted.is_empty() {
-            let cams = scene.cameras();
-            for name in wanted {
-                let cam = cams
-                    .iter()
-                    .find(|c| c.name == *name)
-                    .expect("the scene has every camera");
-                images.push((
-                    frame_index,
-                    name,
-                    scene.render_with(&mut renderer, cam, &mut phases.render),
-                ));
-            }
+    for (frame_index, snapshot) in snapshots.iter().enumerate() {
+        for name in cameras_at(mode, frame_index, &keyframes, view) {
+            let cam = snapshot
+                .cameras
+                .iter()
+                .find(|c| c.name == name)
+                .expect("the scene has every camera");
+            images.push((
+                frame_index,
+                name,
+                snapshot.render(&mut renderer, cam, &mut phases.render),
+            ));
         }
-        frame_index += 1;
-    };
-    let second = execute(&mut episode, &actions, &executor, false, &mut render_pass);
-    phases.replay_ms = ms_since(clock) - phases.render.total_ms();
-    check_same(&outcome, &second)?;
+    }
+    drop(snapshots);
 
     let mut cameras: Vec<CameraRecord> = cameras0.iter().map(CameraRecord::from).collect();
     cameras[3].pose = Pose::from(&wrist_offset);
@@ -260,12 +261,32 @@ pub fn record_demo(
     Ok(Recorded { meta, dir, phases })
 }
 
-fn check_same(a: &Outcome, b: &Outcome) -> Result<(), RecordError> {
-    if let Some(frame) = (0..a.frames.len().max(b.frames.len())).find(|&i| a.frames.get(i) != b.frames.get(i))
-    {
-        return Err(RecordError::NotDeterministic { frame });
+/// What the renderer reads from a scene at one frame: the bodies and colliders with
+/// the broad phase that indexes them, their look, the light and the cameras.
+struct Snapshot {
+    world: PhysicsWorld,
+    appearance: Appearance,
+    light: Light,
+    cameras: Vec<Camera>,
+}
+
+impl Snapshot {
+    fn of(scene: &Scene) -> Self {
+        let mut world = PhysicsWorld::new();
+        world.bodies = scene.world.bodies.clone();
+        world.colliders = scene.world.colliders.clone();
+        world.broad_phase = scene.world.broad_phase.clone();
+        Snapshot {
+            world,
+            appearance: scene.appearance.clone(),
+            light: scene.light,
+            cameras: scene.cameras(),
+        }
     }
-    Ok(())
+
+    fn render(&self, renderer: &mut Renderer, camera: &Camera, phases: &mut RenderPhases) -> RenderedFrame {
+        renderer.render(&self.world, camera, &self.appearance, &self.light, phases)
+    }
 }
 
 /// The episode folder a recording would land in.

@@ -255,8 +255,8 @@ fn record_phase_table(p: &RecordPhases, episodes: usize) -> Vec<(&'static str, f
     let n = episodes.max(1) as f64;
     let r = &p.render;
     [
-        ("expert run for the keyframes", p.keyframe_pass_ms),
-        ("replay (physics, control)", p.replay_ms),
+        ("expert run (physics, control)", p.keyframe_pass_ms),
+        ("copying the scene at each frame", p.snapshot_ms),
         ("render: binning colliders", r.binning_ms),
         ("render: primary rays", r.primary_ms),
         ("render: shadow rays", r.shadows_ms),

@@ -20,7 +20,7 @@ use crate::camera::Camera;
 use crate::convert::from_vector;
 
 /// Pixels per tile side.
-const TILE: u32 = 8;
+pub(super) const TILE: u32 = 8;
 /// Cells per side of the shadow grid.
 const LIGHT_GRID: usize = 32;
 /// Growth of the broad phase's boxes (m): rays are cast in f32, boxes are tested in f64.
@@ -67,7 +67,15 @@ impl Bounds {
     /// Whether a ray from `origin` along the unit `dir` (`inv_dir` = 1 / `dir`) may meet
     /// the collider: it passes through the box and near the core.
     fn ray_may_meet(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, inv_dir: &Vector3<f64>) -> bool {
-        self.ray_hits(origin, inv_dir) && self.core.is_none_or(|c| c.line_passes_near(origin, dir))
+        self.entry(origin, inv_dir).is_some() && self.core.is_none_or(|c| c.line_passes_near(origin, dir))
+    }
+
+    /// Where a ray from `origin` along the unit `dir` may first meet the collider: the
+    /// distance at which it enters the box, if it passes through the box and near the
+    /// core. An analytic shape's hit lies in its own box, so not nearer than that.
+    fn ray_entry(&self, origin: &Vector3<f64>, dir: &Vector3<f64>, inv_dir: &Vector3<f64>) -> Option<f64> {
+        self.entry(origin, inv_dir)
+            .filter(|_| self.core.is_none_or(|c| c.line_passes_near(origin, dir)))
     }
 
     fn corners(&self) -> impl Iterator<Item = Vector3<f64>> + '_ {
@@ -88,19 +96,25 @@ impl Bounds {
             .sqrt()
     }
 
-    /// Whether the ray (origin, 1 / direction) passes through the box (slab test).
+    /// Where the ray (origin, 1 / direction) enters the box, if it passes through it
+    /// (slab test; 0 from inside).
     #[inline]
-    fn ray_hits(&self, origin: &Vector3<f64>, inv_dir: &Vector3<f64>) -> bool {
+    fn entry(&self, origin: &Vector3<f64>, inv_dir: &Vector3<f64>) -> Option<f64> {
         let (mut near, mut far) = (0.0f64, f64::INFINITY);
         for i in 0..3 {
             let a = (self.min[i] - origin[i]) * inv_dir[i];
             let b = (self.max[i] - origin[i]) * inv_dir[i];
-            // f64::min / max skip a NaN (a zero direction component with the origin on
-            // a slab plane), which keeps the box.
-            near = near.max(a.min(b));
-            far = far.min(a.max(b));
+            // A NaN (a zero direction component with the origin on a slab plane) fails
+            // every comparison, so it never narrows the interval: the box is kept.
+            let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+            if lo > near {
+                near = lo;
+            }
+            if hi < far {
+                far = hi;
+            }
         }
-        near <= far
+        (near <= far).then_some(near)
     }
 }
 
@@ -190,6 +204,11 @@ impl Coverage {
     /// Whether no collider's box reaches pixel (u, v)'s tile.
     pub(super) fn tile_is_empty(&self, pixel: (u32, u32)) -> bool {
         self.tile(pixel).is_empty()
+    }
+
+    /// Per tile (row by row, `TILE` pixels a side), whether some collider's box reaches it.
+    pub(super) fn reached_tiles(&self) -> Vec<bool> {
+        self.tiles.iter().map(|t| !t.is_empty()).collect()
     }
 
     /// Whether a camera ray through pixel (u, v) from `eye` along the unit `dir` may
@@ -307,7 +326,12 @@ impl Caster for Bins<'_> {
             if self.eye_distance[i] > f64::from(best_toi) {
                 break;
             }
-            if !self.coverage.bounds[i].ray_may_meet(&self.eye, dir, &inv_dir) {
+            let bounds = &self.coverage.bounds[i];
+            let Some(entry) = bounds.ray_entry(&self.eye, dir, &inv_dir) else {
+                continue;
+            };
+            // An analytic shape met past the best hit cannot be nearer nor tie with it.
+            if bounds.analytic && entry > f64::from(best_toi) {
                 continue;
             }
             let (handle, c) = self.colliders[i];
@@ -360,17 +384,63 @@ impl Caster for Bins<'_> {
 }
 
 /// The pixels (min u, min v, max u, max v, inclusive) whose rays may meet the box; the
-/// whole image when the box reaches behind the camera.
+/// whole image when the eye is inside it.
 fn pixel_rect(extrinsics: &Isometry3<f64>, camera: &Camera, b: &Bounds) -> Option<[u32; 4]> {
+    let corners: Vec<Vector3<f64>> = b.corners().collect();
+    hull_pixel_rect(
+        extrinsics,
+        camera,
+        &corners,
+        b.distance(&camera.pose.translation.vector),
+    )
+}
+
+/// The pixels (min u, min v, max u, max v, inclusive) whose rays may meet the convex hull
+/// of `points` (world frame), `distance` or more from the eye (0: the eye may be inside,
+/// and every pixel is returned).
+///
+/// A hull that reaches behind the camera is clipped to the part at camera depth `z >=
+/// eps` first. `eps` is small enough that a point of the hull nearer than that (at
+/// least `distance` from the optical centre) lies outside the view of every pixel.
+fn hull_pixel_rect(
+    extrinsics: &Isometry3<f64>,
+    camera: &Camera,
+    points: &[Vector3<f64>],
+    distance: f64,
+) -> Option<[u32; 4]> {
     let k = &camera.intrinsics;
     let (w, h) = (k.width, k.height);
-    let mut lo = [f64::INFINITY; 2];
-    let mut hi = [f64::NEG_INFINITY; 2];
-    for corner in b.corners() {
-        let c = extrinsics * Point3::from(corner);
-        if c.z <= 1e-3 {
+    let corners: Vec<Point3<f64>> = points.iter().map(|c| extrinsics * Point3::from(*c)).collect();
+    let mut projected = corners.clone();
+    if corners.iter().any(|c| c.z <= 1e-3) {
+        // Widest slope of a pixel ray off the optical axis, x / z and y / z.
+        let slope_x = k.cx.abs().max((f64::from(w) - k.cx).abs()) / k.fx.abs();
+        let slope_y = k.cy.abs().max((f64::from(h) - k.cy).abs()) / k.fy.abs();
+        // A point with z < eps at `distance` or more from the eye has |x| or |y| >=
+        // distance / 2, so |x| / z or |y| / z > 2 (1 + slope_x + slope_y): outside
+        // every pixel's ray.
+        let eps = distance / (4.0 * (1.0 + slope_x + slope_y));
+        if eps.is_nan() || eps <= 0.0 {
             return Some([0, 0, w - 1, h - 1]);
         }
+        projected.retain(|c| c.z >= eps);
+        // Every vertex of the clipped hull is a point or lies on a segment between two
+        // of them that crosses z = eps.
+        for (i, p) in corners.iter().enumerate() {
+            for q in &corners[i + 1..] {
+                if (p.z - eps) * (q.z - eps) < 0.0 {
+                    let s = (eps - p.z) / (q.z - p.z);
+                    projected.push(Point3::from(p.coords + (q.coords - p.coords) * s));
+                }
+            }
+        }
+        if projected.is_empty() {
+            return None;
+        }
+    }
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    for c in &projected {
         let x = [k.fx * c.x / c.z + k.cx, k.fy * c.y / c.z + k.cy];
         for i in 0..2 {
             lo[i] = lo[i].min(x[i]);
@@ -385,6 +455,81 @@ fn pixel_rect(extrinsics: &Isometry3<f64>, camera: &Camera, b: &Bounds) -> Optio
     }
     let clamp = |x: f64, n: u32| x.clamp(0.0, f64::from(n - 1)) as u32;
     Some([clamp(u0, w), clamp(v0, h), clamp(u1, w), clamp(v1, h)])
+}
+
+/// Growth of a box before its shadow is swept (m): the shadow ray starts 1 mm off the
+/// surface, and rays are cast in f32.
+const SHADOW_MARGIN: f64 = 3e-3;
+
+/// Per image tile (as [`Coverage`] numbers them), whether a surface seen there may fall
+/// in the shadow of one of `changed` (its shadow test may meet the collider): the
+/// tiles its shadow volume covers. That volume is the box swept against the light
+/// (`light_direction`, the way the light travels) as far as a shadow ray reaches, cut
+/// where it leaves `scene`, the box of every collider (surfaces that take shadow tests
+/// lie on colliders).
+pub(super) fn shadow_tiles(
+    changed: &[Bounds],
+    scene: &[Bounds],
+    camera: &Camera,
+    light_direction: &Vector3<f64>,
+    reach: f64,
+) -> Vec<bool> {
+    let (w, h) = (camera.intrinsics.width, camera.intrinsics.height);
+    let tiles_x = w.div_ceil(TILE);
+    let mut tiles = vec![false; (tiles_x * h.div_ceil(TILE)) as usize];
+    let grow = Vector3::repeat(SHADOW_MARGIN);
+    let Some((scene_min, scene_max)) = scene
+        .iter()
+        .map(|b| (b.min - grow, b.max + grow))
+        .reduce(|a, b| (a.0.inf(&b.0), a.1.sup(&b.1)))
+    else {
+        return tiles;
+    };
+    let down = light_direction.normalize();
+    let extrinsics = camera.extrinsics();
+    let eye = camera.pose.translation.vector;
+    for b in changed {
+        let grown = Bounds {
+            min: b.min - grow,
+            max: b.max + grow,
+            core: None,
+            analytic: false,
+        };
+        // Past `sweep` every corner, so the whole box, has left the scene on some axis.
+        let mut sweep = reach;
+        for i in 0..3 {
+            if down[i].abs() > 1e-9 {
+                let wall = if down[i] > 0.0 { scene_max[i] } else { scene_min[i] };
+                let leave = grown
+                    .corners()
+                    .map(|c| (wall - c[i]) / down[i])
+                    .fold(f64::NEG_INFINITY, f64::max);
+                sweep = sweep.min(leave.max(0.0));
+            }
+        }
+        let mut points: Vec<Vector3<f64>> = grown.corners().collect();
+        points.extend(grown.corners().map(|c| c + down * sweep));
+        let hull_box = Bounds {
+            min: points
+                .iter()
+                .fold(Vector3::repeat(f64::INFINITY), |m, p| m.inf(p)),
+            max: points
+                .iter()
+                .fold(Vector3::repeat(f64::NEG_INFINITY), |m, p| m.sup(p)),
+            core: None,
+            analytic: false,
+        };
+        let Some([u0, v0, u1, v1]) = hull_pixel_rect(&extrinsics, camera, &points, hull_box.distance(&eye))
+        else {
+            continue;
+        };
+        for ty in v0 / TILE..=v1 / TILE {
+            for tx in u0 / TILE..=u1 / TILE {
+                tiles[(ty * tiles_x + tx) as usize] = true;
+            }
+        }
+    }
+    tiles
 }
 
 /// Shadow-ray candidates: boxes projected along the light onto a plane across it.

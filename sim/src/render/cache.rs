@@ -21,38 +21,117 @@ use nrvlm_core::time::ms_since;
 use rapier3d::parry::bounding_volume::Aabb;
 use rapier3d::prelude::*;
 
-use super::bins::{pipeline_colliders, Bins, Bounds, Coverage};
+use super::bins::{pipeline_colliders, shadow_tiles, Bins, Bounds, Coverage};
 use nalgebra::Vector3;
 
+use super::passes::draw;
 use super::{
-    diffuse, render_with, shade, Appearance, Caster, Light, RenderPhases, RenderedFrame, Room, Sample,
-    Texture,
+    diffuse, shade, Appearance, Caster, Light, RenderPhases, RenderedFrame, Room, Sample, Texture,
+    MAX_DISTANCE,
 };
-use crate::camera::Camera;
+use crate::camera::{Camera, Image};
 
-/// A frame kept for reuse, per pixel: the centre ray's sample and depth, and the four
-/// subsamples of the pixels that were edges.
+/// How far a shadow ray looks (m), with a margin for its f32 arithmetic.
+const SHADOW_REACH: f64 = MAX_DISTANCE as f64 + 0.5;
+
+/// A camera's frame, kept to draw the next one over, per pixel (row-major): the centre
+/// ray's sample, depth, label and final colour, the four subsamples of edge pixels, and
+/// whether one of its samples was a tie.
 pub(super) struct Layer {
     pub(super) centre: Vec<Sample>,
     pub(super) depth: Vec<f32>,
+    pub(super) labels: Vec<u16>,
+    pub(super) rgb: Vec<[u8; 3]>,
     /// Per pixel, its place in `subsamples` (`u32::MAX`: not an edge).
     pub(super) subsample_index: Vec<u32>,
-    pub(super) subsamples: Vec<[Sample; 4]>,
+    subsamples: Vec<[Sample; 4]>,
+    /// How many entries of `subsamples` a pixel points to (the rest are stale).
+    live_subsamples: usize,
+    pub(super) tied: Vec<bool>,
 }
 
 impl Layer {
+    /// A frame with nothing drawn: no surfaces, depth 0, label 0, black, no edges.
+    pub(super) fn empty(width: u32, height: u32) -> Self {
+        let n = width as usize * height as usize;
+        Layer {
+            centre: vec![Sample::default(); n],
+            depth: vec![0.0; n],
+            labels: vec![0; n],
+            rgb: vec![[0; 3]; n],
+            subsample_index: vec![u32::MAX; n],
+            subsamples: Vec::new(),
+            live_subsamples: 0,
+            tied: vec![false; n],
+        }
+    }
+
     pub(super) fn subsamples_of(&self, pixel: usize) -> Option<&[Sample; 4]> {
         self.subsamples.get(*self.subsample_index.get(pixel)? as usize)
     }
+
+    pub(super) fn set_subsamples(&mut self, pixel: usize, samples: [Sample; 4]) {
+        match self.subsample_index[pixel] {
+            u32::MAX => {
+                self.subsample_index[pixel] = self.subsamples.len() as u32;
+                self.subsamples.push(samples);
+                self.live_subsamples += 1;
+            }
+            k => self.subsamples[k as usize] = samples,
+        }
+    }
+
+    /// `pixel` is no longer an edge.
+    pub(super) fn drop_subsamples(&mut self, pixel: usize) {
+        if self.subsample_index[pixel] != u32::MAX {
+            self.subsample_index[pixel] = u32::MAX;
+            self.live_subsamples -= 1;
+        }
+    }
+
+    /// Drops the stale subsamples once they outnumber the live ones.
+    pub(super) fn compact(&mut self) {
+        if self.subsamples.len() <= 2 * self.live_subsamples + 1024 {
+            return;
+        }
+        let mut kept = Vec::with_capacity(self.live_subsamples);
+        for index in self.subsample_index.iter_mut().filter(|k| **k != u32::MAX) {
+            kept.push(self.subsamples[*index as usize]);
+            *index = kept.len() as u32 - 1;
+        }
+        self.subsamples = kept;
+    }
+
+    /// The frame's images.
+    pub(super) fn frame(&self, width: u32, height: u32) -> RenderedFrame {
+        RenderedFrame {
+            depth: Image {
+                width,
+                height,
+                data: self.depth.clone(),
+            },
+            rgb: Image {
+                width,
+                height,
+                data: self.rgb.clone(),
+            },
+            labels: Image {
+                width,
+                height,
+                data: self.labels.clone(),
+            },
+        }
+    }
 }
 
-/// A frame drawn over the [`Layer`] of an earlier frame of the same camera: rays that
-/// cannot meet a changed collider (where it was, nor where it is) take the layer's
-/// sample, its shadow test redone where a changed collider may shade it.
+/// What a frame drawn over a camera's [`Layer`] must redo: the colliders that changed
+/// since the layer, where they were and where they are, and the tiles their shadows may
+/// reach. Rays that cannot meet a changed collider keep the layer's sample; its shadow
+/// test is redone where a changed collider may shade it.
 pub(super) struct Reuse<'r> {
-    pub(super) layer: &'r Layer,
-    /// The colliders that changed since the layer, where they were and where they are.
     pub(super) changed: &'r Coverage,
+    /// Per tile, whether a surface there may be in a changed collider's shadow.
+    pub(super) shadow_tiles: &'r [bool],
     pub(super) eye: Vector3<f64>,
 }
 
@@ -73,7 +152,12 @@ impl Reuse<'_> {
     /// collider may stand between it and the light.
     pub(super) fn diffuse(&self, caster: &impl Caster, light: &Light, sample: &Sample) -> f64 {
         match &sample.surface {
-            Some(s) if self.changed.may_shade(&(s.point + s.normal * 1e-3)) => diffuse(caster, light, s),
+            Some(s)
+                if super::takes_shadow_test(light, s)
+                    && self.changed.may_shade(&(s.point + s.normal * 1e-3)) =>
+            {
+                diffuse(caster, light, s)
+            }
             _ => sample.diffuse,
         }
     }
@@ -196,13 +280,12 @@ impl Renderer {
             let c = &self.cameras[i];
             c.camera == *camera && c.light == *light && c.room == appearance.room
         });
-        let changed = resting.map(|i| {
-            Coverage::new(
-                changed_bounds(&self.cameras[i].colliders, &states),
-                camera,
-                &light.direction,
-            )
+        let changed_bounds = resting.map(|i| changed_bounds(&self.cameras[i].colliders, &states));
+        let shadows = changed_bounds.as_ref().map(|changed| {
+            let scene: Vec<Bounds> = states.iter().map(|s| s.bounds).collect();
+            shadow_tiles(changed, &scene, camera, &light.direction, SHADOW_REACH)
         });
+        let changed = changed_bounds.map(|changed| Coverage::new(changed, camera, &light.direction));
         phases.changes_ms += ms_since(clock);
 
         let clock = Instant::now();
@@ -210,18 +293,33 @@ impl Renderer {
         let colliders = colliders.into_iter().map(|(h, c, _)| (h, c)).collect();
         let bins = Bins::new(world, colliders, bounds, camera, &light.direction);
         phases.binning_ms += ms_since(clock);
-        let reuse = resting.zip(changed.as_ref()).map(|(i, changed)| Reuse {
-            layer: &self.cameras[i].layer,
-            changed,
-            eye: camera.pose.translation.vector,
-        });
-        let (frame, layer) = render_with(&bins, camera, appearance, light, reuse.as_ref(), true, phases);
+        let reuse = changed
+            .as_ref()
+            .zip(shadows.as_deref())
+            .map(|(changed, shadow_tiles)| Reuse {
+                changed,
+                shadow_tiles,
+                eye: camera.pose.translation.vector,
+            });
+        let mut layer = match (resting, reuse.is_some()) {
+            (Some(i), true) => std::mem::replace(&mut self.cameras[i].layer, Layer::empty(0, 0)),
+            _ => Layer::empty(camera.intrinsics.width, camera.intrinsics.height),
+        };
+        let frame = draw(
+            &bins,
+            camera,
+            appearance,
+            light,
+            &mut layer,
+            reuse.as_ref(),
+            phases,
+        );
         let state = CameraState {
             camera: camera.clone(),
             light: *light,
             room: appearance.room,
             colliders: states,
-            layer: layer.expect("a captured frame has its layer"),
+            layer,
         };
         match at {
             Some(i) => self.cameras[i] = state,

@@ -16,14 +16,14 @@ use nrvlm_core::time::ms_since;
 
 use nalgebra::{Point3, Vector3};
 use rapier3d::prelude::*;
-use rayon::prelude::*;
 use rustc_hash::FxHashMap;
 
 mod bins;
 mod cache;
+mod passes;
 use bins::Bins;
+use cache::Layer;
 pub use cache::Renderer;
-use cache::{Layer, Reuse};
 
 use crate::camera::{Camera, Image};
 use crate::convert::{from_vector, to_vector};
@@ -310,7 +310,31 @@ fn shade(light: &Light, s: &Surface, diffuse: f64) -> [f64; 3] {
 }
 
 fn to_u8(rgb: [f64; 3]) -> [u8; 3] {
-    rgb.map(|c| c.round().clamp(0.0, 255.0) as u8)
+    rgb.map(channel_to_u8)
+}
+
+/// `c.round().clamp(0.0, 255.0) as u8` (round half away from zero), without the
+/// library call `round` is on this target: a tenth of a recording's instructions went
+/// there.
+#[inline]
+fn channel_to_u8(c: f64) -> u8 {
+    if c.is_nan() || c <= 0.0 {
+        // Zero, negative (rounds to at most -0) or NaN: all give 0.
+        return 0;
+    }
+    if c >= 255.0 {
+        return 255;
+    }
+    let whole = c as u32;
+    // Exact: `c` and `whole` are within 1 of each other.
+    let fraction = c - f64::from(whole);
+    (whole + u32::from(fraction >= 0.5)) as u8
+}
+
+/// Whether a surface's direct light comes from a shadow test: a collider's surface that
+/// faces the light (anything else gets the cosine alone).
+fn takes_shadow_test(light: &Light, s: &Surface) -> bool {
+    light.shadows && s.collider.is_some() && s.normal.dot(&-light.direction.normalize()) > 0.0
 }
 
 /// Wall time of each pass of a render (ms), summed over the renders it was given to.
@@ -377,7 +401,19 @@ pub fn render_timed(
     let clock = Instant::now();
     let bins = Bins::of_world(world, camera, &light.direction);
     phases.binning_ms += ms_since(clock);
-    render_with(&bins, camera, appearance, light, None, false, phases).0
+    render_afresh(&bins, camera, appearance, light, phases)
+}
+
+/// Every pixel of `camera`'s frame, traced through `caster`.
+fn render_afresh(
+    caster: &impl Caster,
+    camera: &Camera,
+    appearance: &Appearance,
+    light: &Light,
+    phases: &mut RenderPhases,
+) -> RenderedFrame {
+    let mut layer = Layer::empty(camera.intrinsics.width, camera.intrinsics.height);
+    passes::draw(caster, camera, appearance, light, &mut layer, None, phases)
 }
 
 /// What one ray gives: the surface it meets, the direct light there, its linear colour.
@@ -403,152 +439,6 @@ fn trace(
         diffuse,
         rgb: surface.as_ref().map_or([0.0; 3], |s| shade(light, s, diffuse)),
     }
-}
-
-/// Renders through `caster`; with `reuse`, rays no changed collider can meet take their
-/// sample from its layer. With `capture`, also returns this frame as a layer.
-fn render_with(
-    caster: &impl Caster,
-    camera: &Camera,
-    appearance: &Appearance,
-    light: &Light,
-    reuse: Option<&Reuse<'_>>,
-    capture: bool,
-    phases: &mut RenderPhases,
-) -> (RenderedFrame, Option<Layer>) {
-    let (w, h) = (camera.intrinsics.width, camera.intrinsics.height);
-    let pixel = |i: usize| ((i % w as usize) as u32, (i / w as usize) as u32);
-    let n = w as usize * h as usize;
-
-    // Per pixel: its surface, and whether the centre ray took it from the layer.
-    let clock = Instant::now();
-    let primary: Vec<(Option<Surface>, bool)> = (0..n)
-        .into_par_iter()
-        .with_min_len(CHUNK)
-        .map(|i| {
-            let (u, v) = pixel(i);
-            if let Some(r) = reuse {
-                let kept = &r.layer.centre[i];
-                if r.keeps(kept, (u, v), || camera.pixel_ray(u, v).1) {
-                    return (kept.surface, true);
-                }
-            }
-            let (origin, dir) = camera.pixel_ray(u, v);
-            (surface(caster, appearance, (u, v), &origin, &dir), false)
-        })
-        .collect();
-    let (surfaces, kept): (Vec<Option<Surface>>, Vec<bool>) = primary.into_iter().unzip();
-    let reused = |i: usize| reuse.filter(|_| kept[i]);
-    phases.primary_ms += ms_since(clock);
-    phases.pixels += n as u64;
-    phases.reused_pixels += kept.iter().filter(|&&k| k).count() as u64;
-
-    let clock = Instant::now();
-    let lit: Vec<f64> = (0..n)
-        .into_par_iter()
-        .with_min_len(CHUNK)
-        .map(|i| match reused(i) {
-            Some(r) => r.diffuse(caster, light, &r.layer.centre[i]),
-            None => surfaces[i].as_ref().map_or(0.0, |s| diffuse(caster, light, s)),
-        })
-        .collect();
-    phases.shadows_ms += ms_since(clock);
-
-    let clock = Instant::now();
-    let mut frame = RenderedFrame {
-        depth: Image::filled(w, h, 0.0),
-        rgb: Image::filled(w, h, [0, 0, 0]),
-        labels: Image::filled(w, h, 0),
-    };
-    let mut centre = Vec::with_capacity(if capture { n } else { 0 });
-    // Camera::depth_of_hit's arithmetic, with the extrinsics computed once.
-    let extrinsics = camera.extrinsics();
-    for (i, (s, &diffuse)) in surfaces.iter().zip(&lit).enumerate() {
-        let mut rgb = [0.0; 3];
-        if let Some(s) = s {
-            let cached = reused(i).map(|r| &r.layer.centre[i]);
-            frame.depth.data[i] = match cached {
-                Some(_) => reuse.map_or(0.0, |r| r.layer.depth[i]),
-                None => (extrinsics * Point3::from(s.point)).z as f32,
-            };
-            rgb = match cached {
-                Some(c) if c.diffuse == diffuse => c.rgb,
-                _ => shade(light, s, diffuse),
-            };
-            frame.rgb.data[i] = to_u8(rgb);
-            frame.labels.data[i] = s.label;
-        }
-        if capture {
-            centre.push(Sample {
-                surface: *s,
-                diffuse,
-                rgb,
-            });
-        }
-    }
-    phases.shading_ms += ms_since(clock);
-
-    // Anti-aliasing: edge pixels get the mean colour of four subpixel rays.
-    let clock = Instant::now();
-    let edge = |u: u32, v: u32| {
-        let (d, l) = (*frame.depth.get(u, v), *frame.labels.get(u, v));
-        [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)].iter().any(|&(du, dv)| {
-            let (nu, nv) = (i64::from(u) + du, i64::from(v) + dv);
-            if nu < 0 || nv < 0 || nu >= i64::from(w) || nv >= i64::from(h) {
-                return false;
-            }
-            let (nd, nl) = (
-                *frame.depth.get(nu as u32, nv as u32),
-                *frame.labels.get(nu as u32, nv as u32),
-            );
-            nl != l || (nd - d).abs() > EDGE_DEPTH_JUMP * d.max(nd)
-        })
-    };
-    let edges: Vec<usize> = (0..n).filter(|&i| edge(pixel(i).0, pixel(i).1)).collect();
-    let smoothed: Vec<([u8; 3], [Sample; 4])> = edges
-        .par_iter()
-        .with_min_len(CHUNK / 8)
-        .map(|&i| {
-            let (u, v) = pixel(i);
-            let cached = reuse.and_then(|r| Some((r, r.layer.subsamples_of(i)?)));
-            let mut sum = [0.0; 3];
-            let mut samples = [Sample::default(); 4];
-            for (k, (dx, dy)) in SUBSAMPLES.into_iter().enumerate() {
-                let ray = || camera.image_ray(f64::from(u) + dx, f64::from(v) + dy);
-                let s = match cached {
-                    Some((r, subs)) if r.keeps(&subs[k], (u, v), || ray().1) => {
-                        r.relight(caster, light, &subs[k])
-                    }
-                    _ => {
-                        let (origin, dir) = ray();
-                        trace(caster, appearance, light, (u, v), &origin, &dir)
-                    }
-                };
-                samples[k] = s;
-                for (acc, c) in sum.iter_mut().zip(s.rgb) {
-                    *acc += c / SUBSAMPLES.len() as f64;
-                }
-            }
-            (to_u8(sum), samples)
-        })
-        .collect();
-    let mut subsample_index = if capture { vec![u32::MAX; n] } else { Vec::new() };
-    let mut subsamples = Vec::with_capacity(if capture { edges.len() } else { 0 });
-    for (&i, (c, samples)) in edges.iter().zip(smoothed) {
-        frame.rgb.data[i] = c;
-        if capture {
-            subsample_index[i] = subsamples.len() as u32;
-            subsamples.push(samples);
-        }
-    }
-    phases.supersampling_ms += ms_since(clock);
-    let layer = capture.then(|| Layer {
-        centre,
-        depth: frame.depth.data.clone(),
-        subsample_index,
-        subsamples,
-    });
-    (frame, layer)
 }
 
 /// The query pipeline as a caster: what the renderer traced through before it had bins
@@ -579,7 +469,7 @@ pub fn render_through_pipeline(
     light: &Light,
     phases: &mut RenderPhases,
 ) -> RenderedFrame {
-    render_with(&Pipeline(world), camera, appearance, light, None, false, phases).0
+    render_afresh(&Pipeline(world), camera, appearance, light, phases)
 }
 
 #[cfg(test)]
@@ -716,6 +606,43 @@ mod tests {
                 ),
                 other => panic!("unexpected label {other}"),
             }
+        }
+    }
+
+    #[test]
+    fn channel_to_u8_rounds_as_round_then_clamp() {
+        let reference = |c: f64| c.round().clamp(0.0, 255.0) as u8;
+        let mut values = vec![
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            -0.0,
+            0.0,
+            0.5,
+            -0.5,
+            254.5,
+            255.0,
+        ];
+        values.extend([
+            0.49999999999999994,
+            254.49999999999997,
+            1e-300,
+            255.00000000000003,
+            1e9,
+        ]);
+        for k in 0..=2600 {
+            let c = f64::from(k) / 10.0 - 1.0;
+            values.extend([c, c.next_up(), c.next_down(), c + 0.05]);
+        }
+        let mut state = 1u64;
+        for _ in 0..100_000 {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            values.push((state >> 11) as f64 / (1u64 << 53) as f64 * 300.0 - 20.0);
+        }
+        for c in values {
+            assert_eq!(channel_to_u8(c), reference(c), "{c:?}");
         }
     }
 

@@ -1,5 +1,6 @@
 //! The one place where nalgebra (this crate's math) meets rapier3d 0.36's glam
-//! types (`Vector` = `Vec3`, `Rotation` = `Quat`, `Pose`), all f32 inside rapier.
+//! types (`Vector` = `Vec3`, `Rotation` = `Quat`, `Pose`), all f32 inside rapier; and
+//! where f64 values become the integers of pixels ([`round_clamped`]).
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::{Pose, Rotation, Vector};
@@ -47,4 +48,22 @@ mod tests {
         assert!((back.translation.vector - iso.translation.vector).norm() < 1e-6);
         assert!(back.rotation.angle_to(&iso.rotation) < 1e-6);
     }
+}
+
+/// `x.round().clamp(0.0, max as f64) as u32` (round half away from zero), without the
+/// library call `round` is on this target (a tenth of a recording's instructions went
+/// there, for colours and depths).
+#[inline]
+pub fn round_clamped(x: f64, max: u32) -> u32 {
+    if x.is_nan() || x <= 0.0 {
+        // Zero, negative (rounds to at most -0) or NaN: all give 0.
+        return 0;
+    }
+    if x >= f64::from(max) {
+        return max;
+    }
+    let whole = x as u32;
+    // Exact: `x` and `whole` are within 1 of each other.
+    let fraction = x - f64::from(whole);
+    whole + u32::from(fraction >= 0.5)
 }

@@ -296,7 +296,7 @@ fn write_images(dir: &Path, record: &ImageRecord<'_>, times: &mut WriteTimes) ->
                     .depth
                     .data
                     .iter()
-                    .map(|&d| (f64::from(d) * 1000.0).round().clamp(0.0, 65535.0) as u16);
+                    .map(|&d| crate::convert::round_clamped(f64::from(d) * 1000.0, 65535) as u16);
                 encode_png(
                     &path,
                     w,

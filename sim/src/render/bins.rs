@@ -241,6 +241,11 @@ pub(super) struct Bins<'a> {
     /// Per tile nearest box first.
     coverage: Coverage,
     eye: Vector3<f64>,
+    /// The eye as camera rays carry it (f32), and per collider that eye in the
+    /// collider's frame with the rotation into it: the part of parry's
+    /// `Ray::inverse_transform_by` every camera ray shares, computed once.
+    ray_eye: Vector,
+    local: Vec<(Vector, Rotation)>,
 }
 
 /// `world`'s query pipeline over every collider: what the renderer cast its rays
@@ -290,12 +295,22 @@ impl<'a> Bins<'a> {
                 a.0.total_cmp(&b.0).then(a.1.cmp(&b.1))
             });
         }
+        let ray_eye = crate::convert::to_vector(&eye);
+        let local = colliders
+            .iter()
+            .map(|(_, c)| {
+                let pose = c.position();
+                (pose.inverse_transform_point(ray_eye), pose.rotation.inverse())
+            })
+            .collect();
         Bins {
             world,
             colliders,
             eye_distance,
             coverage,
             eye,
+            ray_eye,
+            local,
         }
     }
 
@@ -305,6 +320,24 @@ impl<'a> Bins<'a> {
         let bounds = found.iter().map(|(_, c, aabb)| Bounds::of(c, aabb)).collect();
         let colliders = found.into_iter().map(|(h, c, _)| (h, c)).collect();
         Bins::new(world, colliders, bounds, camera, light_direction)
+    }
+}
+
+impl Bins<'_> {
+    /// `c.shape().cast_ray_and_get_normal(c.position(), ray, max_toi, true)` (collider
+    /// `i`), the same numbers, with the eye's part of the ray's transform precomputed.
+    #[inline]
+    fn cast_camera_ray(&self, i: usize, c: &Collider, ray: &Ray, max_toi: f32) -> Option<RayIntersection> {
+        if ray.origin != self.ray_eye {
+            return c
+                .shape()
+                .cast_ray_and_get_normal(c.position(), ray, max_toi, true);
+        }
+        let (origin, rotation) = self.local[i];
+        let local = Ray::new(origin, rotation * ray.dir);
+        c.shape()
+            .cast_local_ray_and_get_normal(&local, max_toi, true)
+            .map(|hit| hit.transform_by(c.position()))
     }
 }
 
@@ -335,10 +368,7 @@ impl Caster for Bins<'_> {
                 continue;
             }
             let (handle, c) = self.colliders[i];
-            if let Some(hit) = c
-                .shape()
-                .cast_ray_and_get_normal(c.position(), ray, best_toi, true)
-            {
+            if let Some(hit) = self.cast_camera_ray(i, c, ray, best_toi) {
                 if hit.time_of_impact < best_toi {
                     best_toi = hit.time_of_impact;
                     best = Some((handle, hit));

@@ -313,22 +313,9 @@ fn to_u8(rgb: [f64; 3]) -> [u8; 3] {
     rgb.map(channel_to_u8)
 }
 
-/// `c.round().clamp(0.0, 255.0) as u8` (round half away from zero), without the
-/// library call `round` is on this target: a tenth of a recording's instructions went
-/// there.
 #[inline]
 fn channel_to_u8(c: f64) -> u8 {
-    if c.is_nan() || c <= 0.0 {
-        // Zero, negative (rounds to at most -0) or NaN: all give 0.
-        return 0;
-    }
-    if c >= 255.0 {
-        return 255;
-    }
-    let whole = c as u32;
-    // Exact: `c` and `whole` are within 1 of each other.
-    let fraction = c - f64::from(whole);
-    (whole + u32::from(fraction >= 0.5)) as u8
+    crate::convert::round_clamped(c, 255) as u8
 }
 
 /// Whether a surface's direct light comes from a shadow test: a collider's surface that
@@ -612,6 +599,7 @@ mod tests {
     #[test]
     fn channel_to_u8_rounds_as_round_then_clamp() {
         let reference = |c: f64| c.round().clamp(0.0, 255.0) as u8;
+        let depth_mm = |c: f64| (c * 257.0).round().clamp(0.0, 65535.0) as u32;
         let mut values = vec![
             f64::NAN,
             f64::INFINITY,
@@ -643,6 +631,11 @@ mod tests {
         }
         for c in values {
             assert_eq!(channel_to_u8(c), reference(c), "{c:?}");
+            assert_eq!(
+                crate::convert::round_clamped(c * 257.0, 65535),
+                depth_mm(c),
+                "{c:?} x 257"
+            );
         }
     }
 

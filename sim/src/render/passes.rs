@@ -93,23 +93,29 @@ pub(super) fn draw(
 
     // Centre rays.
     let clock = Instant::now();
-    let candidates: Vec<usize> = (0..tiles.count())
-        .filter(|&t| ray_tiles[t])
-        .flat_map(|t| tiles.pixels(t))
-        .collect();
-    let traced: Vec<(usize, Option<Surface>)> = candidates
+    let mut candidates = Vec::with_capacity(n);
+    candidates.extend(
+        (0..tiles.count())
+            .filter(|&t| ray_tiles[t])
+            .flat_map(|t| tiles.pixels(t)),
+    );
+    // Mapped one to one (a collect of known length), then filtered.
+    let retrace: Vec<Option<Option<Surface>>> = candidates
         .par_iter()
         .with_min_len(CHUNK)
-        .filter_map(|&i| {
+        .map(|&i| {
             let (u, v) = pixel(i);
-            if let Some(r) = reuse {
-                if r.keeps(&layer.centre[i], (u, v), || camera.pixel_ray(u, v).1) {
-                    return None;
-                }
-            }
             let (origin, dir) = camera.pixel_ray(u, v);
-            Some((i, surface(caster, appearance, (u, v), &origin, &dir)))
+            if reuse.is_some_and(|r| r.keeps(&layer.centre[i], (u, v), || dir)) {
+                return None;
+            }
+            Some(surface(caster, appearance, (u, v), &origin, &dir))
         })
+        .collect();
+    let traced: Vec<(usize, Option<Surface>)> = candidates
+        .iter()
+        .zip(retrace)
+        .filter_map(|(&i, s)| Some((i, s?)))
         .collect();
     let mut retraced = vec![false; n];
     for &(i, s) in &traced {

@@ -37,19 +37,6 @@ pub fn from_pose(p: &Pose) -> Isometry3<f64> {
     )
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn round_trips_within_f32_precision() {
-        let iso = Isometry3::new(Vector3::new(0.3, -0.2, 0.9), Vector3::new(0.1, 0.7, -0.4));
-        let back = from_pose(&to_pose(&iso));
-        assert!((back.translation.vector - iso.translation.vector).norm() < 1e-6);
-        assert!(back.rotation.angle_to(&iso.rotation) < 1e-6);
-    }
-}
-
 /// `x.round().clamp(0.0, max as f64) as u32` (round half away from zero), without the
 /// library call `round` is on this target (a tenth of a recording's instructions went
 /// there, for colours and depths).
@@ -66,4 +53,17 @@ pub fn round_clamped(x: f64, max: u32) -> u32 {
     // Exact: `x` and `whole` are within 1 of each other.
     let fraction = x - f64::from(whole);
     whole + u32::from(fraction >= 0.5)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trips_within_f32_precision() {
+        let iso = Isometry3::new(Vector3::new(0.3, -0.2, 0.9), Vector3::new(0.1, 0.7, -0.4));
+        let back = from_pose(&to_pose(&iso));
+        assert!((back.translation.vector - iso.translation.vector).norm() < 1e-6);
+        assert!(back.rotation.angle_to(&iso.rotation) < 1e-6);
+    }
 }

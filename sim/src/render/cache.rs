@@ -5,10 +5,12 @@
 //! The fixed cameras see mostly the room, the table and objects at rest, which do not
 //! change from tick to tick. A [`Renderer`] keeps each resting camera's last frame as a
 //! [`Layer`] (per pixel: what the ray met, the light there, the colour; the subsamples
-//! of edge pixels) with the state of every collider then. The next frame traces only
-//! the pixels whose tile a changed collider's box reaches (where it was, or where it is
-//! now) and redoes the shadow test only where such a box may stand between a surface
-//! and the light; every other pixel takes the layer's sample. That is exact, not an
+//! of edge pixels) with the state of every collider then, and the next frame is drawn
+//! over it in place ([`super::passes::draw`]). That frame re-tests only the rays of the
+//! tiles a changed collider's box reaches (where it was, or where it is now) and redoes
+//! the shadow test only in the tiles its shadow volume covers, where such a box may
+//! stand between a surface and the light; every other pixel keeps the layer's sample.
+//! That is exact, not an
 //! approximation: such a ray meets the same colliders in the same places, and the
 //! nearest hit and the shadow test depend only on which colliders can be met
 //! ([`super::bins::Bins::nearest`]). A collider changes when its pose, colour, label or
@@ -21,160 +23,14 @@ use nrvlm_core::time::ms_since;
 use rapier3d::parry::bounding_volume::Aabb;
 use rapier3d::prelude::*;
 
-use super::bins::{pipeline_colliders, shadow_tiles, Bins, Bounds, Coverage};
-use nalgebra::Vector3;
-
-use super::passes::draw;
-use super::{
-    diffuse, shade, Appearance, Caster, Light, RenderPhases, RenderedFrame, Room, Sample, Texture,
-    MAX_DISTANCE,
-};
-use crate::camera::{Camera, Image};
+use super::bins::{pipeline_colliders, Bins, Bounds, Coverage};
+use super::footprint::shadow_tiles;
+use super::passes::{draw, Layer, Reuse};
+use super::{Appearance, Light, RenderPhases, RenderedFrame, Room, Texture, MAX_DISTANCE};
+use crate::camera::Camera;
 
 /// How far a shadow ray looks (m), with a margin for its f32 arithmetic.
 const SHADOW_REACH: f64 = MAX_DISTANCE as f64 + 0.5;
-
-/// A camera's frame, kept to draw the next one over, per pixel (row-major): the centre
-/// ray's sample, depth, label and final colour, the four subsamples of edge pixels, and
-/// whether one of its samples was a tie.
-pub(super) struct Layer {
-    pub(super) centre: Vec<Sample>,
-    pub(super) depth: Vec<f32>,
-    pub(super) labels: Vec<u16>,
-    pub(super) rgb: Vec<[u8; 3]>,
-    /// Per pixel, its place in `subsamples` (`u32::MAX`: not an edge).
-    pub(super) subsample_index: Vec<u32>,
-    subsamples: Vec<[Sample; 4]>,
-    /// How many entries of `subsamples` a pixel points to (the rest are stale).
-    live_subsamples: usize,
-    pub(super) tied: Vec<bool>,
-}
-
-impl Layer {
-    /// A frame with nothing drawn: no surfaces, depth 0, label 0, black, no edges.
-    pub(super) fn empty(width: u32, height: u32) -> Self {
-        let n = width as usize * height as usize;
-        Layer {
-            centre: vec![Sample::default(); n],
-            depth: vec![0.0; n],
-            labels: vec![0; n],
-            rgb: vec![[0; 3]; n],
-            subsample_index: vec![u32::MAX; n],
-            subsamples: Vec::new(),
-            live_subsamples: 0,
-            tied: vec![false; n],
-        }
-    }
-
-    pub(super) fn subsamples_of(&self, pixel: usize) -> Option<&[Sample; 4]> {
-        self.subsamples.get(*self.subsample_index.get(pixel)? as usize)
-    }
-
-    pub(super) fn set_subsamples(&mut self, pixel: usize, samples: [Sample; 4]) {
-        match self.subsample_index[pixel] {
-            u32::MAX => {
-                self.subsample_index[pixel] = self.subsamples.len() as u32;
-                self.subsamples.push(samples);
-                self.live_subsamples += 1;
-            }
-            k => self.subsamples[k as usize] = samples,
-        }
-    }
-
-    /// `pixel` is no longer an edge.
-    pub(super) fn drop_subsamples(&mut self, pixel: usize) {
-        if self.subsample_index[pixel] != u32::MAX {
-            self.subsample_index[pixel] = u32::MAX;
-            self.live_subsamples -= 1;
-        }
-    }
-
-    /// Drops the stale subsamples once they outnumber the live ones.
-    pub(super) fn compact(&mut self) {
-        if self.subsamples.len() <= 2 * self.live_subsamples + 1024 {
-            return;
-        }
-        let mut kept = Vec::with_capacity(self.live_subsamples);
-        for index in self.subsample_index.iter_mut().filter(|k| **k != u32::MAX) {
-            kept.push(self.subsamples[*index as usize]);
-            *index = kept.len() as u32 - 1;
-        }
-        self.subsamples = kept;
-    }
-
-    /// The frame's images.
-    pub(super) fn frame(&self, width: u32, height: u32) -> RenderedFrame {
-        RenderedFrame {
-            depth: Image {
-                width,
-                height,
-                data: self.depth.clone(),
-            },
-            rgb: Image {
-                width,
-                height,
-                data: self.rgb.clone(),
-            },
-            labels: Image {
-                width,
-                height,
-                data: self.labels.clone(),
-            },
-        }
-    }
-}
-
-/// What a frame drawn over a camera's [`Layer`] must redo: the colliders that changed
-/// since the layer, where they were and where they are, and the tiles their shadows may
-/// reach. Rays that cannot meet a changed collider keep the layer's sample; its shadow
-/// test is redone where a changed collider may shade it.
-pub(super) struct Reuse<'r> {
-    pub(super) changed: &'r Coverage,
-    /// Per tile, whether a surface there may be in a changed collider's shadow.
-    pub(super) shadow_tiles: &'r [bool],
-    pub(super) eye: Vector3<f64>,
-}
-
-impl Reuse<'_> {
-    /// Whether the ray through `pixel` along `dir()` meets what it met in the layer: no
-    /// changed collider can be on it, and the layer's hit was no tie.
-    pub(super) fn keeps(
-        &self,
-        sample: &Sample,
-        pixel: (u32, u32),
-        dir: impl FnOnce() -> Vector3<f64>,
-    ) -> bool {
-        !sample.surface.is_some_and(|s| s.tied)
-            && (self.changed.tile_is_empty(pixel) || !self.changed.ray_may_meet(pixel, &self.eye, &dir()))
-    }
-
-    /// The direct light on a layer's sample now: the layer's, unless a changed
-    /// collider may stand between it and the light.
-    pub(super) fn diffuse(&self, caster: &impl Caster, light: &Light, sample: &Sample) -> f64 {
-        match &sample.surface {
-            Some(s)
-                if super::takes_shadow_test(light, s)
-                    && self.changed.may_shade(&(s.point + s.normal * 1e-3)) =>
-            {
-                diffuse(caster, light, s)
-            }
-            _ => sample.diffuse,
-        }
-    }
-
-    /// A layer's sample as it is now.
-    pub(super) fn relight(&self, caster: &impl Caster, light: &Light, sample: &Sample) -> Sample {
-        let diffuse = self.diffuse(caster, light, sample);
-        match &sample.surface {
-            Some(s) if diffuse != sample.diffuse => Sample {
-                surface: sample.surface,
-                diffuse,
-                rgb: shade(light, s, diffuse),
-            },
-            _ => *sample,
-        }
-    }
-}
 
 /// What a collider's pixels depend on.
 #[derive(Clone, Debug, PartialEq)]
@@ -282,8 +138,9 @@ impl Renderer {
         });
         let changed_bounds = resting.map(|i| changed_bounds(&self.cameras[i].colliders, &states));
         let shadows = changed_bounds.as_ref().map(|changed| {
-            let scene: Vec<Bounds> = states.iter().map(|s| s.bounds).collect();
-            shadow_tiles(changed, &scene, camera, &light.direction, SHADOW_REACH)
+            let changed: Vec<_> = changed.iter().map(Bounds::extent).collect();
+            let scene: Vec<_> = states.iter().map(|s| s.bounds.extent()).collect();
+            shadow_tiles(&changed, &scene, camera, &light.direction, SHADOW_REACH)
         });
         let changed = changed_bounds.map(|changed| Coverage::new(changed, camera, &light.direction));
         phases.changes_ms += ms_since(clock);

@@ -20,10 +20,11 @@ use rustc_hash::FxHashMap;
 
 mod bins;
 mod cache;
+mod footprint;
 mod passes;
 use bins::Bins;
-use cache::Layer;
 pub use cache::Renderer;
+use passes::Layer;
 
 use crate::camera::{Camera, Image};
 use crate::convert::{from_vector, to_vector};

@@ -7,10 +7,10 @@ use serde::Serialize;
 
 use crate::error::MetricsError;
 use crate::metric::Metric;
-use crate::ngrams::word_ngram_statistics;
+use crate::ngrams::token_ngram_statistics;
 use crate::pystr::{py_lower, py_rstrip};
 use crate::signature::{yes_no, RefCount, Signature};
-use crate::tokenize::BleuTokenizer;
+use crate::tokenize::{BleuTokenizer, Tokens};
 use crate::SACREBLEU_VERSION;
 
 /// Maximum n-gram order, sacrebleu's `MAX_NGRAM_ORDER`.
@@ -127,15 +127,12 @@ impl Bleu {
         }
     }
 
-    /// Lower-case (optionally), `rstrip`, tokenise; split the result on whitespace.
-    fn preprocess<'a>(&self, segment: &'a str) -> std::borrow::Cow<'a, str> {
+    /// Lower-case (optionally), `rstrip`, tokenise, split on whitespace.
+    fn preprocess<'a>(&self, segment: &'a str) -> Tokens<'a> {
         if self.lowercase {
-            self.tokenizer
-                .tokenize_for_split(py_rstrip(&py_lower(segment)))
-                .into_owned()
-                .into()
+            self.tokenizer.tokens(py_rstrip(&py_lower(segment))).into_owned()
         } else {
-            self.tokenizer.tokenize_for_split(py_rstrip(segment))
+            self.tokenizer.tokens(py_rstrip(segment))
         }
     }
 
@@ -209,9 +206,8 @@ impl Metric for Bleu {
 
     fn segment_statistics(&self, hypothesis: &str, references: &[&str]) -> Vec<f64> {
         let hyp = self.preprocess(hypothesis);
-        let refs: Vec<_> = references.iter().map(|r| self.preprocess(r)).collect();
-        let refs: Vec<&str> = refs.iter().map(|r| r.as_ref()).collect();
-        word_ngram_statistics(&hyp, &refs)
+        let refs: Vec<Tokens> = references.iter().map(|r| self.preprocess(r)).collect();
+        token_ngram_statistics(&hyp, &refs)
     }
 
     fn score_from_statistics(&self, statistics: &[f64]) -> f64 {

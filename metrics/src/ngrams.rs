@@ -1,10 +1,10 @@
 //! N-gram counting shared by the BLEU flavours and chrF.
 
-use std::hash::{BuildHasher, Hash};
+use std::hash::Hash;
 
 use rustc_hash::FxHashMap;
 
-use crate::pystr::py_split;
+use crate::tokenize::Tokens;
 
 /// Counts of n-grams, keyed by the token slice.
 pub type NgramCounts<'a, T> = FxHashMap<&'a [T], u32>;
@@ -51,14 +51,16 @@ pub fn closest_ref_len(hyp_len: usize, ref_lens: &[usize]) -> usize {
 pub const PACKED_ID_BITS: u32 = 15;
 
 /// Calls `f(key, n)` for every n-gram of orders 1..=`max_order` (<= 4) of `ids`
-/// (each id < 2^15), packed into one `u64` whose top bits hold the order n.
+/// (each id < 2^15), packed into one `u64` whose top bits hold the order n: position
+/// by position, each order's key the last one's shifted by one more id.
+#[inline(always)]
 pub fn for_each_packed_ngram(ids: &[u32], max_order: usize, mut f: impl FnMut(u64, usize)) {
     debug_assert!(max_order <= 4);
-    for n in 1..=max_order.min(ids.len()) {
-        for gram in ids.windows(n) {
-            let packed = gram
-                .iter()
-                .fold(0u64, |acc, &id| acc << PACKED_ID_BITS | u64::from(id));
+    for (i, &first) in ids.iter().enumerate() {
+        let mut packed = u64::from(first);
+        f(1 << 60 | packed, 1);
+        for (n, &id) in (2..=max_order).zip(&ids[i + 1..]) {
+            packed = packed << PACKED_ID_BITS | u64::from(id);
             f((n as u64) << 60 | packed, n);
         }
     }
@@ -143,9 +145,15 @@ const MAX_ORDER: usize = 4;
 /// by each n-gram's largest count over the references. nltk's `modified_precision`
 /// clips the same way, so both flavours share this.
 pub fn word_ngram_statistics(hyp: &str, refs: &[&str]) -> Vec<f64> {
+    let refs: Vec<Tokens> = refs.iter().map(|r| Tokens::split(*r)).collect();
+    token_ngram_statistics(&Tokens::split(hyp), &refs)
+}
+
+/// [`word_ngram_statistics`] of tokens already split (a tokenizer's [`Tokens`]).
+pub fn token_ngram_statistics(hyp: &Tokens, refs: &[Tokens]) -> Vec<f64> {
     let mut stats = vec![0.0; 2 + 2 * MAX_ORDER];
-    // Tokens become per-segment integer ids on the way out of the splitter.
-    let mut vocab = Vocabulary::with_capacity((hyp.len() + refs.iter().map(|r| r.len()).sum::<usize>()) / 6);
+    // Tokens become per-segment integer ids.
+    let mut vocab = Vocabulary::with_capacity(hyp.len() + refs.iter().map(Tokens::len).sum::<usize>());
     let hyp_ids = vocab.ids(hyp);
     let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| vocab.ids(r)).collect();
     let ref_lens: Vec<usize> = ref_ids.iter().map(Vec::len).collect();
@@ -154,8 +162,8 @@ pub fn word_ngram_statistics(hyp: &str, refs: &[&str]) -> Vec<f64> {
     if vocab.len() < 1 << PACKED_ID_BITS {
         packed_ngram_stats(&hyp_ids, &ref_ids, &mut stats);
     } else {
-        let hyp_tokens: Vec<&str> = py_split(hyp).collect();
-        let ref_tokens: Vec<Vec<&str>> = refs.iter().map(|r| py_split(r).collect()).collect();
+        let hyp_tokens: Vec<&str> = hyp.iter().collect();
+        let ref_tokens: Vec<Vec<&str>> = refs.iter().map(|r| r.iter().collect()).collect();
         sliced_ngram_stats(&hyp_tokens, &ref_tokens, &mut stats);
     }
     stats
@@ -168,7 +176,7 @@ pub fn word_ngram_statistics(hyp: &str, refs: &[&str]) -> Vec<f64> {
 struct Vocabulary<'a> {
     /// (hash, id + 1) per slot; id 0: empty.
     slots: Vec<(u64, u32)>,
-    words: Vec<&'a str>,
+    words: Vec<&'a [u8]>,
     shift: u32,
 }
 
@@ -187,21 +195,17 @@ impl<'a> Vocabulary<'a> {
         self.words.len()
     }
 
-    /// The whitespace tokens of `text` as ids (new tokens get the next id).
-    fn ids(&mut self, text: &'a str) -> Vec<u32> {
-        let mut out = Vec::with_capacity(text.len() / 2 + 1);
-        for t in py_split(text) {
-            out.push(self.id(t));
-        }
-        out
+    /// The tokens as ids (new tokens get the next id).
+    fn ids(&mut self, tokens: &'a Tokens) -> Vec<u32> {
+        tokens.byte_iter().map(|t| self.id(t)).collect()
     }
 
-    fn id(&mut self, word: &'a str) -> u32 {
+    fn id(&mut self, word: &'a [u8]) -> u32 {
         if 2 * (self.words.len() + 1) > self.slots.len() {
             self.grow();
         }
         // Odd, so a filled slot's hash is never the empty slot's 0.
-        let hash = rustc_hash::FxBuildHasher.hash_one(word) | 1;
+        let hash = word_hash(word) | 1;
         let mask = self.slots.len() - 1;
         let mut i = self.home(hash);
         loop {
@@ -238,6 +242,33 @@ impl<'a> Vocabulary<'a> {
     }
 }
 
+/// A fast hash of a short byte string (a token): its length and its bytes eight at a
+/// time, the last partial word read as wyhash reads short inputs (first, middle and last
+/// byte under 4; first and last four bytes under 8). Equal hashes are checked against
+/// the bytes, so a collision costs a comparison, never a wrong id.
+#[inline(always)]
+fn word_hash(word: &[u8]) -> u64 {
+    const K: u64 = 0xf135_7aea_2e62_a9c5;
+    let mix = |h: u64, x: u64| (h ^ x).wrapping_mul(K).rotate_left(26);
+    let mut h = word.len() as u64;
+    let mut words = word.chunks_exact(8);
+    for w in &mut words {
+        h = mix(h, u64::from_le_bytes(w.try_into().expect("eight bytes")));
+    }
+    let rest = words.remainder();
+    let n = rest.len();
+    let last = match n {
+        0 => return h,
+        1..=3 => u64::from(rest[0]) | u64::from(rest[n / 2]) << 8 | u64::from(rest[n - 1]) << 16,
+        _ => {
+            let first = u32::from_le_bytes(rest[..4].try_into().expect("four bytes"));
+            let end = u32::from_le_bytes(rest[n - 4..].try_into().expect("four bytes"));
+            u64::from(first) | u64::from(end) << 32
+        }
+    };
+    mix(h, last)
+}
+
 /// Adds matches and totals per order into `stats[2..]` from token ids (< 2^15) as
 /// packed integer n-grams.
 fn packed_ngram_stats(hyp_ids: &[u32], ref_ids: &[Vec<u32>], stats: &mut [f64]) {
@@ -258,15 +289,19 @@ fn packed_ngram_stats(hyp_ids: &[u32], ref_ids: &[Vec<u32>], stats: &mut [f64]) 
             }
         }
     }
+    let mut matches = [0u32; MAX_ORDER];
     for_each_packed_ngram(hyp_ids, MAX_ORDER, |key, n| {
-        stats[2 + MAX_ORDER + n - 1] += 1.0;
         if let Some(left) = budget.get_mut(key) {
             if *left > 0 {
                 *left -= 1;
-                stats[2 + n - 1] += 1.0;
+                matches[n - 1] += 1;
             }
         }
     });
+    for n in 1..=MAX_ORDER {
+        stats[2 + n - 1] += f64::from(matches[n - 1]);
+        stats[2 + MAX_ORDER + n - 1] += (hyp_ids.len() + 1).saturating_sub(n) as f64;
+    }
 }
 
 /// The same statistics with token-slice keys, for any number of distinct tokens.
@@ -309,7 +344,8 @@ mod tests {
         let words: Vec<String> = (0..100).map(|i| format!("w{}", i % 37)).collect();
         let text = words.join(" ");
         let mut vocab = Vocabulary::with_capacity(2);
-        let ids = vocab.ids(&text);
+        let tokens = Tokens::split(text.as_str());
+        let ids = vocab.ids(&tokens);
         assert_eq!(vocab.len(), 37);
         let expected: Vec<u32> = (0..100).map(|i| i % 37).collect();
         assert_eq!(ids, expected);

@@ -40,7 +40,7 @@ fn is_ascii_py_space(b: u8) -> bool {
 
 /// Bytes that may start a Python whitespace character: the ASCII ones and the lead
 /// bytes of the others (see [`py_space_len`]).
-const MAY_START_SPACE: [bool; 256] = {
+pub(crate) const MAY_START_SPACE: [bool; 256] = {
     let mut t = ASCII_PY_SPACE;
     t[0xC2] = true;
     t[0xE1] = true;
@@ -54,7 +54,7 @@ const MAY_START_SPACE: [bool; 256] = {
 /// U+202F, U+205F and U+3000, recognised here from their UTF-8 bytes; a continuation
 /// byte never starts a match, so a scan over valid UTF-8 cannot split a character.
 #[inline(always)]
-fn py_space_len(bytes: &[u8], i: usize) -> usize {
+pub(crate) fn py_space_len(bytes: &[u8], i: usize) -> usize {
     let b = bytes[i];
     if b < 0x80 {
         return usize::from(is_ascii_py_space(b));
@@ -180,6 +180,23 @@ mod tests {
             py_split(s).collect::<Vec<_>>(),
             s.split(is_py_space).filter(|t| !t.is_empty()).collect::<Vec<_>>()
         );
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            cases: 3000,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(29),
+            ..proptest::prelude::ProptestConfig::default()
+        })]
+        /// The byte scan splits as the char test does, next to lookalikes (another
+        /// character with a space's lead byte, control bytes).
+        #[test]
+        fn split_equals_the_char_split(
+            s in "([a-z]{0,9}|[ \t\n\u{0}\u{1b}\u{1c}\u{1f}!]|[\u{85}\u{a0}\u{a1}\u{1680}\u{1681}\u{2000}-\u{200b}\u{2028}\u{2029}\u{202f}\u{205f}\u{3000}\u{3001}“…é]){0,24}"
+        ) {
+            let expected: Vec<&str> = s.split(is_py_space).filter(|t| !t.is_empty()).collect();
+            proptest::prop_assert_eq!(py_split(&s).collect::<Vec<_>>(), expected);
+        }
     }
 
     #[test]

@@ -2,10 +2,12 @@
 
 use std::borrow::Cow;
 
-use crate::pystr::collapse_whitespace;
+use super::Tokens;
+use crate::pystr::{collapse_whitespace, py_space_len, MAY_START_SPACE};
 
 /// ASCII characters split off on their own by the first 13a rule:
 /// `{|}~`, `[\]^_` and backtick, space to `&`, `(` to `+`, `:` to `@`, and `/`.
+#[inline(always)]
 pub(crate) const fn is_13a_symbol(c: u8) -> bool {
     matches!(c, b'{'..=b'~' | b'['..=b'`' | b' '..=b'&' | b'('..=b'+' | b':'..=b'@' | b'/')
 }
@@ -80,6 +82,108 @@ pub(crate) fn tokenize_13a_spaced(line: &str) -> String {
     unsafe { String::from_utf8_unchecked(out) }
 }
 
+/// The tokens of [`tokenize_13a`] (its output split on whitespace), found while the
+/// line is rewritten, without splitting the output again.
+///
+/// The line is cut at Python whitespace first and each piece rewritten apart (padded
+/// with a space on each side, as [`rewrite_chunk`] does). That gives the same tokens:
+/// to rules 2-4 a whitespace character is, like the padding spaces, a non-digit that
+/// is not a period, comma or dash, so every match that involves it is one a padding
+/// space would make, and such a match only puts spaces beside it. A piece without a
+/// byte some rule reacts to is one token as it is; a rewritten piece's tokens are
+/// separated by the ASCII spaces the rules put in.
+pub(crate) fn tokens_13a(line: &str) -> Tokens<'static> {
+    let line = unescape_13a(line);
+    let bytes = line.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len() + bytes.len() / 2 + 8);
+    let mut spans = Vec::with_capacity(bytes.len() / 4 + 1);
+    let mut i = 0;
+    while i < bytes.len() {
+        // One scan over the line does the whitespace split and finds the rules' bytes.
+        match BYTE_CLASS[usize::from(bytes[i])] {
+            ASCII_SPACE => {
+                i += 1;
+                continue;
+            }
+            SPACE_LEAD if py_space_len(bytes, i) > 0 => {
+                i += py_space_len(bytes, i);
+                continue;
+            }
+            _ => {}
+        }
+        let piece_start = i;
+        let mut rewritten = false;
+        loop {
+            while i < bytes.len() && BYTE_CLASS[usize::from(bytes[i])] == OTHER {
+                i += 1;
+            }
+            if i == bytes.len() {
+                break;
+            }
+            match BYTE_CLASS[usize::from(bytes[i])] {
+                SPECIAL_BYTE => rewritten = true,
+                ASCII_SPACE => break,
+                _ if py_space_len(bytes, i) > 0 => break,
+                _ => {}
+            }
+            i += 1;
+        }
+        let piece = &bytes[piece_start..i];
+        let start = out.len();
+        if !rewritten {
+            out.extend_from_slice(piece);
+            spans.push((start, out.len()));
+            continue;
+        }
+        out = rewrite_chunk(piece, out);
+        // Pieces are short: a plain loop beats setting up a vectorised search.
+        let mut token_start = start;
+        for (k, &b) in out.iter().enumerate().skip(start) {
+            if b == b' ' {
+                if k > token_start {
+                    spans.push((token_start, k));
+                }
+                token_start = k + 1;
+            }
+        }
+        if out.len() > token_start {
+            spans.push((token_start, out.len()));
+        }
+    }
+    // The bytes are the line's own with ASCII spaces inserted between whole characters
+    // (see StreamingRules), so they are UTF-8.
+    debug_assert!(std::str::from_utf8(&out).is_ok());
+    // SAFETY: valid UTF-8, as above (and checked in debug builds and by the tests).
+    Tokens::from_parts(unsafe { String::from_utf8_unchecked(out) }, spans)
+}
+
+/// [`BYTE_CLASS`]: a byte no rule reacts to and no whitespace starts with.
+const OTHER: u8 = 0;
+/// [`BYTE_CLASS`]: a byte some rule reacts to ([`SPECIAL`], not whitespace).
+const SPECIAL_BYTE: u8 = 1;
+/// [`BYTE_CLASS`]: ASCII whitespace.
+const ASCII_SPACE: u8 = 2;
+/// [`BYTE_CLASS`]: a byte that starts a non-ASCII whitespace character or another one.
+const SPACE_LEAD: u8 = 3;
+/// What each byte is to [`tokens_13a`]'s scan.
+const BYTE_CLASS: [u8; 256] = {
+    let mut t = [OTHER; 256];
+    let mut b = 0;
+    while b < 256 {
+        t[b] = if MAY_START_SPACE[b] && b < 0x80 {
+            ASCII_SPACE
+        } else if MAY_START_SPACE[b] {
+            SPACE_LEAD
+        } else if SPECIAL[b] {
+            SPECIAL_BYTE
+        } else {
+            OTHER
+        };
+        b += 1;
+    }
+    t
+};
+
 /// Rules 1-4 on one space-free chunk, padded with a space on each side, appended to `out`.
 fn rewrite_chunk(chunk: &[u8], out: Vec<u8>) -> Vec<u8> {
     let mut rules = StreamingRules {
@@ -120,22 +224,40 @@ fn is_special(b: u8) -> bool {
 
 /// The language-independent part of 13a: `<skipped>`, `-\n`, `\n` and the four entities.
 fn unescape_13a(line: &str) -> Cow<'_, str> {
-    let mut line = Cow::Borrowed(line);
-    if line.contains("<skipped>") {
-        line = line.replace("<skipped>", "").into();
+    // Most lines hold none of the three bytes these rules start with: one scan tells.
+    if memchr::memchr3(b'<', b'\n', b'&', line.as_bytes()).is_none() {
+        return Cow::Borrowed(line);
     }
+    let mut line = replace_all(Cow::Borrowed(line), "<skipped>", "");
     if line.contains('\n') {
         line = line.replace("-\n", "").replace('\n', " ").into();
     }
-    if line.contains('&') {
-        line = line
-            .replace("&quot;", "\"")
-            .replace("&amp;", "&")
-            .replace("&lt;", "<")
-            .replace("&gt;", ">")
-            .into();
+    for (entity, text) in [("&quot;", "\""), ("&amp;", "&"), ("&lt;", "<"), ("&gt;", ">")] {
+        line = replace_all(line, entity, text);
     }
     line
+}
+
+/// `line.replace(pattern, with)`, one after the other as Python's `str.replace` calls
+/// are, for a `pattern` whose first byte occurs nowhere else in it (so matches cannot
+/// overlap); found from that byte's occurrences, and no copy without a match.
+fn replace_all<'a>(line: Cow<'a, str>, pattern: &str, with: &str) -> Cow<'a, str> {
+    let (bytes, first) = (line.as_bytes(), pattern.as_bytes()[0]);
+    debug_assert!(!pattern.as_bytes()[1..].contains(&first));
+    let mut matches =
+        memchr::memchr_iter(first, bytes).filter(|&i| bytes[i..].starts_with(pattern.as_bytes()));
+    let Some(found) = matches.next() else {
+        return line;
+    };
+    let mut out = String::with_capacity(line.len());
+    let mut copied = 0;
+    for i in std::iter::once(found).chain(matches) {
+        out.push_str(&line[copied..i]);
+        out.push_str(with);
+        copied = i + pattern.len();
+    }
+    out.push_str(&line[copied..]);
+    out.into()
 }
 
 /// The three two-character rules of 13a (period/comma after a non-digit, period/comma
@@ -159,6 +281,7 @@ struct StreamingRules {
 
 impl StreamingRules {
     /// `([^0-9])([\.,])` -> `\1 \2 `
+    #[inline(always)]
     fn feed(&mut self, b: u8) {
         match self.rule2.take() {
             Some(a) if !is_digit(a) && is_period_or_comma(b) => {
@@ -176,6 +299,7 @@ impl StreamingRules {
     }
 
     /// `([\.,])([^0-9])` -> ` \1 \2`
+    #[inline(always)]
     fn feed3(&mut self, b: u8) {
         match self.rule3.take() {
             Some(a) if is_period_or_comma(a) && !is_digit(b) => {
@@ -193,6 +317,7 @@ impl StreamingRules {
     }
 
     /// `([0-9])(-)` -> `\1 \2 `
+    #[inline(always)]
     fn feed4(&mut self, b: u8) {
         match self.rule4.take() {
             Some(a) if is_digit(a) && b == b'-' => self.out.extend_from_slice(&[a, b' ', b, b' ']),
@@ -271,6 +396,15 @@ mod tests {
             prop_assert_eq!(tokenize_13a(&line), multi_pass(&line));
         }
 
+        #[test]
+        fn tokens_are_the_split_of_the_output(
+            line in "([a1.,\\- é(\t&<;/'\n\u{a0}\u{2009}\u{3000}\u{2028}\u{85}“…\u{1c}]|&amp;|&quot;|<skipped>){0,30}"
+        ) {
+            let expected: Vec<String> = crate::pystr::py_split(&tokenize_13a(&line)).map(String::from).collect();
+            let tokens = tokens_13a(&line);
+            prop_assert_eq!(tokens.iter().collect::<Vec<_>>(), expected);
+        }
+
     }
 
     #[test]
@@ -281,5 +415,11 @@ mod tests {
         );
         assert_eq!(tokenize_13a("U.S. (yes)!"), "U . S . ( yes ) !");
         assert_eq!(tokenize_13a("a &amp; b&quot;"), "a & b \"");
+        // One entity after the other, as sacrebleu's chain of str.replace calls.
+        assert_eq!(
+            tokenize_13a("&amp;lt; &amp;quot; &amp;amp;&&gt;"),
+            "< & quot ; & amp ; & >"
+        );
+        assert_eq!(tokenize_13a("<skip<skipped>ped>x"), "< skipped > x");
     }
 }

@@ -160,7 +160,7 @@ pub fn token_ngram_statistics(hyp: &Tokens, refs: &[Tokens]) -> Vec<f64> {
     stats[0] = hyp_ids.len() as f64;
     stats[1] = closest_ref_len(hyp_ids.len(), &ref_lens) as f64;
     if vocab.len() < 1 << PACKED_ID_BITS {
-        packed_ngram_stats(&hyp_ids, &ref_ids, &mut stats);
+        packed_ngram_stats(&hyp_ids, &ref_ids, vocab.len(), &mut stats);
     } else {
         let hyp_tokens: Vec<&str> = hyp.iter().collect();
         let ref_tokens: Vec<Vec<&str>> = refs.iter().map(|r| r.iter().collect()).collect();
@@ -269,20 +269,33 @@ fn word_hash(word: &[u8]) -> u64 {
     mix(h, last)
 }
 
-/// Adds matches and totals per order into `stats[2..]` from token ids (< 2^15) as
-/// packed integer n-grams.
-fn packed_ngram_stats(hyp_ids: &[u32], ref_ids: &[Vec<u32>], stats: &mut [f64]) {
+/// Adds matches and totals per order into `stats[2..]` from token ids (< `vocabulary`
+/// <= 2^15): unigrams counted in an array indexed by id, longer n-grams as packed
+/// integer keys in a table.
+fn packed_ngram_stats(hyp_ids: &[u32], ref_ids: &[Vec<u32>], vocabulary: usize, stats: &mut [f64]) {
     // Clipped matches as a budget: each reference n-gram may be matched as often as
     // its largest count over the references, so summing over hypothesis occurrences
     // gives sum(min(hyp_count, max_ref_count)) without counting the hypothesis.
+    let id_of = |key: u64| (key & ((1 << PACKED_ID_BITS) - 1)) as usize;
     let max_ref = ref_ids.iter().map(Vec::len).max().unwrap_or(0);
-    let mut budget = PackedCounts::with_capacity(ref_ids.iter().map(|r| r.len() * MAX_ORDER).sum());
+    let mut unigrams = vec![0u32; vocabulary];
+    let mut budget = PackedCounts::with_capacity(ref_ids.iter().map(|r| r.len() * (MAX_ORDER - 1)).sum());
     for (k, r) in ref_ids.iter().enumerate() {
         if k == 0 {
-            for_each_packed_ngram(r, MAX_ORDER, |key, _| *budget.entry(key) += 1);
+            for_each_packed_ngram(r, MAX_ORDER, |key, n| match n {
+                1 => unigrams[id_of(key)] += 1,
+                _ => *budget.entry(key) += 1,
+            });
         } else {
-            let mut this_ref = PackedCounts::with_capacity(max_ref * MAX_ORDER);
-            for_each_packed_ngram(r, MAX_ORDER, |key, _| *this_ref.entry(key) += 1);
+            let mut these_unigrams = vec![0u32; vocabulary];
+            let mut this_ref = PackedCounts::with_capacity(max_ref * (MAX_ORDER - 1));
+            for_each_packed_ngram(r, MAX_ORDER, |key, n| match n {
+                1 => these_unigrams[id_of(key)] += 1,
+                _ => *this_ref.entry(key) += 1,
+            });
+            for (slot, c) in unigrams.iter_mut().zip(these_unigrams) {
+                *slot = (*slot).max(c);
+            }
             for (key, c) in this_ref.iter() {
                 let slot = budget.entry(key);
                 *slot = (*slot).max(c);
@@ -291,7 +304,11 @@ fn packed_ngram_stats(hyp_ids: &[u32], ref_ids: &[Vec<u32>], stats: &mut [f64]) 
     }
     let mut matches = [0u32; MAX_ORDER];
     for_each_packed_ngram(hyp_ids, MAX_ORDER, |key, n| {
-        if let Some(left) = budget.get_mut(key) {
+        let left = match n {
+            1 => Some(&mut unigrams[id_of(key)]),
+            _ => budget.get_mut(key),
+        };
+        if let Some(left) = left {
             if *left > 0 {
                 *left -= 1;
                 matches[n - 1] += 1;
@@ -332,7 +349,7 @@ mod tests {
         let ref_ids: Vec<Vec<u32>> = refs.iter().map(|r| r.iter().map(id).collect()).collect();
         let mut packed = vec![0.0; 10];
         let mut sliced = vec![0.0; 10];
-        packed_ngram_stats(&hyp_ids, &ref_ids, &mut packed);
+        packed_ngram_stats(&hyp_ids, &ref_ids, 3, &mut packed);
         sliced_ngram_stats(&hyp, &refs, &mut sliced);
         assert_eq!(packed, sliced);
         // Unigram matches a2 + b3 + c1, bigram matches ab2 + ba2 (clipped by the best reference).

@@ -119,11 +119,15 @@ impl<'a> Iterator for PySplit<'a> {
 
 /// Python's `str.rstrip()` with no arguments.
 pub fn py_rstrip(s: &str) -> &str {
-    // Most segments end in a letter or a full stop: one byte tells.
-    match s.as_bytes().last() {
-        Some(&b) if b < 0x80 && !is_ascii_py_space(b) => s,
-        _ => s.trim_end_matches(is_py_space),
+    let mut rest = s;
+    // Most segments end in a letter or a full stop: one char tells.
+    while let Some(c) = rest.chars().next_back() {
+        if !is_py_space(c) {
+            break;
+        }
+        rest = &rest[..rest.len() - c.len_utf8()];
     }
+    rest
 }
 
 /// `' '.join(s.split())`: collapse Python whitespace runs to one space, trim both ends.

@@ -278,13 +278,17 @@ pub struct WriteTimes {
     pub write_ms: f64,
 }
 
+/// The folder of one camera's images of one kind (`<camera>_<kind>`).
+fn image_dir(dir: &Path, camera: &str, kind: &str) -> PathBuf {
+    dir.join(format!("{camera}_{kind}"))
+}
+
 fn write_images(dir: &Path, record: &ImageRecord<'_>, times: &mut WriteTimes) -> Result<(), EpisodeIoError> {
     let name = format!("{:04}.png", record.frame);
     let img = record.images;
     let (w, h) = (img.rgb.width, img.rgb.height);
     for kind in IMAGE_KINDS {
-        let sub = dir.join(format!("{}_{kind}", record.camera));
-        let path = sub.join(&name);
+        let path = image_dir(dir, record.camera, kind).join(&name);
         let clock = Instant::now();
         let bytes = match kind {
             "rgb" => {
@@ -319,7 +323,6 @@ fn write_images(dir: &Path, record: &ImageRecord<'_>, times: &mut WriteTimes) ->
             }
         };
         times.encode_ms += ms_since(clock);
-        fs::create_dir_all(&sub).map_err(io(&sub))?;
         fs::write(&path, bytes).map_err(io(&path))?;
     }
     Ok(())
@@ -378,6 +381,14 @@ pub fn write_episode_timed(
         }
         let low_path = tmp.join("low_dim.jsonl");
         fs::write(&low_path, lines).map_err(io(&low_path))?;
+        // Each camera's image folders once, not once per image.
+        let cameras: std::collections::BTreeSet<&str> = images.iter().map(|r| r.camera).collect();
+        for camera in cameras {
+            for kind in IMAGE_KINDS {
+                let sub = image_dir(&tmp, camera, kind);
+                fs::create_dir(&sub).map_err(io(&sub))?;
+            }
+        }
         for record in images {
             write_images(&tmp, record, times)?;
         }
@@ -418,9 +429,7 @@ pub fn verify_images(dir: &Path, meta: &EpisodeMeta) -> Result<(), EpisodeIoErro
             })?;
         for kind in IMAGE_KINDS {
             for frame in frames {
-                let path = dir
-                    .join(format!("{camera}_{kind}"))
-                    .join(format!("{frame:04}.png"));
+                let path = image_dir(dir, camera, kind).join(format!("{frame:04}.png"));
                 let invalid = |message: &str| EpisodeIoError::Invalid {
                     path: path.clone(),
                     message: message.to_string(),

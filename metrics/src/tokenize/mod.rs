@@ -154,7 +154,7 @@ impl<'a> Tokens<'a> {
 }
 
 /// Appends the byte ranges of `text`'s whitespace tokens, offset by `base`.
-pub(crate) fn push_split_spans(text: &str, base: usize, spans: &mut Vec<(usize, usize)>) {
+fn push_split_spans(text: &str, base: usize, spans: &mut Vec<(usize, usize)>) {
     let origin = text.as_ptr() as usize;
     for token in py_split(text) {
         // Every token is a slice of `text`: its offset is the pointers' difference.

@@ -278,17 +278,22 @@ pub struct WriteTimes {
     pub write_ms: f64,
 }
 
-/// The folder of one camera's images of one kind (`<camera>_<kind>`).
+/// The folder of one camera's images of one kind in an episode folder (`<camera>_<kind>`).
 fn image_dir(dir: &Path, camera: &str, kind: &str) -> PathBuf {
     dir.join(format!("{camera}_{kind}"))
 }
 
+/// One image of an episode folder: `<camera>_<kind>/<frame:04>.png` (kind: one of
+/// [`IMAGE_KINDS`]); the one place the layout's image names are spelt.
+pub fn image_path(dir: &Path, camera: &str, kind: &str, frame: usize) -> PathBuf {
+    image_dir(dir, camera, kind).join(format!("{frame:04}.png"))
+}
+
 fn write_images(dir: &Path, record: &ImageRecord<'_>, times: &mut WriteTimes) -> Result<(), EpisodeIoError> {
-    let name = format!("{:04}.png", record.frame);
     let img = record.images;
     let (w, h) = (img.rgb.width, img.rgb.height);
     for kind in IMAGE_KINDS {
-        let path = image_dir(dir, record.camera, kind).join(&name);
+        let path = image_path(dir, record.camera, kind, record.frame);
         let clock = Instant::now();
         let bytes = match kind {
             "rgb" => {
@@ -429,7 +434,7 @@ pub fn verify_images(dir: &Path, meta: &EpisodeMeta) -> Result<(), EpisodeIoErro
             })?;
         for kind in IMAGE_KINDS {
             for frame in frames {
-                let path = image_dir(dir, camera, kind).join(format!("{frame:04}.png"));
+                let path = image_path(dir, camera, kind, *frame);
                 let invalid = |message: &str| EpisodeIoError::Invalid {
                     path: path.clone(),
                     message: message.to_string(),

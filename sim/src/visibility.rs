@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::episode::{read_episode, read_mask_png, EpisodeIoError};
+use crate::episode::{image_path, read_episode, read_mask_png, EpisodeIoError};
 
 /// Pixels of the target part that count as "visible" (of 128 x 128).
 pub const VISIBLE_PIXELS: u32 = 20;
@@ -78,10 +78,7 @@ fn episode_pixels(dir: &Path) -> Result<Vec<(String, String, u32)>, EpisodeIoErr
                 if frames.binary_search(&frame).is_err() {
                     continue;
                 }
-                let mask = read_mask_png(
-                    &dir.join(format!("{}_mask", camera.name))
-                        .join(format!("{frame:04}.png")),
-                )?;
+                let mask = read_mask_png(&image_path(dir, &camera.name, "mask", frame))?;
                 pixels.push(mask.data.iter().filter(|&&l| l == label).count() as u32);
             }
             if !pixels.is_empty() {

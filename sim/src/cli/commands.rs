@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use serde_json::json;
 
 use super::{EpisodeArgs, Format, FormatArgs, OutArgs};
-use crate::episode::{read_episode, write_rgb_png};
+use crate::episode::{image_path, read_episode, write_rgb_png};
 use crate::motion::{Action, Executor};
 use crate::record::{self, Destination, RecordMode, VIDEO_EVERY};
 use crate::rollout::{self, execute, LiveEpisode};
@@ -444,7 +444,7 @@ pub(super) fn gif_of(dir: &std::path::Path, out: &std::path::Path) -> Result<()>
         .map(|f| {
             f.iter()
                 .filter(|&&i| i.is_multiple_of(VIDEO_EVERY))
-                .map(|i| dir.join(format!("{}_rgb/{i:04}.png", CAMERAS[0])))
+                .map(|&i| image_path(dir, CAMERAS[0], "rgb", i))
                 .collect()
         })
         .unwrap_or_default();

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::Isometry3;
 
 use crate::camera::{fuse_point_cloud, Camera, Image, PointCloud, View};
-use crate::episode::EpisodeMeta;
+use crate::episode::{image_path, EpisodeMeta};
 use crate::scene::TABLETOP_BOUNDS;
 
 /// What can go wrong reading a dataset: every variant names the folder or file.
@@ -231,10 +231,7 @@ pub fn first_frame_number(ep: &RecordedEpisode, camera: &str) -> Result<usize> {
 /// Reads `<camera>_rgb/NNNN.png`.
 pub fn read_rgb(ep: &RecordedEpisode, camera: &str, frame: usize) -> Result<Image<[u8; 3]>> {
     let camera = resolve_camera(ep, camera);
-    let path = ep
-        .dir
-        .join(format!("{camera}_rgb"))
-        .join(format!("{frame:04}.png"));
+    let path = image_path(&ep.dir, camera, "rgb", frame);
     crate::episode::read_rgb_png(&path).map_err(ReadError::from)
 }
 
@@ -255,10 +252,7 @@ impl From<crate::episode::EpisodeIoError> for ReadError {
 /// Reads `<camera>_depth/NNNN.png` in metres.
 pub fn read_depth(ep: &RecordedEpisode, camera: &str, frame: usize) -> Result<(u32, u32, Vec<f32>)> {
     let camera = resolve_camera(ep, camera);
-    let path = ep
-        .dir
-        .join(format!("{camera}_depth"))
-        .join(format!("{frame:04}.png"));
+    let path = image_path(&ep.dir, camera, "depth", frame);
     let img = crate::episode::read_depth_png(&path).map_err(|e| ReadError::Episode {
         path: path.clone(),
         message: e.to_string(),
@@ -324,10 +318,7 @@ pub fn recorded_views(
             });
         }
         let label = if labels {
-            let path = ep
-                .dir
-                .join(format!("{}_mask", c.name))
-                .join(format!("{frame:04}.png"));
+            let path = image_path(&ep.dir, &c.name, "mask", frame);
             crate::episode::read_mask_png(&path)?
         } else {
             Image::filled(w, h, 0u16)

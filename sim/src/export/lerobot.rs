@@ -26,6 +26,7 @@ use serde_json::{json, Value};
 
 use super::parquet::{self, Table, Values};
 use super::{create_parent, read_bytes, write_file, ExportEpisode, ExportError, Result};
+use crate::episode::image_path;
 
 pub const CODEBASE_VERSION: &str = "v3.0";
 /// LeRobot's default size limit of one data file.
@@ -414,12 +415,7 @@ pub fn write(
             cols.index.push(global);
             cols.task_index.push(task_index);
             for (ci, cam) in cameras.iter().enumerate() {
-                let png = read_bytes(
-                    &ep.episode
-                        .dir
-                        .join(format!("{cam}_rgb"))
-                        .join(format!("{f:04}.png")),
-                )?;
+                let png = read_bytes(&image_path(&ep.episode.dir, cam, "rgb", f))?;
                 cols.bytes += png.len();
                 cols.images[ci].push((png, format!("frame-{f:06}.png")));
             }

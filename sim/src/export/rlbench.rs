@@ -26,7 +26,7 @@ use serde_json::json;
 use super::pickle::{dumps, matrix, vector, Py};
 use super::{read_bytes, write_file, ExportEpisode, Result};
 use crate::camera::Image;
-use crate::episode::{read_depth_png, read_mask_png, write_rgb_png, Pose};
+use crate::episode::{image_path, read_depth_png, read_mask_png, write_rgb_png, Pose};
 
 /// RLBench's `DEPTH_SCALE` in the PerAct-era datasets (24-bit RGB-coded depth).
 pub const DEPTH_SCALE: f64 = 16_777_215.0;
@@ -145,12 +145,7 @@ fn write_episode(ep: &ExportEpisode, cameras: &[String], dir: &Path) -> Result<(
             std::fs::create_dir_all(&folder).map_err(nrvlm_core::error::io(&folder))?;
         }
         for f in 0..m.frames {
-            let src = |kind: &str| {
-                ep.episode
-                    .dir
-                    .join(format!("{cam}_{kind}"))
-                    .join(format!("{f:04}.png"))
-            };
+            let src = |kind: &str| image_path(&ep.episode.dir, cam, kind, f);
             let dst = |kind: &str| dir.join(format!("{cam}_{kind}")).join(format!("{f}.png"));
             write_file(&dst("rgb"), &read_bytes(&src("rgb"))?)?;
             let depth = depth_to_rgb(&read_depth_png(&src("depth"))?);

@@ -1,8 +1,7 @@
 //! Tokenizers, kept apart from the metrics that use them (as sacrebleu does).
 //!
-//! Each returns the tokenised line as one string; metrics split it on
-//! Python whitespace. [`BleuTokenizer::tokens`] gives the split tokens directly
-//! ([`Tokens`]), which for 13a skips the second scan of the line.
+//! Each returns the tokenised line as one string; [`BleuTokenizer::tokens`] gives the
+//! same split on Python whitespace ([`Tokens`]), which is what the metrics count.
 
 mod intl;
 pub mod tercom;
@@ -43,22 +42,14 @@ impl BleuTokenizer {
         }
     }
 
-    /// A string whose whitespace split gives the tokens of [`Self::tokenize`],
-    /// skipping the final collapse (and any copy for `none`).
-    pub fn tokenize_for_split(self, line: &str) -> std::borrow::Cow<'_, str> {
-        match self {
-            BleuTokenizer::T13a => tok13a::tokenize_13a_spaced(line).into(),
-            BleuTokenizer::Intl => intl::tokenize_intl_spaced(line).into(),
-            BleuTokenizer::Char => tokenize_char(line).into(),
-            BleuTokenizer::None => line.into(),
-        }
-    }
-
-    /// The tokens of [`Self::tokenize`], as the whitespace split of its output.
+    /// The tokens of [`Self::tokenize`], as the whitespace split of its output (13a finds
+    /// them while it rewrites the line; the others split their output).
     pub fn tokens(self, line: &str) -> Tokens<'_> {
         match self {
             BleuTokenizer::T13a => tok13a::tokens_13a(line),
-            other => Tokens::split(other.tokenize_for_split(line)),
+            BleuTokenizer::Intl => Tokens::split(intl::tokenize_intl_spaced(line)),
+            BleuTokenizer::Char => Tokens::split(tokenize_char(line)),
+            BleuTokenizer::None => Tokens::split(line),
         }
     }
 

@@ -3,7 +3,7 @@
 use std::borrow::Cow;
 
 use super::Tokens;
-use crate::pystr::{collapse_whitespace, py_space_len, MAY_START_SPACE};
+use crate::pystr::{py_space_len, MAY_START_SPACE};
 
 /// ASCII characters split off on their own by the first 13a rule:
 /// `{|}~`, `[\]^_` and backtick, space to `&`, `(` to `+`, `:` to `@`, and `/`.
@@ -50,40 +50,15 @@ pub(crate) fn period_comma_dash_rules(s: &str) -> String {
     String::from_utf8(rules.finish()).expect("spaces are only inserted between whole characters")
 }
 
-/// Tokenizes one line exactly as `sacrebleu.tokenizers.tokenizer_13a.Tokenizer13a`.
+/// Tokenizes one line exactly as `sacrebleu.tokenizers.tokenizer_13a.Tokenizer13a`:
+/// its tokens ([`tokens_13a`]) joined by single spaces, as sacrebleu's final
+/// `' '.join(line.split())` leaves them.
 pub fn tokenize_13a(line: &str) -> String {
-    collapse_whitespace(&tokenize_13a_spaced(line))
+    tokens_13a(line).iter().collect::<Vec<_>>().join(" ")
 }
 
-/// 13a without the final whitespace collapse: splitting it on whitespace gives the
-/// same tokens as splitting [`tokenize_13a`], one pass cheaper.
-///
-/// Works chunk by chunk between ASCII spaces. That is exact: rule 1 turns every space
-/// into three, and no rule can carry state across two consecutive spaces (a space is
-/// never the second character of rule 2, never the first of rules 3 and 4, and is
-/// consumed as the second of rule 3 only right after a period or comma). A chunk with
-/// no digit, period, comma, dash or 13a symbol is left as it is by every rule.
-pub(crate) fn tokenize_13a_spaced(line: &str) -> String {
-    let line = unescape_13a(line);
-    let mut out = Vec::with_capacity(line.len() * 2 + 8);
-    for chunk in line.as_bytes().split(|&b| b == b' ') {
-        if chunk.iter().all(|&b| !is_special(b)) {
-            out.extend_from_slice(chunk);
-            out.push(b' ');
-            continue;
-        }
-        out = rewrite_chunk(chunk, out);
-    }
-    // The bytes are the line's own with ASCII spaces inserted between whole characters
-    // (see StreamingRules), so they are UTF-8; checking that again was a seventh of the
-    // time on non-ASCII text.
-    debug_assert!(std::str::from_utf8(&out).is_ok());
-    // SAFETY: valid UTF-8, as above (and checked in debug builds and by the tests).
-    unsafe { String::from_utf8_unchecked(out) }
-}
-
-/// The tokens of [`tokenize_13a`] (its output split on whitespace), found while the
-/// line is rewritten, without splitting the output again.
+/// The tokens of 13a (its output split on whitespace), found while the line is
+/// rewritten, without splitting the output again.
 ///
 /// The line is cut at Python whitespace first and each piece rewritten apart (padded
 /// with a space on each side, as [`rewrite_chunk`] does). That gives the same tokens:
@@ -218,10 +193,6 @@ const SPECIAL: [bool; 256] = {
     t
 };
 
-fn is_special(b: u8) -> bool {
-    SPECIAL[usize::from(b)]
-}
-
 /// The language-independent part of 13a: `<skipped>`, `-\n`, `\n` and the four entities.
 fn unescape_13a(line: &str) -> Cow<'_, str> {
     // Most lines hold none of the three bytes these rules start with: one scan tells.
@@ -347,6 +318,7 @@ impl StreamingRules {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pystr::collapse_whitespace;
     use proptest::prelude::*;
 
     /// `re.sub` of a two-character pattern, `after` giving `\1 \2 ` and otherwise ` \1 \2`.
@@ -397,10 +369,10 @@ mod tests {
         }
 
         #[test]
-        fn tokens_are_the_split_of_the_output(
+        fn tokens_are_the_split_of_the_sequential_passes(
             line in "([a1.,\\- é(\t&<;/'\n\u{a0}\u{2009}\u{3000}\u{2028}\u{85}“…\u{1c}]|&amp;|&quot;|<skipped>){0,30}"
         ) {
-            let expected: Vec<String> = crate::pystr::py_split(&tokenize_13a(&line)).map(String::from).collect();
+            let expected: Vec<String> = crate::pystr::py_split(&multi_pass(&line)).map(String::from).collect();
             let tokens = tokens_13a(&line);
             prop_assert_eq!(tokens.iter().collect::<Vec<_>>(), expected);
         }

@@ -158,9 +158,10 @@ impl Renderer {
                 shadow_tiles,
                 eye: camera.pose.translation.vector,
             });
-        let mut layer = match (resting, reuse.is_some()) {
-            (Some(i), true) => std::mem::replace(&mut self.cameras[i].layer, Layer::empty(0, 0)),
-            _ => Layer::empty(camera.intrinsics.width, camera.intrinsics.height),
+        // A resting camera (and only one) has a reuse: its last frame is drawn over.
+        let mut layer = match resting {
+            Some(i) => std::mem::replace(&mut self.cameras[i].layer, Layer::empty(0, 0)),
+            None => Layer::empty(camera.intrinsics.width, camera.intrinsics.height),
         };
         let frame = draw(
             &bins,
